@@ -1,0 +1,23 @@
+"""fbgfilter: probabilistic estimation of the external loads on a flexible instrument
+from the curvature measured by Fiber Bragg Gratings in a multicore fiber.
+
+Data flows one way — loads → rod → curvature → fiber → wavelengths — and the
+estimators invert it. Conventions (frames, signs, units): ``docs/conventions.md``.
+"""
+
+from .rod import (
+    BatchSolution,
+    ConvergenceError,
+    DistributedLoad,
+    LoadStructure,
+    PointLoad,
+    PointMoment,
+    Rod,
+    RodSolution,
+    SolverOptions,
+    solve_batch,
+    solve_static,
+)
+from .fiber import Calibration, CurvatureMeasurement, MulticoreFiber, calibrate
+
+__version__ = "0.1.0"

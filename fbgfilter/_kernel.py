@@ -1,0 +1,599 @@
+"""Compiled inner loop of the static Kirchhoff rod solver (numba).
+
+This module holds only arithmetic on plain arrays; the public, validated interface
+is :mod:`fbgfilter.rod`. Conventions (docs/conventions.md): the base is clamped at
+the world origin with R(0) = I; p' = d3, d_i' = (R u) x d_i, n' = -f,
+m' = -d3 x n, R^T m = K (u - u*), K = diag(EI1, EI2, GJ). Loads are dead loads in
+the world frame; the internal force n(s) is therefore explicit and only the base
+moment m(0) is unknown. It is found by Newton shooting on the tip condition
+m(L+) = 0 with the exact variational Jacobian.
+
+State layout (15 floats): p (0:3), d1 (3:6), d2 (6:9), d3 (9:12), m (12:15).
+Variation layout (12 floats per direction): dd1, dd2, dd3, dm.
+
+Load arrays (one load set):
+    pf (Kp, 4)  point forces   [s, fx, fy, fz]
+    pm (Km, 4)  point moments  [s, mx, my, mz]
+    dl (Kd, 5)  uniform distributed forces [start, end, qx, qy, qz]
+Parameter columns of the Jacobian are grouped by kind in that order:
+    pf: 4 per load (s, fx, fy, fz); pm: 4 per load (s, mx, my, mz);
+    dl: 5 per load (start, end, qx, qy, qz).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# event kinds; the order fixes how coincident events are processed
+_GRID, _STATION, _PFORCE, _PMOMENT, _DSTART, _DEND = 0, 1, 2, 3, 4, 5
+
+STATUS_OK = 0
+STATUS_MAXITER = 1
+STATUS_SINGULAR = 2
+STATUS_NONFINITE = 3
+
+
+@njit(cache=True)
+def _n_left(s, L, pf, dl, fsw, out):
+    """Internal force at s- (all forces applied at or beyond s), world frame."""
+    for c in range(3):
+        out[c] = fsw[c] * (L - s)
+    for i in range(pf.shape[0]):
+        if pf[i, 0] >= s:
+            for c in range(3):
+                out[c] += pf[i, 1 + c]
+    for j in range(dl.shape[0]):
+        lo = max(s, dl[j, 0])
+        w = dl[j, 1] - lo
+        if w > 0.0:
+            for c in range(3):
+                out[c] += dl[j, 2 + c] * w
+
+
+@njit(cache=True)
+def build_events(L, pf, pm, dl, fsw, stations, nbase, with_params):
+    """Sort the knots and precompute the internal force on every step.
+
+    Returns
+    -------
+    kind, index : (E,) event kind and the index of the load/station it belongs to
+    h : (E,) length of the RK4 step taken *before* the event
+    n0, dn : (E, 3) internal force at the start of that step and its slope
+    pn0, pdn : (E, P, 3) the same for the derivative of n w.r.t. each parameter
+    """
+    kp = pf.shape[0]
+    km = pm.shape[0]
+    kd = dl.shape[0]
+    m = stations.shape[0]
+    ne = nbase + 1 + m + kp + km + 2 * kd
+    pos = np.empty(ne)
+    kind = np.empty(ne, np.int64)
+    index = np.empty(ne, np.int64)
+    e = 0
+    for k in range(nbase + 1):
+        pos[e] = L * k / nbase
+        kind[e] = _GRID
+        index[e] = k
+        e += 1
+    for k in range(m):
+        pos[e] = stations[k]
+        kind[e] = _STATION
+        index[e] = k
+        e += 1
+    for i in range(kp):
+        pos[e] = pf[i, 0]
+        kind[e] = _PFORCE
+        index[e] = i
+        e += 1
+    for i in range(km):
+        pos[e] = pm[i, 0]
+        kind[e] = _PMOMENT
+        index[e] = i
+        e += 1
+    for j in range(kd):
+        pos[e] = dl[j, 0]
+        kind[e] = _DSTART
+        index[e] = j
+        e += 1
+        pos[e] = dl[j, 1]
+        kind[e] = _DEND
+        index[e] = j
+        e += 1
+    order = np.argsort(pos, kind="mergesort")
+    pos = pos[order]
+    kind = kind[order]
+    index = index[order]
+
+    npar = 4 * kp + 4 * km + 5 * kd if with_params else 0
+    h = np.empty(ne)
+    n0 = np.zeros((ne, 3))
+    dn = np.zeros((ne, 3))
+    pn0 = np.zeros((ne, npar, 3))
+    pdn = np.zeros((ne, npar, 3))
+    nmid = np.empty(3)
+    prev = 0.0
+    for e in range(ne):
+        hh = pos[e] - prev
+        h[e] = hh
+        smid = prev + 0.5 * hh
+        # slope of n on this step: minus the distributed load active here
+        for c in range(3):
+            dn[e, c] = -fsw[c]
+        for j in range(kd):
+            if dl[j, 0] < smid < dl[j, 1]:
+                for c in range(3):
+                    dn[e, c] -= dl[j, 2 + c]
+        # value at the midpoint (point forces strictly beyond the midpoint)
+        for c in range(3):
+            nmid[c] = fsw[c] * (L - smid)
+        for i in range(kp):
+            if pf[i, 0] > smid:
+                for c in range(3):
+                    nmid[c] += pf[i, 1 + c]
+        for j in range(kd):
+            lo = max(smid, dl[j, 0])
+            w = dl[j, 1] - lo
+            if w > 0.0:
+                for c in range(3):
+                    nmid[c] += dl[j, 2 + c] * w
+        for c in range(3):
+            n0[e, c] = nmid[c] - 0.5 * hh * dn[e, c]
+        if with_params:
+            for i in range(kp):
+                if pf[i, 0] > smid:
+                    for c in range(3):
+                        pn0[e, 4 * i + 1 + c, c] = 1.0
+            base = 4 * kp + 4 * km
+            for j in range(kd):
+                a = dl[j, 0]
+                b = dl[j, 1]
+                col = base + 5 * j
+                if smid < a:
+                    for c in range(3):
+                        pn0[e, col, c] = -dl[j, 2 + c]
+                        pn0[e, col + 1, c] = dl[j, 2 + c]
+                        pn0[e, col + 2 + c, c] = b - a
+                elif smid < b:
+                    for c in range(3):
+                        pn0[e, col + 1, c] = dl[j, 2 + c]
+                        pn0[e, col + 2 + c, c] = b - prev
+                        pdn[e, col + 2 + c, c] = -1.0
+        prev = pos[e]
+    return pos, kind, index, h, n0, dn, pn0, pdn
+
+
+@njit(cache=True, inline="always")
+def _rhs(y, v, nd, n, pn, k1, k2, k3, us, dy, dv):
+    """Right-hand side of the rod equations and of nd variations."""
+    u0 = us[0] + (y[3] * y[12] + y[4] * y[13] + y[5] * y[14]) / k1
+    u1 = us[1] + (y[6] * y[12] + y[7] * y[13] + y[8] * y[14]) / k2
+    u2 = us[2] + (y[9] * y[12] + y[10] * y[13] + y[11] * y[14]) / k3
+    # angular velocity in the world frame w = u1 d1 + u2 d2 + u3 d3
+    w0 = u0 * y[3] + u1 * y[6] + u2 * y[9]
+    w1 = u0 * y[4] + u1 * y[7] + u2 * y[10]
+    w2 = u0 * y[5] + u1 * y[8] + u2 * y[11]
+    dy[0] = y[9]
+    dy[1] = y[10]
+    dy[2] = y[11]
+    for i in range(3):
+        o = 3 + 3 * i
+        dy[o] = w1 * y[o + 2] - w2 * y[o + 1]
+        dy[o + 1] = w2 * y[o] - w0 * y[o + 2]
+        dy[o + 2] = w0 * y[o + 1] - w1 * y[o]
+    dy[12] = -(y[10] * n[2] - y[11] * n[1])
+    dy[13] = -(y[11] * n[0] - y[9] * n[2])
+    dy[14] = -(y[9] * n[1] - y[10] * n[0])
+    for d in range(nd):
+        # du = K^-1 (dR^T m + R^T dm)
+        du0 = (v[d, 0] * y[12] + v[d, 1] * y[13] + v[d, 2] * y[14]
+               + y[3] * v[d, 9] + y[4] * v[d, 10] + y[5] * v[d, 11]) / k1
+        du1 = (v[d, 3] * y[12] + v[d, 4] * y[13] + v[d, 5] * y[14]
+               + y[6] * v[d, 9] + y[7] * v[d, 10] + y[8] * v[d, 11]) / k2
+        du2 = (v[d, 6] * y[12] + v[d, 7] * y[13] + v[d, 8] * y[14]
+               + y[9] * v[d, 9] + y[10] * v[d, 10] + y[11] * v[d, 11]) / k3
+        # dw = du_i d_i + u_i dd_i
+        x0 = du0 * y[3] + du1 * y[6] + du2 * y[9] + u0 * v[d, 0] + u1 * v[d, 3] + u2 * v[d, 6]
+        x1 = du0 * y[4] + du1 * y[7] + du2 * y[10] + u0 * v[d, 1] + u1 * v[d, 4] + u2 * v[d, 7]
+        x2 = du0 * y[5] + du1 * y[8] + du2 * y[11] + u0 * v[d, 2] + u1 * v[d, 5] + u2 * v[d, 8]
+        for i in range(3):
+            o = 3 * i
+            a0 = y[3 + o]
+            a1 = y[4 + o]
+            a2 = y[5 + o]
+            b0 = v[d, o]
+            b1 = v[d, o + 1]
+            b2 = v[d, o + 2]
+            dv[d, o] = x1 * a2 - x2 * a1 + w1 * b2 - w2 * b1
+            dv[d, o + 1] = x2 * a0 - x0 * a2 + w2 * b0 - w0 * b2
+            dv[d, o + 2] = x0 * a1 - x1 * a0 + w0 * b1 - w1 * b0
+        # dm' = -dd3 x n - d3 x dn
+        dv[d, 9] = -(v[d, 7] * n[2] - v[d, 8] * n[1])
+        dv[d, 10] = -(v[d, 8] * n[0] - v[d, 6] * n[2])
+        dv[d, 11] = -(v[d, 6] * n[1] - v[d, 7] * n[0])
+        if d >= 3:
+            q = d - 3
+            dv[d, 9] -= y[10] * pn[q, 2] - y[11] * pn[q, 1]
+            dv[d, 10] -= y[11] * pn[q, 0] - y[9] * pn[q, 2]
+            dv[d, 11] -= y[9] * pn[q, 1] - y[10] * pn[q, 0]
+
+
+@njit(cache=True, inline="always")
+def _rk4(y, v, nd, h, n0a, dna, pn0a, pdna, e, npar, k1, k2, k3, us, w):
+    """One classical RK4 step of length h, in place. w: work arrays tuple."""
+    ky1, ky2, ky3, ky4, yt, kv1, kv2, kv3, kv4, vt, n, pn = w
+    for c in range(3):
+        n[c] = n0a[e, c]
+    for q in range(npar):
+        for c in range(3):
+            pn[q, c] = pn0a[e, q, c]
+    _rhs(y, v, nd, n, pn, k1, k2, k3, us, ky1, kv1)
+    hh = 0.5 * h
+    for c in range(3):
+        n[c] = n0a[e, c] + hh * dna[e, c]
+    for q in range(npar):
+        for c in range(3):
+            pn[q, c] = pn0a[e, q, c] + hh * pdna[e, q, c]
+    for i in range(15):
+        yt[i] = y[i] + hh * ky1[i]
+    for d in range(nd):
+        for i in range(12):
+            vt[d, i] = v[d, i] + hh * kv1[d, i]
+    _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky2, kv2)
+    for i in range(15):
+        yt[i] = y[i] + hh * ky2[i]
+    for d in range(nd):
+        for i in range(12):
+            vt[d, i] = v[d, i] + hh * kv2[d, i]
+    _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky3, kv3)
+    for c in range(3):
+        n[c] = n0a[e, c] + h * dna[e, c]
+    for q in range(npar):
+        for c in range(3):
+            pn[q, c] = pn0a[e, q, c] + h * pdna[e, q, c]
+    for i in range(15):
+        yt[i] = y[i] + h * ky3[i]
+    for d in range(nd):
+        for i in range(12):
+            vt[d, i] = v[d, i] + h * kv3[d, i]
+    _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky4, kv4)
+    h6 = h / 6.0
+    for i in range(15):
+        y[i] += h6 * (ky1[i] + 2.0 * (ky2[i] + ky3[i]) + ky4[i])
+    for d in range(nd):
+        for i in range(12):
+            v[d, i] += h6 * (kv1[d, i] + 2.0 * (kv2[d, i] + kv3[d, i]) + kv4[d, i])
+
+
+@njit(cache=True)
+def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
+               st_y, st_v):
+    """Integrate from the base moment m0 to the tip.
+
+    On return y holds the state at L+ (after the tip events), so y[12:15] is the
+    shooting residual m(L+), and v the variations there. With ``record`` the state
+    and variations at each station (proximal limit) are stored in st_y (M, 15) and
+    st_v (M, nd, 12).
+    """
+    pos, kind, index, h, n0, dn, pn0, pdn = ev
+    kp = pf.shape[0]
+    for i in range(15):
+        y[i] = 0.0
+    y[3] = 1.0
+    y[7] = 1.0
+    y[11] = 1.0
+    y[12] = m0[0]
+    y[13] = m0[1]
+    y[14] = m0[2]
+    for d in range(nd):
+        for i in range(12):
+            v[d, i] = 0.0
+    for d in range(min(nd, 3)):
+        v[d, 9 + d] = 1.0
+    ne = pos.shape[0]
+    for e in range(ne):
+        if h[e] > 0.0:
+            _rk4(y, v, nd, h[e], n0, dn, pn0, pdn, e, npar, k1, k2, k3, us, w)
+        kd = kind[e]
+        idx = index[e]
+        if kd == _STATION:
+            if record:
+                for i in range(15):
+                    st_y[idx, i] = y[i]
+                for d in range(nd):
+                    for i in range(12):
+                        st_v[idx, d, i] = v[d, i]
+        elif kd == _PFORCE:
+            if npar > 0:
+                # moving the force distally extends the region where it loads n:
+                # dm(+) += (m'(-) - m'(+)) ds = -d3 x F ds
+                col = 3 + 4 * idx
+                f0 = pf[idx, 1]
+                f1 = pf[idx, 2]
+                f2 = pf[idx, 3]
+                v[col, 9] -= y[10] * f2 - y[11] * f1
+                v[col, 10] -= y[11] * f0 - y[9] * f2
+                v[col, 11] -= y[9] * f1 - y[10] * f0
+        elif kd == _PMOMENT:
+            mx = pm[idx, 1]
+            my = pm[idx, 2]
+            mz = pm[idx, 3]
+            if npar > 0:
+                col = 3 + 4 * kp + 4 * idx
+                # jump of the angular velocity across the moment: R K^-1 R^T M
+                b0 = (y[3] * mx + y[4] * my + y[5] * mz) / k1
+                b1 = (y[6] * mx + y[7] * my + y[8] * mz) / k2
+                b2 = (y[9] * mx + y[10] * my + y[11] * mz) / k3
+                o0 = b0 * y[3] + b1 * y[6] + b2 * y[9]
+                o1 = b0 * y[4] + b1 * y[7] + b2 * y[10]
+                o2 = b0 * y[5] + b1 * y[8] + b2 * y[11]
+                for i in range(3):
+                    o = 3 * i
+                    a0 = y[3 + o]
+                    a1 = y[4 + o]
+                    a2 = y[5 + o]
+                    v[col, o] += o1 * a2 - o2 * a1
+                    v[col, o + 1] += o2 * a0 - o0 * a2
+                    v[col, o + 2] += o0 * a1 - o1 * a0
+                for c in range(3):
+                    v[col + 1 + c, 9 + c] -= 1.0
+            y[12] -= mx
+            y[13] -= my
+            y[14] -= mz
+
+
+@njit(cache=True)
+def _work(nd, npar):
+    return (np.empty(15), np.empty(15), np.empty(15), np.empty(15), np.empty(15),
+            np.empty((nd, 12)), np.empty((nd, 12)), np.empty((nd, 12)), np.empty((nd, 12)),
+            np.empty((nd, 12)), np.empty(3), np.empty((max(npar, 1), 3)))
+
+
+@njit(cache=True)
+def _solve3(a, b, out):
+    """out = a^-1 b for a 3x3 matrix (Cramer); returns the determinant."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    if det == 0.0 or not np.isfinite(det):
+        return det
+    inv = np.empty((3, 3))
+    inv[0, 0] = c00
+    inv[1, 0] = c01
+    inv[2, 0] = c02
+    inv[0, 1] = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    inv[1, 1] = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    inv[2, 1] = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    inv[0, 2] = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    inv[1, 2] = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    inv[2, 2] = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    for col in range(b.shape[1]):
+        for r in range(3):
+            out[r, col] = (inv[r, 0] * b[0, col] + inv[r, 1] * b[1, col]
+                           + inv[r, 2] * b[2, col]) / det
+    return det
+
+
+@njit(cache=True)
+def _scaled(pf, pm, dl, fsw, lam):
+    pfs = pf.copy()
+    pms = pm.copy()
+    dls = dl.copy()
+    if lam != 1.0:
+        pfs[:, 1:] *= lam
+        pms[:, 1:] *= lam
+        dls[:, 2:] *= lam
+    return pfs, pms, dls, fsw * lam
+
+
+@njit(cache=True)
+def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter, st_y):
+    """Quasi-Newton shooting on m(L+) = 0 for loads scaled by lam.
+
+    The Jacobian a = dm(L+)/dm0 (3, 3) is computed exactly from the variational
+    equations on the first iteration (unless ``have_a``: a warm start passes the
+    Jacobian of a nearby solve) and refreshed by Broyden updates afterwards; it is
+    recomputed exactly whenever a Broyden step fails to reduce the residual by half.
+    m0 and a are updated in place; the station states of the accepted iterate are
+    left in st_y. Returns (status, integrations).
+    """
+    w = _work(3, 0)
+    y = np.empty(15)
+    v = np.empty((3, 12))
+    st_v = np.empty((stations.shape[0], 3, 12))
+    r = np.empty((3, 1))
+    step = np.empty((3, 1))
+    trial = np.empty(3)
+    rold = np.empty(3)
+    nd = 0 if have_a else 3
+    _integrate(m0, nd, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+    nint = 1
+    if nd == 3:
+        for i in range(3):
+            for j in range(3):
+                a[i, j] = v[j, 9 + i]
+    res = np.sqrt(y[12] ** 2 + y[13] ** 2 + y[14] ** 2)
+    for it in range(maxiter):
+        if not np.isfinite(res):
+            return STATUS_NONFINITE, nint
+        if res <= tol:
+            return STATUS_OK, nint
+        for i in range(3):
+            rold[i] = y[12 + i]
+            r[i, 0] = -y[12 + i]
+        det = _solve3(a, r, step)
+        if det == 0.0 or not np.isfinite(det):
+            return STATUS_SINGULAR, nint
+        t = 1.0
+        accepted = False
+        for _ls in range(30):
+            for i in range(3):
+                trial[i] = m0[i] + t * step[i, 0]
+            _integrate(trial, 0, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            nint += 1
+            rn = np.sqrt(y[12] ** 2 + y[13] ** 2 + y[14] ** 2)
+            if np.isfinite(rn) and rn <= (1.0 - 1e-4 * t) * res:
+                accepted = True
+                break
+            t *= 0.5
+        if not accepted:
+            return STATUS_MAXITER, nint
+        # Broyden update with the secant pair (t*step, r_new - r_old)
+        ss = 0.0
+        for i in range(3):
+            ss += (t * step[i, 0]) ** 2
+        if ss > 0.0:
+            for i in range(3):
+                pred = 0.0
+                for j in range(3):
+                    pred += a[i, j] * t * step[j, 0]
+                corr = (y[12 + i] - rold[i] - pred) / ss
+                for j in range(3):
+                    a[i, j] += corr * t * step[j, 0]
+        for i in range(3):
+            m0[i] = trial[i]
+        if rn > 0.5 * res and rn > tol:
+            # slow progress: refresh the exact Jacobian at the new iterate
+            _integrate(m0, 3, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            nint += 1
+            for i in range(3):
+                for j in range(3):
+                    a[i, j] = v[j, 9 + i]
+        res = rn
+    if res <= tol:
+        return STATUS_OK, nint
+    return STATUS_MAXITER, nint
+
+
+@njit(cache=True)
+def linear_base_moment(L, pf, pm, dl, fsw, out):
+    """Base moment of the loads applied to the straight (undeformed) rod."""
+    for c in range(3):
+        out[c] = 0.0
+    # e3 x F = (-Fy, Fx, 0)
+    for i in range(pf.shape[0]):
+        s = pf[i, 0]
+        out[0] -= s * pf[i, 2]
+        out[1] += s * pf[i, 1]
+    for i in range(pm.shape[0]):
+        for c in range(3):
+            out[c] += pm[i, 1 + c]
+    for j in range(dl.shape[0]):
+        a = dl[j, 0]
+        b = dl[j, 1]
+        arm = 0.5 * (b * b - a * a)
+        out[0] -= arm * dl[j, 3]
+        out[1] += arm * dl[j, 2]
+    arm = 0.5 * L * L
+    out[0] -= arm * fsw[1]
+    out[1] += arm * fsw[0]
+
+
+@njit(cache=True)
+def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a, tol,
+              maxiter, want_jac, st_y, st_n, st_du):
+    """Solve one load set.
+
+    m0 : (3,) initial guess, overwritten with the converged base moment.
+    a : (3, 3) shooting Jacobian dm(L+)/dm0; used as the first Newton matrix when
+        ``have_a`` and overwritten with the one at the solution.
+    st_y : (M, 15) state at the stations; st_n : (M, 3) internal force (s-);
+    st_du : (M, 3, P) d u / d params (filled when want_jac).
+    Returns (status, integrations, continuation steps).
+    """
+    guess = np.empty(3)
+    ev = build_events(L, pf, pm, dl, fsw, stations, nbase, want_jac)
+    status, nint = _newton(m0, a, have_a, ev, pf, pm, k1, k2, k3, us, stations, tol,
+                           maxiter, st_y)
+    nsteps = 1
+    while status != STATUS_OK and nsteps < 64:
+        # load continuation from the straight rod
+        nsteps *= 4
+        linear_base_moment(L, pf, pm, dl, fsw, guess)
+        for c in range(3):
+            m0[c] = guess[c] / nsteps
+        for k in range(1, nsteps + 1):
+            pfs, pms, dls, fs = _scaled(pf, pm, dl, fsw, k / nsteps)
+            evs = build_events(L, pfs, pms, dls, fs, stations, nbase, False)
+            status, its = _newton(m0, a, False, evs, pfs, pms, k1, k2, k3, us, stations,
+                                  tol, maxiter, st_y)
+            nint += its
+            if status != STATUS_OK:
+                break
+    if status != STATUS_OK:
+        return status, nint, nsteps
+    m = stations.shape[0]
+    for k in range(m):
+        nk = np.empty(3)
+        _n_left(stations[k], L, pf, dl, fsw, nk)
+        for c in range(3):
+            st_n[k, c] = nk[c]
+    if not want_jac:
+        return STATUS_OK, nint, nsteps
+
+    kp = pf.shape[0]
+    km = pm.shape[0]
+    kd = dl.shape[0]
+    npar = 4 * kp + 4 * km + 5 * kd
+    nd = 3 + npar
+    w = _work(nd, npar)
+    y = np.empty(15)
+    v = np.empty((nd, 12))
+    st_v = np.empty((m, nd, 12))
+    _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+    nint += 1
+    # implicit function theorem on m(L+; m0, theta) = 0
+    b = np.empty((3, npar))
+    for i in range(3):
+        for j in range(3):
+            a[i, j] = v[j, 9 + i]
+        for q in range(npar):
+            b[i, q] = -v[3 + q, 9 + i]
+    dm0 = np.empty((3, npar))
+    det = _solve3(a, b, dm0)
+    if det == 0.0 or not np.isfinite(det):
+        return STATUS_SINGULAR, nint, nsteps
+    kk = (k1, k2, k3)
+    dv = np.empty(12)
+    for k in range(m):
+        yk = st_y[k]
+        for q in range(npar):
+            # total variation of parameter q at the station
+            for i in range(12):
+                dv[i] = st_v[k, 3 + q, i] + (st_v[k, 0, i] * dm0[0, q]
+                                             + st_v[k, 1, i] * dm0[1, q]
+                                             + st_v[k, 2, i] * dm0[2, q])
+            for c in range(3):
+                o = 3 * c
+                st_du[k, c, q] = (dv[o] * yk[12] + dv[o + 1] * yk[13] + dv[o + 2] * yk[14]
+                                  + yk[3 + o] * dv[9] + yk[4 + o] * dv[10]
+                                  + yk[5 + o] * dv[11]) / kk[c]
+    return STATUS_OK, nint, nsteps
+
+
+@njit(cache=True)
+def solve_batch(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, warm, tol,
+                maxiter, want_jac, st_y, st_n, st_du, status, nint):
+    """Solve B load sets of one structure: pf (B, Kp, 4), pm (B, Km, 4), dl (B, Kd, 5).
+
+    m0 (B, 3): initial guesses in, solutions out. With ``warm`` every set after the
+    first starts from the first set's solution and shooting Jacobian (sigma points
+    and multi-starts are close to each other). Outputs have a leading B axis.
+    """
+    a = np.empty((3, 3))
+    a0 = np.empty((3, 3))
+    for b in range(pf.shape[0]):
+        have = False
+        if warm and b > 0 and status[0] == STATUS_OK:
+            for c in range(3):
+                m0[b, c] = m0[0, c]
+            a[:, :] = a0
+            have = True
+        st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
+                                nbase, m0[b], a, have, tol, maxiter, want_jac, st_y[b],
+                                st_n[b], st_du[b])
+        status[b] = st
+        nint[b] = ni
+        if b == 0:
+            a0[:, :] = a

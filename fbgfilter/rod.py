@@ -1,0 +1,581 @@
+"""Static Kirchhoff (Cosserat) rod clamped at its base, under dead loads.
+
+The conventions (frames, signs, units) are stated once in ``docs/conventions.md``:
+the base is clamped at the world origin with the body frame equal to the world frame,
+the undeformed straight rod lies along +z, loads are dead loads in the world frame and
+the curvature u is expressed in the body frame.
+
+The equations solved are
+
+    p' = d3,   R' = R û,   n' = -f,   m' = -d3 × n,   Rᵀ m = K (u - u*),
+
+with K = diag(EI, EI, GJ), p(0) = 0, R(0) = I and m(L⁺) = n(L⁺) = 0. Because the loads
+are dead loads, n(s) is explicit (the sum of the forces beyond s); the base moment
+m(0) is found by Newton shooting with the exact variational Jacobian (compiled with
+numba in :mod:`fbgfilter._kernel`). Sensitivities of the curvature with respect to the
+load parameters follow from the variational equations and the implicit function
+theorem — they are the exact derivative of the continuous problem up to the RK4
+discretisation error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence, Union
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _kernel
+
+__all__ = [
+    "Rod",
+    "PointLoad",
+    "PointMoment",
+    "DistributedLoad",
+    "SolverOptions",
+    "RodSolution",
+    "ConvergenceError",
+    "solve_static",
+    "LoadStructure",
+    "solve_batch",
+    "BatchSolution",
+]
+
+
+class ConvergenceError(RuntimeError):
+    """The shooting iteration of the rod solve did not converge."""
+
+
+def _finite_scalar(name: str, value: float, *, positive: bool = False,
+                   nonnegative: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    if positive and v <= 0.0:
+        raise ValueError(f"{name} must be positive, got {v}")
+    if nonnegative and v < 0.0:
+        raise ValueError(f"{name} must be non-negative, got {v}")
+    return v
+
+
+def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True)
+class Rod:
+    """A straight (or uniformly precurved) elastic rod with a circular section.
+
+    Parameters
+    ----------
+    length : float
+        Arc length L, m.
+    diameter : float
+        Outer diameter, m.
+    youngs_modulus : float
+        E, Pa.
+    poisson_ratio : float
+        ν; the shear modulus is G = E / (2 (1 + ν)).
+    inner_diameter : float
+        Inner diameter of a tube, m (0 for a solid rod).
+    precurvature : (3,) array_like
+        Intrinsic body-frame curvature u* (uniform along the rod), 1/m.
+    density : float
+        Mass density, kg/m³ (used with ``gravity`` for self-weight).
+    gravity : (3,) array_like
+        Gravitational acceleration in the world frame, m/s² (e.g. (0, -9.81, 0)).
+    bending_stiffness, torsional_stiffness : float, optional
+        EI (N·m²) and GJ (N·m²) given directly; they override the values computed
+        from the section.
+    """
+
+    length: float
+    diameter: float
+    youngs_modulus: float
+    poisson_ratio: float = 0.33
+    inner_diameter: float = 0.0
+    precurvature: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    density: float = 0.0
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bending_stiffness: float | None = None
+    torsional_stiffness: float | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "length", _finite_scalar("length", self.length, positive=True))
+        set_(self, "diameter", _finite_scalar("diameter", self.diameter, positive=True))
+        set_(self, "youngs_modulus",
+             _finite_scalar("youngs_modulus", self.youngs_modulus, positive=True))
+        nu = _finite_scalar("poisson_ratio", self.poisson_ratio)
+        if not -1.0 < nu < 0.5:
+            raise ValueError(f"poisson_ratio must lie in (-1, 0.5), got {nu}")
+        set_(self, "poisson_ratio", nu)
+        di = _finite_scalar("inner_diameter", self.inner_diameter, nonnegative=True)
+        if di >= self.diameter:
+            raise ValueError(
+                f"inner_diameter ({di}) must be smaller than diameter ({self.diameter})")
+        set_(self, "inner_diameter", di)
+        set_(self, "precurvature", _vector3("precurvature", self.precurvature))
+        set_(self, "density", _finite_scalar("density", self.density, nonnegative=True))
+        set_(self, "gravity", _vector3("gravity", self.gravity))
+        if self.bending_stiffness is not None:
+            set_(self, "bending_stiffness",
+                 _finite_scalar("bending_stiffness", self.bending_stiffness, positive=True))
+        if self.torsional_stiffness is not None:
+            set_(self, "torsional_stiffness",
+                 _finite_scalar("torsional_stiffness", self.torsional_stiffness,
+                                positive=True))
+
+    @property
+    def area(self) -> float:
+        """Cross-section area, m²."""
+        return np.pi / 4.0 * (self.diameter ** 2 - self.inner_diameter ** 2)
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area I about a diameter, m⁴."""
+        return np.pi / 64.0 * (self.diameter ** 4 - self.inner_diameter ** 4)
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = E / (2 (1 + ν)), Pa."""
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+    @property
+    def EI(self) -> float:
+        """Bending stiffness, N·m²."""
+        if self.bending_stiffness is not None:
+            return self.bending_stiffness
+        return self.youngs_modulus * self.second_moment
+
+    @property
+    def GJ(self) -> float:
+        """Torsional stiffness, N·m² (J = 2 I for a circular section)."""
+        if self.torsional_stiffness is not None:
+            return self.torsional_stiffness
+        return self.shear_modulus * 2.0 * self.second_moment
+
+    @property
+    def weight_per_length(self) -> NDArray[np.float64]:
+        """Self-weight as a distributed force, (3,) N/m, world frame."""
+        return self.density * self.area * np.asarray(self.gravity)
+
+
+@dataclass(frozen=True)
+class PointLoad:
+    """A dead point force at arc length ``s`` (m), ``force`` (3,) N in the world frame."""
+
+    s: float
+    force: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "s", _finite_scalar("PointLoad.s", self.s))
+        object.__setattr__(self, "force", _vector3("PointLoad.force", self.force))
+
+
+@dataclass(frozen=True)
+class PointMoment:
+    """A dead point moment at arc length ``s`` (m), ``moment`` (3,) N·m, world frame."""
+
+    s: float
+    moment: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "s", _finite_scalar("PointMoment.s", self.s))
+        object.__setattr__(self, "moment", _vector3("PointMoment.moment", self.moment))
+
+
+@dataclass(frozen=True)
+class DistributedLoad:
+    """A uniform dead force per length (3,) N/m on [start, end] (m), world frame."""
+
+    start: float
+    end: float
+    force_per_length: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        a = _finite_scalar("DistributedLoad.start", self.start)
+        b = _finite_scalar("DistributedLoad.end", self.end)
+        if not b > a:
+            raise ValueError(f"DistributedLoad.end ({b}) must be greater than start ({a})")
+        object.__setattr__(self, "start", a)
+        object.__setattr__(self, "end", b)
+        object.__setattr__(self, "force_per_length",
+                           _vector3("DistributedLoad.force_per_length",
+                                    self.force_per_length))
+
+
+Load = Union[PointLoad, PointMoment, DistributedLoad]
+
+#: names of each load kind's raw parameters, in the order of the Jacobian columns
+PARAMETERS = {
+    "point": ("s", "fx", "fy", "fz"),
+    "moment": ("s", "mx", "my", "mz"),
+    "dist": ("start", "end", "qx", "qy", "qz"),
+}
+_KIND_OF = {PointLoad: "point", PointMoment: "moment", DistributedLoad: "dist"}
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Discretisation and convergence settings of the rod solve.
+
+    Parameters
+    ----------
+    steps : int
+        Number of uniform RK4 steps over the rod; the stations and the load
+        boundaries are added as extra knots, so the step never exceeds L/steps.
+        The default 32 gives curvature within ~1e-7 relative for loads up to
+        FL²/EI ≈ 5 (see ``tests/test_rod.py::test_convergence_with_step_size``).
+    tol : float
+        Shooting tolerance on the tip moment, relative to max(|m(0)|, EI/L · 1e-3).
+    max_iter : int
+        Newton iterations per continuation step.
+    """
+
+    steps: int = 32
+    tol: float = 1e-11
+    max_iter: int = 40
+
+    def __post_init__(self) -> None:
+        if int(self.steps) != self.steps or self.steps < 1:
+            raise ValueError(f"steps must be a positive integer, got {self.steps}")
+        _finite_scalar("tol", self.tol, positive=True)
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter}")
+
+
+@dataclass(frozen=True)
+class LoadStructure:
+    """The kinds of a list of loads, in order: e.g. ("point", "dist").
+
+    A batch of load sets shares one structure; its raw parameter vector concatenates
+    each load's parameters (see ``PARAMETERS``) in the order of ``kinds``.
+    """
+
+    kinds: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        kinds = tuple(self.kinds)
+        for k in kinds:
+            if k not in PARAMETERS:
+                raise ValueError(f"load kind must be one of {sorted(PARAMETERS)}, got {k!r}")
+        object.__setattr__(self, "kinds", kinds)
+
+    @classmethod
+    def of(cls, loads: Sequence[Load]) -> "LoadStructure":
+        """The structure of a list of load objects."""
+        try:
+            return cls(tuple(_KIND_OF[type(ld)] for ld in loads))
+        except KeyError as err:
+            raise ValueError(f"loads must be PointLoad, PointMoment or DistributedLoad, "
+                             f"got {err.args[0]!r}") from None
+
+    @property
+    def n_params(self) -> int:
+        return sum(len(PARAMETERS[k]) for k in self.kinds)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Raw parameter names such as "0.s", "0.fx", "1.start"."""
+        return tuple(f"{i}.{p}" for i, k in enumerate(self.kinds) for p in PARAMETERS[k])
+
+    def params(self, loads: Sequence[Load]) -> NDArray[np.float64]:
+        """The raw parameter vector (P,) of a list of loads of this structure."""
+        if LoadStructure.of(loads) != self:
+            raise ValueError("loads do not match the structure")
+        out = []
+        for ld in loads:
+            if isinstance(ld, PointLoad):
+                out += [ld.s, *ld.force]
+            elif isinstance(ld, PointMoment):
+                out += [ld.s, *ld.moment]
+            else:
+                out += [ld.start, ld.end, *ld.force_per_length]
+        return np.asarray(out, dtype=float)
+
+    def loads(self, params: ArrayLike) -> list[Load]:
+        """Load objects from a raw parameter vector (P,)."""
+        p = np.asarray(params, dtype=float)
+        if p.shape != (self.n_params,):
+            raise ValueError(f"params must have shape ({self.n_params},), got {p.shape}")
+        out: list[Load] = []
+        i = 0
+        for k in self.kinds:
+            if k == "point":
+                out.append(PointLoad(p[i], p[i + 1:i + 4]))
+                i += 4
+            elif k == "moment":
+                out.append(PointMoment(p[i], p[i + 1:i + 4]))
+                i += 4
+            else:
+                out.append(DistributedLoad(p[i], p[i + 1], p[i + 2:i + 5]))
+                i += 5
+        return out
+
+    def _split(self, params: NDArray[np.float64]):
+        """(B, P) raw parameters -> kernel arrays pf (B,Kp,4), pm (B,Km,4), dl (B,Kd,5)
+        and the permutation from kernel column order to this structure's order."""
+        b = params.shape[0]
+        offs = np.cumsum([0] + [len(PARAMETERS[k]) for k in self.kinds])
+        groups = {"point": [], "moment": [], "dist": []}
+        for i, k in enumerate(self.kinds):
+            groups[k].append(np.arange(offs[i], offs[i + 1]))
+        arrays = []
+        perm = []
+        for k, width in (("point", 4), ("moment", 4), ("dist", 5)):
+            idx = groups[k]
+            if idx:
+                cols = np.concatenate(idx)
+                arrays.append(np.ascontiguousarray(params[:, cols].reshape(b, len(idx), width)))
+                perm.append(cols)
+            else:
+                arrays.append(np.zeros((b, 0, width)))
+        # kernel column j corresponds to structure column perm[j]
+        perm_arr = np.concatenate(perm) if perm else np.zeros(0, dtype=int)
+        return arrays[0], arrays[1], arrays[2], perm_arr
+
+
+def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
+    st = np.asarray(stations, dtype=float)
+    if st.ndim != 1 or st.size == 0:
+        raise ValueError(f"stations must be a non-empty 1-D array, got shape {st.shape}")
+    if not np.all(np.isfinite(st)):
+        raise ValueError("stations must be finite")
+    if st.min() < 0.0 or st.max() > rod.length:
+        raise ValueError(
+            f"stations must lie in [0, L] = [0, {rod.length}], got [{st.min()}, {st.max()}]")
+    return np.ascontiguousarray(st)
+
+
+def _check_params(rod: Rod, structure: LoadStructure, params: NDArray[np.float64]) -> None:
+    if not np.all(np.isfinite(params)):
+        raise ValueError("load parameters must be finite (NaN or inf found)")
+    i = 0
+    for k in structure.kinds:
+        if k in ("point", "moment"):
+            s = params[:, i]
+            if np.any(s < 0.0) or np.any(s > rod.length):
+                raise ValueError(f"load {k} location s must lie in [0, L] = "
+                                 f"[0, {rod.length}], got {s[(s < 0) | (s > rod.length)][0]}")
+            i += 4
+        else:
+            a, b = params[:, i], params[:, i + 1]
+            if np.any(a < 0.0) or np.any(b > rod.length):
+                raise ValueError(f"distributed load interval must lie in [0, L] = "
+                                 f"[0, {rod.length}]")
+            if np.any(b <= a):
+                raise ValueError("distributed load end must be greater than start")
+            i += 5
+
+
+@dataclass(frozen=True)
+class BatchSolution:
+    """Solutions of a batch of B load sets at M stations.
+
+    Attributes
+    ----------
+    positions : (B, M, 3) m, world frame
+    rotations : (B, M, 3, 3) columns d1, d2, d3 in world coordinates
+    curvature : (B, M, 3) 1/m, body frame
+    internal_force, internal_moment : (B, M, 3) N and N·m, world frame
+    curvature_jacobian : (B, M, 3, P) or None
+        d curvature / d raw load parameters, columns in the structure's order.
+    base_moment : (B, 3) N·m, m(0) (a warm start for a nearby solve)
+    iterations : (B,) number of rod integrations used
+    """
+
+    positions: NDArray[np.float64]
+    rotations: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    internal_force: NDArray[np.float64]
+    internal_moment: NDArray[np.float64]
+    curvature_jacobian: NDArray[np.float64] | None
+    base_moment: NDArray[np.float64]
+    iterations: NDArray[np.int64]
+
+
+def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
+                stations: ArrayLike, *, jacobian: bool = False,
+                options: SolverOptions = SolverOptions(),
+                initial_moment: ArrayLike | None = None,
+                warm: bool = True) -> BatchSolution:
+    """Solve the rod for B load sets of one structure in one compiled call.
+
+    Parameters
+    ----------
+    rod : Rod
+    structure : LoadStructure
+    params : (B, P) or (P,) array_like
+        Raw load parameters (see ``LoadStructure``): per point load (s, fx, fy, fz),
+        per point moment (s, mx, my, mz), per distributed load (start, end, qx, qy, qz).
+    stations : (M,) array_like
+        Arc lengths in [0, L] at which the solution is returned, m.
+    jacobian : bool
+        Also return d curvature / d params (B, M, 3, P).
+    options : SolverOptions
+    initial_moment : (B, 3) or (3,) array_like, optional
+        Guess of the base moment m(0), N·m (e.g. the previous frame's solution).
+        Default: the moment of the loads on the straight rod.
+    warm : bool
+        Start each set after the first from the first set's solution (good for
+        sigma points and nearby multi-starts).
+
+    Raises
+    ------
+    ValueError
+        Invalid shapes, non-finite values, loads or stations outside [0, L].
+    ConvergenceError
+        When the shooting iteration fails for any set, naming it.
+    """
+    p = np.asarray(params, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != structure.n_params:
+        raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
+                         f"{structure.kinds}, got {np.shape(params)}")
+    st = _check_stations(rod, stations)
+    _check_params(rod, structure, p)
+    b = p.shape[0]
+    m = st.size
+    pf, pm, dl, perm = structure._split(p)
+    L = rod.length
+    if initial_moment is None:
+        m0 = np.empty((b, 3))
+        for i in range(b):
+            _kernel.linear_base_moment(L, pf[i], pm[i], dl[i], rod.weight_per_length, m0[i])
+    else:
+        m0 = np.array(np.broadcast_to(np.asarray(initial_moment, dtype=float), (b, 3)))
+        if not np.all(np.isfinite(m0)):
+            raise ValueError("initial_moment must be finite")
+        warm = False
+    npar = structure.n_params if jacobian else 0
+    st_y = np.empty((b, m, 15))
+    st_n = np.empty((b, m, 3))
+    st_du = np.zeros((b, m, 3, max(npar, 1)))
+    status = np.zeros(b, dtype=np.int64)
+    nint = np.zeros(b, dtype=np.int64)
+    ei = rod.EI
+    tol = options.tol * max(float(np.abs(m0).max()), 1e-3 * ei / L)
+    _kernel.solve_batch(L, ei, ei, rod.GJ, np.asarray(rod.precurvature), rod.weight_per_length,
+                        pf, pm, dl, st, int(options.steps), m0, bool(warm), tol,
+                        int(options.max_iter), bool(jacobian), st_y, st_n, st_du, status, nint)
+    bad = np.flatnonzero(status != _kernel.STATUS_OK)
+    if bad.size:
+        why = {_kernel.STATUS_MAXITER: "Newton shooting did not reach the tolerance "
+                                       "(even with load continuation)",
+               _kernel.STATUS_SINGULAR: "the shooting Jacobian became singular",
+               _kernel.STATUS_NONFINITE: "the integration produced non-finite values"}
+        raise ConvergenceError(
+            f"rod solve failed for load set {bad[0]} of {b}: {why[int(status[bad[0]])]}; "
+            f"loads may be beyond the model's range (e.g. a buckling compressive load)")
+    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
+    mom = st_y[:, :, 12:15]
+    us = np.asarray(rod.precurvature)
+    k = np.array([ei, ei, rod.GJ])
+    curv = us + np.einsum("bmji,bmj->bmi", rot, mom) / k
+    jac = None
+    if jacobian:
+        jac = np.empty((b, m, 3, npar))
+        jac[..., perm] = st_du
+    return BatchSolution(
+        positions=st_y[:, :, 0:3].copy(),
+        rotations=np.ascontiguousarray(rot),
+        curvature=curv,
+        internal_force=st_n,
+        internal_moment=mom.copy(),
+        curvature_jacobian=jac,
+        base_moment=m0,
+        iterations=nint,
+    )
+
+
+@dataclass(frozen=True)
+class RodSolution:
+    """The static solution of one load set at the stations.
+
+    Attributes
+    ----------
+    stations : (M,) m
+    positions : (M, 3) m, world frame
+    rotations : (M, 3, 3) columns d1, d2, d3 in world coordinates
+    curvature : (M, 3) 1/m, body-frame u = (u1, u2, u3)
+    internal_force : (M, 3) N, world frame (limit from the base side, s⁻)
+    internal_moment : (M, 3) N·m, world frame (s⁻)
+    curvature_jacobian : (M, 3, P) or None
+        d curvature / d load parameters, columns named by ``parameter_names``.
+    parameter_names : tuple of str
+        "<load index>.<parameter>", e.g. "0.s", "0.fx", "1.start".
+    base_moment : (3,) N·m
+    iterations : int
+    """
+
+    stations: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    rotations: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    internal_force: NDArray[np.float64]
+    internal_moment: NDArray[np.float64]
+    curvature_jacobian: NDArray[np.float64] | None
+    parameter_names: tuple[str, ...]
+    base_moment: NDArray[np.float64]
+    iterations: int
+
+
+def solve_static(rod: Rod, loads: Sequence[Load], stations: ArrayLike, *,
+                 jacobian: bool = False, options: SolverOptions = SolverOptions(),
+                 initial_moment: ArrayLike | None = None) -> RodSolution:
+    """Solve the clamped rod under a list of dead loads.
+
+    Parameters
+    ----------
+    rod : Rod
+    loads : sequence of PointLoad, PointMoment, DistributedLoad
+        Dead loads in the world frame; a tip load is a load at s = L.
+    stations : (M,) array_like
+        Arc lengths in [0, L] at which to report the solution, m.
+    jacobian : bool
+        Also compute d curvature / d (each load's location and components).
+    options : SolverOptions
+    initial_moment : (3,) array_like, optional
+        Guess of the base moment m(0), N·m (warm start).
+
+    Returns
+    -------
+    RodSolution
+
+    Raises
+    ------
+    ValueError
+        Bad input (non-finite values, stations or loads outside [0, L], wrong shapes).
+    ConvergenceError
+        If the solve did not converge.
+    """
+    structure = LoadStructure.of(loads)
+    params = structure.params(loads)
+    st = _check_stations(rod, stations)
+    if initial_moment is not None:
+        initial_moment = np.asarray(initial_moment, dtype=float).reshape(1, 3)
+    sol = solve_batch(rod, structure, params[None, :], st, jacobian=jacobian,
+                      options=options, initial_moment=initial_moment)
+    return RodSolution(
+        stations=st,
+        positions=sol.positions[0],
+        rotations=sol.rotations[0],
+        curvature=sol.curvature[0],
+        internal_force=sol.internal_force[0],
+        internal_moment=sol.internal_moment[0],
+        curvature_jacobian=None if sol.curvature_jacobian is None else sol.curvature_jacobian[0],
+        parameter_names=structure.names,
+        base_moment=sol.base_moment[0],
+        iterations=int(sol.iterations[0]),
+    )
