@@ -21,3 +21,6 @@ from .rod import (
 from .fiber import Calibration, CurvatureMeasurement, MulticoreFiber, calibrate
 
 __version__ = "0.1.0"
+from .loads import LoadModel, parse_load_spec
+from .model import MeasurementModel, ModelEvaluation
+from .estimate import Estimate, EstimateSeries

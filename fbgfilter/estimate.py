@@ -1,0 +1,167 @@
+"""Result types shared by every estimator: one frame (`Estimate`) and a recording
+(`EstimateSeries`). Means are 1-D θ vectors named by the load model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .loads import LoadModel
+
+__all__ = ["Estimate", "EstimateSeries"]
+
+
+def _readonly(a) -> NDArray[np.float64]:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """A load estimate for one frame.
+
+    Attributes
+    ----------
+    mean : (n,) θ, units per ``load_model.units`` (plus "dT" K when estimated)
+    cov : (n, n) covariance of θ
+    names : tuple of str, (n,)
+    load_model : LoadModel
+    time : float or None, s
+    diagnostics : mapping
+        Estimator-specific information (e.g. "cost", "nfev", "converged",
+        "n_valid", "missing_stations", "hypotheses").
+    """
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    names: tuple[str, ...]
+    load_model: LoadModel
+    time: float | None = None
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        mean = _readonly(self.mean)
+        cov = _readonly(self.cov)
+        n = len(self.names)
+        if mean.shape != (n,) or cov.shape != (n, n):
+            raise ValueError(f"mean must be ({n},) and cov ({n}, {n}); got {mean.shape}, "
+                             f"{cov.shape}")
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "cov", cov)
+        object.__setattr__(self, "names", tuple(self.names))
+
+    @property
+    def theta(self) -> NDArray[np.float64]:
+        """The load part of the mean (without nuisance parameters), (n_loads_params,)."""
+        return self.mean[: self.load_model.n_params]
+
+    @property
+    def std(self) -> NDArray[np.float64]:
+        """Standard deviations, (n,)."""
+        return np.sqrt(np.maximum(np.diag(self.cov), 0.0))
+
+    @property
+    def loads(self) -> list:
+        """The loads at the estimate as PointLoad / DistributedLoad objects."""
+        return self.load_model.loads(self.theta)
+
+    @property
+    def magnitudes(self) -> NDArray[np.float64]:
+        """Force magnitude of each load, (K,) N (distributed: total force)."""
+        k = self.load_model.n_params
+        return self.load_model.magnitudes(self.theta, self.cov[:k, :k])[0]
+
+    @property
+    def magnitude_std(self) -> NDArray[np.float64]:
+        """Standard deviation of each load's magnitude (delta method), (K,) N."""
+        k = self.load_model.n_params
+        return self.load_model.magnitudes(self.theta, self.cov[:k, :k])[1]
+
+    @property
+    def locations(self) -> NDArray[np.float64]:
+        """Location (point: s, distributed: centre c) of each load, (K,) m."""
+        return self.mean[self.load_model.location_index()]
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateSeries:
+    """Estimates over a recording.
+
+    Attributes
+    ----------
+    times : (T,) s
+    mean : (T, n)
+    cov : (T, n, n)
+    names : tuple of str
+    load_model : LoadModel
+    nis : (T,) normalised innovation squared per step (NaN where not updated)
+    log_likelihood : float
+        Total innovation log-likelihood (NaN for estimators without one).
+    rejected : (T,) bool — frames rejected as outliers (or dropped)
+    diagnostics : mapping
+    """
+
+    times: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    names: tuple[str, ...]
+    load_model: LoadModel
+    nis: NDArray[np.float64] | None = None
+    log_likelihood: float = float("nan")
+    rejected: NDArray[np.bool_] | None = None
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = _readonly(self.times)
+        mean = _readonly(self.mean)
+        cov = _readonly(self.cov)
+        n = len(self.names)
+        T = t.shape[0]
+        if t.ndim != 1 or mean.shape != (T, n) or cov.shape != (T, n, n):
+            raise ValueError(f"inconsistent shapes: times {t.shape}, mean {mean.shape}, "
+                             f"cov {cov.shape} for {n} names")
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "cov", cov)
+        object.__setattr__(self, "names", tuple(self.names))
+        nis = np.full(T, np.nan) if self.nis is None else np.asarray(self.nis, dtype=float)
+        rej = np.zeros(T, bool) if self.rejected is None else np.asarray(self.rejected, bool)
+        object.__setattr__(self, "nis", nis)
+        object.__setattr__(self, "rejected", rej)
+
+    def __len__(self) -> int:
+        return self.times.shape[0]
+
+    def __getitem__(self, k: int) -> Estimate:
+        return Estimate(self.mean[k], self.cov[k], self.names, self.load_model,
+                        float(self.times[k]))
+
+    @property
+    def std(self) -> NDArray[np.float64]:
+        """(T, n) standard deviations."""
+        return np.sqrt(np.maximum(np.diagonal(self.cov, axis1=1, axis2=2), 0.0))
+
+    def loads(self, k: int) -> list:
+        """Load objects at frame k."""
+        return self.load_model.loads(self.mean[k, : self.load_model.n_params])
+
+    @property
+    def magnitudes(self) -> NDArray[np.float64]:
+        """(T, K) force magnitude of each load, N."""
+        k = self.load_model.n_params
+        return self.load_model.magnitudes(self.mean[:, :k], self.cov[:, :k, :k])[0]
+
+    @property
+    def magnitude_std(self) -> NDArray[np.float64]:
+        """(T, K) standard deviation of each magnitude, N."""
+        k = self.load_model.n_params
+        return self.load_model.magnitudes(self.mean[:, :k], self.cov[:, :k, :k])[1]
+
+    @property
+    def locations(self) -> NDArray[np.float64]:
+        """(T, K) location of each load (s or centre c), m."""
+        return self.mean[:, self.load_model.location_index()]

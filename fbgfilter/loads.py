@@ -1,0 +1,288 @@
+"""Load parameterisations for estimation: a 1-D parameter vector θ ↔ load objects.
+
+A load model is a list of load blocks, written as a spec string shared by the API and
+the CLI: ``"point:1"``, ``"point:2"``, ``"dist:2"``, ``"point:1+dist:1"``, ``"none"``.
+
+* point load ``p<i>``: (s, fx, fy) — location m, transverse force N (world frame);
+  with ``axial=True`` also fz.
+* distributed load ``d<i>``: (c, w, qx, qy) — centre m, width m, force per length N/m;
+  it acts uniformly on [c − w/2, c + w/2] clipped to [0, L].
+
+θ is ordered block by block: all point loads first, then all distributed loads
+(the order of the spec's kinds is normalised so that "dist:1+point:1" equals
+"point:1+dist:1"). Names are "p0.s", "p0.fx", "p0.fy", "d0.c", "d0.w", "d0.qx", ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .rod import DistributedLoad, LoadStructure, PointLoad
+
+__all__ = ["LoadModel", "parse_load_spec"]
+
+#: smallest width of a distributed load, as a fraction of the rod length
+MIN_WIDTH_FRACTION = 1e-3
+
+
+def parse_load_spec(spec: str) -> tuple[int, int]:
+    """Parse "point:2+dist:1" -> (number of point loads, number of distributed loads)."""
+    if not isinstance(spec, str):
+        raise ValueError(f"loads spec must be a string like 'point:1', got {spec!r}")
+    text = spec.strip().lower()
+    if text in ("none", "", "0"):
+        return 0, 0
+    n_point = n_dist = 0
+    for part in text.split("+"):
+        kind, _, count = part.strip().partition(":")
+        kind = kind.strip()
+        try:
+            k = int(count) if count else 1
+        except ValueError:
+            raise ValueError(f"bad load count in spec {spec!r}: {count!r}") from None
+        if k < 0:
+            raise ValueError(f"load count must be >= 0 in spec {spec!r}")
+        if kind == "point":
+            n_point += k
+        elif kind in ("dist", "distributed"):
+            n_dist += k
+        else:
+            raise ValueError(f"unknown load kind {kind!r} in spec {spec!r}; "
+                             f"use 'point:K', 'dist:K', their sum with '+', or 'none'")
+    return n_point, n_dist
+
+
+@dataclass(frozen=True)
+class LoadModel:
+    """A parameterisation of K point loads and J distributed loads on a rod.
+
+    Parameters
+    ----------
+    length : float
+        Rod length L, m (bounds of the locations).
+    n_point, n_dist : int
+        Number of point and distributed loads.
+    axial : bool
+        Include the axial (z) force component of point loads in θ.
+    """
+
+    length: float
+    n_point: int = 1
+    n_dist: int = 0
+    axial: bool = False
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.length) and self.length > 0):
+            raise ValueError(f"length must be positive and finite, got {self.length}")
+        if self.n_point < 0 or self.n_dist < 0:
+            raise ValueError("n_point and n_dist must be >= 0")
+
+    @classmethod
+    def from_spec(cls, spec: str, length: float, axial: bool = False) -> "LoadModel":
+        """Build from a spec string such as "point:1+dist:1"."""
+        n_point, n_dist = parse_load_spec(spec)
+        return cls(length=float(length), n_point=n_point, n_dist=n_dist, axial=axial)
+
+    # ----------------------------------------------------------------- description
+    @property
+    def spec(self) -> str:
+        parts = []
+        if self.n_point:
+            parts.append(f"point:{self.n_point}")
+        if self.n_dist:
+            parts.append(f"dist:{self.n_dist}")
+        return "+".join(parts) if parts else "none"
+
+    @property
+    def point_width(self) -> int:
+        return 4 if self.axial else 3
+
+    @property
+    def n_params(self) -> int:
+        return self.point_width * self.n_point + 4 * self.n_dist
+
+    @property
+    def n_loads(self) -> int:
+        return self.n_point + self.n_dist
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        comps = ("s", "fx", "fy", "fz")[: self.point_width]
+        out = [f"p{i}.{c}" for i in range(self.n_point) for c in comps]
+        out += [f"d{j}.{c}" for j in range(self.n_dist) for c in ("c", "w", "qx", "qy")]
+        return tuple(out)
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        unit = {"s": "m", "fx": "N", "fy": "N", "fz": "N", "c": "m", "w": "m",
+                "qx": "N/m", "qy": "N/m"}
+        return tuple(unit[n.split(".")[1]] for n in self.names)
+
+    @property
+    def structure(self) -> LoadStructure:
+        """Raw rod-solver structure of these loads."""
+        return LoadStructure(("point",) * self.n_point + ("dist",) * self.n_dist)
+
+    def location_index(self) -> NDArray[np.int64]:
+        """Indices of each load's location parameter (s or c), (K,)."""
+        pw = self.point_width
+        idx = [pw * i for i in range(self.n_point)]
+        idx += [pw * self.n_point + 4 * j for j in range(self.n_dist)]
+        return np.asarray(idx, dtype=int)
+
+    def force_index(self) -> list[NDArray[np.int64]]:
+        """For each load, the indices of its transverse force (or force-per-length)."""
+        pw = self.point_width
+        out = [np.arange(pw * i + 1, pw * i + 3) for i in range(self.n_point)]
+        out += [np.arange(pw * self.n_point + 4 * j + 2, pw * self.n_point + 4 * j + 4)
+                for j in range(self.n_dist)]
+        return out
+
+    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Box bounds (lower, upper), each (n,): locations in [0, L], widths in
+        [L·1e-3, L], forces unbounded."""
+        L = self.length
+        lo = np.full(self.n_params, -np.inf)
+        hi = np.full(self.n_params, np.inf)
+        pw = self.point_width
+        for i in range(self.n_point):
+            lo[pw * i], hi[pw * i] = 0.0, L
+        base = pw * self.n_point
+        for j in range(self.n_dist):
+            lo[base + 4 * j], hi[base + 4 * j] = 0.0, L
+            lo[base + 4 * j + 1], hi[base + 4 * j + 1] = MIN_WIDTH_FRACTION * L, L
+        return lo, hi
+
+    def clip(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """θ with locations and widths moved into their bounds, (..., n)."""
+        lo, hi = self.bounds()
+        return np.clip(np.asarray(theta, dtype=float), lo, hi)
+
+    # ----------------------------------------------------------------- mappings
+    def raw(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Raw rod-solver parameters and their derivative.
+
+        Parameters
+        ----------
+        theta : (..., n) array_like
+
+        Returns
+        -------
+        raw : (..., P) rod parameters in the order of ``structure``
+        draw : (..., P, n) d raw / d θ (exact; piecewise constant because of clipping)
+        """
+        th = np.asarray(theta, dtype=float)
+        if th.shape[-1] != self.n_params:
+            raise ValueError(f"theta must have {self.n_params} entries ({self.spec}), "
+                             f"got shape {th.shape}")
+        if not np.all(np.isfinite(th)):
+            raise ValueError("theta must be finite (NaN or inf found)")
+        lead = th.shape[:-1]
+        P = self.structure.n_params
+        raw = np.zeros(lead + (P,))
+        draw = np.zeros(lead + (P, self.n_params))
+        L = self.length
+        pw = self.point_width
+        for i in range(self.n_point):
+            t0, r0 = pw * i, 4 * i
+            s = th[..., t0]
+            raw[..., r0] = np.clip(s, 0.0, L)
+            draw[..., r0, t0] = ((s >= 0.0) & (s <= L)).astype(float)
+            for c in range(pw - 1):
+                raw[..., r0 + 1 + c] = th[..., t0 + 1 + c]
+                draw[..., r0 + 1 + c, t0 + 1 + c] = 1.0
+        tb, rb = pw * self.n_point, 4 * self.n_point
+        wmin = MIN_WIDTH_FRACTION * L
+        for j in range(self.n_dist):
+            t0, r0 = tb + 4 * j, rb + 5 * j
+            c = th[..., t0]
+            w = np.maximum(th[..., t0 + 1], wmin)
+            dw = (th[..., t0 + 1] >= wmin).astype(float)
+            a = c - 0.5 * w
+            b = c + 0.5 * w
+            # keep a minimal interval on the rod when clipped
+            a_c = np.clip(a, 0.0, L - wmin)
+            b_c = np.clip(b, a_c + wmin, L)
+            in_a = ((a >= 0.0) & (a <= L - wmin)).astype(float)
+            in_b = ((b >= a_c + wmin) & (b <= L)).astype(float)
+            raw[..., r0] = a_c
+            raw[..., r0 + 1] = b_c
+            draw[..., r0, t0] = in_a
+            draw[..., r0, t0 + 1] = -0.5 * dw * in_a
+            draw[..., r0 + 1, t0] = in_b
+            draw[..., r0 + 1, t0 + 1] = 0.5 * dw * in_b
+            raw[..., r0 + 2] = th[..., t0 + 2]
+            raw[..., r0 + 3] = th[..., t0 + 3]
+            draw[..., r0 + 2, t0 + 2] = 1.0
+            draw[..., r0 + 3, t0 + 3] = 1.0
+        return raw, draw
+
+    def loads(self, theta: ArrayLike) -> list:
+        """Load objects (PointLoad, DistributedLoad) at θ (n,)."""
+        th = np.asarray(theta, dtype=float)
+        if th.shape != (self.n_params,):
+            raise ValueError(f"theta must have shape ({self.n_params},), got {th.shape}")
+        raw, _ = self.raw(th)
+        return self.structure.loads(raw)
+
+    def theta(self, loads: Sequence) -> NDArray[np.float64]:
+        """θ (n,) of a list of loads: point loads first, then distributed loads."""
+        points = [ld for ld in loads if isinstance(ld, PointLoad)]
+        dists = [ld for ld in loads if isinstance(ld, DistributedLoad)]
+        if len(points) != self.n_point or len(dists) != self.n_dist or \
+                len(points) + len(dists) != len(loads):
+            raise ValueError(f"loads do not match the load model {self.spec}")
+        out: list[float] = []
+        for p in points:
+            out += [p.s, *p.force[: self.point_width - 1]]
+        for d in dists:
+            out += [0.5 * (d.start + d.end), d.end - d.start, d.force_per_length[0],
+                    d.force_per_length[1]]
+        return np.asarray(out, dtype=float)
+
+    # ----------------------------------------------------------------- summaries
+    def magnitudes(self, theta: ArrayLike, cov: ArrayLike | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Each load's force magnitude and its standard deviation (delta method).
+
+        Point loads: |(fx, fy)| in N. Distributed loads: the total force
+        |(qx, qy)| · w in N.
+
+        Parameters
+        ----------
+        theta : (..., n)
+        cov : (..., n, n), optional
+
+        Returns
+        -------
+        magnitude, std : (..., K) each (std is NaN without ``cov``)
+        """
+        th = np.asarray(theta, dtype=float)
+        lead = th.shape[:-1]
+        K = self.n_loads
+        mag = np.zeros(lead + (K,))
+        grad = np.zeros(lead + (K, self.n_params))
+        fidx = self.force_index()
+        for k in range(K):
+            f = th[..., fidx[k]]
+            norm = np.sqrt(np.sum(f ** 2, axis=-1))
+            safe = np.where(norm > 0, norm, 1.0)[..., None]
+            unit = np.where(norm[..., None] > 0, f / safe, 0.0)
+            if k < self.n_point:
+                mag[..., k] = norm
+                grad[..., k, fidx[k]] = unit
+            else:
+                widx = fidx[k][0] - 1
+                w = th[..., widx]
+                mag[..., k] = norm * w
+                grad[..., k, fidx[k]] = unit * w[..., None]
+                grad[..., k, widx] = norm
+        if cov is None:
+            return mag, np.full_like(mag, np.nan)
+        c = np.asarray(cov, dtype=float)
+        var = np.einsum("...ki,...ij,...kj->...k", grad, c, grad)
+        return mag, np.sqrt(np.maximum(var, 0.0))

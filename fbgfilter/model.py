@@ -1,0 +1,188 @@
+"""The measurement model h(θ) = fiber ∘ rod ∘ loads and its exact Jacobian.
+
+Measurement vectors are 1-D and station-major:
+
+* curvature level: z = (u1_0, u2_0, u1_1, u2_1, ...) in 1/m, length 2M;
+* wavelength level: z = (λ_0_0, λ_0_1, ..., λ_0_{C-1}, λ_1_0, ...) in nm, length M·C
+  (grating-major, core-minor), optionally with a uniform temperature change
+  ``dT`` (K) appended to θ as a nuisance parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .fiber import MulticoreFiber
+from .loads import LoadModel
+from .rod import Rod, SolverOptions, _check_stations, solve_batch
+
+__all__ = ["MeasurementModel", "ModelEvaluation"]
+
+
+@dataclass(frozen=True)
+class ModelEvaluation:
+    """h(θ) for a batch: z (B, m), jacobian (B, m, n) or None, base_moment (B, 3)."""
+
+    z: NDArray[np.float64]
+    jacobian: NDArray[np.float64] | None
+    base_moment: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class MeasurementModel:
+    """Loads → rod → curvature (→ fiber → wavelengths) at the grating stations.
+
+    Parameters
+    ----------
+    rod : Rod
+    stations : (M,) array_like
+        Grating arc lengths, m (ignored when ``fiber`` is given: its stations are used).
+    load_model : LoadModel
+    fiber : MulticoreFiber, optional
+        Given with ``level="wavelength"``.
+    level : {"curvature", "wavelength"}
+    temperature : bool
+        At wavelength level, append a uniform temperature change dT (K) to θ.
+    options : SolverOptions
+    """
+
+    rod: Rod
+    stations: NDArray[np.float64]
+    load_model: LoadModel
+    fiber: MulticoreFiber | None = None
+    level: str = "curvature"
+    temperature: bool = False
+    options: SolverOptions = field(default_factory=SolverOptions)
+
+    def __post_init__(self) -> None:
+        if self.level not in ("curvature", "wavelength"):
+            raise ValueError(f"level must be 'curvature' or 'wavelength', got {self.level!r}")
+        if self.level == "wavelength":
+            if self.fiber is None:
+                raise ValueError("level='wavelength' needs a fiber (MulticoreFiber)")
+            st = np.asarray(self.fiber.stations, dtype=float)
+        else:
+            if self.temperature:
+                raise ValueError("temperature is a wavelength-level parameter")
+            st = np.asarray(self.stations, dtype=float)
+        st = _check_stations(self.rod, st).copy()
+        st.setflags(write=False)
+        object.__setattr__(self, "stations", st)
+        if abs(self.load_model.length - self.rod.length) > 1e-12 * self.rod.length:
+            raise ValueError("load_model.length must equal rod.length")
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n_stations(self) -> int:
+        return self.stations.size
+
+    @property
+    def n_params(self) -> int:
+        return self.load_model.n_params + (1 if self.temperature else 0)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.load_model.names + (("dT",) if self.temperature else ())
+
+    @property
+    def n_meas(self) -> int:
+        if self.level == "curvature":
+            return 2 * self.n_stations
+        return self.n_stations * self.fiber.n_cores
+
+    def _split_theta(self, th: NDArray[np.float64]):
+        if self.temperature:
+            return th[..., :-1], th[..., -1]
+        return th, None
+
+    # ----------------------------------------------------------------- evaluation
+    def evaluate(self, theta: ArrayLike, *, jacobian: bool = False,
+                 initial_moment: ArrayLike | None = None) -> ModelEvaluation:
+        """Evaluate h for a batch of parameter vectors in one compiled call.
+
+        Parameters
+        ----------
+        theta : (B, n) or (n,)
+        jacobian : bool
+            Also return dh/dθ (B, m, n).
+        initial_moment : (B, 3) or (3,), optional
+            Warm start of the rod's base moment (e.g. ``base_moment`` of a previous
+            evaluation).
+
+        Returns
+        -------
+        ModelEvaluation with a leading batch axis (B = 1 for 1-D θ).
+        """
+        th = np.asarray(theta, dtype=float)
+        if th.ndim == 1:
+            th = th[None, :]
+        if th.ndim != 2 or th.shape[1] != self.n_params:
+            raise ValueError(f"theta must have shape (B, {self.n_params}) with names "
+                             f"{self.names}, got {np.shape(theta)}")
+        lm = self.load_model
+        th_loads, dT = self._split_theta(th)
+        b = th.shape[0]
+        M = self.n_stations
+        if lm.n_loads == 0:
+            curv2 = np.zeros((b, M, 2))
+            dcurv = np.zeros((b, M, 2, 0))
+            m0 = np.zeros((b, 3))
+            if np.any(np.asarray(self.rod.precurvature) != 0) or np.any(
+                    self.rod.weight_per_length != 0):
+                sol = solve_batch(self.rod, lm.structure, np.zeros((b, 0)), self.stations,
+                                  options=self.options)
+                curv2 = sol.curvature[:, :, :2]
+                m0 = sol.base_moment
+        else:
+            raw, draw = lm.raw(th_loads)
+            sol = solve_batch(self.rod, lm.structure, raw, self.stations, jacobian=jacobian,
+                              options=self.options, initial_moment=initial_moment)
+            curv2 = sol.curvature[:, :, :2]
+            m0 = sol.base_moment
+            dcurv = None
+            if jacobian:
+                dcurv = np.einsum("bmcp,bpn->bmcn", sol.curvature_jacobian[:, :, :2, :], draw)
+        if self.level == "curvature":
+            z = curv2.reshape(b, 2 * M)
+            jac = dcurv.reshape(b, 2 * M, lm.n_params) if jacobian else None
+            return ModelEvaluation(z, jac, m0)
+        fib = self.fiber
+        temp = 0.0 if dT is None else dT[:, None]
+        z = fib.wavelengths(curv2, temperature_change=temp).reshape(b, -1)
+        jac = None
+        if jacobian:
+            g = fib.wavelength_jacobian()  # (M, C, 2)
+            jl = np.einsum("mck,bmkn->bmcn", g, dcurv).reshape(b, -1, lm.n_params)
+            if self.temperature:
+                lam0 = np.broadcast_to(np.asarray(fib.bragg_wavelength, dtype=float),
+                                       (M, fib.n_cores))
+                dz_dT = (lam0 * fib.temperature_sensitivity).reshape(-1)
+                jl = np.concatenate([jl, np.broadcast_to(dz_dT[None, :, None],
+                                                         (b, dz_dT.size, 1))], axis=2)
+            jac = jl
+        return ModelEvaluation(z, jac, m0)
+
+    def h(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """h(θ) for one θ (n,) -> z (m,)."""
+        return self.evaluate(np.asarray(theta, dtype=float)[None, :]).z[0]
+
+    def h_and_jacobian(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """h(θ) (m,) and dh/dθ (m, n) for one θ (n,)."""
+        ev = self.evaluate(np.asarray(theta, dtype=float)[None, :], jacobian=True)
+        return ev.z[0], ev.jacobian[0]
+
+    def noise_covariance(self, noise_std: float | ArrayLike) -> NDArray[np.float64]:
+        """Measurement noise covariance R (m, m).
+
+        ``noise_std`` is in 1/m at curvature level and in pm at wavelength level;
+        a scalar or one value per measurement row.
+        """
+        sd = np.broadcast_to(np.asarray(noise_std, dtype=float), (self.n_meas,)).copy()
+        if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+            raise ValueError("noise_std must be positive and finite")
+        if self.level == "wavelength":
+            sd = sd * 1e-3  # pm -> nm
+        return np.diag(sd ** 2)
