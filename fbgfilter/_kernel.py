@@ -66,16 +66,41 @@ def build_events(L, pf, pm, dl, fsw, stations, nbase, with_params):
     km = pm.shape[0]
     kd = dl.shape[0]
     m = stations.shape[0]
-    ne = nbase + 1 + m + kp + km + 2 * kd
+    # uniform steps of at most L/nbase between consecutive fixed knots (0, the
+    # stations, L); the grid depends on the stations only, so the discrete solution
+    # is continuous in the load parameters
+    fixed = np.empty(m + 2)
+    fixed[0] = 0.0
+    fixed[1:m + 1] = np.sort(stations)
+    fixed[m + 1] = L
+    hmax = L / nbase
+    ngrid = 2
+    for k in range(m + 1):
+        seg = fixed[k + 1] - fixed[k]
+        if seg > 0.0:
+            ngrid += max(int(np.ceil(seg / hmax - 1e-9)), 1) - 1
+    ne = ngrid + m + kp + km + 2 * kd
     pos = np.empty(ne)
     kind = np.empty(ne, np.int64)
     index = np.empty(ne, np.int64)
     e = 0
-    for k in range(nbase + 1):
-        pos[e] = L * k / nbase
-        kind[e] = _GRID
-        index[e] = k
-        e += 1
+    pos[e] = 0.0
+    kind[e] = _GRID
+    index[e] = 0
+    e += 1
+    for k in range(m + 1):
+        seg = fixed[k + 1] - fixed[k]
+        if seg > 0.0:
+            nsub = max(int(np.ceil(seg / hmax - 1e-9)), 1)
+            for j in range(1, nsub):
+                pos[e] = fixed[k] + seg * j / nsub
+                kind[e] = _GRID
+                index[e] = e
+                e += 1
+    pos[e] = L
+    kind[e] = _GRID
+    index[e] = e
+    e += 1
     for k in range(m):
         pos[e] = stations[k]
         kind[e] = _STATION
@@ -265,6 +290,57 @@ def _rk4(y, v, nd, h, n0a, dna, pn0a, pdna, e, npar, k1, k2, k3, us, w):
             v[d, i] += h6 * (kv1[d, i] + 2.0 * (kv2[d, i] + kv3[d, i]) + kv4[d, i])
 
 
+@njit(cache=True, inline="always")
+def _f_base(d10, d11, d12, d20, d21, d22, d30, d31, d32, m0_, m1_, m2_, n0_, n1_, n2_,
+            k1, k2, k3, us0, us1, us2):
+    """Scalar right-hand side of the rod equations (no variations): registers only."""
+    u0 = us0 + (d10 * m0_ + d11 * m1_ + d12 * m2_) / k1
+    u1 = us1 + (d20 * m0_ + d21 * m1_ + d22 * m2_) / k2
+    u2 = us2 + (d30 * m0_ + d31 * m1_ + d32 * m2_) / k3
+    w0 = u0 * d10 + u1 * d20 + u2 * d30
+    w1 = u0 * d11 + u1 * d21 + u2 * d31
+    w2 = u0 * d12 + u1 * d22 + u2 * d32
+    return (w1 * d12 - w2 * d11, w2 * d10 - w0 * d12, w0 * d11 - w1 * d10,
+            w1 * d22 - w2 * d21, w2 * d20 - w0 * d22, w0 * d21 - w1 * d20,
+            w1 * d32 - w2 * d31, w2 * d30 - w0 * d32, w0 * d31 - w1 * d30,
+            -(d31 * n2_ - d32 * n1_), -(d32 * n0_ - d30 * n2_), -(d30 * n1_ - d31 * n0_))
+
+
+@njit(cache=True, inline="always")
+def _rk4_base(y, h, n0a, dna, e, k1, k2, k3, us0, us1, us2):
+    """One RK4 step of the rod state alone (the Newton trial path), in place."""
+    p0, p1, p2 = y[0], y[1], y[2]
+    a = (y[3], y[4], y[5], y[6], y[7], y[8], y[9], y[10], y[11], y[12], y[13], y[14])
+    na0, na1, na2 = n0a[e, 0], n0a[e, 1], n0a[e, 2]
+    hh = 0.5 * h
+    nb0, nb1, nb2 = na0 + hh * dna[e, 0], na1 + hh * dna[e, 1], na2 + hh * dna[e, 2]
+    nc0, nc1, nc2 = na0 + h * dna[e, 0], na1 + h * dna[e, 1], na2 + h * dna[e, 2]
+    f1 = _f_base(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11],
+                 na0, na1, na2, k1, k2, k3, us0, us1, us2)
+    b = (a[0] + hh * f1[0], a[1] + hh * f1[1], a[2] + hh * f1[2], a[3] + hh * f1[3],
+         a[4] + hh * f1[4], a[5] + hh * f1[5], a[6] + hh * f1[6], a[7] + hh * f1[7],
+         a[8] + hh * f1[8], a[9] + hh * f1[9], a[10] + hh * f1[10], a[11] + hh * f1[11])
+    f2 = _f_base(b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10], b[11],
+                 nb0, nb1, nb2, k1, k2, k3, us0, us1, us2)
+    c = (a[0] + hh * f2[0], a[1] + hh * f2[1], a[2] + hh * f2[2], a[3] + hh * f2[3],
+         a[4] + hh * f2[4], a[5] + hh * f2[5], a[6] + hh * f2[6], a[7] + hh * f2[7],
+         a[8] + hh * f2[8], a[9] + hh * f2[9], a[10] + hh * f2[10], a[11] + hh * f2[11])
+    f3 = _f_base(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11],
+                 nb0, nb1, nb2, k1, k2, k3, us0, us1, us2)
+    d = (a[0] + h * f3[0], a[1] + h * f3[1], a[2] + h * f3[2], a[3] + h * f3[3],
+         a[4] + h * f3[4], a[5] + h * f3[5], a[6] + h * f3[6], a[7] + h * f3[7],
+         a[8] + h * f3[8], a[9] + h * f3[9], a[10] + h * f3[10], a[11] + h * f3[11])
+    f4 = _f_base(d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
+                 nc0, nc1, nc2, k1, k2, k3, us0, us1, us2)
+    h6 = h / 6.0
+    # p' = d3 at each stage
+    y[0] = p0 + h6 * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
+    y[1] = p1 + h6 * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
+    y[2] = p2 + h6 * (a[8] + 2.0 * (b[8] + c[8]) + d[8])
+    for i in range(12):
+        y[3 + i] = a[i] + h6 * (f1[i] + 2.0 * (f2[i] + f3[i]) + f4[i])
+
+
 @njit(cache=True)
 def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
                st_y, st_v):
@@ -293,7 +369,10 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
     ne = pos.shape[0]
     for e in range(ne):
         if h[e] > 0.0:
-            _rk4(y, v, nd, h[e], n0, dn, pn0, pdn, e, npar, k1, k2, k3, us, w)
+            if nd == 0:
+                _rk4_base(y, h[e], n0, dn, e, k1, k2, k3, us[0], us[1], us[2])
+            else:
+                _rk4(y, v, nd, h[e], n0, dn, pn0, pdn, e, npar, k1, k2, k3, us, w)
         kd = kind[e]
         idx = index[e]
         if kd == _STATION:
@@ -409,6 +488,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
     nd = 0 if have_a else 3
     _integrate(m0, nd, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
     nint = 1
+    exact = nd == 3
     if nd == 3:
         for i in range(3):
             for j in range(3):
@@ -427,7 +507,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             return STATUS_SINGULAR, nint
         t = 1.0
         accepted = False
-        for _ls in range(30):
+        for _ls in range(12 if exact else 4):
             for i in range(3):
                 trial[i] = m0[i] + t * step[i, 0]
             _integrate(trial, 0, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
@@ -438,7 +518,16 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
                 break
             t *= 0.5
         if not accepted:
-            return STATUS_MAXITER, nint
+            if exact:
+                return STATUS_MAXITER, nint
+            # the Broyden matrix gave no descent: restart from the exact Jacobian
+            _integrate(m0, 3, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            nint += 1
+            for i in range(3):
+                for j in range(3):
+                    a[i, j] = v[j, 9 + i]
+            exact = True
+            continue
         # Broyden update with the secant pair (t*step, r_new - r_old)
         ss = 0.0
         for i in range(3):
@@ -451,6 +540,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
                 corr = (y[12 + i] - rold[i] - pred) / ss
                 for j in range(3):
                     a[i, j] += corr * t * step[j, 0]
+        exact = False
         for i in range(3):
             m0[i] = trial[i]
         if rn > 0.5 * res and rn > tol:
@@ -460,6 +550,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             for i in range(3):
                 for j in range(3):
                     a[i, j] = v[j, 9 + i]
+            exact = True
         res = rn
     if res <= tol:
         return STATUS_OK, nint
@@ -491,11 +582,50 @@ def linear_base_moment(L, pf, pm, dl, fsw, out):
 
 
 @njit(cache=True)
+def effective_alpha(L, ei, pf, dl, fsw, m_lin):
+    """alpha_eff = |m_lin,perp|^2 / (EI sum|F_perp|): F L^2/EI for one tip force."""
+    fsum = 0.0
+    for i in range(pf.shape[0]):
+        fsum += np.sqrt(pf[i, 1] ** 2 + pf[i, 2] ** 2)
+    for j in range(dl.shape[0]):
+        fsum += np.sqrt(dl[j, 2] ** 2 + dl[j, 3] ** 2) * (dl[j, 1] - dl[j, 0])
+    fsum += np.sqrt(fsw[0] ** 2 + fsw[1] ** 2) * L
+    mt2 = m_lin[0] ** 2 + m_lin[1] ** 2
+    if fsum > 0.0 and mt2 > 0.0:
+        return mt2 / (ei * fsum)
+    return 0.0
+
+
+@njit(cache=True)
+def initial_base_moment(L, ei, pf, pm, dl, fsw, out):
+    """A guess of m(0): the straight-rod moment shrunk by the elastica's arm ratio.
+
+    For a tip force the exact base moment is F z_tip, and z_tip/L falls from 1 to
+    0.45 as alpha = F L^2/EI goes from 0 to 10; the straight-rod moment overshoots
+    and Newton can wander from it. With alpha_eff (see effective_alpha) the guess is
+    m_lin / sqrt(1 + 0.1231 alpha^1.517), a fit of the elastica within 5% for
+    alpha <= 10.
+    """
+    linear_base_moment(L, pf, pm, dl, fsw, out)
+    alpha = effective_alpha(L, ei, pf, dl, fsw, out)
+    g = 1.0 / np.sqrt(1.0 + 0.1231 * alpha ** 1.517)
+    for c in range(3):
+        out[c] *= g
+
+
+#: above this alpha_eff a cold solve goes straight to load continuation: Newton from
+#: the guess can land on another (unstable, looping) equilibrium branch
+ALPHA_DIRECT = 12.0
+
+
+@njit(cache=True)
 def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a, tol,
-              maxiter, want_jac, st_y, st_n, st_du):
+              maxiter, want_jac, st_y, st_n, st_du, trust_guess):
     """Solve one load set.
 
-    m0 : (3,) initial guess, overwritten with the converged base moment.
+    m0 : (3,) initial guess, overwritten with the converged base moment. Unless
+        ``trust_guess`` (a warm start from a nearby solution), loads with
+        alpha_eff > ALPHA_DIRECT are solved by continuation from the straight rod.
     a : (3, 3) shooting Jacobian dm(L+)/dm0; used as the first Newton matrix when
         ``have_a`` and overwritten with the one at the solution.
     st_y : (M, 15) state at the stations; st_n : (M, 3) internal force (s-);
@@ -504,23 +634,42 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     """
     guess = np.empty(3)
     ev = build_events(L, pf, pm, dl, fsw, stations, nbase, want_jac)
-    status, nint = _newton(m0, a, have_a, ev, pf, pm, k1, k2, k3, us, stations, tol,
-                           maxiter, st_y)
+    linear_base_moment(L, pf, pm, dl, fsw, guess)
+    alpha = effective_alpha(L, k1, pf, dl, fsw, guess)
+    nint = 0
     nsteps = 1
-    while status != STATUS_OK and nsteps < 64:
-        # load continuation from the straight rod
-        nsteps *= 4
-        linear_base_moment(L, pf, pm, dl, fsw, guess)
-        for c in range(3):
-            m0[c] = guess[c] / nsteps
-        for k in range(1, nsteps + 1):
-            pfs, pms, dls, fs = _scaled(pf, pm, dl, fsw, k / nsteps)
-            evs = build_events(L, pfs, pms, dls, fs, stations, nbase, False)
-            status, its = _newton(m0, a, False, evs, pfs, pms, k1, k2, k3, us, stations,
-                                  tol, maxiter, st_y)
-            nint += its
-            if status != STATUS_OK:
+    status = STATUS_MAXITER
+    if alpha <= ALPHA_DIRECT or have_a or trust_guess:
+        status, nint = _newton(m0, a, have_a, ev, pf, pm, k1, k2, k3, us, stations, tol,
+                               maxiter, st_y)
+        if status != STATUS_OK:
+            nsteps = 2
+    if status != STATUS_OK:
+        # load continuation from the straight rod, in steps of alpha_eff <= 1
+        nsteps = max(nsteps, int(np.ceil(alpha)))
+        while True:
+            initial_base_moment(L, k1, pf, pm, dl, fsw, guess)
+            for c in range(3):
+                m0[c] = guess[c] / nsteps
+            for k in range(1, nsteps + 1):
+                if k > 1:
+                    for c in range(3):
+                        m0[c] *= k / (k - 1.0)
+                pfs, pms, dls, fs = _scaled(pf, pm, dl, fsw, k / nsteps)
+                evs = build_events(L, pfs, pms, dls, fs, stations, nbase, False)
+                status, its = _newton(m0, a, False, evs, pfs, pms, k1, k2, k3, us,
+                                      stations, tol, maxiter, st_y)
+                nint += its
+                if status != STATUS_OK:
+                    break
+            if status == STATUS_OK or nsteps >= 256:
                 break
+            nsteps *= 4
+        if status == STATUS_OK and nsteps > 1:
+            # the last continuation step solved the full load on the unscaled events
+            status, its = _newton(m0, a, True, ev, pf, pm, k1, k2, k3, us, stations, tol,
+                                  maxiter, st_y)
+            nint += its
     if status != STATUS_OK:
         return status, nint, nsteps
     m = stations.shape[0]
@@ -573,16 +722,34 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
 
 
 @njit(cache=True)
-def solve_batch(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, warm, tol,
-                maxiter, want_jac, st_y, st_n, st_du, status, nint):
+def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
+                nint):
     """Solve B load sets of one structure: pf (B, Kp, 4), pm (B, Km, 4), dl (B, Kd, 5).
 
-    m0 (B, 3): initial guesses in, solutions out. With ``warm`` every set after the
-    first starts from the first set's solution and shooting Jacobian (sigma points
-    and multi-starts are close to each other). Outputs have a leading B axis.
+    props : (11,) L, EI1, EI2, GJ, u*(3), self-weight per length (3), tol
+    ints : (5,) steps, max_iter, want_jac, warm, guess
+        warm: every set after the first starts from the first set's solution and
+        shooting Jacobian (sigma points and multi-starts are close to each other);
+        guess: m0 holds trusted initial moments (else the elastica-scaled guess).
+    m0 (B, 3): base moments out (in with ``guess``). Outputs have a leading B axis;
+    st_u (B, M, 3) is the body-frame curvature at the stations.
     """
+    L = props[0]
+    k1 = props[1]
+    k2 = props[2]
+    k3 = props[3]
+    us = props[4:7].copy()
+    fsw = props[7:10].copy()
+    tol = props[10]
+    nbase = ints[0]
+    maxiter = ints[1]
+    want_jac = ints[2] != 0
+    warm = ints[3] != 0
+    trust = ints[4] != 0
     a = np.empty((3, 3))
     a0 = np.empty((3, 3))
+    kk = (k1, k2, k3)
+    m = stations.shape[0]
     for b in range(pf.shape[0]):
         have = False
         if warm and b > 0 and status[0] == STATUS_OK:
@@ -590,10 +757,18 @@ def solve_batch(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, warm, t
                 m0[b, c] = m0[0, c]
             a[:, :] = a0
             have = True
+        elif not trust:
+            initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
         st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
                                 nbase, m0[b], a, have, tol, maxiter, want_jac, st_y[b],
-                                st_n[b], st_du[b])
+                                st_n[b], st_du[b], trust or have)
         status[b] = st
         nint[b] = ni
         if b == 0:
             a0[:, :] = a
+        for k in range(m):
+            for c in range(3):
+                o = 3 + 3 * c
+                st_u[b, k, c] = us[c] + (st_y[b, k, o] * st_y[b, k, 12]
+                                         + st_y[b, k, o + 1] * st_y[b, k, 13]
+                                         + st_y[b, k, o + 2] * st_y[b, k, 14]) / kk[c]

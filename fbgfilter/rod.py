@@ -20,6 +20,7 @@ discretisation error.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Sequence, Union
 
@@ -168,6 +169,19 @@ class Rod:
     def weight_per_length(self) -> NDArray[np.float64]:
         """Self-weight as a distributed force, (3,) N/m, world frame."""
         return self.density * self.area * np.asarray(self.gravity)
+
+    @functools.cached_property
+    def _kernel_base(self) -> NDArray[np.float64]:
+        ei = self.EI
+        return np.array([self.length, ei, ei, self.GJ, *self.precurvature,
+                         *self.weight_per_length, 0.0])
+
+    def _kernel_props(self, options: "SolverOptions", moment_scale: float):
+        """Packed scalars for the compiled solver (see _kernel.solve_batch)."""
+        props = self._kernel_base.copy()
+        props[10] = options.tol * max(moment_scale, 1e-3 * self.EI / self.length)
+        ints = np.array([options.steps, options.max_iter, 0, 0, 0], dtype=np.int64)
+        return props, ints
 
 
 @dataclass(frozen=True)
@@ -322,27 +336,40 @@ class LoadStructure:
                 i += 5
         return out
 
+    @property
+    def _plan(self):
+        return _plan_for(self.kinds)
+
     def _split(self, params: NDArray[np.float64]):
         """(B, P) raw parameters -> kernel arrays pf (B,Kp,4), pm (B,Km,4), dl (B,Kd,5)
         and the permutation from kernel column order to this structure's order."""
         b = params.shape[0]
-        offs = np.cumsum([0] + [len(PARAMETERS[k]) for k in self.kinds])
-        groups = {"point": [], "moment": [], "dist": []}
-        for i, k in enumerate(self.kinds):
-            groups[k].append(np.arange(offs[i], offs[i + 1]))
+        plan, perm, _, _ = self._plan
         arrays = []
-        perm = []
-        for k, width in (("point", 4), ("moment", 4), ("dist", 5)):
-            idx = groups[k]
-            if idx:
-                cols = np.concatenate(idx)
-                arrays.append(np.ascontiguousarray(params[:, cols].reshape(b, len(idx), width)))
-                perm.append(cols)
+        for (count, cols), width in zip(plan, (4, 4, 5)):
+            if count:
+                arrays.append(np.ascontiguousarray(params[:, cols].reshape(b, count, width)))
             else:
                 arrays.append(np.zeros((b, 0, width)))
-        # kernel column j corresponds to structure column perm[j]
-        perm_arr = np.concatenate(perm) if perm else np.zeros(0, dtype=int)
-        return arrays[0], arrays[1], arrays[2], perm_arr
+        return arrays[0], arrays[1], arrays[2], perm
+
+
+@functools.lru_cache(maxsize=256)
+def _plan_for(kinds: tuple[str, ...]):
+    """Column plan of a structure: kernel arrays <- structure columns, and the
+    columns of the locations and distributed-load starts (for the checks)."""
+    offs = np.cumsum([0] + [len(PARAMETERS[k]) for k in kinds])
+    cols = {"point": [], "moment": [], "dist": []}
+    for i, k in enumerate(kinds):
+        cols[k].append(np.arange(offs[i], offs[i + 1]))
+    plan = []
+    for k in ("point", "moment", "dist"):
+        plan.append((len(cols[k]), np.concatenate(cols[k]) if cols[k] else None))
+    perm = np.concatenate([c for _, c in plan if c is not None]) if kinds \
+        else np.zeros(0, dtype=int)
+    loc = np.asarray([offs[i] for i, k in enumerate(kinds) if k != "dist"], int)
+    starts = np.asarray([offs[i] for i, k in enumerate(kinds) if k == "dist"], int)
+    return plan, perm, loc, starts
 
 
 def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
@@ -358,24 +385,21 @@ def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
 
 
 def _check_params(rod: Rod, structure: LoadStructure, params: NDArray[np.float64]) -> None:
-    if not np.all(np.isfinite(params)):
+    if not np.isfinite(params).all():
         raise ValueError("load parameters must be finite (NaN or inf found)")
-    i = 0
-    for k in structure.kinds:
-        if k in ("point", "moment"):
-            s = params[:, i]
-            if np.any(s < 0.0) or np.any(s > rod.length):
-                raise ValueError(f"load {k} location s must lie in [0, L] = "
-                                 f"[0, {rod.length}], got {s[(s < 0) | (s > rod.length)][0]}")
-            i += 4
-        else:
-            a, b = params[:, i], params[:, i + 1]
-            if np.any(a < 0.0) or np.any(b > rod.length):
-                raise ValueError(f"distributed load interval must lie in [0, L] = "
-                                 f"[0, {rod.length}]")
-            if np.any(b <= a):
-                raise ValueError("distributed load end must be greater than start")
-            i += 5
+    _, _, loc, starts = structure._plan
+    L = rod.length
+    if loc.size:
+        s = params[:, loc]
+        if s.min() < 0.0 or s.max() > L:
+            bad = s[(s < 0) | (s > L)][0]
+            raise ValueError(f"load location s must lie in [0, L] = [0, {L}], got {bad}")
+    if starts.size:
+        a, b = params[:, starts], params[:, starts + 1]
+        if a.min() < 0.0 or b.max() > L:
+            raise ValueError(f"distributed load interval must lie in [0, L] = [0, {L}]")
+        if (b <= a).any():
+            raise ValueError("distributed load end must be greater than start")
 
 
 @dataclass(frozen=True)
@@ -408,7 +432,7 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
                 stations: ArrayLike, *, jacobian: bool = False,
                 options: SolverOptions = SolverOptions(),
                 initial_moment: ArrayLike | None = None,
-                warm: bool = True) -> BatchSolution:
+                warm: bool = True, _checked: bool = False) -> BatchSolution:
     """Solve the rod for B load sets of one structure in one compiled call.
 
     Parameters
@@ -443,34 +467,38 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
     if p.ndim != 2 or p.shape[1] != structure.n_params:
         raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
                          f"{structure.kinds}, got {np.shape(params)}")
-    st = _check_stations(rod, stations)
+    st = stations if _checked else _check_stations(rod, stations)
     _check_params(rod, structure, p)
     b = p.shape[0]
     m = st.size
     pf, pm, dl, perm = structure._split(p)
     L = rod.length
-    if initial_moment is None:
-        m0 = np.empty((b, 3))
-        for i in range(b):
-            _kernel.linear_base_moment(L, pf[i], pm[i], dl[i], rod.weight_per_length, m0[i])
-    else:
+    guess = initial_moment is not None
+    if guess:
         m0 = np.array(np.broadcast_to(np.asarray(initial_moment, dtype=float), (b, 3)))
-        if not np.all(np.isfinite(m0)):
+        if not np.isfinite(m0).all():
             raise ValueError("initial_moment must be finite")
         warm = False
+        scale = float(np.abs(m0).max())
+    else:
+        m0 = np.empty((b, 3))
+        # the straight-rod base moment bounds the solution's
+        scale = float(np.abs(p).max()) * L * L
     npar = structure.n_params if jacobian else 0
     st_y = np.empty((b, m, 15))
+    st_u = np.empty((b, m, 3))
     st_n = np.empty((b, m, 3))
     st_du = np.zeros((b, m, 3, max(npar, 1)))
     status = np.zeros(b, dtype=np.int64)
     nint = np.zeros(b, dtype=np.int64)
-    ei = rod.EI
-    tol = options.tol * max(float(np.abs(m0).max()), 1e-3 * ei / L)
-    _kernel.solve_batch(L, ei, ei, rod.GJ, np.asarray(rod.precurvature), rod.weight_per_length,
-                        pf, pm, dl, st, int(options.steps), m0, bool(warm), tol,
-                        int(options.max_iter), bool(jacobian), st_y, st_n, st_du, status, nint)
-    bad = np.flatnonzero(status != _kernel.STATUS_OK)
-    if bad.size:
+    props, ints = rod._kernel_props(options, scale)
+    ints[2] = int(jacobian)
+    ints[3] = int(warm)
+    ints[4] = int(guess)
+    _kernel.solve_batch(props, ints, pf, pm, dl, st, m0, st_y, st_u, st_n, st_du, status,
+                        nint)
+    if status.any():
+        bad = np.flatnonzero(status != _kernel.STATUS_OK)
         why = {_kernel.STATUS_MAXITER: "Newton shooting did not reach the tolerance "
                                        "(even with load continuation)",
                _kernel.STATUS_SINGULAR: "the shooting Jacobian became singular",
@@ -480,9 +508,7 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
             f"loads may be beyond the model's range (e.g. a buckling compressive load)")
     rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
     mom = st_y[:, :, 12:15]
-    us = np.asarray(rod.precurvature)
-    k = np.array([ei, ei, rod.GJ])
-    curv = us + np.einsum("bmji,bmj->bmi", rot, mom) / k
+    curv = st_u
     jac = None
     if jacobian:
         jac = np.empty((b, m, 3, npar))
@@ -566,7 +592,7 @@ def solve_static(rod: Rod, loads: Sequence[Load], stations: ArrayLike, *,
     if initial_moment is not None:
         initial_moment = np.asarray(initial_moment, dtype=float).reshape(1, 3)
     sol = solve_batch(rod, structure, params[None, :], st, jacobian=jacobian,
-                      options=options, initial_moment=initial_moment)
+                      options=options, initial_moment=initial_moment, _checked=True)
     return RodSolution(
         stations=st,
         positions=sol.positions[0],
