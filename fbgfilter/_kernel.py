@@ -125,10 +125,20 @@ def build_events(L, pf, pm, dl, fsw, stations, nbase, with_params):
         kind[e] = _DEND
         index[e] = j
         e += 1
-    order = np.argsort(pos, kind="mergesort")
-    pos = pos[order]
-    kind = kind[order]
-    index = index[order]
+    # stable insertion sort: the knots come in a few sorted runs
+    for i in range(1, ne):
+        pv = pos[i]
+        kv = kind[i]
+        iv = index[i]
+        j = i - 1
+        while j >= 0 and pos[j] > pv:
+            pos[j + 1] = pos[j]
+            kind[j + 1] = kind[j]
+            index[j + 1] = index[j]
+            j -= 1
+        pos[j + 1] = pv
+        kind[j + 1] = kv
+        index[j + 1] = iv
 
     npar = 4 * kp + 4 * km + 5 * kd if with_params else 0
     h = np.empty(ne)
@@ -477,7 +487,12 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
     m0 and a are updated in place; the station states of the accepted iterate are
     left in st_y. Returns (status, integrations).
     """
-    w = _work(3, 0)
+    # numba compiles a separate specialisation of a callee for each literal constant
+    # argument; runtime-typed values keep one (compile time matters: see README)
+    three = st_y.shape[1] // 5
+    zero = three - three
+    yes = three > zero
+    w = _work(three, zero)
     y = np.empty(15)
     v = np.empty((3, 12))
     st_v = np.empty((stations.shape[0], 3, 12))
@@ -485,8 +500,8 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
     step = np.empty((3, 1))
     trial = np.empty(3)
     rold = np.empty(3)
-    nd = 0 if have_a else 3
-    _integrate(m0, nd, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+    nd = zero if have_a else three
+    _integrate(m0, nd, zero, ev, pfs, pms, k1, k2, k3, us, w, y, v, yes, st_y, st_v)
     nint = 1
     exact = nd == 3
     if nd == 3:
@@ -510,7 +525,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
         for _ls in range(12 if exact else 4):
             for i in range(3):
                 trial[i] = m0[i] + t * step[i, 0]
-            _integrate(trial, 0, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            _integrate(trial, zero, zero, ev, pfs, pms, k1, k2, k3, us, w, y, v, yes, st_y, st_v)
             nint += 1
             rn = np.sqrt(y[12] ** 2 + y[13] ** 2 + y[14] ** 2)
             if np.isfinite(rn) and rn <= (1.0 - 1e-4 * t) * res:
@@ -521,7 +536,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             if exact:
                 return STATUS_MAXITER, nint
             # the Broyden matrix gave no descent: restart from the exact Jacobian
-            _integrate(m0, 3, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            _integrate(m0, three, zero, ev, pfs, pms, k1, k2, k3, us, w, y, v, yes, st_y, st_v)
             nint += 1
             for i in range(3):
                 for j in range(3):
@@ -545,7 +560,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             m0[i] = trial[i]
         if rn > 0.5 * res and rn > tol:
             # slow progress: refresh the exact Jacobian at the new iterate
-            _integrate(m0, 3, 0, ev, pfs, pms, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+            _integrate(m0, three, zero, ev, pfs, pms, k1, k2, k3, us, w, y, v, yes, st_y, st_v)
             nint += 1
             for i in range(3):
                 for j in range(3):
@@ -633,6 +648,7 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     Returns (status, integrations, continuation steps).
     """
     guess = np.empty(3)
+    no = want_jac and not want_jac  # runtime-typed False (see _newton)
     ev = build_events(L, pf, pm, dl, fsw, stations, nbase, want_jac)
     linear_base_moment(L, pf, pm, dl, fsw, guess)
     alpha = effective_alpha(L, k1, pf, dl, fsw, guess)
@@ -656,8 +672,8 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
                     for c in range(3):
                         m0[c] *= k / (k - 1.0)
                 pfs, pms, dls, fs = _scaled(pf, pm, dl, fsw, k / nsteps)
-                evs = build_events(L, pfs, pms, dls, fs, stations, nbase, False)
-                status, its = _newton(m0, a, False, evs, pfs, pms, k1, k2, k3, us,
+                evs = build_events(L, pfs, pms, dls, fs, stations, nbase, no)
+                status, its = _newton(m0, a, no, evs, pfs, pms, k1, k2, k3, us,
                                       stations, tol, maxiter, st_y)
                 nint += its
                 if status != STATUS_OK:
@@ -667,7 +683,7 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
             nsteps *= 4
         if status == STATUS_OK and nsteps > 1:
             # the last continuation step solved the full load on the unscaled events
-            status, its = _newton(m0, a, True, ev, pf, pm, k1, k2, k3, us, stations, tol,
+            status, its = _newton(m0, a, not no, ev, pf, pm, k1, k2, k3, us, stations, tol,
                                   maxiter, st_y)
             nint += its
     if status != STATUS_OK:
@@ -690,7 +706,7 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     y = np.empty(15)
     v = np.empty((nd, 12))
     st_v = np.empty((m, nd, 12))
-    _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, True, st_y, st_v)
+    _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, nd > 0, st_y, st_v)
     nint += 1
     # implicit function theorem on m(L+; m0, theta) = 0
     b = np.empty((3, npar))
