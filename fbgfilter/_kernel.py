@@ -742,7 +742,7 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
                 nint):
     """Solve B load sets of one structure: pf (B, Kp, 4), pm (B, Km, 4), dl (B, Kd, 5).
 
-    props : (11,) L, EI1, EI2, GJ, u*(3), self-weight per length (3), tol
+    props : (11,) L, EI1, EI2, GJ, u*(3), self-weight per length (3), relative tol
     ints : (5,) steps, max_iter, want_jac, warm, guess
         warm: every set after the first starts from the first set's solution and
         shooting Jacobian (sigma points and multi-starts are close to each other);
@@ -756,7 +756,7 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
     k3 = props[3]
     us = props[4:7].copy()
     fsw = props[7:10].copy()
-    tol = props[10]
+    rtol = props[10]
     nbase = ints[0]
     maxiter = ints[1]
     want_jac = ints[2] != 0
@@ -775,6 +775,13 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
             have = True
         elif not trust:
             initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
+        # shooting tolerance relative to the moment scale of the loads: the larger of
+        # the straight-rod base moment, the guess and EI/L * 1e-3
+        lin = np.empty(3)
+        linear_base_moment(L, pf[b], pm[b], dl[b], fsw, lin)
+        scale = max(np.sqrt(lin[0] ** 2 + lin[1] ** 2 + lin[2] ** 2),
+                    np.sqrt(m0[b, 0] ** 2 + m0[b, 1] ** 2 + m0[b, 2] ** 2), 1e-3 * k1 / L)
+        tol = rtol * scale
         st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
                                 nbase, m0[b], a, have, tol, maxiter, want_jac, st_y[b],
                                 st_n[b], st_du[b], trust or have)

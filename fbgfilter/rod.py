@@ -176,10 +176,10 @@ class Rod:
         return np.array([self.length, ei, ei, self.GJ, *self.precurvature,
                          *self.weight_per_length, 0.0])
 
-    def _kernel_props(self, options: "SolverOptions", moment_scale: float):
+    def _kernel_props(self, options: "SolverOptions"):
         """Packed scalars for the compiled solver (see _kernel.solve_batch)."""
         props = self._kernel_base.copy()
-        props[10] = options.tol * max(moment_scale, 1e-3 * self.EI / self.length)
+        props[10] = options.tol
         ints = np.array([options.steps, options.max_iter, 0, 0, 0], dtype=np.int64)
         return props, ints
 
@@ -475,15 +475,16 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
     L = rod.length
     guess = initial_moment is not None
     if guess:
-        m0 = np.array(np.broadcast_to(np.asarray(initial_moment, dtype=float), (b, 3)))
+        m0 = np.asarray(initial_moment, dtype=float)
+        if m0.shape not in ((3,), (b, 3)):
+            raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
+                             f"got {m0.shape}")
+        m0 = np.array(np.broadcast_to(m0, (b, 3)))
         if not np.isfinite(m0).all():
             raise ValueError("initial_moment must be finite")
         warm = False
-        scale = float(np.abs(m0).max())
     else:
         m0 = np.empty((b, 3))
-        # the straight-rod base moment bounds the solution's
-        scale = float(np.abs(p).max()) * L * L
     npar = structure.n_params if jacobian else 0
     st_y = np.empty((b, m, 15))
     st_u = np.empty((b, m, 3))
@@ -491,7 +492,7 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
     st_du = np.zeros((b, m, 3, max(npar, 1)))
     status = np.zeros(b, dtype=np.int64)
     nint = np.zeros(b, dtype=np.int64)
-    props, ints = rod._kernel_props(options, scale)
+    props, ints = rod._kernel_props(options)
     ints[2] = int(jacobian)
     ints[3] = int(warm)
     ints[4] = int(guess)
@@ -589,8 +590,6 @@ def solve_static(rod: Rod, loads: Sequence[Load], stations: ArrayLike, *,
     structure = LoadStructure.of(loads)
     params = structure.params(loads)
     st = _check_stations(rod, stations)
-    if initial_moment is not None:
-        initial_moment = np.asarray(initial_moment, dtype=float).reshape(1, 3)
     sol = solve_batch(rod, structure, params[None, :], st, jacobian=jacobian,
                       options=options, initial_moment=initial_moment, _checked=True)
     return RodSolution(
