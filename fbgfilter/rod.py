@@ -251,13 +251,16 @@ class SolverOptions:
         The default 32 gives curvature within ~1e-7 relative for loads up to
         FL²/EI ≈ 5 (see ``tests/test_rod.py::test_convergence_with_step_size``).
     tol : float
-        Shooting tolerance on the tip moment, relative to max(|m(0)|, EI/L · 1e-3).
+        Shooting tolerance on the tip moment m(L⁺), relative to the loads' moment scale
+        max(|straight-rod base moment|, |guess|, EI/L · 1e-3). The curvature error it
+        leaves is of the same relative size (1e-9 by default, far below the RK4 error);
+        tighter values cost Newton/Broyden iterations near round-off.
     max_iter : int
         Newton iterations per continuation step.
     """
 
     steps: int = 32
-    tol: float = 1e-11
+    tol: float = 1e-9
     max_iter: int = 40
 
     def __post_init__(self) -> None:
@@ -373,19 +376,21 @@ def _plan_for(kinds: tuple[str, ...]):
 
 
 def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
-    st = np.asarray(stations, dtype=float)
+    st = np.ascontiguousarray(stations, dtype=float)
     if st.ndim != 1 or st.size == 0:
         raise ValueError(f"stations must be a non-empty 1-D array, got shape {st.shape}")
-    if not np.all(np.isfinite(st)):
-        raise ValueError("stations must be finite")
-    if st.min() < 0.0 or st.max() > rod.length:
+    lo, hi = st.min(), st.max()
+    # NaN fails both comparisons, so this also rejects non-finite stations
+    if not (lo >= 0.0 and hi <= rod.length):
+        if not np.isfinite(st).all():
+            raise ValueError("stations must be finite")
         raise ValueError(
-            f"stations must lie in [0, L] = [0, {rod.length}], got [{st.min()}, {st.max()}]")
-    return np.ascontiguousarray(st)
+            f"stations must lie in [0, L] = [0, {rod.length}], got [{lo}, {hi}]")
+    return st
 
 
 def _check_params(rod: Rod, structure: LoadStructure, params: NDArray[np.float64]) -> None:
-    if not np.isfinite(params).all():
+    if not np.isfinite(params.sum()) and not np.isfinite(params).all():
         raise ValueError("load parameters must be finite (NaN or inf found)")
     _, _, loc, starts = structure._plan
     L = rod.length

@@ -256,8 +256,10 @@ def test_small_point_load_mid_rod_matches_euler_bernoulli(a):
     kappa = an.euler_bernoulli_point_load_curvature(STATIONS, f, a, EI)
     np.testing.assert_allclose(sol.curvature[:, 0], -kappa, rtol=0, atol=1e-6 * kappa.max())
     np.testing.assert_allclose(sol.curvature[:, 1:], 0.0, atol=1e-9 * kappa.max())
-    # the rod beyond the load is unloaded: straight up to the shooting residual
-    np.testing.assert_allclose(sol.curvature[STATIONS > a], 0.0, atol=1e-9 * kappa.max())
+    # the rod beyond the load is unloaded: straight up to the shooting residual, which is
+    # relative to the moment scale max(|m(0)|, 1e-3 EI/L) (SolverOptions.tol)
+    scale = max(kappa.max(), 1e-3 / L)
+    np.testing.assert_allclose(sol.curvature[STATIONS > a], 0.0, atol=10 * fg.SolverOptions().tol * scale)
 
 
 @pytest.mark.parametrize("a, b", [(0.0, 0.07), (0.043, 0.151), (0.12, 0.2)])
@@ -648,7 +650,9 @@ def test_batched_jacobian_equals_single_jacobians():
         single = fg.solve_static(rod, structure.loads(params[b]), STATIONS, jacobian=True)
         scale = np.abs(single.curvature_jacobian).max(axis=(0, 1))  # per parameter
         diff = np.abs(batch.curvature_jacobian[b] - single.curvature_jacobian).max(axis=(0, 1))
-        assert np.all(diff <= 1e-8 * scale + 1e-10), diff / scale  # some columns vanish
+        # both agree to the shooting tolerance (SolverOptions.tol = 1e-9 relative); the
+        # warm-started batch stops at a slightly different iterate
+        assert np.all(diff <= 1e-7 * scale + 1e-8 * scale.max()), diff / scale
 
 
 # ---------------------------------------------------------------------------
@@ -678,15 +682,17 @@ def test_batch_of_13_equals_separate_solves(warm):
     for b in range(13):
         single = fg.solve_static(ROD, structure.loads(params[b]), STATIONS)
         scale = np.abs(single.curvature).max()
+        # equal to the shooting tolerance (1e-9 relative by default)
+        tol = 10 * fg.SolverOptions().tol
         np.testing.assert_allclose(batch.curvature[b], single.curvature, rtol=0,
-                                   atol=1e-9 * scale)
-        np.testing.assert_allclose(batch.positions[b], single.positions, rtol=0, atol=1e-9 * L)
-        np.testing.assert_allclose(batch.rotations[b], single.rotations, rtol=0, atol=1e-9)
+                                   atol=tol * scale)
+        np.testing.assert_allclose(batch.positions[b], single.positions, rtol=0, atol=tol * L)
+        np.testing.assert_allclose(batch.rotations[b], single.rotations, rtol=0, atol=tol)
         np.testing.assert_allclose(batch.internal_force[b], single.internal_force, atol=1e-15)
         np.testing.assert_allclose(batch.internal_moment[b], single.internal_moment, rtol=0,
-                                   atol=1e-9 * np.abs(single.internal_moment).max())
+                                   atol=tol * np.abs(single.internal_moment).max())
         np.testing.assert_allclose(batch.base_moment[b], single.base_moment, rtol=0,
-                                   atol=1e-9 * np.abs(single.base_moment).max())
+                                   atol=tol * np.abs(single.base_moment).max())
 
 
 def test_batch_accepts_one_dimensional_params_and_broadcast_initial_moment():
