@@ -1,0 +1,159 @@
+"""Benchmark of the gtsam factor-graph estimators (fbgfilter/estimators/graph.py).
+
+Tracks one point load on the default demo rod (Nitinol, L = 0.2 m, 20 stations,
+σ = 0.02 1/m, 100 Hz) moving smoothly (location 0.09–0.17 m, forces up to ~0.4 N):
+
+* iSAM2 and fixed-lag (0.1 s) step time, one frame per step (target ≤ 5 ms);
+* batch smoothing of a long recording (target: 10,000 frames ≤ 60 s), with its
+  Levenberg–Marquardt iterations and model evaluations;
+* accuracy: force RMSE, location RMSE, and the coverage of the 95 % intervals.
+
+The baseline, measured in the same run, is one warm-started rod solve with Jacobian
+(``MeasurementModel.evaluate``), the unavoidable work per frame and linearisation.
+
+Run:  python benchmarks/bench_graph.py [--frames 10000] [--online-frames 1000]
+      [--repeats 3] [--batch-repeats 1] [--long-frames 5000] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import fbgfilter as fg
+from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
+from fbgfilter.estimators.process import ProcessModel
+
+DT = 0.01
+SIGMA = 0.02
+LAG = 0.1
+
+
+def scenario(model, T: int, rng: np.random.Generator):
+    """Times (T,), true θ (T, 3) and noisy curvature measurements (T, 40)."""
+    t = DT * np.arange(T)
+    truth = np.column_stack([0.13 + 0.04 * np.sin(2 * np.pi * 0.05 * t),
+                             0.1 + 0.3 * np.cos(2 * np.pi * 0.07 * t),
+                             0.3 * np.sin(2 * np.pi * 0.09 * t)])
+    Z = model.evaluate(truth).z + rng.normal(scale=SIGMA, size=(T, model.n_meas))
+    return t, truth, Z
+
+
+def accuracy(series, truth) -> dict:
+    e = series.mean[:, :3] - truth
+    return {"force_rmse": float(np.sqrt(np.mean(np.sum(e[:, 1:] ** 2, axis=1)))),
+            "location_rmse": float(np.sqrt(np.mean(e[:, 0] ** 2))),
+            "coverage": float(np.mean(np.abs(e) <= 1.96 * series.std[:, :3]))}
+
+
+def time_online(tracker, t, Z) -> np.ndarray:
+    """Wall time of every step, s."""
+    tracker.reset()
+    out = np.empty(t.size)
+    for k in range(t.size):
+        t0 = time.perf_counter()
+        tracker.step(t[k], Z[k])
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=10_000, help="batch recording length")
+    ap.add_argument("--online-frames", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of the online runs")
+    ap.add_argument("--batch-repeats", type=int, default=1)
+    ap.add_argument("--long-frames", type=int, default=5000,
+                    help="one long iSAM2 run: step time grows with the states kept")
+    ap.add_argument("--quick", action="store_true", help="small sizes (smoke run)")
+    args = ap.parse_args()
+    if args.quick:
+        args.frames, args.online_frames, args.repeats, args.long_frames = 500, 200, 1, 0
+
+    rod = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
+    model = fg.MeasurementModel(rod, np.linspace(0.005, 0.195, 20),
+                                fg.LoadModel.from_spec("point:1", 0.2))
+    R = model.noise_covariance(SIGMA)
+    process = ProcessModel("random_walk", [1e-5, 1e-3, 1e-3])
+    prior_mean = np.array([0.1, 0.0, 0.0])
+    prior_cov = np.diag([0.05, 1.0, 1.0]) ** 2
+    rng = np.random.default_rng(0)
+
+    # baseline: one warm-started rod solve with Jacobian
+    th = np.array([[0.13, 0.3, 0.1]])
+    m0 = model.evaluate(th).base_moment
+    base = []
+    for i in range(300):
+        t0 = time.perf_counter()
+        model.evaluate(th + 1e-6 * (i % 7), jacobian=True, initial_moment=m0)
+        base.append(time.perf_counter() - t0)
+    base_ms = 1e3 * float(np.median(base))
+
+    rows = []  # (name, time text, ratio to baseline, accuracy dict, notes)
+    t_on, truth_on, Z_on = scenario(model, args.online_frames, rng)
+    for name, tracker in (
+            ("iSAM2 step", ISAM2Tracker(model, process, prior_mean, prior_cov, R)),
+            (f"fixed-lag {LAG:g} s step",
+             FixedLagTracker(model, process, prior_mean, prior_cov, R, lag=LAG))):
+        med, p95, late = [], [], []
+        for _ in range(args.repeats):
+            dt = time_online(tracker, t_on, Z_on)
+            med.append(np.median(dt))
+            p95.append(np.percentile(dt, 95))
+            late.append(np.median(dt[-100:]))
+        series = tracker.run(t_on, Z_on)
+        ms = 1e3 * float(np.median(med))
+        rows.append((name, f"{ms:.2f} ms (p95 {1e3 * np.median(p95):.2f}, last 100: "
+                           f"{1e3 * np.median(late):.2f})", ms / base_ms,
+                     accuracy(series, truth_on),
+                     f"{args.online_frames} frames, "
+                     f"{series.diagnostics['n_evaluations'] / args.online_frames:.1f} evals/frame, "
+                     f"target 5 ms: {'met' if ms <= 5 else 'NOT met'}"))
+
+    # the batch smoother on the same frames as the trackers, for accuracy side by side
+    series = GraphSmoother(model, process, prior_mean, prior_cov, R).run(t_on, Z_on)
+    sec = series.diagnostics["seconds"]
+    rows.append((f"batch, same {args.online_frames}", f"{sec:.2f} s", 1e3 * sec /
+                 args.online_frames / base_ms, accuracy(series, truth_on),
+                 f"{series.diagnostics['iterations']} LM iterations (accuracy vs the trackers)"))
+
+    if args.long_frames:
+        t_l, truth_l, Z_l = scenario(model, args.long_frames, rng)
+        tracker = ISAM2Tracker(model, process, prior_mean, prior_cov, R)
+        dt = time_online(tracker, t_l, Z_l)
+        ms = 1e3 * float(np.median(dt[-200:]))
+        rows.append((f"iSAM2 step @{args.long_frames}", f"{ms:.2f} ms (median of last 200 steps, "
+                     f"first 200: {1e3 * np.median(dt[:200]):.2f})", ms / base_ms, None,
+                     f"one run; target 5 ms: {'met' if ms <= 5 else 'NOT met'}"))
+
+    t_b, truth_b, Z_b = scenario(model, args.frames, rng)
+    smoother = GraphSmoother(model, process, prior_mean, prior_cov, R)
+    runs = []
+    for _ in range(args.batch_repeats):
+        series = smoother.run(t_b, Z_b)
+        runs.append(series.diagnostics)
+    d = runs[int(np.argsort([r["seconds"] for r in runs])[len(runs) // 2])]
+    sec = d["seconds"]
+    rows.append((f"batch {args.frames} frames", f"{sec:.1f} s (init {d['seconds_initial']:.1f}, "
+                 f"LM {d['seconds_optimize']:.1f}, marginals {d['seconds_marginals']:.1f})",
+                 1e3 * sec / args.frames / base_ms, accuracy(series, truth_b),
+                 f"{d['iterations']} LM iterations, {d['n_evaluations'] / args.frames:.1f} "
+                 f"evals/frame, target 60 s for 10,000: "
+                 f"{'met' if sec * 10_000 / args.frames <= 60 else 'NOT met'}"))
+
+    print(f"baseline: one rod solve + Jacobian (warm) = {base_ms:.3f} ms (median of 300)")
+    print(f"{'estimator':<24} {'time (median of runs)':<48} {'x base/frame':>12} "
+          f"{'F rmse mN':>10} {'s rmse mm':>10} {'cover95':>8}  notes")
+    for name, text, ratio, acc, notes in rows:
+        if acc is None:
+            accs = f"{'':>10} {'':>10} {'':>8}"
+        else:
+            accs = (f"{1e3 * acc['force_rmse']:>10.3f} {1e3 * acc['location_rmse']:>10.4f} "
+                    f"{acc['coverage']:>8.3f}")
+        print(f"{name:<24} {text:<48} {ratio:>12.1f} {accs}  {notes}")
+
+
+if __name__ == "__main__":
+    main()
