@@ -24,3 +24,17 @@ __version__ = "0.1.0"
 from .loads import LoadModel, parse_load_spec
 from .model import MeasurementModel, ModelEvaluation
 from .estimate import Estimate, EstimateSeries
+from .estimators.process import ProcessModel
+from .estimators.tracking import NoiseTuning, track, tune_noise
+from .simulate import Recording, moving_point_load, sample_process, simulate_recording
+
+
+def __getattr__(name: str):
+    # the filterpy-backed trackers load filterpy only when asked for
+    if name in ("EKFTracker", "UKFTracker"):
+        from .estimators import kalman
+        return getattr(kalman, name)
+    if name in ("GraphSmoother", "ISAM2Tracker", "FixedLagTracker"):
+        from .estimators import graph
+        return getattr(graph, name)
+    raise AttributeError(f"module 'fbgfilter' has no attribute {name!r}")

@@ -1,0 +1,308 @@
+"""Benchmark of load tracking (issue 4, Kalman half): accuracy, speed, covariance health.
+
+Scenario (accuracy): the default demo rod (L = 0.2 m, d = 1 mm, E = 60 GPa), 20 stations
+np.linspace(0.005, 0.195, 20), σ = 0.02 1/m, one slowly moving point load
+(:func:`fbgfilter.simulate.moving_point_load` with period 20 s: location 8→16 cm, force
+0.15→0.35 N, direction swinging 1.5 rad) sampled at 100 Hz for 10 s.
+
+Sections:
+
+1. Accuracy table: force RMSE (fx, fy pooled), location RMSE, 95 % interval coverage (all
+   components) and frames per second of every estimator, against the per-frame snapshot
+   estimate (``estimate_snapshot`` warm-started from the previous frame). All estimators
+   share the process noise tuned by ``fg.track``'s default (random walk); the table also
+   shows ``fg.track`` with its defaults end to end and a constant-velocity variant.
+   Graph methods are included when ``fbgfilter.estimators.graph`` imports.
+2. Speed: median step rate (online ``step``) of the UKF and EKF with one point load, and
+   of the UKF with two distributed loads, with the cost of the bare rod evaluations of
+   one step measured in the same run as the baseline.
+3. Covariance health: 10⁵ steps of EKF and UKF on a small ill-conditioned linear model
+   with NaN rows, dropped frames and outliers; every covariance checked symmetric
+   positive definite.
+
+Run: ``python benchmarks/bench_tracking.py [--frames 1000] [--runs 5] [--long 100000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+import fbgfilter as fg
+from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
+from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.estimators.snapshot import estimate_snapshot
+from fbgfilter.estimators.tracking import initial_state, make_tracker, track
+from fbgfilter.simulate import moving_point_load, simulate_recording
+
+ROD = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
+STATIONS = np.linspace(0.005, 0.195, 20)
+SIGMA = 0.02
+RATE = 100.0  # Hz
+
+TARGET_FILTER_VS_SNAPSHOT = 0.5
+TARGET_HZ = {"ukf-point": 1000.0, "ekf-point": 1500.0, "ukf-dist2": 250.0}
+
+
+def median_time(fn, runs: int) -> float:
+    out = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def metrics(mean, cov, truth, lm) -> dict:
+    fi = np.concatenate(lm.force_index())
+    li = lm.location_index()
+    n = truth.shape[1]
+    err = mean[:, :n] - truth
+    sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))[:, :n]
+    return {"force_rmse": float(np.sqrt(np.mean(err[:, fi] ** 2))),
+            "loc_rmse": float(np.sqrt(np.mean(err[:, li] ** 2))),
+            "coverage": float(np.mean(np.abs(err / sd) < 1.959964))}
+
+
+# --------------------------------------------------------------------------- 1. accuracy
+def accuracy(frames: int) -> None:
+    lm = fg.LoadModel.from_spec("point:1", ROD.length)
+    times = np.arange(frames) / RATE
+    truth = moving_point_load(times, period=20.0)
+    rec = simulate_recording(ROD, STATIONS, lm, truth, times, SIGMA, np.random.default_rng(2024))
+    C = rec.curvature
+
+    rows = []
+    t0 = time.perf_counter()
+    prev = None
+    snap_m, snap_c = [], []
+    for k in range(frames):
+        prev = estimate_snapshot(ROD, STATIONS, C[k], SIGMA, "point:1", initial=prev)
+        snap_m.append(prev.mean)
+        snap_c.append(prev.cov)
+    el = time.perf_counter() - t0
+    snap = metrics(np.array(snap_m), np.array(snap_c), truth, lm)
+    rows.append(("snapshot (per frame)", snap, frames / el, ""))
+
+    t0 = time.perf_counter()
+    default = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA)
+    el = time.perf_counter() - t0
+    tun = default.diagnostics["tuning"]
+    rows.append(("fg.track defaults (ukf)", metrics(default.mean, default.cov, truth, lm),
+                 frames / el, f"incl. init + tuning ({tun.n_evaluations} EKF passes)"))
+    proc = default.diagnostics["process"]
+    model = default.diagnostics["model"]
+    # every estimator from the same prior and process model as the default call
+    x0, P0, _ = initial_state(model, rec.measurements, proc, noise_std=SIGMA)
+    R = model.noise_covariance(SIGMA)
+    methods = ["ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts"]
+    try:
+        from fbgfilter.estimators import graph  # noqa: F401
+        methods += ["smoother", "isam2", "fixed-lag"]
+    except ImportError as err:
+        print(f"(graph methods skipped: {err})")
+    results = {}
+    for m in methods:
+        kw = {"lag": 0.2} if m == "fixed-lag" else {}
+        trk = make_tracker(m, model=model, process=proc, prior_mean=x0, prior_cov=P0,
+                           noise_cov=R, **kw)
+        t0 = time.perf_counter()
+        s = trk.run(times, rec.measurements)
+        el = time.perf_counter() - t0
+        results[m] = metrics(s.mean, s.cov, truth, lm)
+        rows.append((m, results[m], frames / el, "lag 0.2 s" if m == "fixed-lag" else ""))
+    cv = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf",
+               process="constant_velocity")
+    rows.append(("fg.track ukf, const. velocity", metrics(cv.mean, cv.cov, truth, lm),
+                 float("nan"), "tuned CV process"))
+    cvs = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf-rts",
+                process=cv.diagnostics["process"])
+    rows.append(("ukf-rts, const. velocity", metrics(cvs.mean, cvs.cov, truth, lm),
+                 float("nan"), ""))
+
+    print(f"== 1. accuracy: slowly moving point load, {frames} frames at {RATE:.0f} Hz, "
+          f"sigma = {SIGMA} 1/m")
+    q = np.array2string(proc.spectral_density, precision=3)
+    print(f"tuned process noise (random walk): q = {q} (factors "
+          f"{np.array2string(tun.process_scale, precision=3)} on the rod-scale default)")
+    print(f"{'estimator':<30} {'force RMSE mN':>14} {'/snapshot':>10} {'loc RMSE mm':>12} "
+          f"{'coverage95':>11} {'frames/s':>10}  notes")
+    for name, r, hz, note in rows:
+        print(f"{name:<30} {1e3 * r['force_rmse']:>14.3f} "
+              f"{r['force_rmse'] / snap['force_rmse']:>10.2f} {1e3 * r['loc_rmse']:>12.3f} "
+              f"{r['coverage']:>11.3f} {hz:>10.0f}  {note}")
+    print("\nfg.track defaults vs the speed of the load (same scenario, other periods; "
+          "snapshot every 5th frame):")
+    print(f"{'period s':>9} {'process':<18} {'filtered/snap':>14} {'smoothed/snap':>14} "
+          f"{'coverage':>9} {'smoothed cov':>13}")
+    for period in (5.0, 20.0, 60.0):
+        tr = moving_point_load(times, period=period)
+        rc = simulate_recording(ROD, STATIONS, lm, tr, times, SIGMA, np.random.default_rng(7))
+        prev, sm = None, []
+        for k in range(0, frames, 5):
+            prev = estimate_snapshot(ROD, STATIONS, rc.curvature[k], SIGMA, "point:1",
+                                     initial=prev)
+            sm.append(prev.mean[1:])
+        rs = np.sqrt(np.mean((np.array(sm) - tr[::5, 1:]) ** 2))
+        for kind in ("random_walk", "constant_velocity"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                f = track(times, rc.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
+                          process=kind)
+            sm_ = track(times, rc.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
+                        method="ukf-rts", process=f.diagnostics["process"])
+            a, b = metrics(f.mean, f.cov, tr, lm), metrics(sm_.mean, sm_.cov, tr, lm)
+            bound = " (tuning at bound)" if f.diagnostics["tuning"].diagnostics["at_bound"] \
+                else ""
+            print(f"{period:>9.0f} {kind:<18} {a['force_rmse'] / rs:>14.2f} "
+                  f"{b['force_rmse'] / rs:>14.2f} {a['coverage']:>9.3f} "
+                  f"{b['coverage']:>13.3f}{bound}")
+    f_ratio = results["ukf"]["force_rmse"] / snap["force_rmse"]
+    s_ok = all(results[f"{b}-rts"]["force_rmse"] <= results[b]["force_rmse"]
+               for b in ("ekf", "iekf", "ukf"))
+    print(f"target: filtered force RMSE <= {TARGET_FILTER_VS_SNAPSHOT} x snapshot: UKF "
+          f"{f_ratio:.2f} ({'met' if f_ratio <= TARGET_FILTER_VS_SNAPSHOT else 'NOT met'}); "
+          f"EKF {results['ekf']['force_rmse'] / snap['force_rmse']:.2f}; "
+          f"smoothed <= filtered: {'met' if s_ok else 'NOT met'}")
+
+
+# --------------------------------------------------------------------------- 2. speed
+@dataclass
+class SpeedCase:
+    name: str
+    spec: str
+    theta0: np.ndarray
+    cls: type
+
+
+def _dist2_truth(times):
+    w = 2 * np.pi * times / 20.0
+    return np.stack([0.06 + 0.01 * np.sin(w), 0.04 + 0 * w, 4.0 + np.sin(w), 2.0 + 0 * w,
+                     0.15 + 0.01 * np.cos(w), 0.05 + 0 * w, -3.0 + 0 * w, 3.0 + np.cos(w)], 1)
+
+
+def speed(runs: int, steps: int = 400) -> None:
+    print(f"\n== 2. speed: online step rate, 20 stations (median of {runs} runs of {steps} "
+          f"steps after {steps // 4} warm-up steps)")
+    print(f"{'case':<28} {'step us':>9} {'rate Hz':>9} {'target Hz':>10} {'rod us':>8} "
+          f"{'rod share':>10}  status")
+    times = np.arange(steps + steps // 4) / RATE
+    cases = [("ukf-point", "point:1", UKFTracker), ("ekf-point", "point:1", EKFTracker),
+             ("ukf-dist2", "dist:2", UKFTracker)]
+    for name, spec, cls in cases:
+        lm = fg.LoadModel.from_spec(spec, ROD.length)
+        model = fg.MeasurementModel(ROD, STATIONS, lm)
+        if spec == "point:1":
+            truth = moving_point_load(times, period=20.0)
+            q = np.array([1e-6, 1e-4, 1e-4])
+        else:
+            truth = _dist2_truth(times)
+            q = np.tile([1e-6, 1e-7, 1e-2, 1e-2], 2)
+        rec = simulate_recording(ROD, STATIONS, lm, truth, times, SIGMA,
+                                 np.random.default_rng(7))
+        Z = rec.measurements
+        R = model.noise_covariance(SIGMA)
+        proc = ProcessModel("random_walk", q)
+        P0 = np.diag(np.maximum(1e-3 * np.abs(truth[0]), 1e-4) ** 2)
+        per_step = []
+        for _ in range(runs):
+            trk = cls(model=model, process=proc, prior_mean=truth[0], prior_cov=P0,
+                      noise_cov=R)
+            w = steps // 4
+            for k in range(w):
+                trk.step(times[k], Z[k])
+            t0 = time.perf_counter()
+            for k in range(w, w + steps):
+                trk.step(times[k], Z[k])
+            per_step.append((time.perf_counter() - t0) / steps)
+        step_s = float(np.median(per_step))
+        # baseline: the rod evaluations of one step, same warm starts, same run
+        x = trk._kf.x[: model.n_params]
+        if cls is UKFTracker:
+            sig = trk._kf.points_fn.sigma_points(trk._kf.x, trk._kf.P)[:, : model.n_params]
+            rod_s = median_time(lambda: model.evaluate(sig), 200)
+        else:
+            m0 = model.evaluate(x).base_moment[0]
+            rod_s = median_time(lambda: model.evaluate(x, jacobian=True, initial_moment=m0),
+                                200)
+        hz = 1.0 / step_s
+        ok = "met" if hz >= TARGET_HZ[name] else "NOT met"
+        print(f"{name:<28} {1e6 * step_s:>9.0f} {hz:>9.0f} {TARGET_HZ[name]:>10.0f} "
+              f"{1e6 * rod_s:>8.0f} {rod_s / step_s:>10.2f}  {ok}")
+
+
+# --------------------------------------------------------------------------- 3. health
+class _Linear:
+    def __init__(self, A):
+        self.A = A
+        self.n_meas, self.n_params = A.shape
+        self.names = tuple(f"t{i}" for i in range(self.n_params))
+        self.load_model = None
+
+    def evaluate(self, theta, jacobian=False, initial_moment=None):
+        th = np.atleast_2d(theta)
+
+        class E:
+            pass
+
+        e = E()
+        e.z = th @ self.A.T
+        e.jacobian = np.broadcast_to(self.A, (th.shape[0],) + self.A.shape) if jacobian else None
+        e.base_moment = np.zeros((th.shape[0], 3))
+        return e
+
+
+def health(T: int) -> None:
+    print(f"\n== 3. covariance health: {T} steps, ill-conditioned linear model "
+          f"(scales 1e-4..1e2, a nearly unobservable direction, R = 1e-8), 10 % NaN rows, "
+          f"5 % dropped frames, 2 % outliers")
+    rng = np.random.default_rng(8)
+    scale = np.array([1e-4, 1.0, 1e2])
+    A = rng.standard_normal((8, 3)) / scale
+    A[:, 2] *= 1e-6
+    model = _Linear(A)
+    proc = ProcessModel("constant_velocity", (1e-3 * scale) ** 2)
+    times = np.cumsum(rng.uniform(1e-4, 1e-2, T))
+    Z = 1e-4 * rng.standard_normal((T, 8))
+    Z[rng.random((T, 8)) < 0.1] = np.nan
+    Z[rng.random(T) < 0.05] = np.nan
+    Z[rng.random(T) < 0.02] += 1e3
+    for cls in (EKFTracker, UKFTracker):
+        trk = cls(model=model, process=proc, prior_mean=np.zeros(6),
+                  prior_cov=np.diag(np.r_[scale, scale] ** 2), noise_cov=1e-8 * np.eye(8))
+        bad = 0
+        worst = np.inf
+        gated = 0
+        t0 = time.perf_counter()
+        for k in range(T):
+            est = trk.step(times[k], Z[k])
+            P = est.cov
+            gated += est.diagnostics["gated"]
+            if not np.array_equal(P, P.T):
+                bad += 1
+                continue
+            d = np.sqrt(np.diag(P))
+            worst = min(worst, float(np.linalg.eigvalsh(P / np.outer(d, d)).min()))
+        el = time.perf_counter() - t0
+        print(f"{cls.__name__:<12} {T} steps in {el:.1f} s: non-symmetric {bad}, smallest "
+              f"eigenvalue of the correlation matrix {worst:.2e} "
+              f"({'SPD throughout' if bad == 0 and worst > 0 else 'NOT SPD'}), gated {gated}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--long", type=int, default=100_000)
+    args = ap.parse_args()
+    accuracy(args.frames)
+    speed(args.runs)
+    health(args.long)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,386 @@
+"""Kalman-filter load trackers on filterpy: EKF, iterated EKF, UKF and RTS smoothing.
+
+This is the only module of the project that imports filterpy. Both filters wrap a
+filterpy object behind the tracker interface of :mod:`fbgfilter.estimators.tracking`
+(1-D vectors in and out, ``step(t, z) -> Estimate``, ``run(times, Z) -> EstimateSeries``):
+
+* :class:`EKFTracker` — ``filterpy.kalman.ExtendedKalmanFilter`` with the exact Jacobian
+  of the measurement model (one rod solve with sensitivities per update; filterpy's
+  update uses the Joseph form). ``iterations > 1`` gives the iterated EKF (Gauss–Newton
+  on the update's MAP problem: relinearise at the new mean, keep the prediction as the
+  prior), reusing filterpy's update for every iteration.
+* :class:`UKFTracker` — ``filterpy.kalman.UnscentedKalmanFilter`` with Merwe scaled
+  sigma points. filterpy calls ``hx`` once per sigma point; here all sigma points go
+  through the rod in ONE batched ``model.evaluate`` call (sigma points whose θ part
+  equals the mean's — the rate directions of a constant-velocity state — are not
+  solved again), and the cross-covariance is vectorised.
+* Smoothing (``smooth=True``, the "-rts" methods): a Rauch–Tung–Striebel backward pass
+  over the stored filtered and predicted moments with the transition F(dt) of every
+  step, so irregular time steps are exact. The process model is linear, so this is also
+  the unscented RTS smoother (an unscented transform of a linear map is exact);
+  filterpy's ``UnscentedKalmanFilter.rts_smoother`` is not used because filterpy 2.0
+  ignores its ``Qs`` argument (it always uses ``self.Q``).
+
+The rod solve is warm-started: the EKF's single solve from the previous update's base
+moment (kept inside the tracker), the UKF's sigma points by the solver's warm chain
+(each from the first sigma point's solution and shooting Jacobian).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+from filterpy.kalman import (ExtendedKalmanFilter, MerweScaledSigmaPoints,
+                             UnscentedKalmanFilter, unscented_transform)
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+from ..estimate import EstimateSeries
+from ..rod import ConvergenceError
+from .process import ProcessModel
+from .tracking import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
+                       SequentialTracker, guard_covariance)
+
+__all__ = ["EKFTracker", "UKFTracker", "rts_smooth"]
+
+#: iterations of the update used to compute the nonlinear NIS of a frame beyond the gate
+RESCUE_ITERATIONS = 5
+
+
+# --------------------------------------------------------------------------- helpers
+class _WarmEvaluator:
+    """Calls ``model.evaluate`` warm-started.
+
+    A single θ starts from the previous call's base moment. A batch (sigma points) is
+    left to the solver's own warm chain — every set after the first starts from the
+    first one's solution and shooting Jacobian — which is cheaper than starting every
+    set from a given moment (that recomputes the shooting Jacobian per set).
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.base_moment: NDArray[np.float64] | None = None
+        self.n_evaluations = 0
+
+    def __call__(self, theta: NDArray[np.float64], jacobian: bool):
+        self.n_evaluations += theta.shape[0]
+        m0 = self.base_moment if theta.shape[0] == 1 else None
+        try:
+            ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=m0)
+        except ConvergenceError:
+            if m0 is None:
+                raise
+            self.base_moment = None  # a bad warm start: retry from the default guess
+            ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=None)
+        self.base_moment = np.array(ev.base_moment[0], dtype=float)
+        return ev
+
+    def reset(self) -> None:
+        self.base_moment = None
+
+
+def _innovation_stats(y: NDArray[np.float64], S: NDArray[np.float64],
+                      SI: NDArray[np.float64]) -> tuple[float, float]:
+    """(NIS, log|S|) from filterpy's innovation y, its covariance S and inverse SI."""
+    nis = float(y @ SI @ y)
+    sign, logdet = np.linalg.slogdet(S)
+    if sign <= 0 or not np.isfinite(nis):
+        raise np.linalg.LinAlgError("innovation covariance is not positive definite")
+    return nis, float(logdet)
+
+
+def rts_smooth(x_filt: NDArray[np.float64], P_filt: NDArray[np.float64],
+               x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
+               F: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rauch–Tung–Striebel backward pass.
+
+    Parameters
+    ----------
+    x_filt, P_filt : (T, n), (T, n, n)
+        Filtered moments.
+    x_pred, P_pred : (T, n), (T, n, n)
+        Predicted moments of each frame (before its update), as used by the filter.
+    F : (T, n, n)
+        Transition into each frame (F[k] maps frame k−1 to frame k; F[0] is unused).
+
+    Returns
+    -------
+    x_smooth (T, n), P_smooth (T, n, n)
+    """
+    T = x_filt.shape[0]
+    xs = np.array(x_filt, dtype=float)
+    Ps = np.array(P_filt, dtype=float)
+    for k in range(T - 2, -1, -1):
+        A = F[k + 1] @ P_filt[k]  # (P_filt F^T)^T
+        try:
+            C = cho_solve(cho_factor(P_pred[k + 1], check_finite=False), A,
+                          check_finite=False).T
+        except LinAlgError:
+            C = np.linalg.lstsq(P_pred[k + 1], A, rcond=None)[0].T
+        xs[k] = x_filt[k] + C @ (xs[k + 1] - x_pred[k + 1])
+        Pk = P_filt[k] + C @ (Ps[k + 1] - P_pred[k + 1]) @ C.T
+        Ps[k] = 0.5 * (Pk + Pk.T)
+    return xs, Ps
+
+
+class _KalmanTracker(SequentialTracker):
+    """Filterpy-backed tracker with an optional RTS pass in :meth:`run`."""
+
+    def __init__(self, *, smooth: bool, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.smooth = bool(smooth)
+        self._eval = _WarmEvaluator(self.model)
+
+    def _reset_filter(self) -> None:
+        self._eval.reset()
+
+    def run(self, times: ArrayLike, measurements: ArrayLike) -> EstimateSeries:
+        """Filter a recording; with ``smooth=True`` return the RTS-smoothed estimates.
+
+        Parameters
+        ----------
+        times : (T,) strictly increasing, s
+        measurements : (T, m); NaN rows missing, all-NaN rows dropped frames
+
+        Returns
+        -------
+        EstimateSeries
+            Filtered (or smoothed) means and covariances; ``nis``, ``log_likelihood``
+            and ``rejected`` from the forward pass. Diagnostics as
+            :meth:`SequentialTracker.run`, plus "smoothed", "n_evaluations" (rod
+            solves) and, when smoothed, "filtered_mean" and "filtered_cov".
+        """
+        fw = self.forward(times, measurements)
+        extra: dict[str, Any] = {"smoothed": self.smooth,
+                                 "n_evaluations": self._eval.n_evaluations}
+        if not self.smooth:
+            return self._series(fw, fw["x"], fw["P"], extra)
+        xs, Ps = rts_smooth(fw["x"], fw["P"], fw["x_pred"], fw["P_pred"], fw["F"])
+        xs = self.constraints.clip(xs)
+        Ps = np.stack([self.constraints.cap(guard_covariance(P)) for P in Ps])
+        extra.update({"filtered_mean": fw["x"], "filtered_cov": fw["P"]})
+        return self._series(fw, xs, Ps, extra)
+
+
+# --------------------------------------------------------------------------- EKF
+class EKFTracker(_KalmanTracker):
+    """Extended Kalman filter (optionally iterated) on filterpy's ExtendedKalmanFilter.
+
+    Parameters
+    ----------
+    model : MeasurementModel or duck-typed equivalent (see :class:`SequentialTracker`)
+    process : ProcessModel
+    prior_mean : (n_state,), prior_cov : (n_state, n_state)
+        State prior at the first step's time (or ``t0``).
+    noise_cov : (m, m)
+        Measurement noise covariance R.
+    gate : float or None
+        NIS gate probability (default 0.999); None disables gating.
+    iterations : int
+        1: EKF. > 1: iterated EKF with at most this many linearisations per update
+        (stops when every state component moved by less than ``step_tol`` of its
+        standard deviation). A frame whose linearised NIS exceeds the gate is always
+        iterated (at least 5 linearisations) and judged by its nonlinear NIS, twice the
+        MAP cost of the update, so that a poor linearisation at an uncertain prediction
+        does not reject a good frame; it is then updated with the iterated update.
+    step_tol : float
+        Convergence tolerance of the iterated update.
+    smooth : bool
+        :meth:`run` returns RTS-smoothed estimates.
+    max_rejections, freeze_snr, reinitialise, t0
+        Track-loss handling, locations of weak loads, time of the prior: see
+        :class:`~fbgfilter.estimators.tracking.SequentialTracker`.
+    """
+
+    def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, noise_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
+                 iterations: int = 1, step_tol: float = 1e-3, smooth: bool = False,
+                 max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
+                 freeze_snr: float | None = DEFAULT_FREEZE_SNR,
+                 reinitialise: Callable | None = None, t0: float | None = None) -> None:
+        if int(iterations) != iterations or iterations < 1:
+            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
+        if not (np.isfinite(step_tol) and step_tol > 0):
+            raise ValueError(f"step_tol must be positive, got {step_tol!r}")
+        super().__init__(model=model, process=process, prior_mean=prior_mean,
+                         prior_cov=prior_cov, noise_cov=noise_cov, gate=gate,
+                         max_rejections=max_rejections, freeze_snr=freeze_snr,
+                         reinitialise=reinitialise, t0=t0, smooth=smooth)
+        self.iterations = int(iterations)
+        self.step_tol = float(step_tol)
+        kf = ExtendedKalmanFilter(dim_x=self.n_state, dim_z=self.n_meas)
+        kf.x = self.prior_mean.copy()  # 1-D state: filterpy's algebra works on 1-D arrays
+        kf.P = self.prior_cov.copy()
+        kf.R = self.noise_cov
+        self._kf = kf
+
+    def _get_state(self):
+        return self._kf.x, self._kf.P
+
+    def _set_state(self, x, P) -> None:
+        self._kf.x = x
+        self._kf.P = P
+
+    def _predict(self, F, Q) -> None:
+        self._kf.F = F
+        self._kf.Q = Q
+        self._kf.predict()
+
+    def _linearise(self, x: NDArray[np.float64], rows: NDArray[np.int64] | None):
+        """h and the state Jacobian (rows, n_state) at state x."""
+        p = self.n_params
+        ev = self._eval(x[None, :p], True)
+        h, J = ev.z[0], ev.jacobian[0]
+        if rows is not None:
+            h, J = h[rows], J[rows]
+        if self.n_state == p:
+            return h, J
+        H = np.zeros((h.size, self.n_state))
+        H[:, :p] = J
+        return h, H
+
+    def _update(self, z, rows, R, limit):
+        kf = self._kf
+        x_pred, P_pred = kf.x.copy(), kf.P.copy()
+        h, H = self._linearise(x_pred, rows)
+        kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: h, R=R)
+        nis, logdet = _innovation_stats(kf.y, kf.S, kf.SI)
+        # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
+        # linearisation at the prediction, which can be poor when the prediction is
+        # uncertain (e.g. the curvature profile's kink at the load after a gap)
+        rescue = np.isfinite(limit) and nis > limit
+        n_iter = max(self.iterations, RESCUE_ITERATIONS) if rescue else self.iterations
+        if n_iter == 1:
+            return Innovation(nis, logdet, kf.K, kf.S, kf.y)
+        x_i = kf.x
+        for _ in range(1, n_iter):
+            x_i = self.constraints.clip(x_i)
+            h_i, H_i = self._linearise(x_i, rows)
+            h_pred = h_i + H_i @ (x_pred - x_i)  # h linearised at x_i, evaluated at x_pred
+            kf.x, kf.P = x_pred.copy(), P_pred.copy()
+            kf.update(z, HJacobian=lambda _x: H_i, Hx=lambda _x: h_pred, R=R)
+            step = kf.x - x_i
+            x_i = kf.x
+            if np.all(np.abs(step) <= self.step_tol * np.sqrt(np.maximum(np.diag(kf.P), 0))):
+                break
+        if rescue:
+            nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(kf.x))
+        return Innovation(nis, logdet, kf.K, kf.S, kf.y)
+
+    def _map_nis(self, z, rows, R, x_pred, P_pred, x_map) -> float:
+        """Nonlinear NIS: twice the MAP cost of the update at x_map,
+        r'R⁻¹r + d'P⁻¹d with r = z − h(x_map), d = x_map − x_pred (= the NIS for a
+        linear model)."""
+        h = self._eval(x_map[None, : self.n_params], False).z[0]
+        r = z - (h if rows is None else h[rows])
+        d = x_map - x_pred
+        return float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
+
+
+# --------------------------------------------------------------------------- UKF
+def _identity_fx(x, dt):
+    return x
+
+
+def _guarded_ut(sigmas, Wm, Wc, noise_cov=None, mean_fn=None, residual_fn=None):
+    """filterpy's unscented transform with a symmetric positive-definite result."""
+    x, P = unscented_transform(sigmas, Wm, Wc, noise_cov, mean_fn, residual_fn)
+    return x, guard_covariance(P)
+
+
+class _BatchUKF(UnscentedKalmanFilter):
+    """filterpy's UKF for a linear process x' = F x (F set before each predict) with a
+    vectorised cross-covariance; measurement sigma points are precomputed in one
+    batched call by :class:`UKFTracker` and handed over through ``hx``."""
+
+    F: NDArray[np.float64]
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = sigmas @ self.F.T
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
+
+
+class UKFTracker(_KalmanTracker):
+    """Unscented Kalman filter on filterpy's UnscentedKalmanFilter (Merwe sigma points).
+
+    Parameters
+    ----------
+    model, process, prior_mean, prior_cov, noise_cov, gate, smooth, max_rejections,
+    freeze_snr, reinitialise, t0
+        As :class:`EKFTracker`.
+    alpha, beta, kappa : float
+        Merwe scaled sigma-point parameters. The default (1, 2, 0) spreads the 2n+1
+        points at ±sqrt(n) standard deviations with non-negative covariance weights
+        (robust to the nonlinearity of the rod, no weight cancellation).
+    """
+
+    def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, noise_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
+                 alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0,
+                 smooth: bool = False, max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
+                 freeze_snr: float | None = DEFAULT_FREEZE_SNR,
+                 reinitialise: Callable | None = None, t0: float | None = None) -> None:
+        super().__init__(model=model, process=process, prior_mean=prior_mean,
+                         prior_cov=prior_cov, noise_cov=noise_cov, gate=gate,
+                         max_rejections=max_rejections, freeze_snr=freeze_snr,
+                         reinitialise=reinitialise, t0=t0, smooth=smooth)
+        if not (np.isfinite(alpha) and alpha > 0):
+            raise ValueError(f"alpha must be positive, got {alpha!r}")
+        if not (np.isfinite(beta) and np.isfinite(kappa)) or self.n_state + kappa <= 0:
+            raise ValueError(f"beta and kappa must be finite with n_state + kappa > 0, got "
+                             f"beta={beta!r}, kappa={kappa!r}")
+        points = MerweScaledSigmaPoints(self.n_state, alpha=alpha, beta=beta, kappa=kappa)
+        kf = _BatchUKF(dim_x=self.n_state, dim_z=self.n_meas, dt=0.0, hx=None,
+                       fx=_identity_fx, points=points)
+        kf.x = self.prior_mean.copy()
+        kf.P = self.prior_cov.copy()
+        kf.R = self.noise_cov
+        kf.F = np.eye(self.n_state)
+        self._kf = kf
+        self._stale = True  # sigma points no longer match (x, P)
+
+    def _get_state(self):
+        return self._kf.x, self._kf.P
+
+    def _set_state(self, x, P) -> None:
+        self._kf.x = x
+        self._kf.P = P
+        self._stale = True
+
+    def _predict(self, F, Q) -> None:
+        kf = self._kf
+        kf.F = F
+        kf.Q = Q
+        kf.predict(UT=_guarded_ut)  # leaves sigma points drawn from the prediction
+        self._stale = False
+
+    def _sigma_measurements(self, sig: NDArray[np.float64]) -> NDArray[np.float64]:
+        """h at every sigma point, (2n+1, m), in one batched rod call."""
+        p = self.n_params
+        th = sig[:, :p]
+        moved = np.flatnonzero(np.any(th[1:] != th[0], axis=1)) + 1
+        if moved.size == th.shape[0] - 1:
+            return self._eval(th, False).z
+        idx = np.concatenate([[0], moved])
+        zs = self._eval(th[idx], False).z
+        out = np.broadcast_to(zs[0], (th.shape[0], zs.shape[1])).copy()
+        out[moved] = zs[1:]
+        return out
+
+    def _update(self, z, rows, R, limit):
+        kf = self._kf
+        if self._stale:
+            kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
+            self._stale = False
+        Zs = self._sigma_measurements(kf.sigmas_f)
+        if rows is not None:
+            Zs = Zs[:, rows]
+        it = iter(Zs)
+        kf.update(z, R=R, hx=lambda _s: next(it))
+        self._stale = True
+        nis, logdet = _innovation_stats(kf.y, kf.S, kf.SI)
+        return Innovation(nis, logdet, kf.K, kf.S, kf.y)

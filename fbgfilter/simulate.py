@@ -1,0 +1,214 @@
+"""Time-varying load scenarios → simulated curvature recordings (with faults).
+
+A scenario is a truth trajectory θ(t) of a :class:`~fbgfilter.LoadModel` sampled at the
+frame times; :func:`simulate_recording` solves the rod for every frame in one batched
+call and adds measurement noise and, optionally, faults: dropped frames, missing
+gratings and outlier frames. Scenario helpers: :func:`moving_point_load` (a slowly
+moving, slowly varying point load) and :func:`sample_process` (a trajectory drawn from
+a process model).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .estimators.process import ProcessModel
+from .loads import LoadModel
+from .rod import Rod, SolverOptions, _check_stations, solve_batch
+
+__all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A simulated curvature recording.
+
+    Attributes
+    ----------
+    times : (T,) s
+    curvature : (T, M, 2) measured (u1, u2), 1/m; NaN for missing gratings and dropped
+        frames
+    truth : (T, n) true θ of ``load_model`` per frame
+    load_model : LoadModel
+    stations : (M,) grating arc lengths, m
+    noise_std : float or (M, 2) curvature noise standard deviation, 1/m
+    dropped : (T,) bool, frames dropped (all NaN)
+    outlier : (T,) bool, frames that carry a gross error (never a dropped frame)
+    """
+
+    times: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    load_model: LoadModel
+    stations: NDArray[np.float64]
+    noise_std: float | NDArray[np.float64]
+    dropped: NDArray[np.bool_] | None = None
+    outlier: NDArray[np.bool_] | None = None
+
+    def __post_init__(self) -> None:
+        T = np.shape(self.times)[0]
+        for name in ("dropped", "outlier"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(T, bool))
+
+    @property
+    def measurements(self) -> NDArray[np.float64]:
+        """(T, 2M) 1-D curvature-level measurement vectors (station-major)."""
+        return self.curvature.reshape(self.curvature.shape[0], -1)
+
+
+def _probability(name: str, p: float) -> float:
+    p = float(p)
+    if not (0.0 <= p <= 1.0):
+        raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
+    return p
+
+
+def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
+                       truth: ArrayLike, times: ArrayLike, noise_std: float | ArrayLike,
+                       rng: np.random.Generator, *, dropout: float = 0.0,
+                       missing: float = 0.0, outliers: float = 0.0,
+                       outlier_scale: float = 30.0,
+                       options: SolverOptions = SolverOptions()) -> Recording:
+    """Simulate a noisy curvature recording of a load trajectory.
+
+    Parameters
+    ----------
+    rod : Rod
+    stations : (M,) array_like
+        Grating arc lengths, m.
+    load_model : LoadModel
+    truth : (T, n) array_like
+        θ per frame (locations outside the rod are clipped by the load model).
+    times : (T,) array_like
+        Strictly increasing frame times, s.
+    noise_std : float or array_like broadcastable to (M, 2)
+        Standard deviation of the additive Gaussian curvature noise, 1/m (> 0).
+    rng : numpy.random.Generator
+    dropout : float
+        Probability that a frame is dropped (all NaN).
+    missing : float
+        Probability that a grating (both components) is missing (NaN) in a frame.
+    outliers : float
+        Probability that a (not dropped) frame gets a gross error: a random quarter of
+        its present gratings (at least one) get ± ``outlier_scale`` × ``noise_std``
+        added to both components (random signs).
+    outlier_scale : float
+        Size of the gross errors in noise standard deviations.
+    options : SolverOptions
+        Rod discretisation.
+
+    Returns
+    -------
+    Recording
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError("rng must be a numpy.random.Generator")
+    st = _check_stations(rod, stations)
+    M = st.size
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("times must be a non-empty, finite, strictly increasing (T,) array")
+    T = t.size
+    th = np.asarray(truth, dtype=float)
+    if th.shape != (T, load_model.n_params):
+        raise ValueError(f"truth must have shape ({T}, {load_model.n_params}) for "
+                         f"{load_model.names}, got {th.shape}")
+    if not np.all(np.isfinite(th)):
+        raise ValueError("truth must be finite")
+    try:
+        sd = np.broadcast_to(np.asarray(noise_std, dtype=float), (M, 2))
+    except ValueError:
+        raise ValueError(f"noise_std must be a scalar or broadcastable to ({M}, 2)") from None
+    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+        raise ValueError("noise_std must be positive and finite")
+    dropout = _probability("dropout", dropout)
+    missing = _probability("missing", missing)
+    outliers = _probability("outliers", outliers)
+    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
+        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
+
+    raw, _ = load_model.raw(th)
+    # every frame from the linear (small-deflection) guess: frames may differ a lot
+    sol = solve_batch(rod, load_model.structure, raw, st, options=options, warm=False)
+    curv = sol.curvature[:, :, :2] + sd * rng.standard_normal((T, M, 2))
+    miss = rng.random((T, M)) < missing
+    drop = rng.random(T) < dropout
+    out = (rng.random(T) < outliers) & ~drop
+    for k in np.flatnonzero(out):
+        present = np.flatnonzero(~miss[k])
+        if present.size == 0:
+            out[k] = False
+            continue
+        hit = present[rng.random(present.size) < 0.25]
+        if hit.size == 0:
+            hit = present[[rng.integers(present.size)]]
+        sign = rng.choice([-1.0, 1.0], size=(hit.size, 2))
+        curv[k, hit] += outlier_scale * sd[hit] * sign
+    curv[miss] = np.nan
+    curv[drop] = np.nan
+    noise = float(sd[0, 0]) if np.all(sd == sd[0, 0]) else np.array(sd)
+    return Recording(times=t, curvature=curv, truth=th, load_model=load_model,
+                     stations=st, noise_std=noise, dropped=drop, outlier=out)
+
+
+def moving_point_load(times: ArrayLike, *, length: float = 0.2,
+                      location: tuple[float, float] = (0.08, 0.16),
+                      force: tuple[float, float] = (0.15, 0.35),
+                      angle: tuple[float, float] = (0.0, 1.5), period: float = 10.0,
+                      axial: bool = False) -> NDArray[np.float64]:
+    """θ trajectory (T, 3) — (s, fx, fy) — of one slowly moving point load.
+
+    The location oscillates over ``location`` (m) with period ``period`` (s), the force
+    magnitude over ``force`` (N) with period 1.6 × ``period``, and its direction in the
+    (x, y) plane swings over ``angle`` (rad) with period 2.3 × ``period``; all start at
+    the lower end (t = 0) and vary smoothly.
+
+    Returns
+    -------
+    (T, 3) array for ``LoadModel(length, n_point=1)``, or (T, 4) with a zero fz when
+    ``axial``.
+    """
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or not np.all(np.isfinite(t)):
+        raise ValueError("times must be a finite 1-D array")
+    if not (np.isfinite(period) and period > 0):
+        raise ValueError(f"period must be positive, got {period}")
+    (s0, s1), (f0, f1), (a0, a1) = location, force, angle
+    if not (0.0 <= s0 <= length and 0.0 <= s1 <= length):
+        raise ValueError(f"location range must lie on the rod [0, {length}], got {location}")
+
+    def wave(lo, hi, per):
+        return lo + (hi - lo) * 0.5 * (1.0 - np.cos(2.0 * np.pi * t / per))
+
+    s = wave(s0, s1, period)
+    mag = wave(f0, f1, 1.6 * period)
+    ang = wave(a0, a1, 2.3 * period)
+    cols = [s, mag * np.cos(ang), mag * np.sin(ang)]
+    if axial:
+        cols.append(np.zeros_like(t))
+    return np.stack(cols, axis=1)
+
+
+def sample_process(process: ProcessModel, x0: ArrayLike, times: ArrayLike,
+                   rng: np.random.Generator) -> NDArray[np.float64]:
+    """A state trajectory (T, n_state) drawn from the process model, starting at x0 at
+    ``times[0]`` (x_{k+1} = F(dt) x_k + w_k, w_k ~ N(0, Q(dt)))."""
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError("rng must be a numpy.random.Generator")
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or t.size == 0 or np.any(np.diff(t) <= 0):
+        raise ValueError("times must be a non-empty, strictly increasing (T,) array")
+    x = np.asarray(x0, dtype=float)
+    if x.shape != (process.n_state,):
+        raise ValueError(f"x0 must have shape ({process.n_state},), got {x.shape}")
+    out = np.empty((t.size, x.size))
+    out[0] = x
+    for k in range(1, t.size):
+        dt = t[k] - t[k - 1]
+        L = np.linalg.cholesky(process.noise(dt))
+        out[k] = process.transition(dt) @ out[k - 1] + L @ rng.standard_normal(x.size)
+    return out

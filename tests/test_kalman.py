@@ -1,0 +1,399 @@
+"""Kalman trackers (fbgfilter.estimators.kalman) against independent references.
+
+* Reductions on a linear-Gaussian model: EKF = iterated EKF = UKF = a textbook Kalman
+  filter written here, and their RTS versions = a textbook RTS smoother (random walk and
+  constant velocity, irregular time steps, missing rows, dropped frames).
+* The batched UKF equals filterpy's own UnscentedKalmanFilter (hx called per sigma
+  point) on a nonlinear model.
+* NIS gating, re-acquisition, location constraints, covariance health over 10⁴ steps with
+  faults (the 10⁵-step run is in benchmarks/bench_tracking.py), input validation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.stats import chi2, multivariate_normal
+
+import fbgfilter as fg
+from fbgfilter.estimators.kalman import EKFTracker, UKFTracker, rts_smooth
+from fbgfilter.estimators.process import ProcessModel
+
+
+# --------------------------------------------------------------------------- stand-in models
+@dataclass
+class _Evaluation:
+    z: np.ndarray
+    jacobian: np.ndarray | None
+    base_moment: np.ndarray
+
+
+class LinearModel:
+    """z = A θ + b, with the MeasurementModel's evaluate() interface."""
+
+    def __init__(self, A, b, load_model=None):
+        self.A = np.asarray(A, float)
+        self.b = np.asarray(b, float)
+        self.load_model = load_model
+        self.n_meas, self.n_params = self.A.shape
+        self.names = tuple(f"t{i}" for i in range(self.n_params)) if load_model is None \
+            else load_model.names
+
+    def evaluate(self, theta, *, jacobian=False, initial_moment=None):
+        th = np.atleast_2d(np.asarray(theta, float))
+        z = th @ self.A.T + self.b
+        jac = np.broadcast_to(self.A, (th.shape[0],) + self.A.shape).copy() if jacobian else None
+        return _Evaluation(z, jac, np.zeros((th.shape[0], 3)))
+
+
+class SineModel(LinearModel):
+    """z = sin(A θ) + b: a smooth nonlinear stand-in."""
+
+    def evaluate(self, theta, *, jacobian=False, initial_moment=None):
+        th = np.atleast_2d(np.asarray(theta, float))
+        u = th @ self.A.T
+        jac = None
+        if jacobian:
+            jac = np.cos(u)[:, :, None] * self.A[None]
+        return _Evaluation(np.sin(u) + self.b, jac, np.zeros((th.shape[0], 3)))
+
+
+# --------------------------------------------------------------------------- references
+def textbook_kf(model, process, x0, P0, R, times, Z, skip=()):
+    """Kalman filter written from the textbook equations (no gating); frames in ``skip``
+    are treated as dropped. Returns filtered and predicted moments, NIS, log-likelihood."""
+    n, p = process.n_state, model.n_params
+    H_full = np.zeros((model.n_meas, n))
+    H_full[:, :p] = model.A
+    x, P = np.array(x0, float), np.array(P0, float)
+    out = {k: [] for k in ("x", "P", "xp", "Pp", "F", "nis")}
+    ll = 0.0
+    for k, t in enumerate(times):
+        dt = 0.0 if k == 0 else t - times[k - 1]
+        F = process.transition(dt)
+        x = F @ x
+        P = F @ P @ F.T + process.noise(dt)
+        out["xp"].append(x.copy())
+        out["Pp"].append(P.copy())
+        out["F"].append(F)
+        ok = np.isfinite(Z[k])
+        if ok.any() and k not in skip:
+            H = H_full[ok]
+            y = Z[k][ok] - (H @ x + model.b[ok])
+            S = H @ P @ H.T + R[np.ix_(ok, ok)]
+            K = P @ H.T @ np.linalg.inv(S)
+            x = x + K @ y
+            P = (np.eye(n) - K @ H) @ P
+            out["nis"].append(y @ np.linalg.solve(S, y))
+            ll += multivariate_normal(np.zeros(y.size), S).logpdf(y)
+        else:
+            out["nis"].append(np.nan)
+        out["x"].append(x.copy())
+        out["P"].append(P.copy())
+    res = {k: np.array(v) for k, v in out.items()}
+    res["log_likelihood"] = ll
+    return res
+
+
+def textbook_rts(xf, Pf, xp, Pp, F):
+    """Rauch–Tung–Striebel smoother from the textbook equations."""
+    xs, Ps = xf.copy(), Pf.copy()
+    for k in range(len(xf) - 2, -1, -1):
+        G = Pf[k] @ F[k + 1].T @ np.linalg.inv(Pp[k + 1])
+        xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
+        Ps[k] = Pf[k] + G @ (Ps[k + 1] - Pp[k + 1]) @ G.T
+    return xs, Ps
+
+
+def _linear_problem(kind, rng, T=40, m=6, n=3):
+    A = rng.standard_normal((m, n))
+    b = rng.standard_normal(m)
+    model = LinearModel(A, b)
+    q = np.array([0.3, 0.1, 0.05])[:n]
+    proc = ProcessModel(kind, q)
+    ns = proc.n_state
+    times = np.cumsum(rng.uniform(0.05, 0.3, T))  # irregular steps
+    x_true = rng.standard_normal(ns)
+    R = np.diag(rng.uniform(0.05, 0.2, m))
+    Z = np.empty((T, m))
+    for k in range(T):
+        if k:
+            dt = times[k] - times[k - 1]
+            x_true = proc.transition(dt) @ x_true + np.linalg.cholesky(proc.noise(dt)) @ \
+                rng.standard_normal(ns)
+        Z[k] = A @ x_true[:n] + b + np.sqrt(np.diag(R)) * rng.standard_normal(m)
+    Z[5, [1, 4]] = np.nan  # missing rows
+    Z[9] = np.nan  # dropped frame
+    Z[17, 0] = np.nan
+    x0 = np.zeros(ns)
+    P0 = 4.0 * np.eye(ns)
+    return model, proc, x0, P0, R, times, Z
+
+
+TRACKERS = {
+    "ekf": lambda **kw: EKFTracker(**kw),
+    "iekf": lambda **kw: EKFTracker(iterations=4, **kw),
+    "ukf": lambda **kw: UKFTracker(**kw),
+    "ukf-small-alpha": lambda **kw: UKFTracker(alpha=0.3, kappa=1.0, **kw),
+}
+
+
+# --------------------------------------------------------------------------- reductions
+@pytest.mark.parametrize("kind", ["random_walk", "constant_velocity"])
+@pytest.mark.parametrize("name", list(TRACKERS))
+def test_filters_equal_textbook_kalman_filter_on_linear_model(kind, name):
+    rng = np.random.default_rng(1)
+    model, proc, x0, P0, R, times, Z = _linear_problem(kind, rng)
+    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
+                         noise_cov=R, gate=None)
+    s = trk.run(times, Z)
+    np.testing.assert_allclose(s.mean, ref["x"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(s.cov, ref["P"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(s.nis, ref["nis"], rtol=1e-8, equal_nan=True)
+    assert s.log_likelihood == pytest.approx(ref["log_likelihood"], rel=1e-9)
+    assert s.rejected[9] and not s.rejected[5] and s.rejected.sum() == 1
+    assert s.names[: model.n_params] == model.names
+    if kind == "constant_velocity":
+        assert s.names[model.n_params:] == tuple(f"{nm}.rate" for nm in model.names)
+
+
+@pytest.mark.parametrize("kind", ["random_walk", "constant_velocity"])
+@pytest.mark.parametrize("name", ["ekf", "iekf", "ukf"])
+def test_rts_equals_textbook_smoother_on_linear_model(kind, name):
+    rng = np.random.default_rng(2)
+    model, proc, x0, P0, R, times, Z = _linear_problem(kind, rng)
+    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    xs, Ps = textbook_rts(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
+    trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
+                         noise_cov=R, gate=None, smooth=True)
+    s = trk.run(times, Z)
+    np.testing.assert_allclose(s.mean, xs, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(s.cov, Ps, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(s.diagnostics["filtered_mean"], ref["x"], rtol=1e-8, atol=1e-10)
+    assert s.diagnostics["smoothed"]
+    # the last smoothed frame is the filtered one; earlier ones are more certain
+    np.testing.assert_allclose(s.mean[-1], ref["x"][-1], rtol=1e-10)
+    assert np.all(np.trace(s.cov, axis1=1, axis2=2) <= np.trace(ref["P"], axis1=1, axis2=2)
+                  * (1 + 1e-9))
+
+
+def test_rts_smooth_function_uses_each_steps_transition():
+    """A 1-D constant-velocity example with very different steps: the backward pass must
+    use F(dt_k) per step (what filterpy's UKF.rts_smoother gets wrong for Q)."""
+    rng = np.random.default_rng(3)
+    model, proc, x0, P0, R, times, Z = _linear_problem("constant_velocity", rng, T=20)
+    Z = Z[:12]
+    times = np.array([0.0, 0.01, 0.02, 1.0, 1.01, 3.0, 3.5, 3.51, 5.0, 5.2, 9.0, 9.1])
+    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    xs, Ps = rts_smooth(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
+    xs_ref, Ps_ref = textbook_rts(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
+    np.testing.assert_allclose(xs, xs_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(Ps, Ps_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_batched_ukf_equals_filterpy_ukf_on_nonlinear_model():
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    rng = np.random.default_rng(4)
+    A = 0.5 * rng.standard_normal((5, 3))
+    model = SineModel(A, rng.standard_normal(5))
+    proc = ProcessModel("constant_velocity", [0.2, 0.1, 0.3])
+    times = np.cumsum(rng.uniform(0.05, 0.2, 25))
+    Z = np.sin(rng.standard_normal((25, 3)) @ A.T) + 0.1 * rng.standard_normal((25, 5))
+    R = 0.01 * np.eye(5)
+    x0, P0 = np.zeros(6), np.eye(6)
+    for alpha, beta, kappa in [(1.0, 2.0, 0.0), (0.5, 2.0, 1.0)]:
+        ours = UKFTracker(model=model, process=proc, prior_mean=x0, prior_cov=P0,
+                          noise_cov=R, gate=None, alpha=alpha, beta=beta, kappa=kappa)
+        pts = MerweScaledSigmaPoints(6, alpha=alpha, beta=beta, kappa=kappa)
+        ref = UnscentedKalmanFilter(dim_x=6, dim_z=5, dt=0.1,
+                                    hx=lambda x: model.evaluate(x[None, :3]).z[0],
+                                    fx=lambda x, dt: proc.transition(dt) @ x, points=pts)
+        ref.x, ref.P, ref.R = x0.copy(), P0.copy(), R
+        for k, t in enumerate(times):
+            dt = 0.0 if k == 0 else t - times[k - 1]
+            ref.Q = proc.noise(dt)
+            ref.predict(dt=dt)
+            ref.update(Z[k])
+            est = ours.step(t, Z[k])
+            np.testing.assert_allclose(est.mean, ref.x, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(est.cov, ref.P, rtol=1e-8, atol=1e-12)
+
+
+def test_iterated_ekf_beats_ekf_on_strongly_nonlinear_update():
+    """One very informative measurement from a vague prior: the iterated update converges
+    to the MAP (checked by its optimality condition), the single EKF update does not."""
+    A = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, -0.4]])
+    model = SineModel(A, np.zeros(3))
+    proc = ProcessModel("random_walk", [1e-3, 1e-3])
+    theta = np.array([0.6, -0.3])
+    z = model.evaluate(theta).z[0]
+    R = 1e-6 * np.eye(3)
+    x0, P0 = np.zeros(2), 0.5 * np.eye(2)
+    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, noise_cov=R, gate=None)
+    ekf = EKFTracker(**kw).step(0.0, z)
+    iekf = EKFTracker(iterations=30, step_tol=1e-9, **kw).step(0.0, z)
+    err_ekf = np.linalg.norm(ekf.mean - theta)
+    err_iekf = np.linalg.norm(iekf.mean - theta)
+    assert err_iekf < 1e-3 < err_ekf
+    # MAP condition: gradient of the posterior cost vanishes
+    ev = model.evaluate(iekf.mean, jacobian=True)
+    grad = np.linalg.solve(P0, iekf.mean - x0) - ev.jacobian[0].T @ np.linalg.solve(
+        R, z - ev.z[0])
+    assert np.linalg.norm(grad) < 1e-4 * np.linalg.norm(np.linalg.solve(P0, theta - x0))
+
+
+# --------------------------------------------------------------------------- gating
+@pytest.mark.parametrize("name", ["ekf", "iekf", "ukf"])
+def test_outlier_frame_is_gated_and_equals_skipping_it(name):
+    rng = np.random.default_rng(5)
+    model, proc, x0, P0, R, times, Z = _linear_problem("random_walk", rng)
+    Z = Z.copy()
+    Z[20] += 40.0 * np.sqrt(np.diag(R))  # gross error
+    ref = textbook_kf(model, proc, x0, P0, R, times, Z, skip=(20,))
+    trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
+                         noise_cov=R)
+    s = trk.run(times, Z)
+    assert s.rejected[20] and s.diagnostics["gated"][20]
+    assert s.diagnostics["gated"].sum() == 1
+    assert s.nis[20] > chi2.ppf(0.999, model.n_meas)
+    np.testing.assert_allclose(s.mean, ref["x"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(s.cov, ref["P"], rtol=1e-8, atol=1e-10)
+
+
+def test_gate_none_accepts_everything_and_jump_is_reacquired():
+    rng = np.random.default_rng(6)
+    A = rng.standard_normal((6, 2))
+    model = LinearModel(A, np.zeros(6))
+    proc = ProcessModel("random_walk", [1e-4, 1e-4])
+    times = np.arange(60) * 0.1
+    theta = np.where(times[:, None] < 3.0, [0.0, 0.0], [5.0, -5.0])  # a real jump
+    R = 0.01 * np.eye(6)
+    Z = theta @ A.T + 0.1 * rng.standard_normal((60, 6))
+    kw = dict(model=model, process=proc, prior_mean=np.zeros(2), prior_cov=np.eye(2),
+              noise_cov=R)
+    s = EKFTracker(max_rejections=5, **kw).run(times, Z)
+    gated = s.diagnostics["gated"]
+    assert gated[30:35].all() and not gated[35:].any()  # 5 rejections, then re-acquired
+    np.testing.assert_allclose(s.mean[-1], [5.0, -5.0], atol=0.1)
+    s_none = EKFTracker(gate=None, **kw).run(times, Z)
+    assert not s_none.rejected.any()
+    s_never = EKFTracker(max_rejections=None, **kw).run(times, Z)
+    assert s_never.diagnostics["gated"][30:].all()  # lost for good without re-acquisition
+
+
+# --------------------------------------------------------------------------- constraints, health
+@pytest.mark.parametrize("cls", [EKFTracker, UKFTracker])
+def test_unobservable_location_is_clipped_and_its_variance_bounded(cls):
+    """θ = (s, fx, fy) with s unobservable (zero column): s stays on the rod, its variance
+    is capped at L²/12 while the forces are still estimated."""
+    L = 0.2
+    lm = fg.LoadModel(length=L, n_point=1)
+    rng = np.random.default_rng(7)
+    A = np.zeros((6, 3))
+    A[:, 1:] = rng.standard_normal((6, 2))
+    model = LinearModel(A, np.zeros(6), load_model=lm)
+    proc = ProcessModel("random_walk", [1.0, 1e-4, 1e-4])  # s would wander far
+    times = np.arange(400) * 0.05
+    f = np.array([0.3, -0.2])
+    Z = (A[:, 1:] @ f)[None] + 0.01 * rng.standard_normal((400, 6))
+    trk = cls(model=model, process=proc, prior_mean=[0.1, 0.0, 0.0],
+              prior_cov=np.diag([1e-4, 1.0, 1.0]), noise_cov=1e-4 * np.eye(6))
+    s = trk.run(times, Z)
+    assert np.all((s.mean[:, 0] >= 0) & (s.mean[:, 0] <= L))
+    assert s.cov[:, 0, 0].max() <= L ** 2 / 12 * (1 + 1e-12)
+    assert s.cov[-1, 0, 0] == pytest.approx(L ** 2 / 12, rel=1e-9)
+    np.testing.assert_allclose(s.mean[-1, 1:], f, atol=0.01)
+    for P in s.cov[::50]:
+        np.linalg.cholesky(P)
+
+
+def _is_spd(P):
+    if not np.array_equal(P, P.T):
+        return False
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("cls", [EKFTracker, UKFTracker])
+def test_covariance_stays_spd_over_many_steps_with_faults(cls):
+    """10⁴ steps of an ill-conditioned problem (very precise measurements, a direction
+    measured only weakly, state scales 1e-4..1e2, irregular steps) with NaN rows, dropped
+    frames and outliers injected. (The 10⁵-step version runs in the benchmark.)"""
+    rng = np.random.default_rng(8)
+    T = 10_000
+    scale = np.array([1e-4, 1.0, 1e2])
+    A = rng.standard_normal((8, 3)) / scale
+    A[:, 2] *= 1e-6  # nearly unobservable component
+    model = LinearModel(A, np.zeros(8))
+    proc = ProcessModel("constant_velocity", (1e-3 * scale) ** 2)
+    times = np.cumsum(rng.uniform(1e-4, 1e-2, T))
+    R = 1e-8 * np.eye(8)
+    Z = 1e-4 * rng.standard_normal((T, 8))
+    Z[rng.random((T, 8)) < 0.1] = np.nan
+    Z[rng.random(T) < 0.05] = np.nan
+    bad = rng.random(T) < 0.02
+    Z[bad] += 1e3
+    trk = cls(model=model, process=proc, prior_mean=np.zeros(6),
+              prior_cov=np.diag(np.r_[scale, scale] ** 2), noise_cov=R)
+    ok = True
+    for k in range(T):
+        est = trk.step(times[k], Z[k])
+        if k % 97 == 0 or k == T - 1:
+            ok &= _is_spd(est.cov) and np.all(np.isfinite(est.mean))
+    assert ok
+    assert np.all(np.isfinite(est.cov))
+
+
+# --------------------------------------------------------------------------- interface
+def test_step_and_run_agree_and_step_diagnostics():
+    rng = np.random.default_rng(9)
+    model, proc, x0, P0, R, times, Z = _linear_problem("random_walk", rng, T=20)
+    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, noise_cov=R)
+    s = UKFTracker(**kw).run(times, Z)
+    trk = UKFTracker(**kw)
+    ests = [trk.step(t, z if np.isfinite(z).any() else None) for t, z in zip(times, Z)]
+    np.testing.assert_allclose(np.array([e.mean for e in ests]), s.mean, rtol=1e-12)
+    assert ests[9].diagnostics["dropped"] and ests[9].diagnostics["rejected"]
+    assert np.isnan(ests[9].diagnostics["nis"])
+    assert ests[5].diagnostics["n_valid"] == model.n_meas - 2
+    assert ests[3].time == times[3]
+    trk.reset()
+    np.testing.assert_allclose(trk.step(times[0], Z[0]).mean, s.mean[0], rtol=1e-12)
+
+
+def test_bad_arguments_raise_value_errors():
+    model = LinearModel(np.eye(3), np.zeros(3))
+    proc = ProcessModel("random_walk", [1.0, 1.0, 1.0])
+    good = dict(model=model, process=proc, prior_mean=np.zeros(3), prior_cov=np.eye(3),
+                noise_cov=np.eye(3))
+    for key, value, word in [("prior_mean", np.zeros(2), "prior_mean"),
+                             ("prior_cov", -np.eye(3), "prior_cov"),
+                             ("noise_cov", np.eye(2), "noise_cov"),
+                             ("prior_mean", [np.nan, 0, 0], "prior_mean"),
+                             ("gate", 1.5, "gate"),
+                             ("process", ProcessModel("random_walk", [1.0]), "process")]:
+        with pytest.raises(ValueError, match=word):
+            EKFTracker(**{**good, key: value})
+    with pytest.raises(ValueError, match="iterations"):
+        EKFTracker(**good, iterations=0)
+    with pytest.raises(ValueError, match="alpha"):
+        UKFTracker(**good, alpha=-1.0)
+    trk = EKFTracker(**good)
+    trk.step(1.0, np.zeros(3))
+    with pytest.raises(ValueError, match="t must increase"):
+        trk.step(0.5, np.zeros(3))
+    with pytest.raises(ValueError, match="shape"):
+        trk.step(2.0, np.zeros(4))
+    with pytest.raises(ValueError, match="inf"):
+        trk.step(2.0, [np.inf, 0, 0])
+    with pytest.raises(ValueError, match="measurements"):
+        EKFTracker(**good).run([0.0, 1.0], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="increasing"):
+        EKFTracker(**good).run([0.0, 0.0], np.zeros((2, 3)))
