@@ -46,7 +46,7 @@ from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2 as _chi2
+from scipy.special import chdtri  # scipy.stats costs ~0.5 s at import
 
 from ..estimate import Estimate, EstimateSeries
 from ..fiber import MulticoreFiber
@@ -122,7 +122,7 @@ def nis_threshold(gate: float | None, dof: int) -> float:
     """NIS gate threshold: the ``gate`` quantile of χ²(dof); inf when ``gate`` is None."""
     if gate is None:
         return np.inf
-    return float(_chi2.ppf(gate, dof))
+    return float(chdtri(dof, 1.0 - gate))  # chi2.ppf(gate, dof)
 
 
 def guard_covariance(P: NDArray[np.float64], floor: float = EIG_FLOOR) -> NDArray[np.float64]:
