@@ -453,11 +453,13 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
         Also return d curvature / d params (B, M, 3, P).
     options : SolverOptions
     initial_moment : (B, 3) or (3,) array_like, optional
-        Guess of the base moment m(0), N·m (e.g. the previous frame's solution).
-        Default: the moment of the loads on the straight rod.
+        Guess of the base moment m(0), N·m (e.g. the previous frame's solution): a
+        (3,) guess starts the first set, a (B, 3) guess each set. Default: the
+        straight-rod moment shrunk by the elastica's moment-arm ratio.
     warm : bool
-        Start each set after the first from the first set's solution (good for
-        sigma points and nearby multi-starts).
+        Start each set after the first from the first set's solution and shooting
+        Jacobian (good for sigma points and nearby multi-starts); ignored with a
+        (B, 3) ``initial_moment``.
 
     Raises
     ------
@@ -484,10 +486,12 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
         if m0.shape not in ((3,), (b, 3)):
             raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
                              f"got {m0.shape}")
+        # one (3,) guess starts the first set; the warm chain (if on) starts the rest
+        # from the first set's solution. A (B, 3) guess starts each set.
+        warm = warm and m0.shape == (3,)
         m0 = np.array(np.broadcast_to(m0, (b, 3)))
         if not np.isfinite(m0).all():
             raise ValueError("initial_moment must be finite")
-        warm = False
     else:
         m0 = np.empty((b, 3))
     npar = structure.n_params if jacobian else 0

@@ -52,10 +52,10 @@ RESCUE_ITERATIONS = 5
 class _WarmEvaluator:
     """Calls ``model.evaluate`` warm-started.
 
-    A single θ starts from the previous call's base moment. A batch (sigma points) is
-    left to the solver's own warm chain — every set after the first starts from the
-    first one's solution and shooting Jacobian — which is cheaper than starting every
-    set from a given moment (that recomputes the shooting Jacobian per set).
+    The first θ of a call starts from the previous call's base moment; in a batch
+    (sigma points) the solver's warm chain starts every later set from the first set's
+    solution and shooting Jacobian, which is cheaper than a given moment per set (that
+    recomputes the shooting Jacobian per set).
     """
 
     def __init__(self, model: Any) -> None:
@@ -65,7 +65,7 @@ class _WarmEvaluator:
 
     def __call__(self, theta: NDArray[np.float64], jacobian: bool):
         self.n_evaluations += theta.shape[0]
-        m0 = self.base_moment if theta.shape[0] == 1 else None
+        m0 = self.base_moment
         try:
             ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=m0)
         except ConvergenceError:
