@@ -25,6 +25,8 @@ from .loads import LoadModel, parse_load_spec
 from .model import MeasurementModel, ModelEvaluation
 from .estimate import Estimate, EstimateSeries
 from .estimators.process import ProcessModel
+from .estimators.segmentation import segment_curvature, small_deflection_curvature
+from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot, estimate_snapshot_wavelengths
 from .estimators.tracking import NoiseTuning, track, tune_noise
 from .simulate import Recording, moving_point_load, sample_process, simulate_recording
 

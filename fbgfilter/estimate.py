@@ -55,6 +55,12 @@ class Estimate:
         object.__setattr__(self, "names", tuple(self.names))
 
     @property
+    def hypotheses(self) -> tuple:
+        """For a load-count search ("auto"): every hypothesis compared, each with its
+        spec, evidence and posterior probability (``fg.Hypothesis``); else empty."""
+        return tuple(self.diagnostics.get("hypotheses", ()))
+
+    @property
     def theta(self) -> NDArray[np.float64]:
         """The load part of the mean (without nuisance parameters), (n_loads_params,)."""
         return self.mean[: self.load_model.n_params]

@@ -201,14 +201,16 @@ class LoadModel:
             t0, r0 = tb + 4 * j, rb + 5 * j
             c = th[..., t0]
             w = np.maximum(th[..., t0 + 1], wmin)
-            dw = (th[..., t0 + 1] >= wmin).astype(float)
+            # a value a rounding step outside a bound keeps its derivative (eps)
+            eps = 1e-12 * L
+            dw = (th[..., t0 + 1] >= wmin - eps).astype(float)
             a = c - 0.5 * w
             b = c + 0.5 * w
             # keep a minimal interval on the rod when clipped
             a_c = np.clip(a, 0.0, L - wmin)
             b_c = np.clip(b, a_c + wmin, L)
-            in_a = ((a >= 0.0) & (a <= L - wmin)).astype(float)
-            in_b = ((b >= a_c + wmin) & (b <= L)).astype(float)
+            in_a = ((a >= -eps) & (a <= L - wmin + eps)).astype(float)
+            in_b = ((b >= a_c + wmin - eps) & (b <= L + eps)).astype(float)
             raw[..., r0] = a_c
             raw[..., r0 + 1] = b_c
             draw[..., r0, t0] = in_a
@@ -276,8 +278,9 @@ class LoadModel:
                 mag[..., k] = norm
                 grad[..., k, fidx[k]] = unit
             else:
+                # the width the rod model applies (at least the minimum width)
                 widx = fidx[k][0] - 1
-                w = th[..., widx]
+                w = np.clip(th[..., widx], MIN_WIDTH_FRACTION * self.length, self.length)
                 mag[..., k] = norm * w
                 grad[..., k, fidx[k]] = unit * w[..., None]
                 grad[..., k, widx] = norm
