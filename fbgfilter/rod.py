@@ -377,6 +377,9 @@ def _plan_for(kinds: tuple[str, ...]):
 
 def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
     st = np.ascontiguousarray(stations, dtype=float)
+    if not st.flags.writeable:
+        # numba compiles a separate specialisation for read-only arrays (~10 s)
+        st = st.copy()
     if st.ndim != 1 or st.size == 0:
         raise ValueError(f"stations must be a non-empty 1-D array, got shape {st.shape}")
     lo, hi = st.min(), st.max()
@@ -489,7 +492,7 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
         # one (3,) guess starts the first set; the warm chain (if on) starts the rest
         # from the first set's solution. A (B, 3) guess starts each set.
         warm = warm and m0.shape == (3,)
-        m0 = np.array(np.broadcast_to(m0, (b, 3)))
+        m0 = np.array(np.broadcast_to(m0, (b, 3)), order="C")  # C: one numba signature
         if not np.isfinite(m0).all():
             raise ValueError("initial_moment must be finite")
     else:
