@@ -2,19 +2,35 @@
 
 Each subcommand is a :class:`Command` (a name, help text, a function that adds its
 arguments and a function that runs it) listed in ``COMMANDS``; adding one is adding
-an entry. Errors from bad input (``ValueError``), failed rod solves
-(:class:`fbgfilter.ConvergenceError`) and file problems (``OSError``) end the program
-with exit status 1 and a one-line message on stderr; usage errors exit with status 2.
-matplotlib is imported only by the commands that draw.
+an entry:
+
+* ``demo`` — simulate the built-in scenario, track it with the UKF and the factor-graph
+  smoother, write estimates and figures, print accuracy and speed per method;
+* ``bend`` — solve the static rod under given loads, print its curvature, draw it;
+* ``simulate`` — a named scenario -> a recording CSV and its configuration TOML;
+* ``estimate`` — a recording -> estimates (CSV + NPZ) with one method;
+* ``compare`` — several methods on one recording: accuracy (with truth) and speed;
+* ``plot`` — estimates -> figures of force and location over time;
+* ``live`` — frames from stdin or TCP -> one estimate line per frame on stdout.
+
+Errors from bad input (``ValueError``), failed rod solves
+(:class:`fbgfilter.ConvergenceError`) and file or stream problems (``OSError``) end the
+program with exit status 1 and a one-line message on stderr; usage errors exit with
+status 2. matplotlib, the estimators, filterpy and gtsam are imported only by the
+commands that use them.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+import time
+import warnings
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence, TextIO
 
 import numpy as np
 
@@ -22,11 +38,24 @@ from . import __version__
 from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSolution,
                   solve_static)
 
-__all__ = ["main", "Command", "COMMANDS"]
+__all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
+           "estimate_recording", "tune_process", "read_inputs", "accuracy_table"]
 
 PROG = "fbgfilter"
 UNITS = ("Units are SI: lengths and arc lengths in m, forces in N, distributed loads in "
-         "N/m, curvature in 1/m (printed tables show arc length s in mm).")
+         "N/m, curvature in 1/m, time in s; Bragg wavelengths in nm and wavelength noise "
+         "in pm (printed tables show arc length s in mm).")
+
+#: every estimation method: the per-frame snapshot estimator and the trackers of
+#: fbgfilter.estimators.tracking.METHODS (kept equal by tests/test_cli.py)
+METHODS = ("snapshot", "ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts", "smoother",
+           "isam2", "fixed-lag")
+#: default smoother lag of "fixed-lag", s
+DEFAULT_LAG = 0.1
+#: default frames used to tune the process noise (as fbgfilter.estimators.tracking.track)
+DEFAULT_TUNE_FRAMES = 300
+#: frames sampled by --loads auto (snapshot) to choose the load hypothesis
+AUTO_SAMPLES = 10
 
 
 class UsageError(Exception):
@@ -52,7 +81,57 @@ class Command:
 
 
 # ---------------------------------------------------------------------------
-# demo
+# progress
+# ---------------------------------------------------------------------------
+class Progress:
+    """Simple progress on stderr: stages (``with progress.stage("tuning"):``) and a
+    per-item counter (``progress.count(k, total)``). Silent when disabled — by
+    ``--quiet`` or when the stream is not a terminal."""
+
+    def __init__(self, enabled: bool | None = None, stream: TextIO | None = None,
+                 quiet: bool = False) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        if enabled is None:
+            enabled = not quiet and bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = bool(enabled)
+        self._label = ""
+        self._last = 0.0
+
+    @contextlib.contextmanager
+    def stage(self, label: str) -> Iterator[None]:
+        """Announce a step; on exit print how long it took."""
+        self._label = label
+        self._last = 0.0
+        start = time.perf_counter()
+        if self.enabled:
+            self.stream.write(f"{label} ...")
+            self.stream.flush()
+        try:
+            yield
+        finally:
+            if self.enabled:
+                # \033[K clears the rest of the line (the counter was longer)
+                self.stream.write(f"\r{label}: done in {time.perf_counter() - start:.1f} s"
+                                  f"\033[K\n")
+                self.stream.flush()
+
+    def count(self, k: int, total: int) -> None:
+        """Show ``k`` of ``total`` items done (at most 10 updates per second)."""
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if k < total and now - self._last < 0.1:
+            return
+        self._last = now
+        width = 30
+        done = int(width * k / max(total, 1))
+        self.stream.write(f"\r{self._label} [{'#' * done}{'.' * (width - done)}] "
+                          f"{k}/{total}")
+        self.stream.flush()
+
+
+# ---------------------------------------------------------------------------
+# bend: the static rod (the forward model)
 # ---------------------------------------------------------------------------
 DEMO_ROD = Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 DEMO_LOADS: tuple[Load, ...] = (
@@ -64,7 +143,8 @@ DEMO_GRATINGS = 20
 GRATING_MARGIN = 0.005
 #: stations of the solution drawn in the figure
 DENSE_STATIONS = 201
-FIGURE_NAME = "demo_rod.png"
+#: figure written by ``bend``
+FIGURE_NAME = "bend_rod.png"
 
 
 def grating_stations(rod: Rod, n: int) -> np.ndarray:
@@ -76,7 +156,7 @@ def grating_stations(rod: Rod, n: int) -> np.ndarray:
     return np.linspace(GRATING_MARGIN, rod.length - GRATING_MARGIN, n)
 
 
-def _demo_arguments(p: argparse.ArgumentParser) -> None:
+def _bend_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("fbgfilter_out"),
                    help="output folder for the figure (created if missing; "
                         "default: %(default)s)")
@@ -95,7 +175,7 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
 
 
-def _demo_loads(args: argparse.Namespace) -> list[Load]:
+def _bend_loads(args: argparse.Namespace) -> list[Load]:
     if not args.point and not args.dist:
         return list(DEMO_LOADS)
     loads: list[Load] = [PointLoad(v[0], v[1:4]) for v in args.point or []]
@@ -125,15 +205,15 @@ def curvature_table(stations: np.ndarray, curvature: np.ndarray) -> str:
     return "\n".join(lines)
 
 
-def _run_demo(args: argparse.Namespace) -> int:
+def _run_bend(args: argparse.Namespace) -> int:
     rod = DEMO_ROD
-    loads = _demo_loads(args)
+    loads = _bend_loads(args)
     gratings = grating_stations(rod, args.gratings)
     at_gratings = solve_static(rod, loads, gratings)
     dense: RodSolution = solve_static(rod, loads, np.linspace(0.0, rod.length, DENSE_STATIONS))
     tip = 1e3 * dense.positions[-1]
 
-    print("fbgfilter demo: static Kirchhoff rod under dead loads (world frame)")
+    print("fbgfilter bend: static Kirchhoff rod under dead loads (world frame)")
     print(f"rod: L = {rod.length:g} m, diameter = {1e3 * rod.diameter:g} mm, "
           f"E = {rod.youngs_modulus / 1e9:g} GPa, EI = {rod.EI:.4e} N m^2")
     print("loads:")
@@ -148,23 +228,872 @@ def _run_demo(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         fig = plot.rod_figure(dense, loads, gratings=gratings,
-                              title="fbgfilter demo: bent rod and curvature")
+                              title="fbgfilter bend: bent rod and curvature")
         path = plot.save_figure(fig, out / FIGURE_NAME)
         print(f"figure: {path}")
     return 0
 
 
+# ---------------------------------------------------------------------------
+# estimation on recordings (shared by demo, estimate, compare)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class MethodRun:
+    """One method run on a recording: its estimates and how long it took.
+
+    Attributes
+    ----------
+    method : str
+    series : EstimateSeries
+    seconds : float
+        Wall time of the estimation (process-noise tuning, shared by the trackers, not
+        included).
+    note : str
+        Extra information (e.g. the hypothesis chosen by ``--loads auto``, the tuning).
+    """
+
+    method: str
+    series: Any
+    seconds: float
+    note: str = ""
+
+    @property
+    def rate(self) -> float:
+        """Frames per second."""
+        return len(self.series) / self.seconds if self.seconds > 0 else float("inf")
+
+
+def _check_method(method: str) -> str:
+    m = str(method).strip().lower()
+    if m not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    return m
+
+
+def _check_loads(spec: str, method: str) -> str:
+    from .loads import parse_load_spec
+
+    text = str(spec).strip().lower()
+    if text == "auto":
+        if method != "snapshot":
+            raise ValueError(f"--loads auto (the load model chosen from the data) is only "
+                             f"available with --method snapshot, not {method}; give a fixed "
+                             f"load model such as point:1")
+        return text
+    try:
+        n_point, n_dist = parse_load_spec(text)
+    except ValueError as err:
+        raise ValueError(f"--loads: {err}") from None
+    if n_point + n_dist == 0:
+        raise ValueError("--loads: the load model has no loads to estimate; give e.g. "
+                         "point:1, point:2, dist:1 or point:1+dist:1")
+    return text
+
+
+def read_inputs(recording: Path, config_path: Path):
+    """Read a recording and its configuration and check that they belong together.
+
+    Returns
+    -------
+    (RecordingData, Config)
+
+    Raises
+    ------
+    ValueError
+        A file problem (one line naming the file), or a recording whose stations (or
+        cores) differ from the configuration's.
+    FileNotFoundError
+        A missing file.
+    """
+    from . import io
+
+    config = io.load_config(config_path)
+    data = io.read_recording(recording)
+    M = config.fiber.n_stations
+    if data.n_stations != M:
+        raise ValueError(f"{recording}: the recording has {data.n_stations} stations but "
+                         f"the configuration {config_path} has {M} gratings "
+                         f"([fiber] stations_m); use the configuration written with the "
+                         f"recording")
+    if data.kind == "wavelength" and data.n_cores != config.fiber.n_cores:
+        raise ValueError(f"{recording}: the recording has {data.n_cores} cores per grating "
+                         f"but the configuration {config_path} describes a fiber with "
+                         f"{config.fiber.n_cores}")
+    return data, config
+
+
+def _track_inputs(data, config, temperature: bool) -> dict:
+    """Keyword arguments of ``track`` for a recording's level."""
+    if data.kind == "curvature":
+        return dict(curvature=np.asarray(data.data), stations=config.stations,
+                    noise_std=config.noise_std)
+    return dict(wavelengths=np.asarray(data.data), fiber=config.fiber,
+                noise_pm=config.noise_pm, temperature=temperature)
+
+
+def tune_process(data, config, loads: str, *, process: str = "random_walk",
+                 tune_frames: int = DEFAULT_TUNE_FRAMES, temperature: bool = True):
+    """The process model :func:`~fbgfilter.estimators.tracking.track` tunes on the first
+    ``tune_frames`` frames (shared by every tracker in a comparison).
+
+    Returns
+    -------
+    (ProcessModel, seconds)
+    """
+    from .estimators.tracking import track
+
+    if isinstance(tune_frames, bool) or int(tune_frames) != tune_frames or tune_frames < 3:
+        raise ValueError(f"--tune-frames must be an integer >= 3, got {tune_frames}")
+    k = min(data.n_frames, int(tune_frames))
+    if k < 3:
+        raise ValueError(f"the recording has {data.n_frames} frames; tuning the process "
+                         f"noise needs at least 3")
+    start = time.perf_counter()
+    head = _track_inputs(data, config, temperature)
+    for key in ("curvature", "wavelengths"):
+        if key in head:
+            head[key] = head[key][:k]
+    series = track(data.times[:k], rod=config.rod, loads=loads, method="ekf",
+                   process=process, tune_frames=k, **head)
+    return series.diagnostics["process"], time.perf_counter() - start
+
+
+def _choose_hypothesis(data, config) -> tuple[str, str]:
+    """The most frequent "auto" hypothesis over up to AUTO_SAMPLES evenly spaced frames."""
+    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
+
+    frames = np.unique(np.linspace(0, data.n_frames - 1, AUTO_SAMPLES).round().astype(int))
+    votes: Counter[str] = Counter()
+    for k in frames:
+        try:
+            if data.kind == "curvature":
+                est = estimate_snapshot(config.rod, config.stations, data.data[k],
+                                        config.noise_std, "auto")
+            else:
+                est = estimate_snapshot_wavelengths(config.rod, config.fiber, data.data[k],
+                                                    noise_pm=config.noise_pm, loads="auto")
+        except (ValueError, ConvergenceError):
+            continue
+        spec = est.load_model.spec
+        if spec != "none":
+            votes[spec] += 1
+    if not votes:
+        raise ValueError("--loads auto: no sampled frame shows a load; give a fixed load "
+                         "model such as point:1")
+    spec, n = votes.most_common(1)[0]
+    return spec, f"loads auto: {spec} (most probable in {n} of {len(frames)} sampled frames)"
+
+
+def _snapshot_series(data, config, spec: str, progress: Progress):
+    """Per-frame snapshot estimates, each warm-started from the previous one; frames that
+    cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected."""
+    from .estimate import EstimateSeries
+    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
+    from .loads import LoadModel
+
+    lm = LoadModel.from_spec(spec, config.rod.length)
+    T, n = data.n_frames, lm.n_params
+    mean = np.full((T, n), np.nan)
+    cov = np.full((T, n, n), np.nan)
+    rejected = np.ones(T, bool)
+    prev = None
+    for k in range(T):
+        frame = data.data[k]
+        if np.all(np.isnan(frame)):  # dropped frame: keep the warm start
+            progress.count(k + 1, T)
+            continue
+        try:
+            if data.kind == "curvature":
+                est = estimate_snapshot(config.rod, config.stations, frame, config.noise_std,
+                                        spec, initial=prev, time=float(data.times[k]))
+            else:
+                est = estimate_snapshot_wavelengths(config.rod, config.fiber, frame,
+                                                    noise_pm=config.noise_pm, loads=spec,
+                                                    initial=prev, time=float(data.times[k]))
+        except (ValueError, ConvergenceError):
+            prev = None
+        else:
+            mean[k], cov[k], rejected[k] = est.mean, est.cov, False
+            prev = est
+        progress.count(k + 1, T)
+    return EstimateSeries(data.times, mean, cov, lm.names, lm, rejected=rejected,
+                          diagnostics={"method": "snapshot"})
+
+
+def estimate_recording(data, config, method: str, loads: str, *, process=None,
+                       lag: float = DEFAULT_LAG, temperature: bool = True,
+                       tune_frames: int = DEFAULT_TUNE_FRAMES,
+                       progress: Progress | None = None) -> MethodRun:
+    """Run one estimation method over a recording.
+
+    Parameters
+    ----------
+    data : fbgfilter.io.RecordingData
+    config : fbgfilter.io.Config
+    method : str
+        One of ``METHODS``.
+    loads : str
+        Load-model spec ("point:1", ...); "auto" only with "snapshot".
+    process : ProcessModel or str, optional
+        Trackers: a tuned process model (e.g. from :func:`tune_process`), or the kind
+        ("random_walk", "constant_velocity") to tune here. Default: tune a random walk.
+    lag : float
+        Smoother lag of "fixed-lag", s.
+    temperature : bool
+        Wavelength recordings: track a uniform temperature change dT (K) as well.
+    tune_frames : int
+        Frames used when the process noise is tuned here.
+    progress : Progress, optional
+
+    Returns
+    -------
+    MethodRun
+    """
+    from .estimators.tracking import track
+
+    method = _check_method(method)
+    loads = _check_loads(loads, method)
+    progress = progress or Progress(enabled=False)
+    note = ""
+    if method == "fixed-lag" and not (np.isfinite(lag) and lag > 0):
+        raise ValueError(f"--lag must be positive (s), got {lag}")
+    if method == "snapshot":
+        if loads == "auto":
+            loads, note = _choose_hypothesis(data, config)
+        start = time.perf_counter()
+        with progress.stage("snapshot"):
+            series = _snapshot_series(data, config, loads, progress)
+        return MethodRun(method, series, time.perf_counter() - start, note)
+    if process is None or isinstance(process, str):
+        with progress.stage("tuning the process noise"):
+            process, tune_s = tune_process(data, config, loads,
+                                           process=process or "random_walk",
+                                           tune_frames=tune_frames, temperature=temperature)
+        note = (f"process noise ({process.kind}) tuned on the first "
+                f"{min(tune_frames, data.n_frames)} frames in {tune_s:.1f} s")
+    start = time.perf_counter()
+    with progress.stage(method):
+        series = track(data.times, rod=config.rod, loads=loads, method=method,
+                       process=process, lag=lag if method == "fixed-lag" else None,
+                       **_track_inputs(data, config, temperature))
+    return MethodRun(method, series, time.perf_counter() - start, note)
+
+
+def _truth_for(data, series):
+    """The recording's truth (T, n) if it is of the series' load model, else None."""
+    lm = series.load_model
+    if data.truth is None or tuple(data.truth_names) != tuple(lm.names):
+        return None
+    return np.asarray(data.truth)
+
+
+def accuracy_table(runs: Sequence[MethodRun], truth_of: Callable[[Any], Any] | None = None
+                   ) -> str:
+    """A text table: force RMSE (mN), location RMSE (mm), 95 % coverage and speed
+    (frames/s) per method; accuracy columns show "-" without a matching truth."""
+    from .scenarios import score
+
+    head = (f"{'method':<10} {'force RMSE [mN]':>16} {'location RMSE [mm]':>19} "
+            f"{'95% coverage':>13} {'speed [frames/s]':>17}")
+    lines = [head, "-" * len(head)]
+    for r in runs:
+        truth = truth_of(r.series) if truth_of is not None else None
+        if truth is not None:
+            acc = score(r.series, truth)
+            cells = (f"{1e3 * acc.force_rmse:16.3f}", f"{1e3 * acc.location_rmse:19.3f}",
+                     f"{100 * acc.coverage:11.1f} %")
+        else:
+            cells = (f"{'-':>16}", f"{'-':>19}", f"{'-':>13}")
+        lines.append(f"{r.method:<10} {cells[0]} {cells[1]} {cells[2]} {r.rate:17.0f}")
+    return "\n".join(lines)
+
+
+def _scores(runs: Sequence[MethodRun], truth_of) -> tuple[np.ndarray, np.ndarray]:
+    from .scenarios import score
+
+    f, s = [], []
+    for r in runs:
+        truth = truth_of(r.series)
+        if truth is None:
+            f.append(np.nan)
+            s.append(np.nan)
+        else:
+            acc = score(r.series, truth)
+            f.append(acc.force_rmse)
+            s.append(acc.location_rmse)
+    return np.array(f), np.array(s)
+
+
+def _method_list(text: str) -> list[str]:
+    methods = [m.strip().lower() for m in str(text).split(",") if m.strip()]
+    if not methods:
+        raise ValueError("--methods must name at least one method")
+    for m in methods:
+        _check_method(m)
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"--methods names a method twice: {text}")
+    return methods
+
+
+def _run_methods(data, config, methods: Sequence[str], loads: str, *, process: str,
+                 lag: float, temperature: bool, tune_frames: int,
+                 progress: Progress) -> tuple[list[MethodRun], float]:
+    """Run several methods; the trackers share one tuned process model."""
+    for m in methods:
+        _check_loads(loads, m)
+    proc, tune_s = None, 0.0
+    if any(m != "snapshot" for m in methods):
+        with progress.stage("tuning the process noise"):
+            proc, tune_s = tune_process(data, config, loads, process=process,
+                                        tune_frames=tune_frames, temperature=temperature)
+    runs = [estimate_recording(data, config, m, loads, process=proc, lag=lag,
+                               temperature=temperature, progress=progress) for m in methods]
+    return runs, tune_s
+
+
+# ---------------------------------------------------------------------------
+# shared arguments
+# ---------------------------------------------------------------------------
+def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--lag", metavar="S", type=float, default=DEFAULT_LAG,
+                   help="smoother lag of fixed-lag, s (default: %(default)s)")
+    p.add_argument("--process", choices=("random_walk", "constant_velocity"),
+                   default="random_walk",
+                   help="motion model of the loads for the trackers (default: %(default)s)")
+    p.add_argument("--tune-frames", metavar="N", type=int, default=DEFAULT_TUNE_FRAMES,
+                   help="frames used to tune the process noise (default: %(default)s)")
+    p.add_argument("--no-temperature", action="store_true",
+                   help="wavelength recordings: do not track a uniform temperature "
+                        "change dT (K)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _recording_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recording", metavar="RECORDING.csv", type=Path,
+                   help="recording: t (s) and u1_<j>, u2_<j> (1/m) or wl_<j>_<k> (nm) "
+                        "columns (docs/file-formats.md)")
+    p.add_argument("--config", metavar="CONFIG.toml", type=Path, required=True,
+                   help="rod, fiber (grating stations in m), noise (1/m, pm) and "
+                        "estimation settings")
+    p.add_argument("--loads", metavar="SPEC", default=None,
+                   help="load model: point:1, point:2, dist:1, point:1+dist:1, ...; auto "
+                        "(snapshot only) takes the hypothesis most probable over 10 sampled "
+                        "frames (default: the configuration's [estimation] loads)")
+
+
+# ---------------------------------------------------------------------------
+# demo
+# ---------------------------------------------------------------------------
+DEMO_SCENARIO = "moving-contact"
+DEMO_FRAMES = 250
+DEMO_RATE = 100.0
+DEMO_METHODS = "ukf,smoother"
+#: frames the demo tunes the process noise on (a third of the default, for speed)
+DEMO_TUNE_FRAMES = 100
+
+
+def _demo_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", metavar="DIR", type=Path, default=Path("fbgfilter_out"),
+                   help="output folder (created if missing; default: %(default)s)")
+    p.add_argument("--frames", metavar="N", type=int, default=DEMO_FRAMES,
+                   help="frames to simulate (default: %(default)s)")
+    p.add_argument("--rate", metavar="HZ", type=float, default=DEMO_RATE,
+                   help="frame rate, Hz (default: %(default)s)")
+    p.add_argument("--seed", metavar="N", type=int, default=1,
+                   help="seed of the simulated noise (default: %(default)s)")
+    p.add_argument("--methods", metavar="LIST", default=DEMO_METHODS,
+                   help=f"comma-separated methods ({', '.join(METHODS)}; default: "
+                        f"%(default)s)")
+    p.add_argument("--no-figure", action="store_true", help="do not draw the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _write_simulation(sim, out_csv: Path, out_toml: Path, method: str = "ukf"):
+    from . import io
+    from .fiber import MulticoreFiber
+
+    fiber = sim.fiber if sim.fiber is not None else MulticoreFiber(sim.stations)
+    noise_std = sim.noise if sim.level == "curvature" else io.default_config().noise_std
+    noise_pm = sim.noise if sim.level == "wavelength" else io.default_config().noise_pm
+    config = io.Config(rod=sim.rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
+                       loads=sim.load_model.spec, method=method)
+    key = "curvature" if sim.level == "curvature" else "wavelengths"
+    io.write_recording(out_csv, sim.times, truth=sim.truth, truth_names=sim.load_model.names,
+                       **{key: sim.data})
+    io.write_config(config, out_toml)
+    return config
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    from . import io
+    from .scenarios import SCENARIOS, simulate_scenario
+
+    wall = time.perf_counter()
+    methods = _method_list(args.methods)
+    progress = Progress(quiet=args.quiet)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    with progress.stage(f"simulating {DEMO_SCENARIO}"):
+        sim = simulate_scenario(DEMO_SCENARIO, rng=np.random.default_rng(args.seed),
+                                frames=args.frames, rate=args.rate)
+    out.mkdir(parents=True, exist_ok=True)
+    rec_path, cfg_path = out / "demo_recording.csv", out / "demo_config.toml"
+    config = _write_simulation(sim, rec_path, cfg_path)
+    data = io.read_recording(rec_path)
+    spec = sim.load_model.spec
+
+    print(f"fbgfilter demo: {DEMO_SCENARIO} — {SCENARIOS[DEMO_SCENARIO].description}")
+    print(f"rod: L = {config.rod.length:g} m, diameter {1e3 * config.rod.diameter:g} mm, "
+          f"E = {config.rod.youngs_modulus / 1e9:g} GPa; {config.fiber.n_stations} gratings; "
+          f"curvature noise {config.noise_std:g} 1/m")
+    print(f"recording: {sim.n_frames} frames at {args.rate:g} Hz -> {rec_path} "
+          f"(config {cfg_path})")
+    runs, tune_s = _run_methods(data, config, methods, spec, process="random_walk",
+                                lag=DEFAULT_LAG, temperature=True,
+                                tune_frames=DEMO_TUNE_FRAMES, progress=progress)
+    print(f"process noise tuned on the first {min(DEMO_TUNE_FRAMES, sim.n_frames)} frames "
+          f"in {tune_s:.1f} s (shared by the trackers)")
+    print(accuracy_table(runs, lambda s: _truth_for(data, s)))
+    for r in runs:
+        csv_path, _ = io.write_estimates(out / f"demo_{r.method}.csv", r.series)
+        print(f"estimates ({r.method}): {csv_path}")
+    if not args.no_figure:
+        for path in _demo_figures(sim, data, runs, out):
+            print(f"figure: {path}")
+    print(f"total time {time.perf_counter() - wall:.1f} s")
+    return 0
+
+
+def _demo_figures(sim, data, runs: Sequence[MethodRun], out: Path) -> list[Path]:
+    from . import plot
+
+    paths = []
+    series = {r.method: r.series for r in runs}
+    fig = plot.tracking_figure(series, truth=sim.truth,
+                               title=f"fbgfilter demo: {DEMO_SCENARIO}, estimates with ±2σ")
+    paths.append(plot.save_figure(fig, out / "demo_tracking.png"))
+    f_rmse, s_rmse = _scores(runs, lambda s: _truth_for(data, s))
+    fig = plot.comparison_figure([r.method for r in runs], f_rmse, s_rmse,
+                                 [r.rate for r in runs], title="accuracy and speed per method")
+    paths.append(plot.save_figure(fig, out / "demo_compare.png"))
+    k = int(np.argmax(sim.load_model.magnitudes(sim.truth)[0][:, 0]))
+    best = runs[-1].series
+    fig = plot.frame_figure(sim.rod, sim.stations, sim.data[k], best[k],
+                            measured_std=np.full((sim.stations.size, 2), sim.noise),
+                            true_loads=sim.load_model.loads(sim.truth[k]),
+                            title=f"frame at t = {sim.times[k]:.2f} s ({runs[-1].method})")
+    paths.append(plot.save_figure(fig, out / "demo_frame.png"))
+    return paths
+
+
+# ---------------------------------------------------------------------------
+# simulate
+# ---------------------------------------------------------------------------
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    from .scenarios import SCENARIOS
+
+    p.add_argument("scenario", nargs="?", default=DEMO_SCENARIO, choices=tuple(SCENARIOS),
+                   metavar="SCENARIO",
+                   help=f"one of {', '.join(SCENARIOS)} (default: %(default)s; --list "
+                        f"describes them)")
+    p.add_argument("--out", metavar="RECORDING.csv", type=Path,
+                   help="recording to write (required unless --list)")
+    p.add_argument("--config", metavar="CONFIG.toml", type=Path,
+                   help="configuration to write (default: the recording's name with .toml)")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--frames", metavar="N", type=int, default=DEMO_FRAMES,
+                   help="frames (default: %(default)s)")
+    p.add_argument("--rate", metavar="HZ", type=float, default=DEMO_RATE,
+                   help="frame rate, Hz (default: %(default)s)")
+    p.add_argument("--seed", metavar="N", type=int, default=0,
+                   help="seed of every random draw (default: %(default)s)")
+    p.add_argument("--level", choices=("curvature", "wavelength"), default="curvature",
+                   help="record curvature (1/m) or Bragg wavelengths (nm) "
+                        "(default: %(default)s)")
+    p.add_argument("--gratings", metavar="N", type=int, default=DEMO_GRATINGS,
+                   help="gratings spread uniformly over [5 mm, L - 5 mm] "
+                        "(default: %(default)s)")
+    p.add_argument("--noise-std", metavar="1/M", type=float, default=0.02,
+                   help="curvature noise per component, 1/m (default: %(default)s)")
+    p.add_argument("--noise-pm", metavar="PM", type=float, default=1.0,
+                   help="wavelength noise per grating and core, pm (default: %(default)s)")
+    p.add_argument("--drift", metavar="K", type=float, default=0.5,
+                   help="largest excursion of the slow temperature drift common to all "
+                        "cores, K (wavelength level; default: %(default)s)")
+    p.add_argument("--dropout", metavar="P", type=float, default=0.0,
+                   help="probability of a dropped frame (default: %(default)s)")
+    p.add_argument("--missing", metavar="P", type=float, default=0.0,
+                   help="probability of a missing grating (curvature) or core "
+                        "(wavelength) per frame (default: %(default)s)")
+    p.add_argument("--outliers", metavar="P", type=float, default=0.0,
+                   help="probability of a frame with gross errors (default: %(default)s)")
+    p.add_argument("--force-scale", metavar="X", type=float, default=1.0,
+                   help="factor on every force of the scenario (default: %(default)s)")
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from .scenarios import SCENARIOS, simulate_scenario
+
+    if args.list:
+        width = max(map(len, SCENARIOS))
+        for sc in SCENARIOS.values():
+            print(f"{sc.name:<{width}}  {sc.loads:<8} {sc.description}")
+        return 0
+    if args.out is None:
+        raise UsageError("simulate: --out RECORDING.csv is required")
+    out = Path(args.out)
+    cfg = Path(args.config) if args.config is not None else out.with_suffix(".toml")
+    if cfg.resolve() == out.resolve():
+        raise ValueError(f"--config {cfg} would overwrite the recording")
+    stations = grating_stations(DEMO_ROD, args.gratings)
+    sim = simulate_scenario(args.scenario, rng=np.random.default_rng(args.seed),
+                            stations=stations, frames=args.frames, rate=args.rate,
+                            level=args.level, noise_std=args.noise_std,
+                            noise_pm=args.noise_pm, drift=args.drift, dropout=args.dropout,
+                            missing=args.missing, outliers=args.outliers,
+                            force_scale=args.force_scale)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cfg.parent.mkdir(parents=True, exist_ok=True)
+    _write_simulation(sim, out, cfg)
+    noise = (f"{sim.noise:g} 1/m" if sim.level == "curvature"
+             else f"{sim.noise:g} pm, drift up to {args.drift:g} K")
+    print(f"{args.scenario}: {sim.n_frames} frames at {args.rate:g} Hz, {sim.level} level, "
+          f"{sim.stations.size} gratings, noise {noise}; loads {sim.load_model.spec}")
+    print(f"recording: {out}")
+    print(f"config: {cfg}")
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# estimate
+# ---------------------------------------------------------------------------
+def _estimate_arguments(p: argparse.ArgumentParser) -> None:
+    _recording_arguments(p)
+    p.add_argument("--method", metavar="METHOD", default=None,
+                   help=f"one of {', '.join(METHODS)} (default: the configuration's "
+                        f"[estimation] method)")
+    p.add_argument("--out", metavar="ESTIMATES.csv", type=Path, required=True,
+                   help="estimates CSV to write (an .npz with the covariances is written "
+                        "next to it)")
+    _add_estimation_arguments(p)
+
+
+def _run_estimate(args: argparse.Namespace) -> int:
+    from . import io
+
+    method = _check_method(args.method) if args.method is not None else None
+    if args.loads is not None:
+        _check_loads(args.loads, method or "snapshot")
+    if Path(args.out).suffix.lower() == ".npz":
+        raise ValueError(f"--out must be the CSV file (the .npz is written next to it), "
+                         f"got {args.out}")
+    data, config = read_inputs(args.recording, args.config)
+    method = method or _check_method(config.method)
+    loads = args.loads or config.loads
+    progress = Progress(quiet=args.quiet)
+    run = estimate_recording(data, config, method, loads, process=args.process,
+                             lag=args.lag, temperature=not args.no_temperature,
+                             tune_frames=args.tune_frames, progress=progress)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    csv_path, npz_path = io.write_estimates(args.out, run.series)
+    if run.note:
+        print(run.note)
+    print(f"{method}: {data.n_frames} frames, loads {run.series.load_model.spec}, "
+          f"{run.seconds:.2f} s ({run.rate:.0f} frames/s); rejected "
+          f"{int(np.sum(run.series.rejected))} frames")
+    if _truth_for(data, run.series) is not None:
+        print(accuracy_table([run], lambda s: _truth_for(data, s)))
+    print(f"estimates: {csv_path} (covariances: {npz_path})")
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# compare
+# ---------------------------------------------------------------------------
+COMPARE_METHODS = "snapshot,ekf,ukf,smoother,isam2"
+
+
+def _compare_arguments(p: argparse.ArgumentParser) -> None:
+    _recording_arguments(p)
+    p.add_argument("--methods", metavar="LIST", default=COMPARE_METHODS,
+                   help=f"comma-separated methods ({', '.join(METHODS)}; default: "
+                        f"%(default)s)")
+    p.add_argument("--out", metavar="DIR", type=Path, default=None,
+                   help="also write each method's estimates and a comparison figure here")
+    _add_estimation_arguments(p)
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from . import io
+
+    methods = _method_list(args.methods)
+    if args.loads is not None:
+        for m in methods:
+            _check_loads(args.loads, m)
+    out = Path(args.out) if args.out is not None else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    data, config = read_inputs(args.recording, args.config)
+    loads = args.loads or config.loads
+    progress = Progress(quiet=args.quiet)
+    runs, tune_s = _run_methods(data, config, methods, loads, process=args.process,
+                                lag=args.lag, temperature=not args.no_temperature,
+                                tune_frames=args.tune_frames, progress=progress)
+    truth_of = lambda s: _truth_for(data, s)  # noqa: E731
+    print(f"{args.recording}: {data.n_frames} frames, {data.kind} level, loads {loads}")
+    for r in runs:
+        if r.note:
+            print(r.note)
+    if tune_s:
+        print(f"process noise tuned on the first {min(args.tune_frames, data.n_frames)} "
+              f"frames in {tune_s:.1f} s (shared by the trackers)")
+    if data.truth is None:
+        print("no truth columns in the recording: accuracy not scored")
+    elif any(truth_of(r.series) is None for r in runs):
+        print(f"the truth ({', '.join(data.truth_names)}) is not of the estimated load "
+              f"model: accuracy not scored for those methods")
+    print(accuracy_table(runs, truth_of))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        stem = Path(args.recording).stem
+        for r in runs:
+            io.write_estimates(out / f"{stem}_{r.method}.csv", r.series)
+        from . import plot
+
+        f_rmse, s_rmse = _scores(runs, truth_of)
+        fig = plot.comparison_figure([r.method for r in runs], f_rmse, s_rmse,
+                                     [r.rate for r in runs], title=f"{stem}: methods")
+        path = plot.save_figure(fig, out / f"{stem}_compare.png")
+        print(f"estimates and figure: {out} ({path.name})")
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# plot
+# ---------------------------------------------------------------------------
+def _plot_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("estimates", metavar="ESTIMATES.csv", type=Path, nargs="+",
+                   help="estimates written by 'fbgfilter estimate' (the .csv or its .npz)")
+    p.add_argument("--recording", metavar="RECORDING.csv", type=Path, default=None,
+                   help="the recording, to draw its truth columns (simulated recordings)")
+    p.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
+                   help="folder for the figures <name>.png (default: the current folder)")
+    p.add_argument("--band", metavar="K", type=float, default=2.0,
+                   help="half-width of the uncertainty bands in standard deviations "
+                        "(default: %(default)s)")
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from . import io
+
+    all_series = {Path(p).stem: io.read_estimates(p) for p in args.estimates}
+    data = io.read_recording(args.recording) if args.recording is not None else None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    from . import plot
+
+    written = []
+    groups = [(name, {name: s}) for name, s in all_series.items()]
+    if len(all_series) > 1:
+        first = next(iter(all_series.values()))
+        same = all(s.load_model.spec == first.load_model.spec and len(s) == len(first)
+                   for s in all_series.values())
+        if same:
+            groups.append(("overlay", all_series))
+    for name, group in groups:
+        first = next(iter(group.values()))
+        truth = None
+        if data is not None:
+            if data.n_frames != len(first):
+                raise ValueError(f"{args.recording}: {data.n_frames} frames but the "
+                                 f"estimates have {len(first)}")
+            truth = _truth_for(data, first)
+        fig = plot.tracking_figure(group, truth=truth, band=args.band, title=name)
+        written.append(plot.save_figure(fig, out / f"{name}.png"))
+    for path in written:
+        print(f"figure: {path}")
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# live
+# ---------------------------------------------------------------------------
+#: frames a live stream holds back to tune the process noise
+LIVE_WARMUP = 200
+
+
+def _live_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="CONFIG.toml", type=Path, required=True,
+                   help="rod, fiber (grating stations in m), noise (1/m, pm), loads, method")
+    p.add_argument("--method", metavar="METHOD", default=None,
+                   help="online method: ekf, iekf, ukf, isam2 or fixed-lag (default: the "
+                        "configuration's; fixed-lag streams its filtered estimates)")
+    p.add_argument("--loads", metavar="SPEC", default=None,
+                   help="load model, e.g. point:1 (default: the configuration's)")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--connect", metavar="HOST:PORT", default=None,
+                     help="read frames from this TCP server (default: stdin)")
+    src.add_argument("--listen", metavar="[HOST:]PORT", default=None,
+                     help="accept one TCP connection on this port (host default 127.0.0.1) "
+                          "and read frames from it")
+    p.add_argument("--columns", metavar="NAMES", default=None,
+                   help="comma-separated column names when the stream has no header line, "
+                        "e.g. t,u1_0,u2_0,u1_1,u2_1,...")
+    p.add_argument("--level", choices=("curvature", "wavelength"), default="curvature",
+                   help="measurement level of the stream (default: %(default)s)")
+    p.add_argument("--timeout", metavar="S", type=float, default=10.0,
+                   help="give up when a TCP stream sends nothing for this long, s "
+                        "(default: %(default)s)")
+    p.add_argument("--warmup", metavar="N", type=int, default=LIVE_WARMUP,
+                   help="tune the process noise on the first N frames (held back, then "
+                        "emitted together); 0: no tuning, see --timescale "
+                        "(default: %(default)s)")
+    p.add_argument("--timescale", metavar="S", type=float, default=1.0,
+                   help="without --warmup: the loads may change by 10%% of their rod "
+                        "scale over this many seconds (default: %(default)s)")
+    p.add_argument("--lag", metavar="S", type=float, default=DEFAULT_LAG,
+                   help="smoother lag of fixed-lag, s (default: %(default)s)")
+    p.add_argument("--no-temperature", action="store_true",
+                   help="wavelength level: do not track a uniform temperature change dT")
+    p.add_argument("--quiet", action="store_true", help="no summary on stderr")
+
+
+def _run_live(args: argparse.Namespace) -> int:
+    from . import io, live
+    from .model import MeasurementModel
+
+    config = io.load_config(args.config)
+    method = (args.method or config.method).strip().lower()
+    if method not in live.ONLINE_METHODS:
+        raise ValueError(f"--method {method}: live needs an online method "
+                         f"({', '.join(live.ONLINE_METHODS)})")
+    loads = _check_loads(args.loads or config.loads, method)
+    if not (np.isfinite(args.timeout) and args.timeout > 0):
+        raise ValueError(f"--timeout must be positive (s), got {args.timeout}")
+    from .loads import LoadModel
+
+    lm = LoadModel.from_spec(loads, config.rod.length)
+    if args.level == "curvature":
+        model = MeasurementModel(config.rod, config.stations, lm)
+        noise = config.noise_std
+    else:
+        model = MeasurementModel(config.rod, config.stations, lm, fiber=config.fiber,
+                                 level="wavelength", temperature=not args.no_temperature)
+        noise = config.noise_pm
+    estimator = live.LiveEstimator(model, method, noise=noise, warmup=args.warmup,
+                                   timescale=args.timescale, lag=args.lag)
+    fmt = None
+    if args.columns is not None:
+        fmt = live.FrameFormat.from_header(
+            args.columns, n_stations=model.n_stations,
+            n_cores=config.fiber.n_cores if args.level == "wavelength" else None)
+    # load the compiled rod solver before the first frame arrives
+    lo, hi = lm.bounds()
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    theta = np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)),
+                     0.01)
+    model.evaluate(np.concatenate([theta, np.zeros(model.n_params - lm.n_params)]),
+                   jacobian=True)
+    if args.connect is not None:
+        lines = live.socket_lines(live.connect(args.connect, args.timeout), args.timeout)
+    elif args.listen is not None:
+        def announce(host: str, port: int) -> None:
+            print(f"{PROG} live: listening on {host}:{port}", file=sys.stderr, flush=True)
+
+        lines = live.socket_lines(live.listen(args.listen, args.timeout, announce),
+                                  args.timeout)
+    else:
+        lines = sys.stdin
+    summary = live.run_stream(lines, estimator, sys.stdout, sys.stderr, frame_format=fmt,
+                              prog=PROG)
+    if not args.quiet:
+        print(f"{PROG} live: {summary.frames} frames, {summary.skipped} lines skipped, "
+              f"{summary.estimates} estimates in {summary.seconds:.2f} s", file=sys.stderr)
+    return 0
+
+
+# ---------------------------------------------------------------------------
+# the command table
+# ---------------------------------------------------------------------------
 COMMANDS: tuple[Command, ...] = (
     Command(
         name="demo",
-        help="bend the default rod under default loads; print curvature, draw a figure",
+        help="simulate a moving contact, track it (UKF, smoother); print accuracy and speed",
+        description=("Simulate the built-in scenario (a point contact sliding along the "
+                     "default Nitinol rod, L = 0.2 m, diameter 1 mm, 20 gratings, curvature "
+                     "noise 0.02 1/m), track it with the unscented Kalman filter and the "
+                     "factor-graph smoother, write the recording, its configuration, the "
+                     "estimates (CSV + NPZ) and figures to --out, and print per method the "
+                     "force RMSE (mN), location RMSE (mm), coverage of the 95 % intervals "
+                     "and speed (frames/s). " + UNITS),
+        add_arguments=_demo_arguments,
+        run=_run_demo,
+    ),
+    Command(
+        name="bend",
+        help="bend the default rod under given loads; print curvature, draw a figure",
         description=("Solve the default Nitinol rod (L = 0.2 m, diameter 1 mm, E = 60 GPa, "
                      "clamped at the origin, straight along +z) under dead loads, print the "
                      "body-frame curvature (u1, u2, u3) at the gratings and the tip "
                      "position, and write a PNG of the bent rod and its curvature profile. "
                      + UNITS),
-        add_arguments=_demo_arguments,
-        run=_run_demo,
+        add_arguments=_bend_arguments,
+        run=_run_bend,
+    ),
+    Command(
+        name="simulate",
+        help="simulate a scenario: write a recording CSV and its configuration TOML",
+        description=("Simulate a named load scenario on the default rod and write a "
+                     "recording (curvature in 1/m or Bragg wavelengths in nm, with truth "
+                     "columns) and the configuration that describes it. " + UNITS),
+        add_arguments=_simulate_arguments,
+        run=_run_simulate,
+    ),
+    Command(
+        name="estimate",
+        help="estimate the loads over a recording with one method",
+        description=("Estimate the loads in every frame of a recording and write them as "
+                     "CSV (means, standard deviations, 95 % intervals of force magnitude "
+                     "in N and location in m) plus an NPZ with the covariances. Methods: "
+                     "snapshot (per frame), ekf, iekf, ukf (filters), ekf-rts, iekf-rts, "
+                     "ukf-rts (filter + smoother), smoother (factor graph, batch), isam2, "
+                     "fixed-lag (incremental). " + UNITS),
+        add_arguments=_estimate_arguments,
+        run=_run_estimate,
+    ),
+    Command(
+        name="compare",
+        help="run several methods on one recording; print accuracy and speed",
+        description=("Run several estimation methods on one recording and print per method "
+                     "the force RMSE (mN), location RMSE (mm) and 95 % interval coverage "
+                     "(when the recording has truth columns) and the speed (frames/s). The "
+                     "trackers share one process noise tuned on the first frames. " + UNITS),
+        add_arguments=_compare_arguments,
+        run=_run_compare,
+    ),
+    Command(
+        name="plot",
+        help="draw force magnitude and location over time from estimates",
+        description=("Draw the force magnitude (N) and location (mm) of each load against "
+                     "time (s) with uncertainty bands, one PNG per estimates file (and an "
+                     "overlay of several), with the truth when --recording has it. " + UNITS),
+        add_arguments=_plot_arguments,
+        run=_run_plot,
+    ),
+    Command(
+        name="live",
+        help="estimate frames streamed on stdin or TCP; one estimate line per frame",
+        description=("Read frames, one CSV line each with the columns of a recording "
+                     "(t in s, u1_<j>, u2_<j> in 1/m or wl_<j>_<k> in nm; a header line "
+                     "first or --columns), from stdin or a TCP socket, run an online "
+                     "filter and write one estimate line per frame to stdout as it arrives "
+                     "(the columns of the estimates CSV: forces in N, locations in m). A "
+                     "malformed line is reported on stderr and skipped; a silent or dropped "
+                     "connection ends the run with a message. " + UNITS),
+        add_arguments=_live_arguments,
+        run=_run_live,
     ),
 )
 
@@ -186,6 +1115,11 @@ def build_parser() -> argparse.ArgumentParser:
         cmd.add_arguments(p)
         p.set_defaults(run=cmd.run)
     return parser
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as one line on stderr, without the source line."""
+    print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr)
 
 
 def _one_line(err: BaseException) -> str:
@@ -210,13 +1144,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help and --version
         return exc.code if isinstance(exc.code, int) else 0
     try:
-        return int(args.run(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(args.run(args))
+    except UsageError as err:
+        print(f"{PROG}: error: {_one_line(err)} (see '{PROG} {args.command} --help')",
+              file=sys.stderr)
+        return 2
     except ConvergenceError as err:
         print(f"{PROG}: rod solve failed: {_one_line(err)}", file=sys.stderr)
     except ValueError as err:
         print(f"{PROG}: error: {_one_line(err)}", file=sys.stderr)
+    except FileNotFoundError as err:
+        text = f"{err.filename}: no such file" if err.filename is not None else _one_line(err)
+        print(f"{PROG}: error: {text}", file=sys.stderr)
     except OSError as err:
         print(f"{PROG}: error: {_one_line(err)}", file=sys.stderr)
+    except RuntimeError as err:  # e.g. gtsam: an indeterminate system
+        print(f"{PROG}: estimation failed: {_one_line(err)}", file=sys.stderr)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

@@ -1,8 +1,9 @@
-"""The command line: ``fbgfilter demo``, ``--help`` and error handling.
+"""The command line: every subcommand, ``--help`` and error handling.
 
 Most tests call :func:`fbgfilter.cli.main` in-process (fast); a few run the installed
 console script in a subprocess to check the entry point, the exit status seen by the
-shell, and that ``import fbgfilter`` stays free of matplotlib.
+shell, and that ``import fbgfilter`` stays free of matplotlib, gtsam and filterpy.
+The ``live`` command has its own tests in tests/test_live.py.
 """
 
 from __future__ import annotations
@@ -52,11 +53,11 @@ def _tip_mm(stdout: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------
-# demo
+# bend (the static rod)
 # ---------------------------------------------------------------------------
-def test_demo_writes_png_and_prints_table(tmp_path, capsys):
+def test_bend_writes_png_and_prints_table(tmp_path, capsys):
     out = tmp_path / "figs"
-    assert cli.main(["demo", "--out", str(out)]) == 0
+    assert cli.main(["bend", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert captured.err == ""
     png = out / cli.FIGURE_NAME
@@ -80,12 +81,12 @@ def test_demo_writes_png_and_prints_table(tmp_path, capsys):
     assert tip[2] < 200.0 and np.linalg.norm(tip) < 200.0  # inextensible rod
 
 
-def test_demo_small_loads_match_euler_bernoulli(tmp_path, capsys):
+def test_bend_small_loads_match_euler_bernoulli(tmp_path, capsys):
     """With small custom loads the printed curvature and tip deflection are linear theory."""
     ei = cli.DEMO_ROD.EI
     f, a = 0.01, 0.12          # N along +x at 120 mm
     q, c0, c1 = 0.2, 0.04, 0.08  # N/m along +y on [40, 80] mm
-    argv = ["demo", "--out", str(tmp_path), "--no-figure",
+    argv = ["bend", "--out", str(tmp_path), "--no-figure",
             "--point", str(a), str(f), "0", "0", "--dist", str(c0), str(c1), "0", str(q), "0"]
     assert cli.main(argv) == 0
     out = capsys.readouterr().out
@@ -106,7 +107,7 @@ def test_demo_small_loads_match_euler_bernoulli(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 # help
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("argv", [["--help"], ["demo", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"]] + [[c.name, "--help"] for c in cli.COMMANDS])
 def test_help_states_units(argv, capsys):
     assert cli.main(argv) == 0
     text = capsys.readouterr().out
@@ -126,15 +127,23 @@ def test_version(capsys):
 @pytest.mark.parametrize("argv, status, fragment", [
     ([], 2, "required"),
     (["frobnicate"], 2, "invalid choice"),
-    (["demo", "--gratings", "abc"], 2, "invalid int value"),
-    (["demo", "--point", "0.1", "1.0"], 2, "expected 4 arguments"),
-    (["demo", "--bogus"], 2, "unrecognized arguments"),
-    (["demo", "--gratings", "0", "--no-figure"], 1, "--gratings"),
-    (["demo", "--point", "0.5", "0.1", "0", "0", "--no-figure"], 1, "[0, L]"),
-    (["demo", "--point", "nan", "0.1", "0", "0", "--no-figure"], 1, "finite"),
-    (["demo", "--dist", "0.08", "0.04", "0", "1", "0", "--no-figure"], 1, "greater than start"),
+    (["bend", "--gratings", "abc"], 2, "invalid int value"),
+    (["bend", "--point", "0.1", "1.0"], 2, "expected 4 arguments"),
+    (["bend", "--bogus"], 2, "unrecognized arguments"),
+    (["bend", "--gratings", "0", "--no-figure"], 1, "--gratings"),
+    (["bend", "--point", "0.5", "0.1", "0", "0", "--no-figure"], 1, "[0, L]"),
+    (["bend", "--point", "nan", "0.1", "0", "0", "--no-figure"], 1, "finite"),
+    (["bend", "--dist", "0.08", "0.04", "0", "1", "0", "--no-figure"], 1, "greater than start"),
+    (["demo", "--methods", "ukf,bogus"], 1, "unknown method 'bogus'"),
+    (["demo", "--frames", "1", "--no-figure"], 1, "frames must be an integer >= 2"),
+    (["simulate", "nowhere", "--out", "x.csv"], 2, "invalid choice"),
+    (["simulate"], 2, "--out"),
+    (["simulate", "--out", "x.csv", "--dropout", "2"], 1, "dropout must be a probability"),
+    (["simulate", "--out", "x.csv", "--noise-std", "-1"], 1, "noise_std"),
 ])
-def test_bad_input_gives_one_line_error(argv, status, fragment, capsys):
+def test_bad_input_gives_one_line_error(argv, status, fragment, capsys, tmp_path,
+                                       monkeypatch):
+    monkeypatch.chdir(tmp_path)  # nothing may be written, but never into the repository
     assert cli.main(argv) == status
     captured = capsys.readouterr()
     assert captured.out == ""
@@ -147,7 +156,7 @@ def test_bad_input_gives_one_line_error(argv, status, fragment, capsys):
 def test_out_is_a_file_gives_one_line_error(tmp_path, capsys):
     blocker = tmp_path / "not_a_dir"
     blocker.write_text("")
-    assert cli.main(["demo", "--out", str(blocker)]) == 1
+    assert cli.main(["bend", "--out", str(blocker)]) == 1
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("fbgfilter: error:")
 
@@ -157,7 +166,7 @@ def test_convergence_error_gives_one_line_error(monkeypatch, capsys):
         raise fg.ConvergenceError("rod solve failed for load set 0 of 1:\nsomething")
 
     monkeypatch.setattr(cli, "solve_static", fail)
-    assert cli.main(["demo", "--no-figure"]) == 1
+    assert cli.main(["bend", "--no-figure"]) == 1
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("fbgfilter: rod solve failed:")
 
@@ -184,8 +193,8 @@ def _env() -> dict[str, str]:
     return env
 
 
-def test_console_script_demo(tmp_path):
-    res = subprocess.run([_console_script(), "demo", "--out", str(tmp_path)],
+def test_console_script_bend(tmp_path):
+    res = subprocess.run([_console_script(), "bend", "--out", str(tmp_path)],
                          capture_output=True, text=True, env=_env(), timeout=600)
     assert res.returncode == 0, res.stderr
     assert (tmp_path / cli.FIGURE_NAME).read_bytes()[:8] == PNG_MAGIC
@@ -193,7 +202,7 @@ def test_console_script_demo(tmp_path):
 
 
 def test_console_script_bad_input(tmp_path):
-    res = subprocess.run([_console_script(), "demo", "--gratings", "-3"],
+    res = subprocess.run([_console_script(), "bend", "--gratings", "-3"],
                          capture_output=True, text=True, env=_env(), timeout=600,
                          cwd=tmp_path)
     assert res.returncode == 1
@@ -201,9 +210,278 @@ def test_console_script_bad_input(tmp_path):
     assert not any(tmp_path.iterdir())  # nothing written on failure
 
 
-def test_import_does_not_load_matplotlib():
-    code = ("import sys, fbgfilter, fbgfilter.cli; "
-            "sys.exit('matplotlib' in sys.modules)")
+def test_import_does_not_load_heavy_dependencies():
+    heavy = ("matplotlib", "gtsam", "filterpy")
+    code = ("import sys, fbgfilter, fbgfilter.cli, fbgfilter.scenarios, fbgfilter.live; "
+            "cli = fbgfilter.cli.build_parser(); "
+            f"print(','.join(m for m in {heavy!r} if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], env=_env(), timeout=300,
                          capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr or "import fbgfilter loaded matplotlib"
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "", f"import fbgfilter loaded {res.stdout.strip()}"
+
+
+# ---------------------------------------------------------------------------
+# simulate -> estimate -> compare -> plot
+# ---------------------------------------------------------------------------
+FRAMES = 60
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A small simulated curvature recording (moving contact, 60 frames at 100 Hz) and
+    its configuration, written by ``fbgfilter simulate``."""
+    folder = tmp_path_factory.mktemp("rec")
+    rec, cfg = folder / "rec.csv", folder / "rec.toml"
+    assert cli.main(["simulate", "moving-contact", "--out", str(rec), "--frames",
+                     str(FRAMES), "--seed", "3"]) == 0
+    return rec, cfg
+
+
+@pytest.fixture(scope="module")
+def ukf_estimates(recording, tmp_path_factory):
+    rec, cfg = recording
+    out = tmp_path_factory.mktemp("est") / "ukf.csv"
+    assert cli.main(["estimate", str(rec), "--config", str(cfg), "--method", "ukf",
+                     "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_methods_are_the_trackers_and_snapshot():
+    from fbgfilter.estimators import tracking
+
+    assert cli.METHODS == ("snapshot",) + tuple(tracking.METHODS)
+
+
+def test_simulate_writes_recording_and_config(recording, capsys):
+    from fbgfilter import io
+    from fbgfilter.scenarios import simulate_scenario
+
+    rec, cfg = recording
+    data, config = io.read_recording(rec), io.load_config(cfg)
+    sim = simulate_scenario("moving-contact", rng=np.random.default_rng(3), frames=FRAMES)
+    # the files hold exactly the simulation of the same seed, and the truth
+    np.testing.assert_array_equal(data.times, sim.times)
+    np.testing.assert_array_equal(data.data, sim.data)
+    np.testing.assert_array_equal(data.truth, sim.truth)
+    assert data.truth_names == ("p0.s", "p0.fx", "p0.fy")
+    np.testing.assert_array_equal(config.stations, sim.stations)
+    assert config.loads == "point:1" and config.noise_std == 0.02
+    assert config.rod.EI == pytest.approx(cli.DEMO_ROD.EI)
+
+
+def test_simulate_list_names_every_scenario(capsys):
+    from fbgfilter.scenarios import SCENARIOS
+
+    assert cli.main(["simulate", "--list"]) == 0
+    out = capsys.readouterr().out
+    for name, sc in SCENARIOS.items():
+        assert any(line.split()[:2] == [name, sc.loads] for line in out.splitlines())
+
+
+def test_estimate_equals_track_with_defaults(recording, ukf_estimates):
+    """`fbgfilter estimate` is fg.track with its default tuning, written to CSV + NPZ."""
+    from fbgfilter import io
+    from fbgfilter.estimators.tracking import track
+
+    rec, cfg = recording
+    data, config = io.read_recording(rec), io.load_config(cfg)
+    ref = track(data.times, data.data, rod=config.rod, stations=config.stations,
+                loads="point:1", method="ukf", noise_std=config.noise_std)
+    got = io.read_estimates(ukf_estimates)
+    np.testing.assert_allclose(got.mean, ref.mean, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(got.cov, ref.cov, rtol=1e-9, atol=1e-20)
+
+
+def test_estimate_snapshot_auto_chooses_point_load(recording, tmp_path, capsys):
+    from fbgfilter import io
+    from fbgfilter.estimators.snapshot import estimate_snapshot
+
+    rec, cfg = recording
+    out = tmp_path / "snap.csv"
+    assert cli.main(["estimate", str(rec), "--config", str(cfg), "--method", "snapshot",
+                     "--loads", "auto", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "loads auto: point:1" in printed
+    got = io.read_estimates(out)
+    assert got.names == ("p0.s", "p0.fx", "p0.fy")
+    data, config = io.read_recording(rec), io.load_config(cfg)
+    first = estimate_snapshot(config.rod, config.stations, data.data[0], config.noise_std,
+                              "point:1")
+    np.testing.assert_allclose(got.mean[0], first.mean, rtol=1e-9)
+    np.testing.assert_allclose(got.cov[0], first.cov, rtol=1e-9)
+
+
+def _table_rows(text: str) -> dict[str, list[str]]:
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("method"))
+    rows = {}
+    for ln in lines[start + 2:]:
+        parts = ln.split()
+        if not parts or parts[0] not in cli.METHODS:
+            break
+        rows[parts[0]] = parts[1:]
+    return rows
+
+
+def test_compare_scores_each_method(recording, tmp_path, capsys):
+    from fbgfilter import io
+    from fbgfilter.scenarios import score
+
+    rec, cfg = recording
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", str(rec), "--config", str(cfg), "--methods",
+                     "snapshot,ekf,smoother", "--out", str(out), "--quiet"]) == 0
+    rows = _table_rows(capsys.readouterr().out)
+    assert list(rows) == ["snapshot", "ekf", "smoother"]
+    truth = io.read_recording(rec).truth
+    for method, cells in rows.items():
+        acc = score(io.read_estimates(out / f"rec_{method}.csv"), truth)
+        # printed: force RMSE mN, location RMSE mm, coverage %, rate
+        assert float(cells[0]) == pytest.approx(1e3 * acc.force_rmse, abs=6e-4)
+        assert float(cells[1]) == pytest.approx(1e3 * acc.location_rmse, abs=6e-4)
+        assert float(cells[2]) == pytest.approx(100 * acc.coverage, abs=0.06)
+        assert float(cells[4]) > 0
+        # sanity against the noise scale: the Cramér–Rao force std is ~0.7 mN here
+        assert 0.1 < float(cells[0]) < 5.0
+    assert (out / "rec_compare.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_plot_writes_figures(recording, ukf_estimates, tmp_path, capsys):
+    rec, _ = recording
+    second = tmp_path / "copy.csv"
+    second.write_bytes(ukf_estimates.read_bytes())
+    second.with_suffix(".npz").write_bytes(ukf_estimates.with_suffix(".npz").read_bytes())
+    out = tmp_path / "figs"
+    assert cli.main(["plot", str(ukf_estimates), str(second), "--recording", str(rec),
+                     "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for name in ("ukf.png", "copy.png", "overlay.png"):
+        png = out / name
+        assert png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 20_000
+        assert f"figure: {png}" in printed
+
+
+def test_demo_tracks_and_reports(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out), "--frames", "60", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    rows = _table_rows(text)
+    assert list(rows) == ["ukf", "smoother"]
+    for cells in rows.values():
+        force_mn, loc_mm, coverage = float(cells[0]), float(cells[1]), float(cells[2])
+        assert 0.05 < force_mn < 5.0 and 0.01 < loc_mm < 2.0 and 50.0 <= coverage <= 100.0
+    for name in ("demo_recording.csv", "demo_config.toml", "demo_ukf.csv", "demo_ukf.npz",
+                 "demo_smoother.csv", "demo_smoother.npz"):
+        assert (out / name).is_file(), name
+    for name in ("demo_tracking.png", "demo_compare.png", "demo_frame.png"):
+        assert (out / name).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_estimate_wavelength_recording(tmp_path, capsys):
+    """A wavelength recording (nm, with a temperature drift) is tracked with a dT state."""
+    from fbgfilter import io
+
+    rec = tmp_path / "wl.csv"
+    assert cli.main(["simulate", "ramp", "--level", "wavelength", "--frames", "8",
+                     "--gratings", "8", "--out", str(rec)]) == 0
+    data = io.read_recording(rec)
+    assert data.kind == "wavelength" and data.data.shape == (8, 8, 4)
+    assert np.all(np.abs(data.data - 1550.0) < 1.0)  # nm
+    out = tmp_path / "wl_est.csv"
+    assert cli.main(["estimate", str(rec), "--config", str(rec.with_suffix(".toml")),
+                     "--method", "ekf", "--out", str(out), "--quiet"]) == 0
+    est = io.read_estimates(out)
+    assert est.names == ("p0.s", "p0.fx", "p0.fy", "dT")
+    # the contact of "ramp" sits at 0.6 L = 120 mm
+    np.testing.assert_allclose(est.locations[:, 0], 0.12, atol=5e-3)
+
+
+# ---------------------------------------------------------------------------
+# bad input on the estimation commands: exit status 1, one line on stderr
+# ---------------------------------------------------------------------------
+def _bad_cases(rec: Path, cfg: Path, est: Path, tmp: Path):
+    from fbgfilter import io
+
+    small = io.Config(rod=cli.DEMO_ROD, fiber=fg.MulticoreFiber(np.linspace(0.01, 0.19, 10)))
+    io.write_config(small, tmp / "ten.toml")
+    (tmp / "garbage.csv").write_text("t,u1_0,u2_0\n0.0,abc,1\n")
+    short = tmp / "short.csv"
+    data = io.read_recording(rec)
+    io.write_recording(short, data.times[:10], curvature=data.data[:10])
+    e = ["estimate", str(rec), "--config", str(cfg), "--out", str(tmp / "e.csv"), "--quiet"]
+    return [
+        (["estimate", str(tmp / "missing.csv"), "--config", str(cfg), "--out",
+          str(tmp / "e.csv")], "missing.csv: no such file"),
+        (["estimate", str(rec), "--config", str(tmp / "nope.toml"), "--out",
+          str(tmp / "e.csv")], "nope.toml: no such file"),
+        (e + ["--method", "bogus"], "unknown method 'bogus'"),
+        (e + ["--loads", "point:x"], "--loads: bad load count"),
+        (e + ["--loads", "banana:1"], "unknown load kind 'banana'"),
+        (e + ["--loads", "none"], "no loads to estimate"),
+        (e + ["--method", "ukf", "--loads", "auto"], "only available with --method snapshot"),
+        (["estimate", str(rec), "--config", str(tmp / "ten.toml"), "--out",
+          str(tmp / "e.csv")], "has 20 stations but the configuration"),
+        (e + ["--method", "fixed-lag", "--lag", "0"], "--lag must be positive"),
+        (e + ["--method", "ukf", "--tune-frames", "2"], "--tune-frames must be"),
+        (["estimate", str(rec), "--config", str(cfg), "--out", str(tmp / "e.npz")],
+         "--out must be the CSV"),
+        (["estimate", str(tmp / "garbage.csv"), "--config", str(cfg), "--out",
+          str(tmp / "e.csv")], "'abc' is not a number"),
+        (["compare", str(rec), "--config", str(cfg), "--methods", "ukf,ukf"],
+         "names a method twice"),
+        (["compare", str(rec), "--config", str(cfg), "--methods", "ekf", "--loads", "auto"],
+         "only available with --method snapshot"),
+        (["plot", str(tmp / "missing.csv")], "read_estimates needs the .npz"),
+        (["plot", str(est), "--recording", str(short), "--out", str(tmp)],
+         "10 frames but the estimates have 60"),
+        (["live", "--config", str(cfg), "--method", "smoother"], "online method"),
+    ]
+
+
+def test_estimation_commands_bad_input(recording, ukf_estimates, tmp_path, capsys):
+    rec, cfg = recording
+    for argv, fragment in _bad_cases(rec, cfg, ukf_estimates, tmp_path):
+        status = cli.main(argv)
+        captured = capsys.readouterr()
+        lines = captured.err.splitlines()
+        assert status == 1, (argv, captured.err)
+        assert len(lines) == 1, (argv, captured.err)
+        assert lines[0].startswith("fbgfilter: ") and fragment in lines[0], (argv, lines)
+        assert "Traceback" not in captured.err
+    assert not (tmp_path / "e.csv").exists()
+
+
+# ---------------------------------------------------------------------------
+# progress and warnings
+# ---------------------------------------------------------------------------
+def test_progress_reports_only_when_enabled():
+    import io as stdio
+
+    on = stdio.StringIO()
+    p = cli.Progress(enabled=True, stream=on)
+    with p.stage("work"):
+        p.count(5, 10)
+    text = on.getvalue()
+    assert text.startswith("work ...") and "5/10" in text and "work: done in" in text
+    off = stdio.StringIO()
+    q = cli.Progress(stream=off)  # a StringIO is not a terminal
+    with q.stage("work"):
+        q.count(1, 2)
+    assert not q.enabled and off.getvalue() == ""
+    assert not cli.Progress(enabled=None, stream=on, quiet=True).enabled
+
+
+def test_warnings_are_one_line(monkeypatch, capsys):
+    import warnings
+
+    real = cli.solve_static
+
+    def warn_then_solve(*args, **kwargs):
+        warnings.warn("something\nodd happened", RuntimeWarning)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "solve_static", warn_then_solve)
+    assert cli.main(["bend", "--no-figure"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err and all(line == "fbgfilter: warning: something odd happened" for line in err)

@@ -1,0 +1,590 @@
+"""Online estimation of a stream of frames: one CSV line in, one estimate line out.
+
+The stream has the columns of a recording (``docs/file-formats.md``): a header line
+(``t,u1_0,u2_0,...`` or ``t,wl_0_0,wl_0_1,...``; other columns, e.g. ``true_*``, are
+ignored) followed by one line per frame. Lines starting with ``#`` and blank lines are
+skipped. Three pieces, each usable alone:
+
+* :class:`FrameFormat` maps a header to the measurement layout and parses one line into
+  ``(t, z)`` — ``z`` the 1-D measurement vector of :class:`~fbgfilter.MeasurementModel`
+  (NaN for an empty cell) — or raises :class:`FrameError` with a one-line reason;
+* :class:`LiveEstimator` runs an online tracker (``ekf``, ``iekf``, ``ukf``, ``isam2``,
+  ``fixed-lag``) frame by frame. It starts from the snapshot estimate of the first usable
+  frame (as :func:`fbgfilter.estimators.tracking.track`). The process noise is either tuned
+  on the first ``warmup`` frames (held back, then all emitted at once) exactly as ``track``
+  tunes it, or, with ``warmup=0``, the rod-scale default for a ``timescale``;
+  :meth:`LiveEstimator.offline_tracker` builds the identical tracker for an offline
+  ``run`` over the same data (the reference the live output must reproduce);
+* :func:`run_stream` drives the two over an iterable of lines, writes the header and one
+  estimate line per frame to a text stream (flushed per line) and reports malformed
+  lines on an error stream without stopping. :func:`socket_lines` turns a TCP
+  connection into such an iterable, with timeouts: a silent or dropped connection ends
+  the stream with :class:`StreamError`, never a hang.
+
+The estimate lines have the columns of the estimates CSV of
+:func:`fbgfilter.io.write_estimates`: ``t``, every state entry and its standard
+deviation, per load its magnitude and location with 95 % intervals, ``nis`` and
+``rejected`` (0/1).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time as _time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Iterator, Sequence, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .estimate import Estimate
+from .io import _CURVATURE_RE, _TIME_NAMES, _TRUTH_PREFIX, _WAVELENGTH_RE, Z95
+from .model import MeasurementModel
+
+__all__ = [
+    "ONLINE_METHODS",
+    "FrameError",
+    "StreamError",
+    "FrameFormat",
+    "LiveEstimator",
+    "StreamSummary",
+    "estimate_columns",
+    "format_estimate",
+    "run_stream",
+    "socket_lines",
+    "connect",
+    "listen",
+]
+
+#: trackers with an online ``step``
+ONLINE_METHODS = ("ekf", "iekf", "ukf", "isam2", "fixed-lag")
+#: default seconds without data after which a socket stream is given up
+DEFAULT_TIMEOUT = 10.0
+
+
+class FrameError(ValueError):
+    """A line of the stream that is not a valid frame (one-line message)."""
+
+
+class StreamError(OSError):
+    """The stream itself failed: timeout, connection refused or lost (one-line message)."""
+
+
+# =========================================================================== parsing
+@dataclass(frozen=True)
+class FrameFormat:
+    """Where the time and each measurement row sit in a line of the stream.
+
+    Attributes
+    ----------
+    kind : "curvature" or "wavelength"
+    n_columns : int
+        Cells per line.
+    time_column : int
+    columns : tuple of int
+        Cell index of each measurement row, in ``MeasurementModel`` order (station-major:
+        u1_0, u2_0, u1_1, ... or wl_0_0, wl_0_1, ...).
+    separator : str
+    """
+
+    kind: str
+    n_columns: int
+    time_column: int
+    columns: tuple[int, ...]
+    separator: str = ","
+
+    @classmethod
+    def from_header(cls, header: str | Sequence[str], *, n_stations: int,
+                    n_cores: int | None = None) -> "FrameFormat":
+        """Read the column layout from a header line (or a list of column names).
+
+        Parameters
+        ----------
+        header : str or sequence of str
+            E.g. ``"t,u1_0,u2_0,u1_1,u2_1"``; names are matched without case and spaces,
+            in any order; ``true_*`` and unknown columns are ignored.
+        n_stations : int
+            Stations M of the configuration: the header must have exactly these.
+        n_cores : int, optional
+            Cores C of the fiber, for a wavelength stream.
+
+        Raises
+        ------
+        FrameError
+            No time column, missing or extra measurement columns, both kinds, duplicates.
+        """
+        if isinstance(header, str):
+            sep = "," if "," in header or (";" not in header and "\t" not in header) \
+                else (";" if ";" in header else "\t")
+            names = [h.strip() for h in header.strip().split(sep)]
+        else:
+            sep = ","
+            names = [str(h).strip() for h in header]
+        time_col = None
+        curv: dict[tuple[int, int], int] = {}
+        wave: dict[tuple[int, int], int] = {}
+        seen: set[str] = set()
+        for j, h in enumerate(names):
+            key = h.lower()
+            if key in seen and key:
+                raise FrameError(f"header: duplicate column '{h}'")
+            seen.add(key)
+            if key in _TIME_NAMES and time_col is None:
+                time_col = j
+            elif (m := _CURVATURE_RE.match(key)):
+                curv[(int(m.group(2)), int(m.group(1)) - 1)] = j
+            elif (m := _WAVELENGTH_RE.match(key)):
+                wave[(int(m.group(1)), int(m.group(2)))] = j
+            elif key.startswith(_TRUTH_PREFIX):
+                continue
+        if time_col is None:
+            raise FrameError(f"header: no time column 't' (seconds) in "
+                             f"'{','.join(names)[:80]}'")
+        if curv and wave:
+            raise FrameError("header: both curvature (u1_*, u2_*) and wavelength (wl_*_*) "
+                             "columns; send one kind")
+        if not curv and not wave:
+            raise FrameError("header: no measurement columns (expected u1_0, u2_0, ... in "
+                             "1/m or wl_0_0, wl_0_1, ... in nm)")
+        kind = "curvature" if curv else "wavelength"
+        found = curv or wave
+        if kind == "curvature":
+            expected = [(i, c) for i in range(n_stations) for c in range(2)]
+            name = lambda i, c: f"u{c + 1}_{i}"  # noqa: E731
+        else:
+            if n_cores is None:
+                raise FrameError("header: wavelength columns (wl_*_*), but the estimator "
+                                 "works at curvature level (u1_*, u2_* columns)")
+            expected = [(i, c) for i in range(n_stations) for c in range(n_cores)]
+            name = lambda i, c: f"wl_{i}_{c}"  # noqa: E731
+        missing = [name(i, c) for i, c in expected if (i, c) not in found]
+        extra = sorted(set(found) - set(expected))
+        if missing or extra:
+            what = []
+            if missing:
+                what.append(f"missing {', '.join(missing[:6])}"
+                            + (f" ... ({len(missing)} in all)" if len(missing) > 6 else ""))
+            if extra:
+                what.append(f"unexpected {', '.join(name(*e) for e in extra[:6])}")
+            shape = f"{n_stations} stations" + (f" x {n_cores} cores"
+                                                 if kind == "wavelength" else "")
+            raise FrameError(f"header: {'; '.join(what)} (the configuration has {shape})")
+        return cls(kind=kind, n_columns=len(names), time_column=time_col,
+                   columns=tuple(found[e] for e in expected), separator=sep)
+
+    def parse(self, line: str) -> tuple[float, NDArray[np.float64]]:
+        """One data line -> (t s, z (m,)); an empty or ``nan`` cell is a missing value.
+
+        Raises
+        ------
+        FrameError
+            Wrong number of cells, a cell that is not a number, infinite values, or a
+            time that is missing or not finite.
+        """
+        cells = line.rstrip("\r\n").split(self.separator)
+        if len(cells) != self.n_columns:
+            raise FrameError(f"{len(cells)} cells, expected {self.n_columns}")
+        try:
+            t = float(cells[self.time_column])
+        except ValueError:
+            raise FrameError(f"time '{cells[self.time_column].strip()[:20]}' is not a "
+                             f"number") from None
+        if not math.isfinite(t):
+            raise FrameError("time is not finite")
+        z = np.empty(len(self.columns))
+        for r, j in enumerate(self.columns):
+            c = cells[j].strip()
+            if not c:
+                z[r] = np.nan
+                continue
+            try:
+                z[r] = float(c)
+            except ValueError:
+                raise FrameError(f"cell {j + 1}: '{c[:20]}' is not a number") from None
+        if np.any(np.isinf(z)):
+            raise FrameError("infinite value (use an empty cell for a missing grating)")
+        return t, z
+
+
+# =========================================================================== output
+def estimate_columns(names: Sequence[str], n_loads: int) -> list[str]:
+    """Column names of an estimate line (those of :func:`fbgfilter.io.write_estimates`)."""
+    cols = ["t"]
+    for n in names:
+        cols += [n, f"{n}_std"]
+    for k in range(n_loads):
+        cols += [f"load{k}_{q}{s}" for q in ("magnitude", "location")
+                 for s in ("", "_lo95", "_hi95")]
+    return cols + ["nis", "rejected"]
+
+
+def format_estimate(est: Estimate) -> str:
+    """One CSV line for an estimate, in the columns of :func:`estimate_columns`."""
+    lm = est.load_model
+    std = est.std
+    cells = [repr(float(est.time))]
+    for m, s in zip(est.mean, std):
+        cells += [repr(float(m)), repr(float(s))]
+    if lm.n_loads:
+        k = lm.n_params
+        mag, msd = lm.magnitudes(est.mean[:k], est.cov[:k, :k])
+        loc = est.mean[lm.location_index()]
+        lsd = std[lm.location_index()]
+        for i in range(lm.n_loads):
+            vals = (mag[i], max(mag[i] - Z95 * msd[i], 0.0), mag[i] + Z95 * msd[i],
+                    loc[i], min(max(loc[i] - Z95 * lsd[i], 0.0), lm.length),
+                    min(max(loc[i] + Z95 * lsd[i], 0.0), lm.length))
+            cells += [repr(float(v)) for v in vals]
+    d = est.diagnostics
+    cells.append(repr(float(d.get("nis", np.nan))))
+    cells.append("1" if d.get("rejected", False) else "0")
+    return ",".join(cells)
+
+
+# =========================================================================== estimator
+class LiveEstimator:
+    """An online tracker fed one frame at a time.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        Curvature or wavelength level (with ``temperature`` for a dT state).
+    method : str
+        One of ``ONLINE_METHODS``.
+    noise : float or array_like
+        Measurement noise: curvature std in 1/m (curvature level) or wavelength std in pm
+        (wavelength level), scalar or per measurement row.
+    process : {"random_walk", "constant_velocity"}
+    warmup : int
+        Frames held back to tune the process noise as
+        :func:`~fbgfilter.estimators.tracking.track` does (``tune_frames``); 0: no
+        tuning, the rod-scale default over ``timescale``. The held-back frames are
+        then filtered and emitted together.
+    timescale : float
+        With ``warmup=0``: the process noise lets every component wander by 10 % of its
+        rod scale over this many seconds.
+    lag : float
+        Smoother lag of "fixed-lag", s (its online output is the filtered estimate).
+    tracker_kwargs
+        Passed to the tracker.
+    """
+
+    def __init__(self, model: MeasurementModel, method: str = "ukf", *, noise: Any = 0.02,
+                 process: str = "random_walk", warmup: int = 0, timescale: float = 1.0,
+                 lag: float = 0.1, **tracker_kwargs: Any) -> None:
+        method = str(method).lower()
+        if method not in ONLINE_METHODS:
+            raise ValueError(f"method must be an online method ({', '.join(ONLINE_METHODS)})"
+                             f", got {method!r}")
+        if process not in ("random_walk", "constant_velocity"):
+            raise ValueError(f"process must be 'random_walk' or 'constant_velocity', got "
+                             f"{process!r}")
+        if isinstance(warmup, bool) or int(warmup) != warmup or warmup < 0 or warmup in (1, 2):
+            raise ValueError(f"warmup must be 0 or an integer >= 3 (frames), got {warmup!r}")
+        if not (np.isfinite(timescale) and timescale > 0):
+            raise ValueError(f"timescale must be positive (s), got {timescale}")
+        self.model = model
+        self.method = method
+        self.noise = noise
+        self.process_kind = process
+        self.warmup = int(warmup)
+        self.timescale = float(timescale)
+        self.lag = float(lag)
+        self.tracker_kwargs = dict(tracker_kwargs)
+        R_sd = np.broadcast_to(np.asarray(noise, dtype=float), (model.n_meas,))
+        self.noise_cov = model.noise_covariance(R_sd)
+        # import the estimators now, not when the first frame arrives
+        from .estimators import tracking  # noqa: F401
+        if method in ("isam2", "fixed-lag"):
+            from .estimators import graph  # noqa: F401
+        else:
+            from .estimators import kalman  # noqa: F401
+        self.tracker: Any = None
+        self._held: list[tuple[float, NDArray[np.float64]]] = []
+        self._last_t: float | None = None
+        self._n_usable = 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """State names of the estimates (θ names, "dT", "<name>.rate")."""
+        names = tuple(self.model.names)
+        if self.process_kind == "constant_velocity":
+            names += tuple(f"{n}.rate" for n in names)
+        return names
+
+    @property
+    def columns(self) -> list[str]:
+        return estimate_columns(self.names, self.model.load_model.n_loads)
+
+    def _noise_kwargs(self) -> dict:
+        if self.model.level == "curvature":
+            M = self.model.n_stations
+            sd = np.broadcast_to(np.asarray(self.noise, dtype=float),
+                                 (self.model.n_meas,)).reshape(M, 2)
+            return {"noise_std": sd}
+        return {"noise_pm": np.broadcast_to(np.asarray(self.noise, dtype=float),
+                                            (self.model.n_meas,)).reshape(
+            self.model.n_stations, -1)}
+
+    def offline_tracker(self, times: Sequence[float], measurements: NDArray[np.float64]):
+        """A new tracker in the state the live one starts from, given the first frames.
+
+        ``times`` (k,) and ``measurements`` (k, m) are the frames seen before the tracker
+        starts: the ``warmup`` frames (or just the first usable one). Calling
+        ``.run(all_times, all_measurements)`` on the result reproduces the live output.
+
+        Raises
+        ------
+        ValueError
+            No frame with enough valid rows to initialise (fewer frames than needed).
+        """
+        from .estimators.tracking import (default_process_noise, initial_state,
+                                          make_tracker, snapshot_reinitialiser, track)
+
+        t = np.asarray(times, dtype=float)
+        Z = np.asarray(measurements, dtype=float)
+        model = self.model
+        nk = self._noise_kwargs()
+        if self.warmup:
+            if model.level == "curvature":
+                series = track(t, Z.reshape(t.size, model.n_stations, 2), rod=model.rod,
+                               stations=model.stations, loads=model.load_model,
+                               method="ekf", process=self.process_kind,
+                               tune_frames=t.size, options=model.options, **nk)
+            else:
+                fib = model.fiber
+                series = track(t, wavelengths=Z.reshape(t.size, fib.n_stations, fib.n_cores),
+                               fiber=fib, rod=model.rod, loads=model.load_model,
+                               method="ekf", temperature=model.temperature,
+                               process=self.process_kind, tune_frames=t.size,
+                               options=model.options, **nk)
+            proc = series.diagnostics["process"]
+        else:
+            proc = default_process_noise(model, self.process_kind, self.timescale)
+        x0, P0, _ = initial_state(model, Z, proc, **nk)
+        kwargs = dict(self.tracker_kwargs)
+        if self.method in ("ekf", "iekf", "ukf") and "reinitialise" not in kwargs:
+            kwargs["reinitialise"] = snapshot_reinitialiser(model, **nk)
+        return make_tracker(self.method, model=model, process=proc, prior_mean=x0,
+                            prior_cov=P0, noise_cov=self.noise_cov,
+                            lag=self.lag if self.method == "fixed-lag" else None, **kwargs)
+
+    def _usable(self, z: NDArray[np.float64]) -> bool:
+        need = max(self.model.n_params + 1, 2 * self.model.load_model.n_params)
+        return int(np.count_nonzero(~np.isnan(z))) >= need
+
+    def step(self, t: float, z: NDArray[np.float64]) -> list[Estimate]:
+        """Feed one frame; returns the estimates that became available (none while frames
+        are held back, several when the warm-up completes, else one).
+
+        Raises
+        ------
+        FrameError
+            A time that does not increase, or a measurement of the wrong length.
+        """
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.model.n_meas,):
+            raise FrameError(f"{z.size} measurement values, expected {self.model.n_meas}")
+        if self._last_t is not None and not t > self._last_t:
+            raise FrameError(f"time {float(t)!r} s does not increase (previous frame at "
+                             f"{float(self._last_t)!r} s)")
+        if self.tracker is None:
+            self._held.append((t, z))
+            self._last_t = t
+            self._n_usable += self._usable(z)
+            if not self._n_usable or len(self._held) < self.warmup:
+                return []
+            ts = np.array([h[0] for h in self._held])
+            Z = np.array([h[1] for h in self._held])
+            self.tracker = self.offline_tracker(ts, Z)
+            held, self._held = self._held, []
+            return [self.tracker.step(tk, zk) for tk, zk in held]
+        self._last_t = t
+        return [self.tracker.step(t, z)]
+
+
+# =========================================================================== streams
+@dataclass(frozen=True)
+class StreamSummary:
+    """What :func:`run_stream` did: frames read, lines skipped, estimates written."""
+
+    frames: int
+    skipped: int
+    estimates: int
+    seconds: float
+
+
+def run_stream(lines: Iterable[str], estimator: LiveEstimator, out: TextIO, err: TextIO, *,
+               frame_format: FrameFormat | None = None, prog: str = "fbgfilter",
+               write_header: bool = True) -> StreamSummary:
+    """Estimate every frame of a line stream, writing one estimate line per frame.
+
+    Parameters
+    ----------
+    lines : iterable of str
+        The stream: a header line first unless ``frame_format`` is given, then one line
+        per frame; '#' comments and blank lines are skipped.
+    estimator : LiveEstimator
+    out : text stream
+        Receives the estimate header line, then one line per frame, each flushed.
+    err : text stream
+        Receives one line per malformed line (``<prog>: line N: <reason> (skipped)``).
+    frame_format : FrameFormat, optional
+        The layout when the stream has no header line.
+    prog : str
+        Prefix of the messages.
+    write_header : bool
+        Write the estimate column names first.
+
+    Returns
+    -------
+    StreamSummary
+
+    Raises
+    ------
+    FrameError
+        A bad header line (the stream cannot be interpreted).
+    StreamError
+        From the line source (timeout, lost connection).
+    """
+    model = estimator.model
+    n_cores = model.fiber.n_cores if model.level == "wavelength" else None
+    fmt = frame_format
+    start = _time.perf_counter()
+    frames = skipped = written = 0
+    if write_header:
+        out.write(",".join(estimator.columns) + "\n")
+        out.flush()
+    for no, line in enumerate(lines, start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        if fmt is None:
+            try:
+                fmt = FrameFormat.from_header(text, n_stations=model.n_stations,
+                                              n_cores=n_cores)
+            except FrameError as e:
+                raise FrameError(f"line {no}: {e}") from None
+            if fmt.kind != model.level:
+                raise FrameError(f"line {no}: header: a {fmt.kind} stream, but the "
+                                 f"estimator works at {model.level} level")
+            continue
+        try:
+            t, z = fmt.parse(line)
+            estimates = estimator.step(t, z)
+        except FrameError as e:
+            skipped += 1
+            err.write(f"{prog}: line {no}: {e} (skipped)\n")
+            err.flush()
+            continue
+        frames += 1
+        for est in estimates:
+            out.write(format_estimate(est) + "\n")
+            out.flush()
+            written += 1
+    return StreamSummary(frames, skipped, written, _time.perf_counter() - start)
+
+
+def _split_address(address: str, default_host: str | None = None) -> tuple[str, int]:
+    host, sep, port = str(address).rpartition(":")
+    if not sep:
+        host, port = "", address
+    if not host:
+        if default_host is None:
+            raise ValueError(f"address must be HOST:PORT, got {address!r}")
+        host = default_host
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"bad port in {address!r}: {port!r} is not an integer") from None
+    if not (0 <= p <= 65535):
+        raise ValueError(f"port must be in 0-65535, got {p}")
+    return host, p
+
+
+def connect(address: str, timeout: float = DEFAULT_TIMEOUT) -> socket.socket:
+    """Open a TCP connection to ``HOST:PORT`` (with a connect and read timeout, s).
+
+    Raises
+    ------
+    StreamError
+        The connection is refused or times out.
+    """
+    host, port = _split_address(address)
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except OSError as e:
+        raise StreamError(f"cannot connect to {host}:{port}: {e.strerror or e}") from None
+    sock.settimeout(timeout)
+    return sock
+
+
+def listen(address: str, timeout: float = DEFAULT_TIMEOUT,
+           on_listening: Callable[[str, int], None] | None = None) -> socket.socket:
+    """Listen on ``[HOST:]PORT`` (default host 127.0.0.1) and accept one connection.
+
+    Parameters
+    ----------
+    address : str
+        ``PORT`` or ``HOST:PORT``; port 0 picks a free port.
+    timeout : float
+        Seconds to wait for the connection, and afterwards for each read.
+    on_listening : callable, optional
+        Called with (host, port) once the socket listens (e.g. to print the port).
+
+    Raises
+    ------
+    StreamError
+        Nobody connects within ``timeout``, or the address cannot be bound.
+    """
+    host, port = _split_address(address, default_host="127.0.0.1")
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind((host, port))
+        server.listen(1)
+        server.settimeout(timeout)
+        if on_listening is not None:
+            on_listening(*server.getsockname()[:2])
+        conn, _ = server.accept()
+    except socket.timeout:
+        raise StreamError(f"no connection on {host}:{port} within {timeout:g} s") from None
+    except OSError as e:
+        raise StreamError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+    finally:
+        server.close()
+    conn.settimeout(timeout)
+    return conn
+
+
+def socket_lines(sock: socket.socket, timeout: float = DEFAULT_TIMEOUT) -> Iterator[str]:
+    """The lines of a TCP stream until the peer closes it (the socket is closed at the end).
+
+    Raises
+    ------
+    StreamError
+        No data for ``timeout`` seconds, the connection was reset, or it was closed in
+        the middle of a line.
+    """
+    sock.settimeout(timeout)
+    buf = b""
+    try:
+        while True:
+            try:
+                chunk = sock.recv(65536)
+            except socket.timeout:
+                raise StreamError(f"no data for {timeout:g} s: the sender stopped; giving "
+                                  f"up") from None
+            except OSError as e:
+                raise StreamError(f"connection lost: {e.strerror or e}") from None
+            if not chunk:
+                if buf.strip():
+                    raise StreamError("connection closed in the middle of a line")
+                return
+            buf += chunk
+            *complete, buf = buf.split(b"\n")
+            for raw in complete:
+                yield raw.decode("utf-8", errors="replace")
+    finally:
+        sock.close()

@@ -1,0 +1,635 @@
+"""Named time-varying load scenarios, simulated recordings and scoring against the truth.
+
+A **scenario** is a truth trajectory θ(t) of a fixed :class:`~fbgfilter.LoadModel`
+spanning the recording (its shape is defined on the normalised time
+τ = (t − t₀)/(t_end − t₀) ∈ [0, 1], so a short and a long recording show the same
+story). The built-in scenarios (``SCENARIOS``), with forces sized for the demo rod
+(0.2 m Nitinol, 1 mm; scale them with ``force_scale``):
+
+* ``"moving-contact"`` (``point:1``, the default demo): a contact that slides from
+  0.4 L to 0.8 L and back while its force grows 0.15 → ~0.33 N and turns;
+* ``"ramp"`` (``point:1``): a fixed contact at 0.6 L whose force ramps linearly
+  0.05 → 0.40 N, holds, and ramps down to 0.15 N;
+* ``"appear-disappear"`` (``point:1``): a 0.25 N contact at 0.7 L fades out, is absent
+  (force exactly 0 — the load model keeps its size, zero force means absent) and comes
+  back as a 0.30 N contact at 0.45 L in another direction;
+* ``"distributed-contact"`` (``dist:1``): a contact patch whose centre moves
+  0.55 L → 0.70 L while it widens 0.15 L → 0.30 L, total force 0.20 → 0.30 N;
+* ``"two-point"`` (``point:2``): a steady 0.12 N contact at 0.35 L and a second one
+  sliding 0.65 L → 0.90 L while growing 0.10 → 0.25 N.
+
+Recordings (a frozen :class:`Simulation` holding ``times``, ``data``, ``truth`` and
+``load_model``):
+
+* curvature level — :func:`simulate_scenario` with ``level="curvature"`` uses
+  :func:`fbgfilter.simulate.simulate_recording` (Gaussian curvature noise in 1/m,
+  optional dropped frames, missing gratings and outlier frames);
+* wavelength level — :func:`simulate_wavelengths` (and ``simulate_scenario(...,
+  level="wavelength")``) maps the noise-free curvature through a
+  :class:`~fbgfilter.MulticoreFiber` to Bragg wavelengths (nm), adds a slow temperature
+  drift common to all cores and gratings (:func:`temperature_drift`, K) and white
+  wavelength noise (pm), with the same kinds of faults.
+
+Scoring: :func:`score` compares an :class:`~fbgfilter.EstimateSeries` with the truth —
+force RMSE (N), location RMSE (m) and the coverage of the 95 % intervals — matching
+estimated loads to true loads per frame (loads of one kind may be reported in any order).
+
+Every random draw comes from the ``numpy.random.Generator`` passed in.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .estimate import EstimateSeries
+from .fiber import MulticoreFiber
+from .loads import LoadModel
+from .rod import Rod, SolverOptions, _check_stations, solve_batch
+from .simulate import moving_point_load, simulate_recording
+
+__all__ = [
+    "SCENARIOS",
+    "DEFAULT_SCENARIO",
+    "DEFAULT_ROD",
+    "DEFAULT_STATIONS",
+    "Scenario",
+    "Simulation",
+    "Accuracy",
+    "scenario_truth",
+    "simulate_scenario",
+    "simulate_wavelengths",
+    "temperature_drift",
+    "score",
+]
+
+#: the demo rod: 0.2 m Nitinol, 1 mm diameter, E = 60 GPa
+DEFAULT_ROD = Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
+#: the demo gratings: 20 stations on [5 mm, 195 mm], m
+DEFAULT_STATIONS = np.linspace(0.005, 0.195, 20)
+DEFAULT_STATIONS.setflags(write=False)
+DEFAULT_SCENARIO = "moving-contact"
+#: two-sided 95 % quantile of the standard normal distribution
+Z95 = 1.959963984540054
+#: loads whose true force is below this (N) are "absent": their location is not scored
+MIN_FORCE = 0.01
+
+
+# =========================================================================== scenarios
+def _phase(times: ArrayLike) -> NDArray[np.float64]:
+    """Normalised time τ ∈ [0, 1] over the recording (0 for a single frame)."""
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)):
+        raise ValueError(f"times must be a non-empty finite 1-D array (T,), got shape "
+                         f"{t.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("times must be strictly increasing")
+    span = float(t[-1] - t[0])
+    return (t - t[0]) / span if span > 0 else np.zeros_like(t)
+
+
+def _ramp(tau: NDArray[np.float64], knots: tuple[float, ...], values: tuple[float, ...]
+          ) -> NDArray[np.float64]:
+    """Piecewise-linear profile through (knots, values), constant outside."""
+    return np.interp(tau, knots, values)
+
+
+def _smooth(tau: NDArray[np.float64], lo: float, hi: float) -> NDArray[np.float64]:
+    """Half-cosine from lo (τ = 0) to hi (τ = 1)."""
+    return lo + (hi - lo) * 0.5 * (1.0 - np.cos(np.pi * tau))
+
+
+def _point_block(s, magnitude, angle) -> list[NDArray[np.float64]]:
+    return [np.asarray(s, float), magnitude * np.cos(angle), magnitude * np.sin(angle)]
+
+
+def _moving_contact(times, length, k):
+    t = np.asarray(times, dtype=float)
+    span = float(t[-1] - t[0]) if t.size > 1 else 1.0
+    return moving_point_load(t - t[0], length=length, location=(0.4 * length, 0.8 * length),
+                             force=(0.15 * k, 0.35 * k), angle=(0.0, 1.5), period=span)
+
+
+def _ramp_load(times, length, k):
+    tau = _phase(times)
+    mag = k * _ramp(tau, (0.1, 0.5, 0.7, 0.9), (0.05, 0.40, 0.40, 0.15))
+    return np.stack(_point_block(np.full_like(tau, 0.6 * length), mag,
+                                 np.full_like(tau, 0.6)), axis=1)
+
+
+def _appear_disappear(times, length, k):
+    tau = _phase(times)
+    first = tau < 0.5
+    mag = np.where(first, k * _ramp(tau, (0.30, 0.35), (0.25, 0.0)),
+                   k * _ramp(tau, (0.60, 0.65), (0.0, 0.30)))
+    s = np.where(first, 0.7 * length, 0.45 * length)
+    angle = np.where(first, 0.3, 2.0)
+    return np.stack(_point_block(s, mag, angle), axis=1)
+
+
+def _distributed_contact(times, length, k):
+    tau = _phase(times)
+    c = _smooth(tau, 0.55 * length, 0.70 * length)
+    w = _smooth(tau, 0.15 * length, 0.30 * length)
+    total = k * _smooth(tau, 0.20, 0.30)
+    q = total / w
+    angle = 1.0
+    return np.stack([c, w, q * np.cos(angle), q * np.sin(angle)], axis=1)
+
+
+def _two_point(times, length, k):
+    tau = _phase(times)
+    first = _point_block(np.full_like(tau, 0.35 * length), np.full_like(tau, 0.12 * k),
+                         np.full_like(tau, 0.4))
+    second = _point_block(_smooth(tau, 0.65 * length, 0.90 * length),
+                          k * _smooth(tau, 0.10, 0.25), _smooth(tau, 2.0, 2.6))
+    return np.stack(first + second, axis=1)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named truth trajectory.
+
+    Attributes
+    ----------
+    name : str
+    loads : str
+        Load-model spec of the truth, e.g. "point:1".
+    description : str
+        One sentence (sizes for the demo rod).
+    trajectory : callable
+        ``trajectory(times (T,), length m, force_scale) -> θ (T, n)``.
+    """
+
+    name: str
+    loads: str
+    description: str
+    trajectory: Callable[[NDArray[np.float64], float, float], NDArray[np.float64]]
+
+
+SCENARIOS: dict[str, Scenario] = {sc.name: sc for sc in (
+    Scenario("moving-contact", "point:1",
+             "a contact sliding 0.4 L -> 0.8 L and back, force 0.15 -> 0.33 N, turning",
+             _moving_contact),
+    Scenario("ramp", "point:1",
+             "a fixed contact at 0.6 L, force ramping 0.05 -> 0.40 N, holding, down to 0.15 N",
+             _ramp_load),
+    Scenario("appear-disappear", "point:1",
+             "a 0.25 N contact at 0.7 L fades out, is absent (zero force), and returns as "
+             "0.30 N at 0.45 L",
+             _appear_disappear),
+    Scenario("distributed-contact", "dist:1",
+             "a contact patch moving 0.55 L -> 0.70 L while widening 0.15 L -> 0.30 L, "
+             "total force 0.20 -> 0.30 N",
+             _distributed_contact),
+    Scenario("two-point", "point:2",
+             "a steady 0.12 N contact at 0.35 L and a second sliding 0.65 L -> 0.90 L, "
+             "growing 0.10 -> 0.25 N",
+             _two_point),
+)}
+
+
+def _scenario(name: str) -> Scenario:
+    try:
+        return SCENARIOS[str(name)]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose one of "
+                         f"{', '.join(SCENARIOS)}") from None
+
+
+def scenario_truth(name: str, times: ArrayLike, *, length: float = 0.2,
+                   force_scale: float = 1.0) -> tuple[LoadModel, NDArray[np.float64]]:
+    """The load model and truth trajectory of a named scenario.
+
+    Parameters
+    ----------
+    name : str
+        A key of ``SCENARIOS``.
+    times : (T,) array_like
+        Strictly increasing frame times, s; the scenario spans them.
+    length : float
+        Rod length L, m (locations are fractions of L).
+    force_scale : float
+        Factor on every force (the sizes in ``SCENARIOS`` suit the demo rod).
+
+    Returns
+    -------
+    load_model : LoadModel
+    truth : (T, n) θ per frame, in the units of ``load_model.units``
+    """
+    sc = _scenario(name)
+    if not (np.isfinite(length) and length > 0):
+        raise ValueError(f"length must be positive (m), got {length}")
+    if not (np.isfinite(force_scale) and force_scale > 0):
+        raise ValueError(f"force_scale must be positive, got {force_scale}")
+    _phase(times)  # validates
+    lm = LoadModel.from_spec(sc.loads, float(length))
+    truth = np.asarray(sc.trajectory(np.asarray(times, dtype=float), float(length),
+                                     float(force_scale)), dtype=float)
+    return lm, truth
+
+
+# =========================================================================== recordings
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """A simulated recording with its ground truth.
+
+    Attributes
+    ----------
+    times : (T,) s
+    data : (T, M, 2) curvature (u1, u2) in 1/m, or (T, M, C) Bragg wavelengths in nm;
+        NaN for missing gratings (or cores) and dropped frames
+    truth : (T, n) true θ of ``load_model`` per frame
+    load_model : LoadModel
+    level : "curvature" or "wavelength"
+    rod : Rod
+    stations : (M,) grating arc lengths, m
+    noise : float
+        Measurement noise standard deviation: 1/m (curvature) or pm (wavelength).
+    fiber : MulticoreFiber or None
+        The fiber of a wavelength-level recording.
+    temperature : (T,) K or None
+        The common temperature change of a wavelength-level recording.
+    dropped : (T,) bool, frames dropped (all NaN)
+    outlier : (T,) bool, frames carrying a gross error
+    scenario : str
+        Scenario name ("" for a custom trajectory).
+    """
+
+    times: NDArray[np.float64]
+    data: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    load_model: LoadModel
+    level: str
+    rod: Rod
+    stations: NDArray[np.float64]
+    noise: float
+    fiber: MulticoreFiber | None = None
+    temperature: NDArray[np.float64] | None = None
+    dropped: NDArray[np.bool_] | None = None
+    outlier: NDArray[np.bool_] | None = None
+    scenario: str = ""
+
+    def __post_init__(self) -> None:
+        if self.level not in ("curvature", "wavelength"):
+            raise ValueError(f"level must be 'curvature' or 'wavelength', got {self.level!r}")
+        T = np.shape(self.times)[0]
+        d = np.shape(self.data)
+        if len(d) != 3 or d[0] != T or (self.level == "curvature" and d[2] != 2):
+            raise ValueError(f"data must have shape ({T}, M, 2 or C), got {d}")
+        if np.shape(self.truth) != (T, self.load_model.n_params):
+            raise ValueError(f"truth must have shape ({T}, {self.load_model.n_params}), "
+                             f"got {np.shape(self.truth)}")
+        if self.level == "wavelength" and self.fiber is None:
+            raise ValueError("a wavelength-level simulation needs its fiber")
+        for name in ("dropped", "outlier"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(T, bool))
+
+    @property
+    def n_frames(self) -> int:
+        return int(np.shape(self.times)[0])
+
+    @property
+    def measurements(self) -> NDArray[np.float64]:
+        """(T, m) 1-D measurement vectors per frame (station-major, the layout of
+        ``MeasurementModel`` z)."""
+        return np.asarray(self.data).reshape(self.n_frames, -1)
+
+
+def _check_rng(rng) -> None:
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
+
+
+def _probability(name: str, p: float) -> float:
+    p = float(p)
+    if not (0.0 <= p <= 1.0):
+        raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
+    return p
+
+
+def temperature_drift(times: ArrayLike, amplitude: float, rng: np.random.Generator
+                      ) -> NDArray[np.float64]:
+    """A slow, smooth random temperature change (T,) K, zero at the first frame.
+
+    Three sinusoids with periods 4, 2 and 4/3 × the recording's duration, random
+    amplitudes and phases, shifted to start at 0 and scaled so that the largest
+    excursion |ΔT| equals ``amplitude`` (K); 0 gives no drift.
+    """
+    _check_rng(rng)
+    tau = _phase(times)
+    if not (np.isfinite(amplitude) and amplitude >= 0):
+        raise ValueError(f"drift amplitude must be >= 0 (K), got {amplitude}")
+    a = rng.normal(size=3)
+    phi = rng.uniform(0.0, 2.0 * np.pi, size=3)
+    k = np.arange(1, 4)
+    g = np.sum(a[:, None] * np.sin(0.5 * np.pi * k[:, None] * tau[None, :] + phi[:, None]),
+               axis=0)
+    g -= g[0]
+    peak = float(np.max(np.abs(g)))
+    if amplitude == 0 or peak == 0:
+        return np.zeros_like(tau)
+    return amplitude * g / peak
+
+
+def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
+                         truth: ArrayLike, times: ArrayLike, noise_pm: float,
+                         rng: np.random.Generator, *, temperature: ArrayLike | float = 0.0,
+                         dropout: float = 0.0, missing: float = 0.0, outliers: float = 0.0,
+                         outlier_scale: float = 30.0,
+                         options: SolverOptions = SolverOptions()) -> Simulation:
+    """Simulate a noisy multicore-FBG read-out (Bragg wavelengths) of a load trajectory.
+
+    λ = fiber.wavelengths(u(θ), temperature_change=ΔT) + noise, with u the noise-free
+    curvature of the rod at the fiber's stations.
+
+    Parameters
+    ----------
+    rod : Rod
+    fiber : MulticoreFiber
+        Its stations (M,) are the gratings; C cores.
+    load_model : LoadModel
+    truth : (T, n) array_like
+        θ per frame.
+    times : (T,) array_like
+        Strictly increasing frame times, s.
+    noise_pm : float
+        Standard deviation of the white wavelength noise per grating and core, pm (> 0).
+    rng : numpy.random.Generator
+    temperature : float or (T,) array_like
+        Temperature change common to every grating and core, K (e.g. from
+        :func:`temperature_drift`).
+    dropout : float
+        Probability that a frame is dropped (all NaN).
+    missing : float
+        Probability that a single core's peak is missing (NaN) in a frame.
+    outliers : float
+        Probability that a (not dropped) frame gets a gross error: a random quarter of
+        its present gratings (at least one) get ± ``outlier_scale`` × ``noise_pm`` on
+        every core (random signs).
+    outlier_scale : float
+        Size of the gross errors in noise standard deviations.
+    options : SolverOptions
+
+    Returns
+    -------
+    Simulation
+        ``level="wavelength"``, ``data`` (T, M, C) nm, ``temperature`` (T,) K.
+    """
+    _check_rng(rng)
+    if not isinstance(fiber, MulticoreFiber):
+        raise ValueError(f"fiber must be a MulticoreFiber, got {type(fiber).__name__}")
+    st = _check_stations(rod, fiber.stations)
+    tau = _phase(times)  # validates
+    t = np.asarray(times, dtype=float)
+    T, M, C = tau.size, st.size, fiber.n_cores
+    th = np.asarray(truth, dtype=float)
+    if th.shape != (T, load_model.n_params):
+        raise ValueError(f"truth must have shape ({T}, {load_model.n_params}) for "
+                         f"{load_model.names}, got {th.shape}")
+    if not np.all(np.isfinite(th)):
+        raise ValueError("truth must be finite")
+    if not (np.isfinite(noise_pm) and noise_pm > 0):
+        raise ValueError(f"noise_pm must be positive (pm), got {noise_pm}")
+    dT = np.broadcast_to(np.asarray(temperature, dtype=float), (T,)).copy()
+    if not np.all(np.isfinite(dT)):
+        raise ValueError("temperature must be finite (K)")
+    dropout = _probability("dropout", dropout)
+    missing = _probability("missing", missing)
+    outliers = _probability("outliers", outliers)
+    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
+        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
+
+    raw, _ = load_model.raw(th)
+    # every frame from the straight-rod guess, as simulate_recording does
+    sol = solve_batch(rod, load_model.structure, raw, st, options=options, warm=False)
+    wl = fiber.wavelengths(sol.curvature[:, :, :2],
+                           temperature_change=np.broadcast_to(dT[:, None], (T, M)))
+    sd = 1e-3 * float(noise_pm)  # nm
+    wl = wl + sd * rng.standard_normal((T, M, C))
+    miss = rng.random((T, M, C)) < missing
+    drop = rng.random(T) < dropout
+    out = (rng.random(T) < outliers) & ~drop
+    for k in np.flatnonzero(out):
+        present = np.flatnonzero(~np.all(miss[k], axis=1))
+        if present.size == 0:
+            out[k] = False
+            continue
+        hit = present[rng.random(present.size) < 0.25]
+        if hit.size == 0:
+            hit = present[[rng.integers(present.size)]]
+        wl[k, hit] += outlier_scale * sd * rng.choice([-1.0, 1.0], size=(hit.size, C))
+    wl[miss] = np.nan
+    wl[drop] = np.nan
+    return Simulation(times=t, data=wl, truth=th, load_model=load_model, level="wavelength",
+                      rod=rod, stations=st, noise=float(noise_pm), fiber=fiber,
+                      temperature=dT, dropped=drop, outlier=out)
+
+
+def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
+                      rod: Rod = DEFAULT_ROD, stations: ArrayLike | None = None,
+                      frames: int = 250, rate: float = 100.0, level: str = "curvature",
+                      noise_std: float = 0.02, fiber: MulticoreFiber | None = None,
+                      noise_pm: float = 1.0, drift: float = 0.5, dropout: float = 0.0,
+                      missing: float = 0.0, outliers: float = 0.0,
+                      force_scale: float = 1.0,
+                      options: SolverOptions = SolverOptions()) -> Simulation:
+    """Simulate a named scenario as a curvature or wavelength recording.
+
+    Parameters
+    ----------
+    name : str
+        A key of ``SCENARIOS`` (default "moving-contact").
+    rng : numpy.random.Generator
+        Source of every random draw (noise, drift, faults).
+    rod : Rod
+        Default: the demo rod (``DEFAULT_ROD``).
+    stations : (M,) array_like, optional
+        Grating arc lengths, m (default ``DEFAULT_STATIONS``; ignored with ``fiber``).
+    frames : int
+        Number of frames T (≥ 2).
+    rate : float
+        Frame rate, Hz; frame k is at t = k / rate s.
+    level : {"curvature", "wavelength"}
+    noise_std : float
+        Curvature noise per component, 1/m (curvature level).
+    fiber : MulticoreFiber, optional
+        Wavelength level: the fiber (default: the 4-core ``MulticoreFiber(stations)``).
+    noise_pm : float
+        Wavelength noise per grating and core, pm (wavelength level).
+    drift : float
+        Largest excursion of the common temperature drift, K (wavelength level).
+    dropout, missing, outliers : float
+        Fault probabilities per frame (dropped frame), per grating or core (missing
+        value) and per frame (gross error), see :func:`simulate_wavelengths` and
+        :func:`fbgfilter.simulate.simulate_recording`.
+    force_scale : float
+        Factor on every force of the scenario.
+    options : SolverOptions
+
+    Returns
+    -------
+    Simulation
+    """
+    _check_rng(rng)
+    if isinstance(frames, bool) or int(frames) != frames or frames < 2:
+        raise ValueError(f"frames must be an integer >= 2, got {frames!r}")
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be positive (Hz), got {rate}")
+    times = np.arange(int(frames)) / float(rate)
+    lm, truth = scenario_truth(name, times, length=rod.length, force_scale=force_scale)
+    if level == "curvature":
+        if fiber is not None:
+            stations = fiber.stations
+        st = DEFAULT_STATIONS if stations is None else stations
+        rec = simulate_recording(rod, st, lm, truth, times, noise_std, rng, dropout=dropout,
+                                 missing=missing, outliers=outliers, options=options)
+        return Simulation(times=rec.times, data=rec.curvature, truth=rec.truth,
+                          load_model=lm, level="curvature", rod=rod, stations=rec.stations,
+                          noise=float(noise_std), fiber=fiber, dropped=rec.dropped,
+                          outlier=rec.outlier, scenario=str(name))
+    if level == "wavelength":
+        if fiber is None:
+            fiber = MulticoreFiber(DEFAULT_STATIONS if stations is None else stations)
+        dT = temperature_drift(times, drift, rng)
+        sim = simulate_wavelengths(rod, fiber, lm, truth, times, noise_pm, rng,
+                                   temperature=dT, dropout=dropout, missing=missing,
+                                   outliers=outliers, options=options)
+        return Simulation(times=sim.times, data=sim.data, truth=sim.truth, load_model=lm,
+                          level="wavelength", rod=rod, stations=sim.stations,
+                          noise=sim.noise, fiber=fiber, temperature=sim.temperature,
+                          dropped=sim.dropped, outlier=sim.outlier, scenario=str(name))
+    raise ValueError(f"level must be 'curvature' or 'wavelength', got {level!r}")
+
+
+# =========================================================================== scoring
+@dataclass(frozen=True)
+class Accuracy:
+    """Errors of an estimate series against the truth.
+
+    Attributes
+    ----------
+    force_rmse : float
+        RMS over frames and loads of the error of each load's resultant force vector
+        |F̂ − F| (point: (fx, fy); distributed: (qx, qy)·w), N.
+    location_rmse : float
+        RMS error of each present load's location (point: s; distributed: centre c), m.
+        Loads with a true force below ``min_force`` are absent and not scored.
+    coverage : float
+        Fraction of the θ components (absent loads' locations and widths excluded) whose
+        true value lies in the estimate's 95 % Gaussian interval, mean ± 1.96 σ.
+    n_frames : int
+        Frames scored (frames with a non-finite estimate are left out).
+    """
+
+    force_rmse: float
+    location_rmse: float
+    coverage: float
+    n_frames: int
+
+
+def _resultants(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(T, K, 2) resultant force vector of each load, N."""
+    out = []
+    pw = lm.point_width
+    for k, fi in enumerate(lm.force_index()):
+        f = theta[:, fi]
+        if k >= lm.n_point:  # distributed: q · w
+            base = pw * lm.n_point + 4 * (k - lm.n_point)
+            f = f * theta[:, base + 1: base + 2]
+        out.append(f)
+    return np.stack(out, axis=1) if out else np.zeros((theta.shape[0], 0, 2))
+
+
+def _blocks(lm: LoadModel) -> list[NDArray[np.int64]]:
+    """θ indices of each load's block, in load order."""
+    pw = lm.point_width
+    out = [np.arange(pw * i, pw * (i + 1)) for i in range(lm.n_point)]
+    base = pw * lm.n_point
+    out += [np.arange(base + 4 * j, base + 4 * (j + 1)) for j in range(lm.n_dist)]
+    return out
+
+
+def _match(lm: LoadModel, est: NDArray[np.float64], truth: NDArray[np.float64]
+           ) -> NDArray[np.int64]:
+    """(T, n) θ index permutation per frame that relabels the estimated loads of each
+    kind to the true loads with the nearest locations (sum of squared differences)."""
+    T, n = truth.shape
+    perm = np.tile(np.arange(n), (T, 1))
+    blocks = _blocks(lm)
+    loc = lm.location_index()
+    for kinds in (range(lm.n_point), range(lm.n_point, lm.n_loads)):
+        kinds = list(kinds)
+        if len(kinds) < 2:
+            continue
+        options = list(itertools.permutations(kinds))
+        cost = np.stack([np.sum((est[:, loc[list(p)]] - truth[:, loc[kinds]]) ** 2, axis=1)
+                         for p in options], axis=1)
+        best = np.argmin(cost, axis=1)
+        for i, p in enumerate(options):
+            rows = best == i
+            for dst, src in zip(kinds, p):
+                perm[np.ix_(rows, blocks[dst])] = blocks[src]
+    return perm
+
+
+def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FORCE
+          ) -> Accuracy:
+    """Force and location errors and interval coverage of an estimate series.
+
+    Parameters
+    ----------
+    series : EstimateSeries
+        Estimates; only the load parameters θ (the first ``load_model.n_params`` state
+        entries) are scored.
+    truth : (T, n) array_like
+        True θ per frame of the same load model.
+    min_force : float
+        A load whose true resultant force is below this (N) is absent in that frame:
+        its location (and width) is not scored.
+
+    Returns
+    -------
+    Accuracy
+        NaN entries when nothing could be scored (e.g. no present load).
+    """
+    if not isinstance(series, EstimateSeries):
+        raise ValueError(f"series must be an EstimateSeries, got {type(series).__name__}")
+    lm = series.load_model
+    n = lm.n_params
+    tr = np.asarray(truth, dtype=float)
+    if tr.shape != (len(series), n):
+        raise ValueError(f"truth must have shape ({len(series)}, {n}) for {lm.names}, "
+                         f"got {tr.shape}")
+    mean = np.asarray(series.mean[:, :n])
+    std = np.asarray(series.std[:, :n])
+    ok = np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
+    mean, std, tr = mean[ok], std[ok], tr[ok]
+    T = int(ok.sum())
+    if T == 0 or lm.n_loads == 0:
+        return Accuracy(np.nan, np.nan, np.nan, T)
+    perm = _match(lm, mean, tr)
+    rows = np.arange(T)[:, None]
+    mean, std = mean[rows, perm], std[rows, perm]
+
+    f_err = np.linalg.norm(_resultants(lm, mean) - _resultants(lm, tr), axis=2)  # (T, K)
+    present = np.linalg.norm(_resultants(lm, tr), axis=2) >= min_force
+    loc = lm.location_index()
+    l_err = (mean[:, loc] - tr[:, loc])[present]
+
+    scored = np.ones_like(tr, dtype=bool)
+    for k, blk in enumerate(_blocks(lm)):
+        geo = blk[:1] if k < lm.n_point else blk[:2]  # location (and width)
+        scored[np.ix_(~present[:, k], geo)] = False
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = np.abs(mean - tr) <= Z95 * std
+    return Accuracy(force_rmse=float(np.sqrt(np.mean(f_err ** 2))),
+                    location_rmse=float(np.sqrt(np.mean(l_err ** 2))) if l_err.size
+                    else float("nan"),
+                    coverage=float(np.mean(inside[scored])) if scored.any() else float("nan"),
+                    n_frames=T)
