@@ -403,12 +403,19 @@ def _distinct_best(combos: NDArray[np.int64], red: NDArray[np.float64], cand: _C
                    n_best: int, min_sep: float) -> list[NDArray[np.float64]]:
     """The phi vectors of up to n_best best combinations, mutually separated by more
     than min_sep (max-norm of their sorted breakpoints)."""
+    return [phi for _, phi in _distinct_best_combos(combos, red, cand, n_best, min_sep)]
+
+
+def _distinct_best_combos(combos: NDArray[np.int64], red: NDArray[np.float64], cand,
+                          n_best: int, min_sep: float
+                          ) -> list[tuple[NDArray[np.int64], NDArray[np.float64]]]:
+    """As :func:`_distinct_best`, with each configuration's row of ``combos``."""
     if red.size == 0:
         return []
     top = min(red.size, max(64, 16 * n_best))
     order = np.argpartition(-red, top - 1)[:top]
     order = order[np.argsort(-red[order])]
-    chosen: list[NDArray[np.float64]] = []
+    chosen: list[tuple[NDArray[np.int64], NDArray[np.float64]]] = []
     keys: list[NDArray[np.float64]] = []
     for o in order:
         if not np.isfinite(red[o]):
@@ -416,7 +423,7 @@ def _distinct_best(combos: NDArray[np.int64], red: NDArray[np.float64], cand: _C
         phi = np.asarray([v for idx in combos[o] for v in cand.phi(int(idx))])
         key = np.sort(phi)
         if all(np.max(np.abs(key - k)) > min_sep for k in keys):
-            chosen.append(phi)
+            chosen.append((combos[o], phi))
             keys.append(key)
             if len(chosen) >= n_best:
                 break
@@ -684,22 +691,28 @@ def reconstruct_shape(stations: NDArray[np.float64], curvature: NDArray[np.float
         lin[lo] = uk[0] + (s[lo] - st[0]) * (uk[1] - uk[0]) / (st[1] - st[0])
         lin[hi] = uk[-1] + (s[hi] - st[-1]) * (uk[-1] - uk[-2]) / (st[-1] - st[-2])
         u[:, k] = lin
-    R = np.empty((n_grid, 3, 3))
-    p = np.zeros((n_grid, 3))
-    R[0] = np.eye(3)
     ds = np.diff(s)
+    # body-frame rotation vector of each step and its exponential (Rodrigues), batched;
+    # only the product of the rotations is sequential
+    w = 0.5 * (u[:-1] + u[1:]) * ds[:, None]                          # (G-1, 3)
+    th = np.linalg.norm(w, axis=1)
+    K = np.zeros((n_grid - 1, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = th < 1e-12
+    ts = np.where(small, 1.0, th)
+    ca = np.where(small, 1.0, np.sin(ts) / ts)
+    cb = np.where(small, 0.0, (1.0 - np.cos(ts)) / ts ** 2)
+    E = np.eye(3) + ca[:, None, None] * K + cb[:, None, None] * (K @ K)
+    R = np.empty((n_grid, 3, 3))
+    R[0] = np.eye(3)
     for i in range(n_grid - 1):
-        w = 0.5 * (u[i] + u[i + 1]) * ds[i]           # body-frame rotation vector
-        th = np.linalg.norm(w)
-        K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-        if th < 1e-12:
-            E = np.eye(3) + K
-        else:
-            E = np.eye(3) + np.sin(th) / th * K + (1.0 - np.cos(th)) / th ** 2 * (K @ K)
-        Rh = R[i] @ (np.eye(3) + 0.5 * K)             # midpoint tangent (first order)
-        R[i + 1] = R[i] @ E
-        d3 = Rh[:, 2] / np.linalg.norm(Rh[:, 2])
-        p[i + 1] = p[i] + ds[i] * d3
+        R[i + 1] = R[i] @ E[i]
+    # midpoint tangent (first order): the third column of R_i (I + K_i / 2)
+    d3 = R[:-1, :, 2] + 0.5 * np.einsum("gij,gj->gi", R[:-1], K[:, :, 2])
+    d3 /= np.linalg.norm(d3, axis=1)[:, None]
+    p = np.zeros((n_grid, 3))
+    p[1:] = np.cumsum(ds[:, None] * d3, axis=0)
     P = np.concatenate([np.zeros((1, 3)),
                         np.cumsum(0.5 * (p[1:] + p[:-1]) * ds[:, None], axis=0)])
     return _Shape(s, R, p, P)
@@ -752,10 +765,18 @@ class _ShapeBasis:
         lo = np.maximum(a[:, None], st[None, :])                          # (N, M)
         hi = b[:, None] + 0.0 * st[None, :]
         active = (hi > lo)[..., None]
-        Plo = self.shape.at(lo, self.shape.P)
-        Phi = self.shape.at(hi, self.shape.P)
+        # ∫ p over [max(a, s_j), b]: P interpolated at a and b only (P(s_j) is known)
+        Plo = np.where((a[:, None] > st[None, :])[..., None],
+                       self.shape.at(a, self.shape.P)[:, None, :], self.Ps[None, :, :])
+        Phi = self.shape.at(b, self.shape.P)[:, None, :]
         arm = (Phi - Plo) - (hi - lo)[..., None] * self.ps[None, :, :]
         return self._moments(np.where(active, arm, 0.0))
+
+
+def _quad2(a: NDArray[np.float64], b: NDArray[np.float64], d: NDArray[np.float64],
+           v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """vᵀ [[a, b], [b, d]]⁻¹ v for (P,) entries and (P, 2) vectors."""
+    return (d * v[:, 0] ** 2 - 2.0 * b * v[:, 0] * v[:, 1] + a * v[:, 1] ** 2) / (a * d - b * b)
 
 
 def _coupled_solve(Gb: NDArray[np.float64], gb: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -810,11 +831,41 @@ class _ShapeCandidates:
         return new
 
     def _reduction(self, combos: NDArray[np.int64]) -> NDArray[np.float64]:
-        cols = np.stack([2 * combos, 2 * combos + 1], axis=-1).reshape(combos.shape[0], -1)
-        Gb = self.G[cols[:, :, None], cols[:, None, :]]
-        gb = self.g[cols]
-        coef = _coupled_solve(Gb, gb)
-        return np.einsum("pk,pk->p", gb, coef)
+        """χ² reduction gᵀ G⁻¹ g of each combination (rows of ``combos``, one or two
+        loads), with the ridge of :func:`_coupled_solve`: 2×2 blocks in closed form
+        (the two-load case by its Schur complement) instead of batched LU."""
+        G, g = self.G, self.g
+        i = 2 * combos[:, 0]
+        gi = np.stack([g[i], g[i + 1]], axis=-1)                         # (P, 2)
+        a, b, d = G[i, i], G[i, i + 1], G[i + 1, i + 1]
+        k = combos.shape[1]
+        if k > 2:
+            cols = np.stack([2 * combos, 2 * combos + 1], axis=-1).reshape(combos.shape[0], -1)
+            gb = g[cols]
+            return np.einsum("pk,pk->p", gb, _coupled_solve(G[cols[:, :, None],
+                                                                cols[:, None, :]], gb))
+        if k == 1:
+            eps = 1e-12 * (a + d) / 2 + 1e-300
+            return _quad2(a + eps, b, d + eps, gi)
+        j = 2 * combos[:, 1]
+        gj = np.stack([g[j], g[j + 1]], axis=-1)
+        e, f, h = G[j, j], G[j, j + 1], G[j + 1, j + 1]
+        eps = 1e-12 * (a + d + e + h) / 4 + 1e-300
+        a, d, e, h = a + eps, d + eps, e + eps, h + eps
+        # C = G_ij (2x2), X = G_ii⁻¹ C, x = G_ii⁻¹ g_i
+        c11, c12, c21, c22 = G[i, j], G[i, j + 1], G[i + 1, j], G[i + 1, j + 1]
+        det = a * d - b * b
+        x1 = (d * gi[:, 0] - b * gi[:, 1]) / det
+        x2 = (a * gi[:, 1] - b * gi[:, 0]) / det
+        X11, X21 = (d * c11 - b * c21) / det, (a * c21 - b * c11) / det
+        X12, X22 = (d * c12 - b * c22) / det, (a * c22 - b * c12) / det
+        # Schur complement S = G_jj − Cᵀ X and s = g_j − Cᵀ x
+        s11 = e - (c11 * X11 + c21 * X21)
+        s12 = f - (c11 * X12 + c21 * X22)
+        s22 = h - (c12 * X12 + c22 * X22)
+        sv = np.stack([gj[:, 0] - (c11 * x1 + c21 * x2),
+                       gj[:, 1] - (c12 * x1 + c22 * x2)], axis=-1)
+        return gi[:, 0] * x1 + gi[:, 1] * x2 + _quad2(s11, s12, s22, sv)
 
     def single(self, kind: str):
         idx = (np.arange(self.n_point) if kind == "point"
@@ -838,22 +889,13 @@ class _ShapeCandidates:
         return combos, self._reduction(combos)
 
 
-def _shape_theta(basis: _ShapeBasis, cand: _ShapeCandidates, kinds: tuple[str, ...],
-                 phi: NDArray[np.float64], lm: LoadModel) -> NDArray[np.float64]:
-    """θ of a configuration with the forces fitted on the deformed-rod basis."""
-    cols = []
-    i = 0
-    for k in kinds:
-        if k == "point":
-            cols.append(basis.point(phi[i])[0])
-            i += 1
-        else:
-            cols.append(basis.dist(phi[i], phi[i + 1])[0])
-            i += 2
-    A = np.concatenate(cols, axis=1)                                     # (2M, 2K)
-    G = (A.T * cand.w) @ A
-    g = A.T @ (cand.w * cand.y)
-    coef = _coupled_solve(G, g).reshape(-1, 2)
+def _grid_theta(cand: _ShapeCandidates, kinds: tuple[str, ...], combo: NDArray[np.int64],
+                phi: NDArray[np.float64], lm: LoadModel) -> NDArray[np.float64]:
+    """θ of a grid configuration (``combo``: its candidate indices, ``phi`` their
+    locations / edges) with the forces fitted on the deformed-rod basis (from the
+    candidates' Gram matrix)."""
+    cols = np.stack([2 * combo, 2 * combo + 1], axis=-1).reshape(-1)
+    coef = _coupled_solve(cand.G[np.ix_(cols, cols)], cand.g[cols]).reshape(-1, 2)
     return _theta(kinds, phi, coef, lm)
 
 
@@ -911,11 +953,11 @@ class SegmentationStarts:
             data = _make_data_like(self.data, residual)
             return _fit_hypothesis(data, _Candidates(data, *self.steps), lm, 1, False,
                                    {})[0].theta
-        basis, cand = self._shape_parts()
+        _, cand = self._shape_parts()
         cand = cand.with_data(residual)
         combos, red = cand.single(kind)
-        phi = _distinct_best(combos, red, cand, 1, 0.0)[0]
-        return _shape_theta(basis, cand, (kind,), phi, lm)
+        combo, phi = _distinct_best_combos(combos, red, cand, 1, 0.0)[0]
+        return _grid_theta(cand, (kind,), combo, phi, lm)
 
     def _shape_parts(self):
         if self._shape is None:
@@ -931,15 +973,15 @@ class SegmentationStarts:
         if lm.n_loads == 0:
             return [np.zeros(lm.n_params)]
         if self.large and lm.n_loads <= 2:
-            basis, cand = self._shape_parts()
+            _, cand = self._shape_parts()
             kinds = _kinds(lm)
             if len(kinds) == 1:
                 combos, red = cand.single(kinds[0])
             else:
                 combos, red = cand.pairs(kinds[0], kinds[1])
             min_sep = 1.5 * max(cand.t[0], cand.edges[1])
-            phis = _distinct_best(combos, red, cand, n_starts, min_sep)
-            if phis:
-                return [_shape_theta(basis, cand, kinds, phi, lm) for phi in phis]
+            best = _distinct_best_combos(combos, red, cand, n_starts, min_sep)
+            if best:
+                return [_grid_theta(cand, kinds, combo, phi, lm) for combo, phi in best]
         fits = _fit_hypothesis(self.data, self.cand, lm, n_starts, refine, self.memo)
         return [f.theta for f in fits]

@@ -12,8 +12,11 @@ Model-based estimation inverts the full Cosserat measurement model
   the same with the forces scaled up (large deflection), for mixed hypotheses the
   point and distributed roles exchanged, and greedy starts (the fit with one load
   fewer plus the segmentation of its residual); all starts run a few iterations and
-  the best one is finished. A warm start (the previous frame's estimate) replaces
-  them; if its fit is statistically unacceptable the cold starts run as well.
+  the best one is finished. A start stops early when it has come within ~0.1 standard
+  deviations of a better one, or when (near its optimum) its cost less its remaining
+  Gauss–Newton improvement is no lower than another start's: only the best result is
+  used. A warm start (the previous frame's estimate) replaces them; if its fit is
+  statistically unacceptable the cold starts run as well.
 * **covariance**: Gauss–Newton / Laplace, (JᵀR⁻¹J + P⁻¹)⁻¹ at the optimum. Without a
   user prior P⁻¹ is the (negligible where the data inform) information of the weak
   prior below, so directions the data cannot resolve report the prior spread (2 N,
@@ -24,7 +27,13 @@ Model-based estimation inverts the full Cosserat measurement model
 * **number of loads** (``loads="auto"``): every hypothesis with 0..``k_max`` loads
   (point and distributed) is fitted and compared by its Laplace evidence (or BIC); the
   result is the most probable hypothesis' estimate, with every hypothesis and its
-  posterior probability in ``diagnostics["hypotheses"]``.
+  posterior probability in ``diagnostics["hypotheses"]``. Hypotheses are fitted with
+  fewer loads first. Cold, once a hypothesis fits the data (χ² p-value ≥
+  ``SCREEN_P_VALUE``), every hypothesis with more loads is first fitted quickly from
+  its greedy starts only; if that fit is already far below the best log evidence
+  (``PRUNE_MARGIN``, allowing for its remaining Gauss–Newton improvement) it is not
+  refined (``diagnostics["pruned"]``), otherwise it gets all its starts. The starts
+  with the forces scaled up are not used by "auto" (see ``AUTO_SCALED_START``).
 * **precision limit**: :func:`crlb` is the Cramér–Rao bound (JᵀR⁻¹J)⁻¹ on θ.
 
 Prior used by the evidence (hypotheses equally probable a priori; documented so that the
@@ -64,6 +73,7 @@ the curvature.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from math import lgamma
 from typing import Any, Sequence
 
@@ -110,6 +120,21 @@ AUX_MAX_ITER = 12
 #: few iterations per frame only: they keep converging over the following frames
 RACE_ITERATIONS_WARM = 4
 AUX_MAX_ITER_WARM = 6
+#: a start of a race stops when it cannot end more than this (½χ²) below another start
+#: (its cost less its Gauss–Newton decrement); None: every start runs to convergence
+RACE_TIE: float | None = 0.05
+#: "auto", cold: a hypothesis is first fitted only from its greedy starts (``_Runner.screen``)
+#: when a hypothesis with fewer loads fits with a χ² p-value at least this; it gets the
+#: full set of starts unless that quick fit is already pruned (PRUNE_MARGIN)
+SCREEN_P_VALUE = 1e-3
+#: iterations of the screening race and in total (race + finish)
+SCREEN_ITERATIONS = (3, 3)
+#: "auto": include the segmentation start with the forces scaled up. Off: with the
+#: large-deflection segmentation basis, leaving it out changed neither the chosen
+#: hypothesis nor its fit (½χ² within 0.05) on 300 seeded frames with 0–2 loads of the
+#: benchmark's range, and it costs about a quarter of the rod solves; fixed hypotheses
+#: keep it
+AUTO_SCALED_START = False
 #: the last Gauss–Newton step is taken without a further rod solve when it is predicted
 #: to improve ½χ² by less than this (see ``_lm``)
 FINAL_STEP_TOL = 1e-3
@@ -161,9 +186,9 @@ class _Data:
     def n_valid(self) -> int:
         return int(self.rows.size)
 
-    @property
+    @cached_property
     def wy_norm(self) -> float:
-        """|W y|."""
+        """|W y| (computed once: it scales the evaluation noise of every cost)."""
         return float(np.linalg.norm(self.whiten(self.y)))
 
     def whiten(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -469,9 +494,46 @@ def _free_mask(phi, g, lo, hi):
     return ~(at_lo | at_hi)
 
 
+#: ``_lm``: a start within this squared Mahalanobis distance (in the Gauss–Newton metric,
+#: i.e. ~0.1 standard deviations) of a better start is a duplicate and stops
+DUPLICATE_D2 = 1e-2
+
+
+def _duplicates(act: NDArray[np.int64], phi: NDArray[np.float64], cost: NDArray[np.float64],
+                A: NDArray[np.float64], failed: NDArray[np.bool_], anchor: _Fit | None = None
+                ) -> NDArray[np.bool_]:
+    """Which active starts (indices ``act``, Gauss–Newton matrices A (a, n, n)) lie
+    within DUPLICATE_D2 of another start with a lower cost (ties: the lower index), or
+    of ``anchor`` (a converged fit) when it has a lower cost."""
+    D = phi[act][:, None, :] - phi[None, :, :]                       # (a, B, n)
+    d2 = np.einsum("abn,ank,abk->ab", D, A, D)
+    ca, cb = cost[act][:, None], cost[None, :]
+    idx = np.arange(phi.shape[0])
+    better = (cb < ca) | ((cb == ca) & (idx[None, :] < act[:, None]))
+    dup = np.any((d2 < DUPLICATE_D2) & better & ~failed[None, :], axis=1)
+    if anchor is not None:
+        Da = phi[act] - anchor.phi
+        dup |= (np.einsum("an,ank,ak->a", Da, A, Da) < DUPLICATE_D2) & (anchor.cost < cost[act])
+    return dup
+
+
+def _cannot_win(act: NDArray[np.int64], cost: NDArray[np.float64], dec_a: NDArray[np.float64],
+                tie: float) -> NDArray[np.bool_]:
+    """Which active starts (costs ``cost[act]``, decrements ``dec_a``) cannot end more
+    than ``tie`` below the lowest cost of the other starts: near its optimum (decrement
+    below 1, where the Gauss–Newton model is trusted) a start improves by about its
+    decrement; farther away the decrement says little and the start continues."""
+    c = np.where(np.isfinite(cost), cost, np.inf)
+    order = np.argsort(c, kind="stable")
+    lowest, second = c[order[0]], c[order[1]]
+    other = np.where(act == order[0], second, lowest)
+    return (dec_a < 1.0) & (c[act] - dec_a >= other - tie)
+
+
 def _lm(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | None,
         labels: Sequence[str], *, max_iter: int = 60, tol: float = 1e-6,
-        lam0: float | NDArray[np.float64] = 1e-3) -> list[_Fit]:
+        lam0: float | NDArray[np.float64] = 1e-3, race_tie: float | None = None,
+        anchor: _Fit | None = None) -> list[_Fit]:
     """Projected Levenberg–Marquardt (Nielsen damping, active bounds fixed) run on a
     batch of starts at once: one batched rod solve (h and J) per iteration.
 
@@ -511,6 +573,18 @@ def _lm(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | Non
         # + the weak prior's information: directions the data do not resolve neither
         # take huge steps nor delay convergence
         A = np.einsum("bmn,bmk->bnk", Ja, Ja) + ridge
+        if B > 1 or anchor is not None:
+            # a start that has come within a fraction of a standard deviation of a
+            # better one (or of one that converged, or of the optimum ``anchor`` the
+            # starts are meant to escape from) follows it to the same optimum: stop it
+            # (saves its rod solves; the batch's best result is unchanged)
+            dup = _duplicates(act, phi, cost, A, ~np.isfinite(cost), anchor)
+            if np.any(dup):
+                done[act[dup]] = True
+                keep = ~dup
+                act, Ja, ra, pa, g, A = act[keep], Ja[keep], ra[keep], pa[keep], g[keep], A[keep]
+                if act.size == 0:
+                    break
         free = _free_mask(pa, g, prob.lo, prob.hi)
         fm = free[:, :, None] & free[:, None, :]
         A = np.where(fm, A, 0.0) + np.where(free, 0.0, 1.0)[:, :, None] * eye
@@ -522,6 +596,11 @@ def _lm(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | Non
         dec_a = -0.5 * np.einsum("bn,bn->b", g, gn)
         dec[act] = dec_a
         fin = dec_a < tol
+        if race_tie is not None and B > 1:
+            # only the batch's best result is wanted: a start whose cost, less its
+            # remaining Gauss–Newton improvement, cannot get below another start's cost
+            # by more than race_tie stops
+            fin = fin | _cannot_win(act, cost, dec_a, race_tie)
         if allow_final:
             last = (~fin) & (dec_a < FINAL_STEP_TOL) & trusted[act]
             if np.any(last):
@@ -1010,6 +1089,7 @@ class _Runner:
         self.tol = tol
         self.n_starts = n_starts
         self._seg = None
+        self._seg_starts: dict[tuple[int, int], list[NDArray[np.float64]]] = {}
         self._baseline = None
         self._base_guess: NDArray[np.float64] | None | bool = False   # False: not yet
         #: fits of hypotheses done in this frame (spec -> (problem, fit)), reused as the
@@ -1057,16 +1137,26 @@ class _Runner:
             self._baseline = unloaded_curvature(self.rod, self.data.stations, self.options)
         return self._baseline
 
-    def segmentation(self, lm: LoadModel) -> list[NDArray[np.float64]]:
+    def segmenter(self) -> SegmentationStarts:
+        """The segmentation of this frame's profile (built once)."""
         if self._seg is None:
             u = self.data.curvature - self.baseline()
             self._seg = SegmentationStarts(self.rod, self.data.stations, u,
                                            self.data.variance)
-        lm0 = LoadModel(lm.length, lm.n_point, lm.n_dist)
-        return [_pad_axial(t, lm) for t in self._seg(lm0, self.n_starts)]
+        return self._seg
 
-    def starts(self, prob: _Problem, warm) -> tuple[list, list, NDArray | None]:
-        """Starts (θ list), their labels and the warm base moment."""
+    def segmentation(self, lm: LoadModel) -> list[NDArray[np.float64]]:
+        """Segmentation starts of a load model (computed once per kind of model)."""
+        key = (lm.n_point, lm.n_dist)
+        if key not in self._seg_starts:
+            lm0 = LoadModel(lm.length, lm.n_point, lm.n_dist)
+            self._seg_starts[key] = self.segmenter()(lm0, self.n_starts)
+        return [_pad_axial(t, lm) for t in self._seg_starts[key]]
+
+    def starts(self, prob: _Problem, warm, scaled: bool = True
+               ) -> tuple[list, list, NDArray | None]:
+        """Starts (θ list), their labels and the warm base moment (``scaled``: include
+        the segmentation start with the forces scaled up)."""
         if warm is not None:
             th0, m0 = warm
             if th0.shape != (prob.n,):
@@ -1081,7 +1171,7 @@ class _Runner:
         for k, t in enumerate(self.segmentation(lm)):
             starts.append(t)
             labels.append(f"segmentation:{k}")
-            if k == 0:
+            if k == 0 and scaled:
                 for e in _extra_starts(lm, t):
                     starts.append(e)
                     labels.append("segmentation:scaled")
@@ -1119,8 +1209,7 @@ class _Runner:
                 continue
             res = np.full(2 * data.stations.size, np.nan)
             res[data.rows] = -data.unwhiten(fit_s.r[:m])
-            self.segmentation(sub)                       # builds the shared segmentation
-            new = _pad_axial(self._seg.one_more(res.reshape(-1, 2), kind),
+            new = _pad_axial(self.segmenter().one_more(res.reshape(-1, 2), kind),
                              LoadModel(lm.length, int(kind == "point"), int(kind == "dist"),
                                        lm.axial))
             th_s = prob_s.theta(fit_s.phi)
@@ -1146,8 +1235,21 @@ class _Runner:
             # a warm base moment belongs to a single warm start; otherwise _lm starts the
             # rod solves from the measured base moment
             mom = None if m0 is None or len(starts) > 1 else np.asarray(m0).reshape(1, 3)
-            fits = _lm(prob, phis, mom, labels, max_iter=min(iters, self.max_iter), tol=tol)
+            fits = _lm(prob, phis, mom, labels, max_iter=min(iters, self.max_iter), tol=tol,
+                       race_tie=RACE_TIE)
         return min(fits, key=lambda f: (f.cost if np.isfinite(f.cost) else np.inf))
+
+    def screen(self, prob: _Problem, tol: float | None = None) -> _Fit:
+        """A quick fit of a hypothesis from its greedy starts only (the fits with one
+        load fewer plus the segmentation of their residual; for a single load the best
+        segmentation start), a few iterations: enough to show that a load more than the
+        data need does not pay for its Occam factor."""
+        greedy = self.greedy_starts(prob.lm)
+        if not greedy:
+            greedy = [(self.segmentation(prob.lm)[0], "segmentation:0")]
+        fit = self.race(prob, [t for t, _ in greedy], [lab for _, lab in greedy], None,
+                        SCREEN_ITERATIONS[0], tol=tol)
+        return self.finish(prob, fit, tol=tol, max_iter=SCREEN_ITERATIONS[1])
 
     def finish(self, prob: _Problem, fit: _Fit, tol: float | None = None,
                max_iter: int | None = None) -> _Fit:
@@ -1210,7 +1312,7 @@ class _Runner:
             return fit, known
         phis = prob.project(np.asarray([prob.phi(t) for t in starts]))
         alts = _lm(prob, phis, None, ["ambiguity"] * len(starts), max_iter=self.max_iter,
-                   tol=self.tol)
+                   tol=self.tol, anchor=fit if fit.converged else None)
         alts = [a for a in alts if np.isfinite(a.cost) and a.cost < fit.cost + 5.0]
         if not alts:
             return fit, known
@@ -1269,7 +1371,7 @@ class _Runner:
         phis = prob.project(np.asarray([prob.phi(t) for t in starts]))
         alts = _lm(prob, phis, None, ["escape"] * len(starts),
                    max_iter=self.max_iter if max_iter is None else max_iter,
-                   tol=self.tol if tol is None else tol)
+                   tol=self.tol if tol is None else tol, anchor=fit if fit.converged else None)
         alts = [f for f in alts if np.isfinite(f.cost)]
         best = min([fit] + alts, key=lambda f: f.cost)
         if best is not fit:
@@ -1302,6 +1404,16 @@ class _Runner:
         if warm is None:
             return cold, False
         return (cold if cold.cost < fit.cost else fit), True
+
+
+def _screen_eligible(runner: "_Runner", prob: _Problem, fitted) -> bool:
+    """Screen a hypothesis (quick fit first, :meth:`_Runner.screen`)? When a fitted
+    hypothesis with fewer loads already explains the data (χ² p-value ≥
+    SCREEN_P_VALUE)."""
+    if runner.solver != "lm" or prob.lm.n_loads < 1:
+        return False
+    return any(e[1].lm.n_loads < prob.lm.n_loads and _fit_ok(e[1], e[2], SCREEN_P_VALUE)
+               for e in fitted)
 
 
 def _pad_axial(theta: NDArray[np.float64], lm: LoadModel) -> NDArray[np.float64]:
@@ -1494,29 +1606,43 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
 
     def fit_all(use_warm: bool):
         runner.fitted = {}
-        entries = []
-        for s in specs:
+        entries: dict[str, list] = {}
+        best_z = -np.inf
+        # fewer loads first: their fits are the bases of the greedy starts and decide
+        # whether hypotheses with more loads are screened (stable: ties keep their order)
+        for s in sorted(specs, key=lambda x: LoadModel.from_spec(x, L).n_loads):
             prob = runner.problem(s)
             warm = _initial_for(initial, s) if use_warm else None
-            starts, labels, m0 = runner.starts(prob, warm)
-            if use_warm:
-                nest = _nested_start(initial.load_model, initial.theta, prob.lm,
-                                     None if warm is None else warm[0], runner.spacing())
-                if nest is not None and warm is not None:
-                    starts, labels, m0 = starts + [nest], labels + ["warm:nested"], None
-                elif nest is not None:
-                    # no own warm start: the chosen hypothesis' loads instead of a cold start
-                    starts, labels, m0 = [nest], ["warm:nested"], None
-                    warm = (nest, None)
-            iters = RACE_ITERATIONS_WARM if warm is not None else RACE_ITERATIONS
-            fit = runner.race(prob, starts, labels, m0, iters, tol=aux_tol)
+            fit, screened = None, False
+            if not use_warm and _screen_eligible(runner, prob, entries.values()):
+                fit = runner.screen(prob, tol=aux_tol)
+                z = _log_evidence(prob, fit, force_scale, secant=False)[0]
+                screened = z + 10.0 * fit.decrement + 2.0 < best_z - PRUNE_MARGIN
+                if not screened:
+                    fit = None
+            if fit is None:
+                starts, labels, m0 = runner.starts(prob, warm, scaled=AUTO_SCALED_START)
+                if use_warm:
+                    nest = _nested_start(initial.load_model, initial.theta, prob.lm,
+                                         None if warm is None else warm[0], runner.spacing())
+                    if nest is not None and warm is not None:
+                        starts, labels, m0 = starts + [nest], labels + ["warm:nested"], None
+                    elif nest is not None:
+                        # no own warm start: the chosen hypothesis' loads instead of a cold
+                        # start
+                        starts, labels, m0 = [nest], ["warm:nested"], None
+                        warm = (nest, None)
+                iters = RACE_ITERATIONS_WARM if warm is not None else RACE_ITERATIONS
+                fit = runner.race(prob, starts, labels, m0, iters, tol=aux_tol)
+            z = _log_evidence(prob, fit, force_scale, secant=False)[0]
+            best_z = max(best_z, z)
             runner.fitted[s] = (prob, fit)
-            entries.append([s, prob, fit, warm is not None])
-        logz = [_log_evidence(e[1], e[2], force_scale, secant=False)[0] for e in entries]
-        best = max(logz)
+            entries[s] = [s, prob, fit, warm is not None, z, screened]
         out = []
-        for (s, prob, fit, warm), lz in zip(entries, logz):
-            if fit.converged or lz + 10.0 * fit.decrement + 2.0 >= best - PRUNE_MARGIN:
+        for s in specs:
+            _, prob, fit, warm, lz, screened = entries[s]
+            if not screened and (fit.converged
+                                 or lz + 10.0 * fit.decrement + 2.0 >= best_z - PRUNE_MARGIN):
                 fit = runner.finish(prob, fit, tol=aux_tol,
                                     max_iter=AUX_MAX_ITER_WARM if warm else AUX_MAX_ITER)
                 if not warm:
