@@ -39,6 +39,7 @@ from .fiber import (DEFAULT_BRAGG_WAVELENGTH_NM, DEFAULT_CORE_RADIUS, DEFAULT_GA
                     DEFAULT_TEMPERATURE_SENSITIVITY, MulticoreFiber)
 from .loads import LoadModel, parse_load_spec
 from .rod import Rod
+from ._validate import check_times as _check_times
 
 __all__ = [
     "FileFormatError",
@@ -965,19 +966,6 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
     truth_names = tuple(header[j][len(_TRUTH_PREFIX):] for j in truth_cols)
     return RecordingData(times=times, kind=kind, data=data, truth=truth,
                          truth_names=truth_names, warnings=tuple(warnings))
-
-
-def _check_times(times: ArrayLike) -> NDArray[np.float64]:
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"times must be a non-empty 1-D array (T,), got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("times must be finite")
-    if np.any(np.diff(t) <= 0):
-        i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        raise ValueError(f"times must be strictly increasing; times[{i}] = {t[i]} follows "
-                         f"times[{i - 1}] = {t[i - 1]}")
-    return t
 
 
 def _write_csv(path: PathType, header: Sequence[str], columns: NDArray[np.float64],

@@ -53,6 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..estimate import Estimate, EstimateSeries
 from ..rod import ConvergenceError
 from .process import ProcessModel
+from .._validate import check_times as _check_times
 
 __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
 
@@ -84,17 +85,6 @@ def _covariance(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
     except np.linalg.LinAlgError:
         raise ValueError(f"{name} must be positive definite") from None
     return c
-
-
-def _check_times(times: ArrayLike) -> NDArray[np.float64]:
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"times must be a non-empty 1-D array (T,), got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("times must be finite")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("times must be strictly increasing")
-    return t
 
 
 def _check_measurements(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:

@@ -54,6 +54,7 @@ from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import ConvergenceError, Rod, SolverOptions
 from .process import ProcessModel
+from .._validate import check_times as _check_times
 
 __all__ = [
     "DEFAULT_FREEZE_SNR",
@@ -175,17 +176,6 @@ def _significant(x: NDArray[np.float64], P: NDArray[np.float64], fi: NDArray[np.
         g[wi] = norm
         mag = norm * x[wi]
     return mag * mag >= snr * snr * float(g @ P @ g)
-
-
-def _check_times(times: ArrayLike) -> NDArray[np.float64]:
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"times must be a non-empty 1-D array (T,), got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("times must be finite")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("times must be strictly increasing")
-    return t
 
 
 def _check_vector(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
