@@ -15,6 +15,7 @@ the CLI: ``"point:1"``, ``"point:2"``, ``"dist:2"``, ``"point:1+dist:1"``, ``"no
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -163,6 +164,35 @@ class LoadModel:
         return np.clip(np.asarray(theta, dtype=float), lo, hi)
 
     # ----------------------------------------------------------------- mappings
+    @functools.cached_property
+    def _linear_map(self):
+        """θ -> raw as a matrix A (P, n) where no bound is active, and the bounds on θ
+        (widths) and on raw (locations, interval ends) within which that holds."""
+        P = self.structure.n_params
+        A = np.zeros((P, self.n_params))
+        th_lo = np.full(self.n_params, -np.inf)
+        raw_lo = np.full(P, -np.inf)
+        raw_hi = np.full(P, np.inf)
+        L = self.length
+        pw = self.point_width
+        for i in range(self.n_point):
+            t0, r0 = pw * i, 4 * i
+            A[r0, t0] = 1.0
+            for c in range(pw - 1):
+                A[r0 + 1 + c, t0 + 1 + c] = 1.0
+            raw_lo[r0], raw_hi[r0] = 0.0, L
+        tb, rb = pw * self.n_point, 4 * self.n_point
+        for j in range(self.n_dist):
+            t0, r0 = tb + 4 * j, rb + 5 * j
+            A[r0, t0], A[r0, t0 + 1] = 1.0, -0.5
+            A[r0 + 1, t0], A[r0 + 1, t0 + 1] = 1.0, 0.5
+            A[r0 + 2, t0 + 2] = A[r0 + 3, t0 + 3] = 1.0
+            th_lo[t0 + 1] = MIN_WIDTH_FRACTION * L
+            raw_lo[r0], raw_hi[r0 + 1] = 0.0, L
+        for arr in (A, th_lo, raw_lo, raw_hi):
+            arr.setflags(write=False)
+        return A, th_lo, raw_lo, raw_hi
+
     def raw(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Raw rod-solver parameters and their derivative.
 
@@ -179,8 +209,13 @@ class LoadModel:
         if th.shape[-1] != self.n_params:
             raise ValueError(f"theta must have {self.n_params} entries ({self.spec}), "
                              f"got shape {th.shape}")
-        if not np.all(np.isfinite(th)):
+        if not np.isfinite(th).all():
             raise ValueError("theta must be finite (NaN or inf found)")
+        # fast path (the common case): nothing to clip, so the map is linear
+        A, th_lo, raw_lo, raw_hi = self._linear_map
+        raw = th @ A.T
+        if (th >= th_lo).all() and (raw >= raw_lo).all() and (raw <= raw_hi).all():
+            return raw, np.broadcast_to(A, th.shape[:-1] + A.shape).copy()
         lead = th.shape[:-1]
         P = self.structure.n_params
         raw = np.zeros(lead + (P,))

@@ -139,7 +139,8 @@ class MeasurementModel:
         else:
             raw, draw = lm.raw(th_loads)
             sol = solve_batch(self.rod, lm.structure, raw, self.stations, jacobian=jacobian,
-                              options=self.options, initial_moment=initial_moment)
+                              options=self.options, initial_moment=initial_moment,
+                              _checked=True)
             curv2 = sol.curvature[:, :, :2]
             m0 = sol.base_moment
             dcurv = None
