@@ -628,6 +628,9 @@ def initial_base_moment(L, ei, pf, pm, dl, fsw, out):
         out[c] *= g
 
 
+#: RK4 steps of the coarse grid that gives the first Newton matrix of a cold solve
+COARSE_STEPS = 4
+
 #: above this alpha_eff a cold solve goes straight to load continuation: Newton from
 #: the guess can land on another (unstable, looping) equilibrium branch
 ALPHA_DIRECT = 12.0
@@ -656,8 +659,28 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     nsteps = 1
     status = STATUS_MAXITER
     if alpha <= ALPHA_DIRECT or have_a or trust_guess:
-        status, nint = _newton(m0, a, have_a, ev, pf, pm, k1, k2, k3, us, stations, tol,
-                               maxiter, st_y)
+        have = have_a
+        nint = 0
+        if not have:
+            # first Newton matrix from a coarse grid (COARSE_STEPS, no station knots):
+            # it only steers the iteration, the residual is always the fine grid's
+            evc = build_events(L, pf, pm, dl, fsw, stations[:0], COARSE_STEPS + 0 * nbase, no)
+            wc = _work(nbase - nbase + 3, nbase - nbase)
+            yc = np.empty(15)
+            vc = np.empty((3, 12))
+            dummy = np.empty((0, 15))
+            dummy_v = np.empty((0, 3, 12))
+            zero = nbase - nbase  # runtime-typed ints (see _newton)
+            _integrate(m0, zero + 3, zero, evc, pf, pm, k1, k2, k3, us, wc, yc, vc, no,
+                       dummy, dummy_v)
+            for i in range(3):
+                for j in range(3):
+                    a[i, j] = vc[j, 9 + i]
+            have = not no
+            nint = 1
+        status, its = _newton(m0, a, have, ev, pf, pm, k1, k2, k3, us, stations, tol,
+                              maxiter, st_y)
+        nint += its
         if status != STATUS_OK:
             nsteps = 2
     if status != STATUS_OK:

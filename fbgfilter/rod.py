@@ -177,11 +177,18 @@ class Rod:
                          *self.weight_per_length, 0.0])
 
     def _kernel_props(self, options: "SolverOptions"):
-        """Packed scalars for the compiled solver (see _kernel.solve_batch)."""
-        props = self._kernel_base.copy()
-        props[10] = options.tol
-        ints = np.array([options.steps, options.max_iter, 0, 0, 0], dtype=np.int64)
-        return props, ints
+        """Packed scalars for the compiled solver (see _kernel.solve_batch); fresh
+        copies, the caller sets the flags in ``ints``."""
+        cache = self.__dict__.setdefault("_props_cache", {})
+        hit = cache.get(options)
+        if hit is None:
+            props = self._kernel_base.copy()
+            props[10] = options.tol
+            ints = np.array([options.steps, options.max_iter, 0, 0, 0], dtype=np.int64)
+            if len(cache) > 16:
+                cache.clear()
+            hit = cache[options] = (props, ints)
+        return hit[0].copy(), hit[1].copy()
 
 
 @dataclass(frozen=True)
@@ -304,11 +311,11 @@ class LoadStructure:
     @property
     def names(self) -> tuple[str, ...]:
         """Raw parameter names such as "0.s", "0.fx", "1.start"."""
-        return tuple(f"{i}.{p}" for i, k in enumerate(self.kinds) for p in PARAMETERS[k])
+        return _names_for(self.kinds)
 
-    def params(self, loads: Sequence[Load]) -> NDArray[np.float64]:
+    def params(self, loads: Sequence[Load], _checked: bool = False) -> NDArray[np.float64]:
         """The raw parameter vector (P,) of a list of loads of this structure."""
-        if LoadStructure.of(loads) != self:
+        if not _checked and LoadStructure.of(loads) != self:
             raise ValueError("loads do not match the structure")
         out = []
         for ld in loads:
@@ -358,6 +365,11 @@ class LoadStructure:
 
 
 @functools.lru_cache(maxsize=256)
+def _names_for(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(f"{i}.{p}" for i, k in enumerate(kinds) for p in PARAMETERS[k])
+
+
+@functools.lru_cache(maxsize=256)
 def _plan_for(kinds: tuple[str, ...]):
     """Column plan of a structure: kernel arrays <- structure columns, and the
     columns of the locations and distributed-load starts (for the checks)."""
@@ -392,22 +404,35 @@ def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
     return st
 
 
+@functools.lru_cache(maxsize=256)
+def _bounds_for(kinds: tuple[str, ...], length: float):
+    """Raw-parameter bounds (lo, hi), (P,): locations and interval ends in [0, L]."""
+    _, _, loc, starts = _plan_for(kinds)
+    P = sum(len(PARAMETERS[k]) for k in kinds)
+    lo = np.full(P, -np.inf)
+    hi = np.full(P, np.inf)
+    for cols in (loc, starts, starts + 1):
+        lo[cols] = 0.0
+        hi[cols] = length
+    return lo, hi
+
+
 def _check_params(rod: Rod, structure: LoadStructure, params: NDArray[np.float64]) -> None:
+    # one sum finds NaN/inf (an overflowing sum of finite values is re-checked)
     if not np.isfinite(params.sum()) and not np.isfinite(params).all():
         raise ValueError("load parameters must be finite (NaN or inf found)")
-    _, _, loc, starts = structure._plan
     L = rod.length
-    if loc.size:
+    lo, hi = _bounds_for(structure.kinds, L)
+    if not ((params >= lo).all() and (params <= hi).all()):
+        _, _, loc, starts = structure._plan
         s = params[:, loc]
-        if s.min() < 0.0 or s.max() > L:
+        if loc.size and (s.min() < 0.0 or s.max() > L):
             bad = s[(s < 0) | (s > L)][0]
             raise ValueError(f"load location s must lie in [0, L] = [0, {L}], got {bad}")
-    if starts.size:
-        a, b = params[:, starts], params[:, starts + 1]
-        if a.min() < 0.0 or b.max() > L:
-            raise ValueError(f"distributed load interval must lie in [0, L] = [0, {L}]")
-        if (b <= a).any():
-            raise ValueError("distributed load end must be greater than start")
+        raise ValueError(f"distributed load interval must lie in [0, L] = [0, {L}]")
+    _, _, _, starts = structure._plan
+    if starts.size and (params[:, starts + 1] <= params[:, starts]).any():
+        raise ValueError("distributed load end must be greater than start")
 
 
 @dataclass(frozen=True)
@@ -471,6 +496,13 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
     ConvergenceError
         When the shooting iteration fails for any set, naming it.
     """
+    return BatchSolution(*_solve_arrays(rod, structure, params, stations, jacobian, options,
+                                        initial_moment, warm, _checked))
+
+
+def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_moment,
+                  warm, _checked):
+    """solve_batch without the result object: the fields of BatchSolution in order."""
     p = np.asarray(params, dtype=float)
     if p.ndim == 1:
         p = p[None, :]
@@ -526,16 +558,7 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
     if jacobian:
         jac = np.empty((b, m, 3, npar))
         jac[..., perm] = st_du
-    return BatchSolution(
-        positions=st_y[:, :, 0:3].copy(),
-        rotations=np.ascontiguousarray(rot),
-        curvature=curv,
-        internal_force=st_n,
-        internal_moment=mom.copy(),
-        curvature_jacobian=jac,
-        base_moment=m0,
-        iterations=nint,
-    )
+    return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
 
 
 @dataclass(frozen=True)
@@ -600,19 +623,9 @@ def solve_static(rod: Rod, loads: Sequence[Load], stations: ArrayLike, *,
         If the solve did not converge.
     """
     structure = LoadStructure.of(loads)
-    params = structure.params(loads)
+    params = structure.params(loads, _checked=True)
     st = _check_stations(rod, stations)
-    sol = solve_batch(rod, structure, params[None, :], st, jacobian=jacobian,
-                      options=options, initial_moment=initial_moment, _checked=True)
-    return RodSolution(
-        stations=st,
-        positions=sol.positions[0],
-        rotations=sol.rotations[0],
-        curvature=sol.curvature[0],
-        internal_force=sol.internal_force[0],
-        internal_moment=sol.internal_moment[0],
-        curvature_jacobian=None if sol.curvature_jacobian is None else sol.curvature_jacobian[0],
-        parameter_names=structure.names,
-        base_moment=sol.base_moment[0],
-        iterations=int(sol.iterations[0]),
-    )
+    pos, rot, curv, n, m, jac, m0, nint = _solve_arrays(
+        rod, structure, params[None, :], st, jacobian, options, initial_moment, True, True)
+    return RodSolution(st, pos[0], rot[0], curv[0], n[0], m[0],
+                       None if jac is None else jac[0], structure.names, m0[0], int(nint[0]))
