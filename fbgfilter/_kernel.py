@@ -198,7 +198,7 @@ def build_events(L, pf, pm, dl, fsw, stations, nbase, with_params):
     return pos, kind, index, h, n0, dn, pn0, pdn
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rhs(y, v, nd, n, pn, k1, k2, k3, us, dy, dv):
     """Right-hand side of the rod equations and of nd variations."""
     u0 = us[0] + (y[3] * y[12] + y[4] * y[13] + y[5] * y[14]) / k1
@@ -253,7 +253,7 @@ def _rhs(y, v, nd, n, pn, k1, k2, k3, us, dy, dv):
             dv[d, 11] -= y[9] * pn[q, 1] - y[10] * pn[q, 0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4(y, v, nd, h, n0a, dna, pn0a, pdna, e, npar, k1, k2, k3, us, w):
     """One classical RK4 step of length h, in place. w: work arrays tuple."""
     ky1, ky2, ky3, ky4, yt, kv1, kv2, kv3, kv4, vt, n, pn = w

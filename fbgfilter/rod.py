@@ -510,6 +510,8 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
         raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
                          f"{structure.kinds}, got {np.shape(params)}")
     st = stations if _checked else _check_stations(rod, stations)
+    if not st.flags.writeable:
+        st = st.copy()  # a read-only array would compile a second numba signature
     _check_params(rod, structure, p)
     b = p.shape[0]
     m = st.size
