@@ -49,8 +49,8 @@ from numpy.typing import ArrayLike, NDArray
 from .estimate import EstimateSeries
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, _check_stations, solve_batch
-from .simulate import moving_point_load, simulate_recording
+from .rod import Rod, SolverOptions, _check_stations
+from .simulate import check_faults, moving_point_load, simulate_recording, truth_curvature
 
 __all__ = [
     "SCENARIOS",
@@ -306,13 +306,6 @@ def _check_rng(rng) -> None:
         raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
 
 
-def _probability(name: str, p: float) -> float:
-    p = float(p)
-    if not (0.0 <= p <= 1.0):
-        raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
-    return p
-
-
 def temperature_drift(times: ArrayLike, amplitude: float, rng: np.random.Generator
                       ) -> NDArray[np.float64]:
     """A slow, smooth random temperature change (T,) K, zero at the first frame.
@@ -399,16 +392,9 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
     dT = np.broadcast_to(np.asarray(temperature, dtype=float), (T,)).copy()
     if not np.all(np.isfinite(dT)):
         raise ValueError("temperature must be finite (K)")
-    dropout = _probability("dropout", dropout)
-    missing = _probability("missing", missing)
-    outliers = _probability("outliers", outliers)
-    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
-        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
-
-    raw, _ = load_model.raw(th)
-    # every frame from the straight-rod guess, as simulate_recording does
-    sol = solve_batch(rod, load_model.structure, raw, st, options=options, warm=False)
-    wl = fiber.wavelengths(sol.curvature[:, :, :2],
+    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale)
+    curv = truth_curvature(rod, st, load_model, th, options)
+    wl = fiber.wavelengths(curv[:, :, :2],
                            temperature_change=np.broadcast_to(dT[:, None], (T, M)))
     sd = 1e-3 * float(noise_pm)  # nm
     wl = wl + sd * rng.standard_normal((T, M, C))

@@ -67,6 +67,25 @@ def _probability(name: str, p: float) -> float:
     return p
 
 
+def check_faults(dropout: float, missing: float, outliers: float,
+                 outlier_scale: float) -> tuple[float, float, float]:
+    """Validated fault probabilities (dropout, missing, outliers) of a simulation."""
+    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
+        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
+    return (_probability("dropout", dropout), _probability("missing", missing),
+            _probability("outliers", outliers))
+
+
+def truth_curvature(rod: Rod, stations: NDArray[np.float64], load_model: LoadModel,
+                    theta: NDArray[np.float64], options: SolverOptions) -> NDArray[np.float64]:
+    """Noise-free body-frame curvature (T, M, 3) of each frame's θ (T, n).
+
+    Every frame is solved from the straight-rod guess (frames may differ a lot)."""
+    raw, _ = load_model.raw(theta)
+    return solve_batch(rod, load_model.structure, raw, stations, options=options,
+                       warm=False).curvature
+
+
 def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
                        truth: ArrayLike, times: ArrayLike, noise_std: float | ArrayLike,
                        rng: np.random.Generator, *, dropout: float = 0.0,
@@ -125,16 +144,9 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
         raise ValueError(f"noise_std must be a scalar or broadcastable to ({M}, 2)") from None
     if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
         raise ValueError("noise_std must be positive and finite")
-    dropout = _probability("dropout", dropout)
-    missing = _probability("missing", missing)
-    outliers = _probability("outliers", outliers)
-    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
-        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
-
-    raw, _ = load_model.raw(th)
-    # every frame from the linear (small-deflection) guess: frames may differ a lot
-    sol = solve_batch(rod, load_model.structure, raw, st, options=options, warm=False)
-    curv = sol.curvature[:, :, :2] + sd * rng.standard_normal((T, M, 2))
+    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale)
+    curv = truth_curvature(rod, st, load_model, th, options)[:, :, :2]
+    curv = curv + sd * rng.standard_normal((T, M, 2))
     miss = rng.random((T, M)) < missing
     drop = rng.random(T) < dropout
     out = (rng.random(T) < outliers) & ~drop
