@@ -18,3 +18,33 @@ def check_times(times: ArrayLike) -> NDArray[np.float64]:
         raise ValueError(f"times must be strictly increasing; times[{i}] = {t[i]} follows "
                          f"times[{i - 1}] = {t[i - 1]}")
     return t
+
+
+def check_curvature_std(noise_std: ArrayLike, n_stations: int,
+                        name: str = "noise_std") -> NDArray[np.float64]:
+    """Curvature noise standard deviations per station and component, (M, 2) in 1/m.
+
+    Parameters
+    ----------
+    noise_std : float or array_like
+        A scalar, (2,) per component (u1, u2) or (M, 2); broadcast to (M, 2).
+    n_stations : int
+        Stations M.
+    name : str
+        The argument's name in the messages.
+
+    Raises
+    ------
+    ValueError
+        ``noise_std`` does not broadcast to (M, 2), or has a value that is not positive
+        and finite.
+    """
+    sd = np.asarray(noise_std, dtype=float)
+    try:
+        sd = np.broadcast_to(sd, (n_stations, 2))
+    except ValueError:
+        raise ValueError(f"{name} must be a scalar, (2,) per component or ({n_stations}, "
+                         f"2); got shape {sd.shape}") from None
+    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+        raise ValueError(f"{name} must be positive and finite (1/m)")
+    return sd.copy()

@@ -941,8 +941,10 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--columns", metavar="NAMES", default=None,
                    help="comma-separated column names when the stream has no header line, "
                         "e.g. t,u1_0,u2_0,u1_1,u2_1,...")
-    p.add_argument("--level", choices=("curvature", "wavelength"), default="curvature",
-                   help="measurement level of the stream (default: %(default)s)")
+    p.add_argument("--level", choices=("curvature", "wavelength"), default=None,
+                   help="measurement level of the stream (default: from the header line "
+                        "or --columns: curvature for u1_*, u2_* columns, wavelength for "
+                        "wl_*_*; an explicit level must agree with them)")
     p.add_argument("--timeout", metavar="S", type=float, default=10.0,
                    help="give up when a TCP stream sends nothing for this long, s "
                         "(default: %(default)s)")
@@ -975,21 +977,38 @@ def _run_live(args: argparse.Namespace) -> int:
     from .loads import LoadModel
 
     lm = LoadModel.from_spec(loads, config.rod.length)
-    if args.level == "curvature":
-        model = MeasurementModel(config.rod, config.stations, lm)
-        noise = config.noise_std
-    else:
-        model = MeasurementModel(config.rod, config.stations, lm, fiber=config.fiber,
-                                 level="wavelength", temperature=not args.no_temperature)
-        noise = config.noise_pm
-    estimator = live.LiveEstimator(model, method, noise=noise, warmup=args.warmup,
-                                   timescale=args.timescale, lag=args.lag)
+
+    def estimator_for(level: str) -> "live.LiveEstimator":
+        if level == "curvature":
+            model = MeasurementModel(config.rod, config.stations, lm)
+            noise = config.noise_std
+        else:
+            model = MeasurementModel(config.rod, config.stations, lm, fiber=config.fiber,
+                                     level="wavelength",
+                                     temperature=not args.no_temperature)
+            noise = config.noise_pm
+        return live.LiveEstimator(model, method, noise=noise, warmup=args.warmup,
+                                  timescale=args.timescale, lag=args.lag)
+
+    # the level comes from --level, else from --columns or the stream's header line
+    # (read by run_stream); the estimator of the likely level is ready in advance
+    ready = estimator_for(args.level or "curvature")
+
+    def estimator_of(level: str) -> "live.LiveEstimator":
+        if args.level is not None and level != args.level:
+            what = ("curvature columns (u1_*, u2_*)" if level == "curvature"
+                    else "wavelength columns (wl_*_*)")
+            source = "--columns" if args.columns is not None else "header"
+            raise live.FrameError(f"{source}: {what}, but --level {args.level}; drop "
+                                  f"--level to take the level from the {source}")
+        return ready if level == ready.model.level else estimator_for(level)
+
     fmt = None
     if args.columns is not None:
-        fmt = live.FrameFormat.from_header(
-            args.columns, n_stations=model.n_stations,
-            n_cores=config.fiber.n_cores if args.level == "wavelength" else None)
+        fmt = live.FrameFormat.from_header(args.columns, n_stations=config.fiber.n_stations,
+                                           n_cores=config.fiber.n_cores)
     # load the compiled rod solver before the first frame arrives
+    model = ready.model
     lo, hi = lm.bounds()
     finite = np.isfinite(lo) & np.isfinite(hi)
     theta = np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)),
@@ -1006,7 +1025,7 @@ def _run_live(args: argparse.Namespace) -> int:
                                   args.timeout)
     else:
         lines = sys.stdin
-    summary = live.run_stream(lines, estimator, sys.stdout, sys.stderr, frame_format=fmt,
+    summary = live.run_stream(lines, estimator_of, sys.stdout, sys.stderr, frame_format=fmt,
                               prog=PROG)
     if not args.quiet:
         print(f"{PROG} live: {summary.frames} frames, {summary.skipped} lines skipped, "
@@ -1087,8 +1106,9 @@ COMMANDS: tuple[Command, ...] = (
         help="estimate frames streamed on stdin or TCP; one estimate line per frame",
         description=("Read frames, one CSV line each with the columns of a recording "
                      "(t in s, u1_<j>, u2_<j> in 1/m or wl_<j>_<k> in nm; a header line "
-                     "first or --columns), from stdin or a TCP socket, run an online "
-                     "filter and write one estimate line per frame to stdout as it arrives "
+                     "first or --columns, which also tell the measurement level), from "
+                     "stdin or a TCP socket, run an online filter and write one estimate "
+                     "line per frame to stdout as it arrives "
                      "(the columns of the estimates CSV: forces in N, locations in m). A "
                      "malformed line is reported on stderr and skipped; a silent or dropped "
                      "connection ends the run with a message. " + UNITS),

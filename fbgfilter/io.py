@@ -9,7 +9,9 @@ implementation. Three pairs of functions:
   outside a plausible range are refused with a hint at the likely unit mistake.
 * :func:`read_recording` / :func:`write_recording` — a time series of curvatures
   (``t, u1_0, u2_0, ...``, 1/m) or Bragg wavelengths (``t, wl_0_0, wl_0_1, ...``, nm),
-  optionally with truth columns ``true_<name>``, as :class:`RecordingData`.
+  optionally with truth columns ``true_<name>``, as :class:`RecordingData`;
+  :func:`classify_columns` gives the role of each header column (also used by the
+  live stream of :mod:`fbgfilter.live`).
 * :func:`write_estimates` / :func:`read_estimates` — an :class:`~fbgfilter.EstimateSeries`
   as a readable CSV plus an ``.npz`` with the full covariances (the round-trip source).
 
@@ -29,7 +31,8 @@ import tomllib
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Any, Sequence
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +52,8 @@ __all__ = [
     "load_config",
     "write_config",
     "RecordingData",
+    "RecordingColumns",
+    "classify_columns",
     "read_recording",
     "write_recording",
     "write_estimates",
@@ -760,13 +765,6 @@ def _read_table(path: PathType, what: str) -> tuple[list[str], list[list[str]], 
         if len(r) != width:
             raise FileFormatError(f"{p}: line {n}: {len(r)} cells but the header (line "
                                   f"{content[0][0]}) has {width} columns")
-    seen: dict[str, int] = {}
-    for j, h in enumerate(header):
-        key = h.lower()
-        if key and key in seen:
-            raise FileFormatError(f"{p}: duplicate column '{h}' (columns {seen[key] + 1} "
-                                  f"and {j + 1})")
-        seen[key] = j
     return header, data_rows, line_no
 
 
@@ -787,6 +785,102 @@ def _parse_columns(p: str, header: list[str], rows: list[list[str]], line_no: li
                         f"{p}: line {line_no[i]}, column '{header[cols[k]]}': "
                         f"'{cells[i, k]}' is not a number") from None
         raise  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class RecordingColumns:
+    """What each column of a recording header holds (see :func:`classify_columns`).
+
+    Column indices are 0-based positions in the header.
+
+    Attributes
+    ----------
+    time : int or None
+        The time column (s): the first one named ``t``, ``time``, ``time_s`` or ``t_s``;
+        None when there is none.
+    curvature : mapping (station j, component c) -> column
+        ``u1_<j>`` (c = 0) and ``u2_<j>`` (c = 1), curvature in 1/m; j counts from the base.
+    wavelength : mapping (grating j, core k) -> column
+        ``wl_<j>_<k>``, Bragg wavelength in nm.
+    truth : mapping name -> column
+        ``true_<name>`` truth columns, in header order, ``name`` as spelled in the header
+        (e.g. "p0.fx").
+    other : tuple of int
+        Every other column (unrecognised or empty names, further time columns), in
+        header order.
+    """
+
+    time: int | None
+    curvature: Mapping[tuple[int, int], int]
+    wavelength: Mapping[tuple[int, int], int]
+    truth: Mapping[str, int]
+    other: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("curvature", "wavelength", "truth"):
+            object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
+        object.__setattr__(self, "other", tuple(self.other))
+
+
+def classify_columns(names: Sequence[str]) -> RecordingColumns:
+    """Sort the column names of a recording header into time, curvature (station,
+    component), wavelength (grating, core), truth and other columns.
+
+    The naming rules of ``docs/file-formats.md``, shared by :func:`read_recording` and
+    the live stream of :mod:`fbgfilter.live`: names are matched without case and
+    surrounding spaces, and station, grating and core numbers are decimal integers
+    (``u1_07`` is station 7). Names that follow no rule (``u3_0``, ``u1-0``, ``wl_0``)
+    are "other" columns, not errors.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The header cells, in column order.
+
+    Returns
+    -------
+    RecordingColumns
+
+    Raises
+    ------
+    ValueError
+        A name appears twice (ignoring case), or two names denote the same curvature
+        component (``u1_0`` and ``u1_00``) or the same grating and core; the message
+        names both columns.
+    """
+    time_col = None
+    curv: dict[tuple[int, int], int] = {}
+    wave: dict[tuple[int, int], int] = {}
+    truth: dict[str, int] = {}
+    other: list[int] = []
+    seen: dict[str, int] = {}
+    labels = [str(n).strip() for n in names]
+    for j, h in enumerate(labels):
+        key = h.lower()
+        if key and key in seen:
+            raise ValueError(f"duplicate column '{h}' (columns {seen[key] + 1} and "
+                             f"{j + 1})")
+        seen[key] = j
+        if key in _TIME_NAMES and time_col is None:
+            time_col = j
+        elif (m := _CURVATURE_RE.match(key)):
+            idx = (int(m.group(2)), int(m.group(1)) - 1)
+            if idx in curv:
+                raise ValueError(f"columns '{labels[curv[idx]]}' and '{h}' are the same "
+                                 f"curvature component")
+            curv[idx] = j
+        elif (m := _WAVELENGTH_RE.match(key)):
+            idx = (int(m.group(1)), int(m.group(2)))
+            if idx in wave:
+                raise ValueError(f"columns '{labels[wave[idx]]}' and '{h}' are the same "
+                                 f"grating and core")
+            wave[idx] = j
+        elif key.startswith(_TRUTH_PREFIX) and len(key) > len(_TRUTH_PREFIX):
+            truth[h[len(_TRUTH_PREFIX):]] = j
+        else:
+            other.append(j)
+    return RecordingColumns(time=time_col, curvature=curv, wavelength=wave, truth=truth,
+                            other=tuple(other))
 
 
 def read_recording(path: PathType, n_stations: int | None = None, n_cores: int | None = None,
@@ -829,31 +923,14 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
         raise ValueError(f"kind must be None, 'curvature' or 'wavelength', got {kind!r}")
     header, rows, line_no = _read_table(path, "'t,u1_0,u2_0,...' or 't,wl_0_0,wl_0_1,...'")
 
-    time_col = None
-    curv: dict[tuple[int, int], int] = {}
-    wave: dict[tuple[int, int], int] = {}
-    truth_cols: list[int] = []
-    other: list[int] = []
-    for j, h in enumerate(header):
-        key = h.lower()
-        if key in _TIME_NAMES and time_col is None:
-            time_col = j
-        elif (m := _CURVATURE_RE.match(key)):
-            idx = (int(m.group(2)), int(m.group(1)) - 1)
-            if idx in curv:
-                raise FileFormatError(f"{p}: columns '{header[curv[idx]]}' and '{h}' are the "
-                                      f"same curvature component")
-            curv[idx] = j
-        elif (m := _WAVELENGTH_RE.match(key)):
-            idx = (int(m.group(1)), int(m.group(2)))
-            if idx in wave:
-                raise FileFormatError(f"{p}: columns '{header[wave[idx]]}' and '{h}' are the "
-                                      f"same grating and core")
-            wave[idx] = j
-        elif key.startswith(_TRUTH_PREFIX) and len(key) > len(_TRUTH_PREFIX):
-            truth_cols.append(j)
-        else:
-            other.append(j)
+    try:
+        columns = classify_columns(header)
+    except ValueError as err:
+        raise FileFormatError(f"{p}: {err}") from None
+    time_col = columns.time
+    curv, wave = columns.curvature, columns.wavelength
+    truth_cols = list(columns.truth.values())
+    other = columns.other
     unknown = [header[j] or f"(unnamed column {j + 1})" for j in other]
     if time_col is None:
         raise FileFormatError(f"{p}: missing time column 't' (seconds); found columns "
@@ -963,7 +1040,7 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
         rows_missing = int(np.any(~finite, axis=1).sum())
         warnings.append(f"{n_missing} empty or nan {kind} cell(s) in {rows_missing} row(s), "
                         f"kept as NaN (missing gratings)")
-    truth_names = tuple(header[j][len(_TRUTH_PREFIX):] for j in truth_cols)
+    truth_names = tuple(columns.truth)
     return RecordingData(times=times, kind=kind, data=data, truth=truth,
                          truth_names=truth_names, warnings=tuple(warnings))
 

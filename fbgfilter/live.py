@@ -1,13 +1,16 @@
 """Online estimation of a stream of frames: one CSV line in, one estimate line out.
 
-The stream has the columns of a recording (``docs/file-formats.md``): a header line
-(``t,u1_0,u2_0,...`` or ``t,wl_0_0,wl_0_1,...``; other columns, e.g. ``true_*``, are
-ignored) followed by one line per frame. Lines starting with ``#`` and blank lines are
-skipped. Three pieces, each usable alone:
+The stream has the columns of a recording (``docs/file-formats.md``, named as
+:func:`fbgfilter.io.classify_columns` reads them): a header line (``t,u1_0,u2_0,...`` or
+``t,wl_0_0,wl_0_1,...``; other columns, e.g. ``true_*``, are ignored) followed by one
+line per frame. Lines starting with ``#`` and blank lines are skipped. Three pieces,
+each usable alone:
 
 * :class:`FrameFormat` maps a header to the measurement layout and parses one line into
   ``(t, z)`` — ``z`` the 1-D measurement vector of :class:`~fbgfilter.MeasurementModel`
   (NaN for an empty cell) — or raises :class:`FrameError` with a one-line reason;
+  :func:`header_level` tells from a header whether the stream is at curvature or
+  wavelength level;
 * :class:`LiveEstimator` runs an online tracker (``ekf``, ``iekf``, ``ukf``, ``isam2``,
   ``fixed-lag``) frame by frame. It starts from the snapshot estimate of the first usable
   frame (as :func:`fbgfilter.estimators.tracking.track`). The process noise is either tuned
@@ -17,9 +20,10 @@ skipped. Three pieces, each usable alone:
   ``run`` over the same data (the reference the live output must reproduce);
 * :func:`run_stream` drives the two over an iterable of lines, writes the header and one
   estimate line per frame to a text stream (flushed per line) and reports malformed
-  lines on an error stream without stopping. :func:`socket_lines` turns a TCP
-  connection into such an iterable, with timeouts: a silent or dropped connection ends
-  the stream with :class:`StreamError`, never a hang.
+  lines on an error stream without stopping; given a function of the level instead of
+  an estimator, it builds the estimator for the level the stream's header names.
+  :func:`socket_lines` turns a TCP connection into such an iterable, with timeouts: a
+  silent or dropped connection ends the stream with :class:`StreamError`, never a hang.
 
 The estimate lines have the columns of the estimates CSV of
 :func:`fbgfilter.io.write_estimates`: ``t``, every state entry and its standard
@@ -30,6 +34,7 @@ deviation, per load its magnitude and location with 95 % intervals, ``nis`` and
 from __future__ import annotations
 
 import math
+import re
 import socket
 import time as _time
 from dataclasses import dataclass
@@ -39,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .estimate import Estimate
-from .io import _CURVATURE_RE, _TIME_NAMES, _TRUTH_PREFIX, _WAVELENGTH_RE, Z95
+from .io import Z95, RecordingColumns, classify_columns
 from .model import MeasurementModel
 
 __all__ = [
@@ -47,6 +52,7 @@ __all__ = [
     "FrameError",
     "StreamError",
     "FrameFormat",
+    "header_level",
     "LiveEstimator",
     "StreamSummary",
     "estimate_columns",
@@ -72,6 +78,55 @@ class StreamError(OSError):
 
 
 # =========================================================================== parsing
+def _header_columns(header: str | Sequence[str]) -> tuple[list[str], str, RecordingColumns]:
+    """Names, separator and column roles of a header line (or list of names)."""
+    if isinstance(header, str):
+        sep = "," if "," in header or (";" not in header and "\t" not in header) \
+            else (";" if ";" in header else "\t")
+        names = [h.strip() for h in header.strip().split(sep)]
+    else:
+        sep = ","
+        names = [str(h).strip() for h in header]
+    try:
+        columns = classify_columns(names)
+    except ValueError as e:
+        raise FrameError(f"header: {e}") from None
+    return names, sep, columns
+
+
+def _kind_of(columns: RecordingColumns) -> str:
+    if columns.curvature and columns.wavelength:
+        raise FrameError("header: both curvature (u1_*, u2_*) and wavelength (wl_*_*) "
+                         "columns; send one kind")
+    if not columns.curvature and not columns.wavelength:
+        raise FrameError("header: no measurement columns (expected u1_0, u2_0, ... in "
+                         "1/m or wl_0_0, wl_0_1, ... in nm)")
+    return "curvature" if columns.curvature else "wavelength"
+
+
+def header_level(header: str | Sequence[str]) -> str:
+    """The measurement level a header line names: its curvature or wavelength columns.
+
+    Parameters
+    ----------
+    header : str or sequence of str
+        E.g. ``"t,u1_0,u2_0,..."`` (-> "curvature") or ``"t,wl_0_0,wl_0_1,..."``
+        (-> "wavelength"); the names of :func:`fbgfilter.io.classify_columns`.
+
+    Returns
+    -------
+    str
+        "curvature" or "wavelength".
+
+    Raises
+    ------
+    FrameError
+        No measurement columns, both kinds, or duplicate columns. Whether the columns
+        fit a configuration is checked by :meth:`FrameFormat.from_header`.
+    """
+    return _kind_of(_header_columns(header)[2])
+
+
 @dataclass(frozen=True)
 class FrameFormat:
     """Where the time and each measurement row sit in a line of the stream.
@@ -114,41 +169,13 @@ class FrameFormat:
         FrameError
             No time column, missing or extra measurement columns, both kinds, duplicates.
         """
-        if isinstance(header, str):
-            sep = "," if "," in header or (";" not in header and "\t" not in header) \
-                else (";" if ";" in header else "\t")
-            names = [h.strip() for h in header.strip().split(sep)]
-        else:
-            sep = ","
-            names = [str(h).strip() for h in header]
-        time_col = None
-        curv: dict[tuple[int, int], int] = {}
-        wave: dict[tuple[int, int], int] = {}
-        seen: set[str] = set()
-        for j, h in enumerate(names):
-            key = h.lower()
-            if key in seen and key:
-                raise FrameError(f"header: duplicate column '{h}'")
-            seen.add(key)
-            if key in _TIME_NAMES and time_col is None:
-                time_col = j
-            elif (m := _CURVATURE_RE.match(key)):
-                curv[(int(m.group(2)), int(m.group(1)) - 1)] = j
-            elif (m := _WAVELENGTH_RE.match(key)):
-                wave[(int(m.group(1)), int(m.group(2)))] = j
-            elif key.startswith(_TRUTH_PREFIX):
-                continue
-        if time_col is None:
+        names, sep, columns = _header_columns(header)
+        if columns.time is None:
             raise FrameError(f"header: no time column 't' (seconds) in "
                              f"'{','.join(names)[:80]}'")
-        if curv and wave:
-            raise FrameError("header: both curvature (u1_*, u2_*) and wavelength (wl_*_*) "
-                             "columns; send one kind")
-        if not curv and not wave:
-            raise FrameError("header: no measurement columns (expected u1_0, u2_0, ... in "
-                             "1/m or wl_0_0, wl_0_1, ... in nm)")
-        kind = "curvature" if curv else "wavelength"
-        found = curv or wave
+        kind = _kind_of(columns)
+        time_col = columns.time
+        found = columns.curvature if kind == "curvature" else columns.wavelength
         if kind == "curvature":
             expected = [(i, c) for i in range(n_stations) for c in range(2)]
             name = lambda i, c: f"u{c + 1}_{i}"  # noqa: E731
@@ -415,9 +442,10 @@ class StreamSummary:
     seconds: float
 
 
-def run_stream(lines: Iterable[str], estimator: LiveEstimator, out: TextIO, err: TextIO, *,
-               frame_format: FrameFormat | None = None, prog: str = "fbgfilter",
-               write_header: bool = True) -> StreamSummary:
+def run_stream(lines: Iterable[str],
+               estimator: LiveEstimator | Callable[[str], LiveEstimator], out: TextIO,
+               err: TextIO, *, frame_format: FrameFormat | None = None,
+               prog: str = "fbgfilter", write_header: bool = True) -> StreamSummary:
     """Estimate every frame of a line stream, writing one estimate line per frame.
 
     Parameters
@@ -425,9 +453,14 @@ def run_stream(lines: Iterable[str], estimator: LiveEstimator, out: TextIO, err:
     lines : iterable of str
         The stream: a header line first unless ``frame_format`` is given, then one line
         per frame; '#' comments and blank lines are skipped.
-    estimator : LiveEstimator
+    estimator : LiveEstimator or callable
+        The estimator, or a function ``level -> LiveEstimator`` called once with the
+        level ("curvature" or "wavelength") that the header line (or ``frame_format``)
+        names (see :func:`header_level`); a :class:`FrameError` it raises (e.g. the
+        level is not the one asked for) is reported like a bad header.
     out : text stream
-        Receives the estimate header line, then one line per frame, each flushed.
+        Receives the estimate header line, then one line per frame, each flushed. With
+        a callable ``estimator`` the header line follows the stream's header line.
     err : text stream
         Receives one line per malformed line (``<prog>: line N: <reason> (skipped)``).
     frame_format : FrameFormat, optional
@@ -444,46 +477,76 @@ def run_stream(lines: Iterable[str], estimator: LiveEstimator, out: TextIO, err:
     Raises
     ------
     FrameError
-        A bad header line (the stream cannot be interpreted).
+        A bad header line, or a stream that starts with a frame instead (the stream
+        cannot be interpreted); with a callable ``estimator``, also a stream that ends
+        before its header line.
     StreamError
         From the line source (timeout, lost connection).
     """
-    model = estimator.model
-    n_cores = model.fiber.n_cores if model.level == "wavelength" else None
+    est = estimator if isinstance(estimator, LiveEstimator) else None
     fmt = frame_format
     start = _time.perf_counter()
     frames = skipped = written = 0
-    if write_header:
-        out.write(",".join(estimator.columns) + "\n")
-        out.flush()
+
+    def begin(e: LiveEstimator) -> LiveEstimator:
+        if write_header:
+            out.write(",".join(e.columns) + "\n")
+            out.flush()
+        return e
+
+    if est is None and fmt is not None:
+        est = begin(estimator(fmt.kind))
+    elif est is not None:
+        begin(est)
     for no, line in enumerate(lines, start=1):
         text = line.strip()
         if not text or text.startswith("#"):
             continue
         if fmt is None:
             try:
-                fmt = FrameFormat.from_header(text, n_stations=model.n_stations,
-                                              n_cores=n_cores)
+                chosen = est if est is not None else estimator(header_level(text))
+                model = chosen.model
+                fmt = FrameFormat.from_header(
+                    text, n_stations=model.n_stations,
+                    n_cores=model.fiber.n_cores if model.level == "wavelength" else None)
             except FrameError as e:
+                if _is_number(re.split(r"[,;\t]", text, maxsplit=1)[0]):
+                    raise FrameError(f"line {no}: no header line: the stream starts with a "
+                                     f"frame ('{text[:40]}'); send the column names first "
+                                     f"(t,u1_0,u2_0,... or t,wl_0_0,...) or give them "
+                                     f"separately (fbgfilter live --columns)") from None
                 raise FrameError(f"line {no}: {e}") from None
             if fmt.kind != model.level:
                 raise FrameError(f"line {no}: header: a {fmt.kind} stream, but the "
                                  f"estimator works at {model.level} level")
+            if est is None:
+                est = begin(chosen)
             continue
         try:
             t, z = fmt.parse(line)
-            estimates = estimator.step(t, z)
+            estimates = est.step(t, z)
         except FrameError as e:
             skipped += 1
             err.write(f"{prog}: line {no}: {e} (skipped)\n")
             err.flush()
             continue
         frames += 1
-        for est in estimates:
-            out.write(format_estimate(est) + "\n")
+        for estimate in estimates:
+            out.write(format_estimate(estimate) + "\n")
             out.flush()
             written += 1
+    if est is None:
+        raise FrameError("the stream ended before its header line: no frames, and no "
+                         "measurement level to estimate at")
     return StreamSummary(frames, skipped, written, _time.perf_counter() - start)
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 def _split_address(address: str, default_host: str | None = None) -> tuple[str, int]:

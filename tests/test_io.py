@@ -383,6 +383,39 @@ def test_recording_errors(tmp_path, text, expect):
     assert expect in _recording_error(tmp_path, text)
 
 
+def test_classify_columns():
+    cols = io.classify_columns([" T ", "U2_1", "u1_0", "wl_3_2", "true_p0.fx", "u2_0",
+                                "Time", "u3_0", "u1-1", "wl_0", "true_", "", "WL_0_10"])
+    assert cols.time == 0
+    assert dict(cols.curvature) == {(1, 1): 1, (0, 0): 2, (0, 1): 5}
+    assert dict(cols.wavelength) == {(3, 2): 3, (0, 10): 12}
+    assert dict(cols.truth) == {"p0.fx": 4}
+    # a second time column, malformed names and an empty name are other columns
+    assert cols.other == (6, 7, 8, 9, 10, 11)
+    every = sorted([cols.time, *cols.curvature.values(), *cols.wavelength.values(),
+                    *cols.truth.values(), *cols.other])
+    assert every == list(range(13))  # each column has exactly one role
+    with pytest.raises(TypeError):
+        cols.curvature[(5, 0)] = 1  # read-only
+    assert io.classify_columns(["a", "b"]).time is None
+
+
+@pytest.mark.parametrize("names, fragment", [
+    (["t", "u1_0", "U1_0"], "duplicate column 'U1_0' (columns 2 and 3)"),
+    (["t", "u1_0", "u1_00"], "columns 'u1_0' and 'u1_00' are the same curvature component"),
+    (["t", "wl_1_2", "wl_01_2"], "columns 'wl_1_2' and 'wl_01_2' are the same grating and "
+                                 "core"),
+    (["t", "true_a", "TRUE_A"], "duplicate column 'TRUE_A'"),
+])
+def test_classify_columns_rejects_ambiguous_names(tmp_path, names, fragment):
+    with pytest.raises(ValueError) as info:
+        io.classify_columns(names)
+    assert fragment in str(info.value)
+    # the recording reader reports the same, after the file name
+    row = ",".join(["0"] + ["1550"] * (len(names) - 1))
+    assert fragment in _recording_error(tmp_path, ",".join(names) + "\n" + row + "\n")
+
+
 def test_write_recording_checks(tmp_path):
     p = tmp_path / "r.csv"
     u = np.zeros((3, 2, 2))

@@ -91,6 +91,18 @@ def test_frame_format_bad_header(header, fragment):
         live.FrameFormat.from_header(header, n_stations=1)
 
 
+def test_header_level():
+    assert live.header_level("t,u1_0,u2_0,true_p0.s") == "curvature"
+    assert live.header_level(["time", "WL_0_1", "wl_0_0"]) == "wavelength"
+    assert live.header_level("t;u2_3;u1_3") == "curvature"  # fit to a config: from_header
+    for header, fragment in [("t,a,b", "no measurement columns"),
+                             ("t,u1_0,wl_0_0", "both curvature"),
+                             ("t,u1_0,u1_00", "same curvature component"),
+                             ("t,wl_0_0,WL_0_0", "duplicate column 'WL_0_0'")]:
+        with pytest.raises(live.FrameError, match=f"^header: .*{fragment}"):
+            live.header_level(header)
+
+
 @pytest.mark.parametrize("line, fragment", [
     ("1.0,2.0", "2 cells, expected 3"),
     ("x,1,2", "time 'x' is not a number"),
@@ -180,6 +192,56 @@ def test_stream_bad_header_and_level(sim, model):
     with pytest.raises(live.FrameError, match="a curvature stream, but the estimator works "
                                               "at wavelength level"):
         live.run_stream([_header(20)], wl_est, stdio.StringIO(), stdio.StringIO())
+
+
+def test_stream_builds_the_estimator_for_the_header_level(sim, model):
+    """Given a function of the level, run_stream calls it once with the level of the
+    header (or frame_format) and its output equals a run with that estimator."""
+    levels: list[str] = []
+
+    def make(level):
+        levels.append(level)
+        return live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+
+    out = stdio.StringIO()
+    summary = live.run_stream(["# comment", ""] + _lines(sim)[:11], make, out,
+                              stdio.StringIO())
+    ref = stdio.StringIO()
+    est = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+    live.run_stream(_lines(sim)[:11], est, ref, stdio.StringIO())
+    assert levels == ["curvature"] and summary.estimates == 10
+    assert out.getvalue() == ref.getvalue()
+    fmt = live.FrameFormat.from_header(_header(20), n_stations=20)
+    live.run_stream(_lines(sim)[1:3], make, stdio.StringIO(), stdio.StringIO(),
+                    frame_format=fmt)
+    assert levels == ["curvature"] * 2
+    wl_header = ",".join(["t"] + [f"wl_{j}_{k}" for j in range(20) for k in range(4)])
+    with pytest.raises(live.FrameError, match=r"line 2: header: wavelength columns .* but "
+                                              "the estimator works at curvature level"):
+        live.run_stream(["", wl_header], make, stdio.StringIO(), stdio.StringIO())
+    assert levels[-1] == "wavelength"
+
+    def refuse(level):
+        raise live.FrameError(f"header: no {level}, please")
+
+    with pytest.raises(live.FrameError, match="^line 1: header: no curvature, please$"):
+        live.run_stream(_lines(sim)[:2], refuse, stdio.StringIO(), stdio.StringIO())
+
+
+def test_stream_without_header(sim, model):
+    est = live.LiveEstimator(model, "ekf", noise=sim.noise)
+    for estimator in (est, lambda level: est):
+        with pytest.raises(live.FrameError, match="line 2: no header line: the stream "
+                                                  "starts with a frame"):
+            live.run_stream(["# no header", _lines(sim)[1]], estimator, stdio.StringIO(),
+                            stdio.StringIO())
+    # an empty stream: nothing to do, unless the level was to come from the header
+    out = stdio.StringIO()
+    assert live.run_stream(["# nothing"], est, out, stdio.StringIO()).frames == 0
+    assert out.getvalue() == ",".join(est.columns) + "\n"
+    with pytest.raises(live.FrameError, match="ended before its header line"):
+        live.run_stream(["# nothing"], lambda level: est, stdio.StringIO(),
+                        stdio.StringIO())
 
 
 @pytest.mark.parametrize("kwargs, fragment", [
@@ -310,6 +372,69 @@ def test_cli_live_columns_without_header(sim, config_file, monkeypatch, capsys):
     captured = capsys.readouterr()
     assert captured.err == ""
     assert len(captured.out.splitlines()) == 11
+
+
+@pytest.fixture(scope="module")
+def wl_sim():
+    return simulate_scenario("moving-contact", rng=np.random.default_rng(12), frames=12,
+                             rate=100.0, level="wavelength")
+
+
+@pytest.mark.parametrize("level", [[], ["--level", "wavelength"]])
+def test_cli_live_level_from_a_wavelength_header(wl_sim, config_file, level, monkeypatch,
+                                                 capsys):
+    """Without --level a wl_*_* header selects the wavelength level (with dT); an
+    explicit --level that agrees gives the same output."""
+    s = wl_sim
+    C = s.fiber.n_cores
+    header = ",".join(["t"] + [f"wl_{j}_{k}" for j in range(s.stations.size)
+                               for k in range(C)])
+    rows = [",".join([repr(float(t))] + [repr(float(v)) for v in z])
+            for t, z in zip(s.times, s.measurements)]
+    monkeypatch.setattr(sys, "stdin", stdio.StringIO("\n".join([header] + rows) + "\n"))
+    assert cli.main(["live", "--config", str(config_file), "--warmup", "0", "--quiet",
+                     "--timescale", "0.3", *level]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    columns, out = _parse_output(captured.out)
+    config = io.load_config(config_file)
+    wl_model = MeasurementModel(config.rod, config.stations, config.load_model,
+                                fiber=config.fiber, level="wavelength", temperature=True)
+    ref = live.LiveEstimator(wl_model, "ekf", noise=config.noise_pm, timescale=0.3
+                             ).offline_tracker(s.times[:1], s.measurements[:1]).run(
+        s.times, s.measurements)
+    assert "dT" in columns and out.shape[0] == s.n_frames
+    np.testing.assert_allclose(_state_means(columns, out, ref.names), ref.mean, rtol=1e-13)
+
+
+def _live_error(config_file, stdin_text, extra, monkeypatch, capsys) -> str:
+    monkeypatch.setattr(sys, "stdin", stdio.StringIO(stdin_text))
+    status = cli.main(["live", "--config", str(config_file), "--warmup", "0", "--quiet",
+                       *extra])
+    captured = capsys.readouterr()
+    assert status == 1 and captured.out == ""
+    err = captured.err.splitlines()
+    assert len(err) == 1 and err[0].startswith("fbgfilter: error: ")
+    return err[0]
+
+
+def test_cli_live_level_errors(sim, config_file, monkeypatch, capsys):
+    text = "\n".join(_lines(sim)[:4]) + "\n"
+    wl_names = ",".join(["t"] + [f"wl_{j}_{k}" for j in range(20) for k in range(4)])
+    cases = [
+        # an explicit level that contradicts the header or --columns
+        (text, ["--level", "wavelength"], "line 1: header: curvature columns (u1_*, u2_*), "
+                                          "but --level wavelength; drop --level"),
+        ("0.0," + ",".join(["1550"] * 80) + "\n", ["--level", "curvature", "--columns",
+                                                   wl_names],
+         "--columns: wavelength columns (wl_*_*), but --level curvature"),
+        # no header line and no --columns: the level (and the layout) cannot be told
+        ("\n".join(_lines(sim)[1:4]) + "\n", [], "line 1: no header line: the stream "
+                                                  "starts with a frame"),
+        ("# just a comment\n", [], "the stream ended before its header line"),
+    ]
+    for stdin_text, extra, fragment in cases:
+        assert fragment in _live_error(config_file, stdin_text, extra, monkeypatch, capsys)
 
 
 def test_cli_live_dropped_connection(sim, config_file, capsys):

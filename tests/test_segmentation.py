@@ -171,6 +171,9 @@ def test_bad_input():
         segment_curvature(ROD, STATIONS, np.full((20, 2), np.nan), 0.02)
     with pytest.raises(ValueError, match="noise_std"):
         segment_curvature(ROD, STATIONS, u, -1.0)
+    with pytest.raises(ValueError, match=r"noise_std must be a scalar, \(2,\) per "
+                                         r"component or \(20, 2\); got shape \(3,\)"):
+        segment_curvature(ROD, STATIONS, u, [0.02, 0.02, 0.02])
     few = np.full((20, 2), np.nan)
     few[0] = u[0]
     with pytest.raises(ValueError, match="more parameters"):

@@ -41,6 +41,7 @@ from scipy.optimize import least_squares
 from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, _check_stations
+from .._validate import check_curvature_std
 
 __all__ = [
     "Segmentation",
@@ -559,15 +560,7 @@ def _curvature_and_variance(rod: Rod, stations: NDArray[np.float64], curvature: 
     u = u[:, :2]
     if np.any(np.isinf(u)):
         raise ValueError("curvature must not contain inf (use NaN for missing stations)")
-    sd = np.asarray(noise_std, dtype=float)
-    try:
-        sd = np.broadcast_to(sd, (M, 2))
-    except ValueError:
-        raise ValueError(f"noise_std must be a scalar or broadcast to ({M}, 2), got shape "
-                         f"{sd.shape}") from None
-    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
-        raise ValueError("noise_std must be positive and finite (1/m)")
-    return u, sd ** 2
+    return u, check_curvature_std(noise_std, M) ** 2
 
 
 def unloaded_curvature(rod: Rod, stations: NDArray[np.float64],

@@ -89,6 +89,7 @@ from ..model import MeasurementModel
 from ..rod import ConvergenceError, DistributedLoad, PointLoad, Rod, SolverOptions, \
     _check_stations
 from .segmentation import SegmentationStarts, hypothesis_specs, unloaded_curvature
+from .._validate import check_curvature_std
 
 __all__ = [
     "estimate_snapshot",
@@ -241,14 +242,7 @@ def _station_cov(M: int, noise_std: ArrayLike | None, noise_cov: ArrayLike | Non
         return c
     if noise_std is None:
         raise ValueError("give noise_std (1/m) or noise_cov ((M, 2, 2), (1/m)²)")
-    sd = np.asarray(noise_std, dtype=float)
-    try:
-        sd = np.broadcast_to(sd, (M, 2))
-    except ValueError:
-        raise ValueError(f"noise_std must be a scalar, (2,) per component or ({M}, 2); got "
-                         f"shape {sd.shape}") from None
-    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
-        raise ValueError("noise_std must be positive and finite (1/m)")
+    sd = check_curvature_std(noise_std, M)
     c = np.zeros((M, 2, 2))
     c[:, 0, 0] = sd[:, 0] ** 2
     c[:, 1, 1] = sd[:, 1] ** 2
