@@ -5,12 +5,20 @@ the CLI: ``"point:1"``, ``"point:2"``, ``"dist:2"``, ``"point:1+dist:1"``, ``"no
 
 * point load ``p<i>``: (s, fx, fy) — location m, transverse force N (world frame);
   with ``axial=True`` also fz.
-* distributed load ``d<i>``: (c, w, qx, qy) — centre m, width m, force per length N/m;
-  it acts uniformly on [c − w/2, c + w/2] clipped to [0, L].
+* distributed load ``d<i>``: (c, w, fx, fy) — centre m, width m, resultant (total)
+  transverse force N (world frame); it acts uniformly on [c − w/2, c + w/2] clipped to
+  [0, L], with force per length (fx, fy) / (length of that interval) N/m.
+
+The resultant rather than the force per length is the parameter of a distributed load
+because it is what the curvature determines: a patch's curvature signature is that of
+a point load of the same resultant at its centre plus a correction of order w², so
+(c, fx, fy) are well determined and decorrelated from the weakly determined width,
+whereas the force per length q and the width w lie on the ridge q·w = const — a
+curved posterior that Gaussian filters and Laplace covariances represent badly.
 
 θ is ordered block by block: all point loads first, then all distributed loads
 (the order of the spec's kinds is normalised so that "dist:1+point:1" equals
-"point:1+dist:1"). Names are "p0.s", "p0.fx", "p0.fy", "d0.c", "d0.w", "d0.qx", ...
+"point:1+dist:1"). Names are "p0.s", "p0.fx", "p0.fy", "d0.c", "d0.w", "d0.fx", ...
 """
 
 from __future__ import annotations
@@ -114,13 +122,12 @@ class LoadModel:
     def names(self) -> tuple[str, ...]:
         comps = ("s", "fx", "fy", "fz")[: self.point_width]
         out = [f"p{i}.{c}" for i in range(self.n_point) for c in comps]
-        out += [f"d{j}.{c}" for j in range(self.n_dist) for c in ("c", "w", "qx", "qy")]
+        out += [f"d{j}.{c}" for j in range(self.n_dist) for c in ("c", "w", "fx", "fy")]
         return tuple(out)
 
     @property
     def units(self) -> tuple[str, ...]:
-        unit = {"s": "m", "fx": "N", "fy": "N", "fz": "N", "c": "m", "w": "m",
-                "qx": "N/m", "qy": "N/m"}
+        unit = {"s": "m", "fx": "N", "fy": "N", "fz": "N", "c": "m", "w": "m"}
         return tuple(unit[n.split(".")[1]] for n in self.names)
 
     @property
@@ -136,7 +143,8 @@ class LoadModel:
         return np.asarray(idx, dtype=int)
 
     def force_index(self) -> list[NDArray[np.int64]]:
-        """For each load, the indices of its transverse force (or force-per-length)."""
+        """For each load, the indices of its transverse force (a distributed load's
+        resultant)."""
         pw = self.point_width
         out = [np.arange(pw * i + 1, pw * i + 3) for i in range(self.n_point)]
         out += [np.arange(pw * self.n_point + 4 * j + 2, pw * self.n_point + 4 * j + 4)
@@ -166,8 +174,10 @@ class LoadModel:
     # ----------------------------------------------------------------- mappings
     @functools.cached_property
     def _linear_map(self):
-        """θ -> raw as a matrix A (P, n) where no bound is active, and the bounds on θ
-        (widths) and on raw (locations, interval ends) within which that holds."""
+        """θ -> raw as a matrix A (P, n) where no bound is active (with each distributed
+        load's resultant in its force-per-length slots, divided by the interval length
+        afterwards), and the bounds on θ (widths) and on raw (locations, interval ends)
+        within which that holds."""
         P = self.structure.n_params
         A = np.zeros((P, self.n_params))
         th_lo = np.full(self.n_params, -np.inf)
@@ -203,7 +213,8 @@ class LoadModel:
         Returns
         -------
         raw : (..., P) rod parameters in the order of ``structure``
-        draw : (..., P, n) d raw / d θ (exact; piecewise constant because of clipping)
+        draw : (..., P, n) d raw / d θ (exact; its location and width entries are
+            piecewise constant because of clipping)
         """
         th = np.asarray(theta, dtype=float)
         if th.shape[-1] != self.n_params:
@@ -211,6 +222,25 @@ class LoadModel:
                              f"got shape {th.shape}")
         if not np.isfinite(th).all():
             raise ValueError("theta must be finite (NaN or inf found)")
+        raw, draw = self._raw_with_resultants(th)
+        # distributed loads: force per length = resultant / length of the applied interval
+        pw = self.point_width
+        tb, rb = pw * self.n_point, 4 * self.n_point
+        for j in range(self.n_dist):
+            t0, r0 = tb + 4 * j, rb + 5 * j
+            length = raw[..., r0 + 1] - raw[..., r0]
+            dlength = draw[..., r0 + 1, :] - draw[..., r0, :]
+            for c in (2, 3):
+                f = th[..., t0 + c]
+                raw[..., r0 + c] = f / length
+                draw[..., r0 + c, :] = -(f / length ** 2)[..., None] * dlength
+                draw[..., r0 + c, t0 + c] = 1.0 / length
+        return raw, draw
+
+    def _raw_with_resultants(self, th: NDArray[np.float64]
+                             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`raw` with each distributed load's resultant still in its force-per-
+        length slots."""
         # fast path (the common case): nothing to clip, so the map is linear
         A, th_lo, raw_lo, raw_hi = self._linear_map
         raw = th @ A.T
@@ -277,8 +307,9 @@ class LoadModel:
         for p in points:
             out += [p.s, *p.force[: self.point_width - 1]]
         for d in dists:
-            out += [0.5 * (d.start + d.end), d.end - d.start, d.force_per_length[0],
-                    d.force_per_length[1]]
+            w = d.end - d.start
+            out += [0.5 * (d.start + d.end), w, d.force_per_length[0] * w,
+                    d.force_per_length[1] * w]
         return np.asarray(out, dtype=float)
 
     # ----------------------------------------------------------------- summaries
@@ -286,8 +317,8 @@ class LoadModel:
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Each load's force magnitude and its standard deviation (delta method).
 
-        Point loads: |(fx, fy)| in N. Distributed loads: the total force
-        |(qx, qy)| · w in N.
+        Point loads: |(fx, fy)| in N. Distributed loads: the resultant |(fx, fy)| in N
+        (the total force the rod model applies when the interval lies on the rod).
 
         Parameters
         ----------
@@ -309,16 +340,8 @@ class LoadModel:
             norm = np.sqrt(np.sum(f ** 2, axis=-1))
             safe = np.where(norm > 0, norm, 1.0)[..., None]
             unit = np.where(norm[..., None] > 0, f / safe, 0.0)
-            if k < self.n_point:
-                mag[..., k] = norm
-                grad[..., k, fidx[k]] = unit
-            else:
-                # the width the rod model applies (at least the minimum width)
-                widx = fidx[k][0] - 1
-                w = np.clip(th[..., widx], MIN_WIDTH_FRACTION * self.length, self.length)
-                mag[..., k] = norm * w
-                grad[..., k, fidx[k]] = unit * w[..., None]
-                grad[..., k, widx] = norm
+            mag[..., k] = norm
+            grad[..., k, fidx[k]] = unit
         if cov is None:
             return mag, np.full_like(mag, np.nan)
         c = np.asarray(cov, dtype=float)

@@ -443,7 +443,7 @@ def plot_force_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
     Returns
     -------
     Axes
-        Time in s, force magnitude in N (point: |(fx, fy)|; distributed: |(qx, qy)|·w).
+        Time in s, force magnitude in N (point: |(fx, fy)|; distributed: the resultant |(fx, fy)|).
     """
     _check_series(series)
     tr = _truth(series, truth)

@@ -136,9 +136,8 @@ def _distributed_contact(times, length, k):
     c = _smooth(tau, 0.55 * length, 0.70 * length)
     w = _smooth(tau, 0.15 * length, 0.30 * length)
     total = k * _smooth(tau, 0.20, 0.30)
-    q = total / w
     angle = 1.0
-    return np.stack([c, w, q * np.cos(angle), q * np.sin(angle)], axis=1)
+    return np.stack([c, w, total * np.cos(angle), total * np.sin(angle)], axis=1)
 
 
 def _two_point(times, length, k):
@@ -502,7 +501,7 @@ class Accuracy:
     ----------
     force_rmse : float
         RMS over frames and loads of the error of each load's resultant force vector
-        |F̂ − F| (point: (fx, fy); distributed: (qx, qy)·w), N.
+        |F̂ − F| (point and distributed loads: (fx, fy)), N.
     location_rmse : float
         RMS error of each present load's location (point: s; distributed: centre c), m.
         Loads with a true force below ``min_force`` are absent and not scored.
@@ -521,14 +520,7 @@ class Accuracy:
 
 def _resultants(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
     """(T, K, 2) resultant force vector of each load, N."""
-    out = []
-    pw = lm.point_width
-    for k, fi in enumerate(lm.force_index()):
-        f = theta[:, fi]
-        if k >= lm.n_point:  # distributed: q · w
-            base = pw * lm.n_point + 4 * (k - lm.n_point)
-            f = f * theta[:, base + 1: base + 2]
-        out.append(f)
+    out = [theta[:, fi] for fi in lm.force_index()]
     return np.stack(out, axis=1) if out else np.zeros((theta.shape[0], 0, 2))
 
 

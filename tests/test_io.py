@@ -493,9 +493,9 @@ def test_estimates_csv_columns_and_intervals(tmp_path):
     fx, fy = s.mean[:, 1], s.mean[:, 2]
     mag = np.hypot(fx, fy)
     np.testing.assert_allclose(cols["load0_magnitude"], mag, rtol=1e-14)
-    # distributed load: total force |(qx, qy)| · w
+    # distributed load: its resultant |(fx, fy)|
     np.testing.assert_allclose(cols["load1_magnitude"],
-                               np.hypot(s.mean[:, 5], s.mean[:, 6]) * s.mean[:, 4], rtol=1e-14)
+                               np.hypot(s.mean[:, 5], s.mean[:, 6]), rtol=1e-14)
     for t in range(len(s)):
         h = 1e-7
         grad = np.zeros(len(names))

@@ -117,9 +117,8 @@ def test_location_band_is_clipped_to_the_rod():
 def test_distributed_load_magnitude_is_the_total_force():
     s, truth = _series("dist:1")
     ax = plot.plot_force_history(s, _axes(), band=0.0)
-    q = s.mean[:, 2:4]
-    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(),
-                               np.hypot(q[:, 0], q[:, 1]) * s.mean[:, 1])
+    f = s.mean[:, 2:4]  # the resultant (fx, fy) of θ, N
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), np.hypot(f[:, 0], f[:, 1]))
 
 
 def test_single_load_selection():

@@ -94,7 +94,7 @@ def test_distributed_contact_total_force_and_patch():
     t = np.linspace(0.0, 1.0, 3)
     lm, truth = sc.scenario_truth("distributed-contact", t)
     c, w = truth[:, 0], truth[:, 1]
-    total = np.hypot(truth[:, 2], truth[:, 3]) * w
+    total = np.hypot(truth[:, 2], truth[:, 3])
     np.testing.assert_allclose(c, [0.55 * L, 0.625 * L, 0.70 * L], rtol=1e-12)
     np.testing.assert_allclose(w, [0.15 * L, 0.225 * L, 0.30 * L], rtol=1e-12)
     np.testing.assert_allclose(total, [0.20, 0.25, 0.30], rtol=1e-12)
@@ -312,11 +312,14 @@ def test_score_ignores_absent_locations_and_failed_frames():
 
 def test_score_distributed_uses_the_resultant():
     lm = fg.LoadModel.from_spec("dist:1", L)
-    truth = np.array([[0.1, 0.04, 5.0, 0.0]])  # 0.2 N total
-    mean = np.array([[0.1, 0.05, 4.0, 0.0]])   # also 0.2 N total: no force error
+    truth = np.array([[0.1, 0.04, 0.2, 0.0]])  # 0.2 N total over 4 cm
+    mean = np.array([[0.1, 0.05, 0.2, 0.0]])   # 0.2 N over 5 cm: no force error
     acc = sc.score(_series(lm, mean, np.full(4, 1e-3)), truth)
     assert acc.force_rmse == pytest.approx(0.0, abs=1e-15)
-    assert acc.coverage == pytest.approx(0.5)  # w and qx are off by > 1.96σ
+    assert acc.coverage == pytest.approx(0.75)  # only w is off by > 1.96σ
+    mean2 = np.array([[0.1, 0.04, 0.23, 0.04]])  # resultant off by (0.03, 0.04) N
+    acc2 = sc.score(_series(lm, mean2, np.full(4, 1e-3)), truth)
+    assert acc2.force_rmse == pytest.approx(0.05, rel=1e-12)
 
 
 def test_score_bad_input():

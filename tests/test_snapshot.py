@@ -103,7 +103,8 @@ def test_scipy_least_squares_agrees_with_own_solver():
 # ----------------------------------------------------------------------------- CRLB
 def fd_fisher(loads, noise_cov, h=1e-6):
     """Independent Fisher information by central differences of fg.solve_static in the
-    documented θ: point (s, fx, fy), distributed (c, w, qx, qy)."""
+    documented θ: point (s, fx, fy), distributed (c, w, fx, fy) with the resultant
+    (fx, fy) spread uniformly over [c − w/2, c + w/2]."""
     def build(th):
         out, i = [], 0
         for ld in loads:
@@ -112,7 +113,8 @@ def fd_fisher(loads, noise_cov, h=1e-6):
                 i += 3
             else:
                 c, w = th[i], th[i + 1]
-                out.append(fg.DistributedLoad(c - w / 2, c + w / 2, (th[i + 2], th[i + 3], 0.0)))
+                out.append(fg.DistributedLoad(c - w / 2, c + w / 2,
+                                              (th[i + 2] / w, th[i + 3] / w, 0.0)))
                 i += 4
         return out
 
@@ -121,7 +123,8 @@ def fd_fisher(loads, noise_cov, h=1e-6):
         if isinstance(ld, fg.PointLoad):
             th0 += [ld.s, ld.force[0], ld.force[1]]
         else:
-            th0 += [(ld.start + ld.end) / 2, ld.end - ld.start, *ld.force_per_length[:2]]
+            w = ld.end - ld.start
+            th0 += [(ld.start + ld.end) / 2, w, *(w * np.asarray(ld.force_per_length[:2]))]
     th0 = np.array(th0)
     J = np.empty((2 * STATIONS.size, th0.size))
     opts = fg.SolverOptions(steps=64, tol=1e-13)

@@ -292,7 +292,8 @@ def _theta(kinds: tuple[str, ...], phi: NDArray[np.float64], coef: NDArray[np.fl
         else:
             a, b = sorted((phi[i], phi[i + 1]))
             sgn = 1.0 if phi[i + 1] >= phi[i] else -1.0
-            dists.append([0.5 * (a + b), b - a, sgn * cx, sgn * cy])
+            # the amplitudes are forces per length; θ holds the resultant
+            dists.append([0.5 * (a + b), b - a, sgn * cx * (b - a), sgn * cy * (b - a)])
             i += 2
     points.sort(key=lambda r: r[0])
     dists.sort(key=lambda r: r[0])

@@ -45,10 +45,9 @@ posterior probabilities can be interpreted):
   nothing that is measured and is excluded from the model (else an unneeded extra load
   could hide there at no cost in the evidence);
 * force components (fx, fy, fz) independent N(0, (``force_scale`` = 2 N)²); for a
-  distributed load the same prior on its resultant (qx, qy)·w, i.e. q | w ~
-  N(0, (force_scale / w)²) — a narrow distributed load is a priori as plausible as
-  the point load it resembles, and its width costs an Occam factor when the data
-  cannot resolve it;
+  distributed load the same prior on its resultant (fx, fy) — a narrow distributed
+  load is a priori as plausible as the point load it resembles, and its width costs an
+  Occam factor when the data cannot resolve it;
 * loads of one kind are exchangeable (the evidence counts the K! labellings);
 * the Laplace approximation is taken at the maximum-likelihood estimate; the uniform
   priors enter its Hessian with their variance (L²/12) so that directions the data do
@@ -57,10 +56,9 @@ posterior probabilities can be interpreted):
   curvature over one grating spacing (the cost is flat to second order in w at w → 0).
 
 Internally a distributed load is optimised in its edges and resultant
-(a, b, Qx, Qy) = (c − w/2, c + w/2, qx·w, qy·w) with 0 ≤ a < b ≤ L, b − a ≥ L·1e-3 (a
-load may end exactly at the base or the tip, and the problem stays well conditioned as
-a load narrows); θ, covariance and names are reported in (c, w, qx, qy). Loads of one
-kind are reported sorted by location.
+(a, b, fx, fy) = (c − w/2, c + w/2, fx, fy) with 0 ≤ a < b ≤ L, b − a ≥ L·1e-3 (a
+load may end exactly at the base or the tip); θ, covariance and names are reported in
+(c, w, fx, fy). Loads of one kind are reported sorted by location.
 
 Wavelength-level input: :func:`estimate_snapshot_wavelengths` converts wavelengths to
 curvature with :meth:`fbgfilter.MulticoreFiber.curvature_from_wavelengths` (per-station
@@ -295,10 +293,10 @@ def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, noise_std, noi
 class _Problem:
     """Whitened residual r(φ) = W (h(θ(φ)) − y) [; U (θ(φ) − μ)] of one hypothesis.
 
-    φ is θ with each distributed load's (c, w, qx, qy) replaced by its edges and
-    resultant (a, b, Qx, Qy) = (c − w/2, c + w/2, qx·w, qy·w): the resultant stays
-    finite as a load narrows towards a point load, which keeps the problem well
-    conditioned.
+    φ is θ with each distributed load's (c, w) replaced by its edges
+    (a, b) = (c − w/2, c + w/2), so that box bounds keep the load on the rod; the
+    resultant (fx, fy) of θ stays finite as a load narrows towards a point load, which
+    keeps the problem well conditioned.
     """
 
     def __init__(self, model: MeasurementModel, data: _Data,
@@ -356,8 +354,6 @@ class _Problem:
         for k in self.dist_idx:
             c, w = p[..., k].copy(), p[..., k + 1].copy()
             p[..., k], p[..., k + 1] = c - 0.5 * w, c + 0.5 * w
-            p[..., k + 2] = p[..., k + 2] * w
-            p[..., k + 3] = p[..., k + 3] * w
         return p
 
     def theta(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -374,23 +370,14 @@ class _Problem:
                     break
                 w = np.where(out, np.nextafter(w, 0.0), w)
             t[..., k], t[..., k + 1] = c, w
-            t[..., k + 2] = t[..., k + 2] / w
-            t[..., k + 3] = t[..., k + 3] / w
         return t
 
     def dtheta(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """dθ/dφ, (..., n, n)."""
         D = np.broadcast_to(self._eye, phi.shape + (self.n,)).copy()
         for k in self.dist_idx:
-            a, b = phi[..., k], phi[..., k + 1]
-            w = b - a
             D[..., k, k] = D[..., k, k + 1] = 0.5
             D[..., k + 1, k], D[..., k + 1, k + 1] = -1.0, 1.0
-            for c in (2, 3):
-                Q = phi[..., k + c]
-                D[..., k + c, k] = Q / w ** 2
-                D[..., k + c, k + 1] = -Q / w ** 2
-                D[..., k + c, k + c] = 1.0 / w
         return D
 
     def project(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -749,7 +736,7 @@ def _rcond(H: NDArray[np.float64]) -> float:
 
 def _location_and_force_blocks(lm: LoadModel):
     """Indices in φ of: locations (s, a, b), point forces (fx, fy[, fz]), and the
-    distributed-load resultants (Qx, Qy)."""
+    distributed-load resultants (fx, fy)."""
     pw = lm.point_width
     loc, frc, fpl = [], [], []
     for i in range(lm.n_point):
@@ -1006,7 +993,7 @@ def _nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
     w2 = min(1.5 * spacing, L)
     pw, dw = _blocks(lm_w, th_w)
     loads = [("point", b, float(np.hypot(b[1], b[2]))) for b in pw]
-    loads += [("dist", b, float(np.hypot(b[2], b[3]) * b[1])) for b in dw]
+    loads += [("dist", b, float(np.hypot(b[2], b[3]))) for b in dw]
     loads.sort(key=lambda x: -x[2])
     points, dists = [], []
     for kind, b, _ in loads:
@@ -1016,10 +1003,9 @@ def _nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
             dists.append(np.asarray(b, dtype=float))
         elif kind == "point" and len(dists) < lm_t.n_dist:
             c = float(np.clip(b[0], w2 / 2, L - w2 / 2))
-            dists.append(np.array([c, w2, b[1] / w2, b[2] / w2]))
+            dists.append(np.array([c, w2, b[1], b[2]]))
         elif kind == "dist" and len(points) < lm_t.n_point:
-            f = b[2:4] * b[1]
-            points.append(np.array([b[0], f[0], f[1]] + ax))
+            points.append(np.array([b[0], b[2], b[3]] + ax))
     if len(points) < lm_t.n_point or len(dists) < lm_t.n_dist:
         if th_t is None:
             return None
@@ -1061,9 +1047,9 @@ def _swap_roles(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64
     pw = lm.point_width
     k = pw * lm.n_point
     s, f = theta[0], theta[1:3]
-    c, w, q = theta[k], max(theta[k + 1], 1e-3 * lm.length), theta[k + 2:k + 4]
-    t[0], t[1:3] = c, q * w
-    t[k], t[k + 1], t[k + 2:k + 4] = s, w, f / w
+    c, w, F = theta[k], max(theta[k + 1], 1e-3 * lm.length), theta[k + 2:k + 4]
+    t[0], t[1:3] = c, F
+    t[k], t[k + 1], t[k + 2:k + 4] = s, w, f
     return t
 
 
@@ -1346,19 +1332,18 @@ class _Runner:
         starts = []
         for j in range(lm.n_dist):
             k = base + 4 * j
-            c, w, q = th[k], th[k + 1], th[k + 2:k + 4]
+            c, w, Q = th[k], th[k + 1], th[k + 2:k + 4]
             if w >= spacing:
                 continue
             w2 = min(1.5 * spacing, L)
-            Q = q * w
             t = th.copy()
-            t[k], t[k + 1], t[k + 2:k + 4] = np.clip(c, w2 / 2, L - w2 / 2), w2, Q / w2
+            t[k], t[k + 1] = np.clip(c, w2 / 2, L - w2 / 2), w2
             starts.append(t)
             for i in range(lm.n_point):
                 s, f = th[pw * i], th[pw * i + 1:pw * i + 3]
                 t = th.copy()
                 t[pw * i], t[pw * i + 1:pw * i + 3] = c, Q
-                t[k], t[k + 1], t[k + 2:k + 4] = np.clip(s, w2 / 2, L - w2 / 2), w2, f / w2
+                t[k], t[k + 1], t[k + 2:k + 4] = np.clip(s, w2 / 2, L - w2 / 2), w2, f
                 starts.append(t)
         if not starts:
             return fit
