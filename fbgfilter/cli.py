@@ -331,16 +331,17 @@ def _track_inputs(data, config, temperature: bool) -> dict:
                 noise_pm=config.noise_pm, temperature=temperature)
 
 
-def tune_process(data, config, loads: str, *, process: str = "random_walk",
+def tune_process(data, config, loads: str, *, process: str = "auto",
                  tune_frames: int = DEFAULT_TUNE_FRAMES, temperature: bool = True):
-    """The process model :func:`~fbgfilter.estimators.tracking.track` tunes on the first
-    ``tune_frames`` frames (shared by every tracker in a comparison).
+    """The process model :func:`~fbgfilter.estimators.tracking.track` chooses and tunes on
+    ``tune_frames`` frames spread over the recording (shared by every tracker in a
+    comparison); ``process`` is "auto", "random_walk" or "constant_velocity".
 
     Returns
     -------
     (ProcessModel, seconds)
     """
-    from .estimators.tracking import track
+    from .estimators.tracking import track, tuning_frames
 
     if isinstance(tune_frames, bool) or int(tune_frames) != tune_frames or tune_frames < 3:
         raise ValueError(f"--tune-frames must be an integer >= 3, got {tune_frames}")
@@ -349,12 +350,14 @@ def tune_process(data, config, loads: str, *, process: str = "random_walk",
         raise ValueError(f"the recording has {data.n_frames} frames; tuning the process "
                          f"noise needs at least 3")
     start = time.perf_counter()
-    head = _track_inputs(data, config, temperature)
+    # the frames track() itself would tune on; one EKF pass over them afterwards
+    idx = tuning_frames(data.n_frames, k)
+    sub = _track_inputs(data, config, temperature)
     for key in ("curvature", "wavelengths"):
-        if key in head:
-            head[key] = head[key][:k]
-    series = track(data.times[:k], rod=config.rod, loads=loads, method="ekf",
-                   process=process, tune_frames=k, **head)
+        if key in sub:
+            sub[key] = sub[key][idx]
+    series = track(data.times[idx], rod=config.rod, loads=loads, method="ekf",
+                   process=process, tune_frames=idx.size, **sub)
     return series.diagnostics["process"], time.perf_counter() - start
 
 
@@ -436,7 +439,8 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
         Load-model spec ("point:1", ...); "auto" only with "snapshot".
     process : ProcessModel or str, optional
         Trackers: a tuned process model (e.g. from :func:`tune_process`), or the kind
-        ("random_walk", "constant_velocity") to tune here. Default: tune a random walk.
+        ("auto", "random_walk", "constant_velocity") to tune here. Default: "auto" (as
+        :func:`~fbgfilter.estimators.tracking.track`).
     lag : float
         Smoother lag of "fixed-lag", s.
     temperature : bool
@@ -467,10 +471,10 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
     if process is None or isinstance(process, str):
         with progress.stage("tuning the process noise"):
             process, tune_s = tune_process(data, config, loads,
-                                           process=process or "random_walk",
+                                           process=process or "auto",
                                            tune_frames=tune_frames, temperature=temperature)
-        note = (f"process noise ({process.kind}) tuned on the first "
-                f"{min(tune_frames, data.n_frames)} frames in {tune_s:.1f} s")
+        note = (f"process {process.kind} tuned on {min(tune_frames, data.n_frames)} frames "
+                f"spread over the recording in {tune_s:.1f} s")
     start = time.perf_counter()
     with progress.stage(method):
         series = track(data.times, rod=config.rod, loads=loads, method=method,
@@ -557,11 +561,13 @@ def _run_methods(data, config, methods: Sequence[str], loads: str, *, process: s
 def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lag", metavar="S", type=float, default=DEFAULT_LAG,
                    help="smoother lag of fixed-lag, s (default: %(default)s)")
-    p.add_argument("--process", choices=("random_walk", "constant_velocity"),
-                   default="random_walk",
-                   help="motion model of the loads for the trackers (default: %(default)s)")
+    p.add_argument("--process", choices=("auto", "random_walk", "constant_velocity"),
+                   default="auto",
+                   help="motion model of the loads for the trackers; auto: the one with "
+                        "the larger innovation likelihood (default: %(default)s)")
     p.add_argument("--tune-frames", metavar="N", type=int, default=DEFAULT_TUNE_FRAMES,
-                   help="frames used to tune the process noise (default: %(default)s)")
+                   help="frames, spread over the recording, used to choose and tune the "
+                        "process noise (default: %(default)s)")
     p.add_argument("--no-temperature", action="store_true",
                    help="wavelength recordings: do not track a uniform temperature "
                         "change dT (K)")
@@ -649,11 +655,13 @@ def _run_demo(args: argparse.Namespace) -> int:
           f"curvature noise {config.noise_std:g} 1/m")
     print(f"recording: {sim.n_frames} frames at {args.rate:g} Hz -> {rec_path} "
           f"(config {cfg_path})")
-    runs, tune_s = _run_methods(data, config, methods, spec, process="random_walk",
+    runs, tune_s = _run_methods(data, config, methods, spec, process="auto",
                                 lag=DEFAULT_LAG, temperature=True,
                                 tune_frames=DEMO_TUNE_FRAMES, progress=progress)
-    print(f"process noise tuned on the first {min(DEMO_TUNE_FRAMES, sim.n_frames)} frames "
-          f"in {tune_s:.1f} s (shared by the trackers)")
+    kind = next((r.series.diagnostics["process"].kind for r in runs
+                 if "process" in r.series.diagnostics), "")
+    print(f"process {kind} chosen and tuned on {min(DEMO_TUNE_FRAMES, sim.n_frames)} frames "
+          f"spread over the recording in {tune_s:.1f} s (shared by the trackers)")
     print(accuracy_table(runs, lambda s: _truth_for(data, s)))
     for r in runs:
         csv_path, _ = io.write_estimates(out / f"demo_{r.method}.csv", r.series)

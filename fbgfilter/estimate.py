@@ -100,9 +100,9 @@ class EstimateSeries:
     Attributes
     ----------
     times : (T,) s
-    mean : (T, n)
-    cov : (T, n, n)
-    names : tuple of str
+    mean : (T, n_state) state per frame: θ, then "dT" and rates where tracked
+    cov : (T, n_state, n_state)
+    names : tuple of str, the n_state names
     load_model : LoadModel
     nis : (T,) normalised innovation squared per step (NaN where not updated)
     log_likelihood : float
@@ -150,6 +150,13 @@ class EstimateSeries:
     def std(self) -> NDArray[np.float64]:
         """(T, n) standard deviations."""
         return np.sqrt(np.maximum(np.diagonal(self.cov, axis1=1, axis2=2), 0.0))
+
+    @property
+    def theta(self) -> NDArray[np.float64]:
+        """(T, n) the load parameters θ of ``load_model`` per frame: the leading columns
+        of ``mean`` (a state may append a temperature change "dT" and, with a
+        constant-velocity process, the rates "<name>.rate")."""
+        return self.mean[:, : self.load_model.n_params]
 
     def loads(self, k: int) -> list:
         """Load objects at frame k."""

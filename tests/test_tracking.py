@@ -7,6 +7,8 @@ estimates (accuracy of the default), simulated noise levels (tuning).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.stats import binom, chi2
@@ -15,7 +17,7 @@ import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
 from fbgfilter.estimators.process import ProcessModel
 from fbgfilter.estimators.snapshot import estimate_snapshot
-from fbgfilter.estimators.tracking import default_process_noise, track, tune_noise
+from fbgfilter.estimators.tracking import default_process_noise, track, tune_noise, tuning_frames
 from fbgfilter.simulate import (Recording, moving_point_load, sample_process,
                                 simulate_recording)
 
@@ -266,38 +268,46 @@ def test_tune_noise_recovers_simulated_noise_levels():
 
 # --------------------------------------------------------------------------- façade
 def test_track_default_is_accurate_and_consistent():
-    """A newcomer's first call: only noise_std. On a slowly moving load the filtered
-    force RMSE is well below the per-frame snapshot RMSE, smoothed below filtered, and
-    the intervals are roughly calibrated (the truth is not a random walk)."""
-    rec = _moving_recording(21, period=20.0)
+    """A newcomer's first call: only noise_std. On a slowly moving load the default
+    chooses the constant-velocity process, the filtered force RMSE is at most half the
+    per-frame snapshot RMSE (issue 4's target), smoothed is below filtered, and the
+    intervals are roughly calibrated (the truth is neither process exactly)."""
+    T = 1000
+    rec = _moving_recording(21, T=T, period=20.0)
     truth = rec.truth
     s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA)
-    assert s.names == LM.names and s.mean.shape == (300, 3) and s.cov.shape == (300, 3, 3)
+    ll = s.diagnostics["process_log_likelihood"]
+    assert s.diagnostics["process"].kind == "constant_velocity"
+    assert ll["constant_velocity"] > ll["random_walk"]
+    assert s.names == LM.names + tuple(f"{n}.rate" for n in LM.names)
+    assert s.theta.shape == (T, 3) and s.mean.shape == (T, 6)
+    np.testing.assert_array_equal(s.theta, s.mean[:, :3])
     assert s.diagnostics["initial"]["source"] == "snapshot"
     assert s.diagnostics["tuning"] is not None and s.diagnostics["method"] == "ukf"
     snap = []
     prev = None
-    for k in range(0, 300, 3):
+    for k in range(0, T, 5):
         prev = estimate_snapshot(ROD, STATIONS, rec.curvature[k], SIGMA, "point:1",
                                  initial=prev)
         snap.append(prev.mean)
     snap = np.array(snap)
-    rmse_snap = np.sqrt(np.mean((snap[:, 1:] - truth[::3, 1:]) ** 2))
-    rmse_filt = np.sqrt(np.mean((s.mean[:, 1:] - truth[:, 1:]) ** 2))
-    assert rmse_filt < 0.6 * rmse_snap, (rmse_filt, rmse_snap)
-    z = (s.mean - truth) / s.std
+    rmse_snap = np.sqrt(np.mean((snap[:, 1:] - truth[::5, 1:]) ** 2))
+    rmse_filt = np.sqrt(np.mean((s.theta[:, 1:] - truth[:, 1:]) ** 2))
+    assert rmse_filt < 0.5 * rmse_snap, (rmse_filt, rmse_snap)
+    z = (s.theta - truth) / s.std[:, :3]
     coverage = np.mean(np.abs(z) < 1.96)
     assert 0.88 < coverage < 0.995
     sm = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, method="ukf-rts",
                process=s.diagnostics["process"])
-    rmse_smooth = np.sqrt(np.mean((sm.mean[:, 1:] - truth[:, 1:]) ** 2))
+    rmse_smooth = np.sqrt(np.mean((sm.theta[:, 1:] - truth[:, 1:]) ** 2))
     assert rmse_smooth < rmse_filt
     # series API
     loads = s.loads(150)
     assert len(loads) == 1 and isinstance(loads[0], fg.PointLoad)
     assert loads[0].s == pytest.approx(truth[150, 0], abs=2e-3)
-    assert s.magnitudes.shape == (300, 1) and np.all(s.magnitude_std > 0)
-    assert s[10].names == LM.names and s[10].time == rec.times[10]
+    assert s.magnitudes.shape == (T, 1) and np.all(s.magnitude_std > 0)
+    assert s[10].names == s.names and s[10].time == rec.times[10]
+    np.testing.assert_array_equal(s[10].theta, s.theta[10])
 
 
 def test_track_wavelength_level_with_temperature():
@@ -404,3 +414,50 @@ def test_track_warns_when_the_tuning_reaches_its_bounds():
         s = track(times, rec.curvature, rod=ROD, stations=STATIONS, method="ekf")
     assert s.diagnostics["tuning"].diagnostics["at_bound"]
     assert np.all(np.abs((s.mean[-1] - truth[-1]) / s.std[-1]) < 4)
+
+
+def test_tuning_frames_spread_over_the_recording():
+    np.testing.assert_array_equal(tuning_frames(200, 300), np.arange(200))
+    idx = tuning_frames(1000, 300)
+    assert idx.size == 300 and idx[0] == 0 and idx[-1] == 999
+    assert np.all(np.diff(idx) >= 3) and np.all(np.diff(idx) <= 4)
+
+
+def test_auto_process_chooses_random_walk_for_a_random_walk_truth():
+    """Loads that wander as a random walk: the likelihood prefers the random walk, and
+    its tuned density is close to the true one."""
+    T = 250
+    times = np.arange(T) * 0.01
+    true_proc = ProcessModel("random_walk", Q_MOVING)
+    truth = sample_process(true_proc, [0.12, 0.25, -0.1], times, np.random.default_rng(4))
+    rec = simulate_recording(ROD, STATIONS, LM, truth, times, SIGMA,
+                             np.random.default_rng(5))
+    s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
+              method="ekf")
+    ll = s.diagnostics["process_log_likelihood"]
+    assert s.diagnostics["process"].kind == "random_walk", ll
+    assert ll["random_walk"] > ll["constant_velocity"]
+    assert s.mean.shape == (T, 3)
+    ratio = s.diagnostics["process"].spectral_density / Q_MOVING
+    assert np.all((ratio > 0.4) & (ratio < 2.5)), ratio
+    z = (s.theta - truth) / s.std
+    assert 0.90 < np.mean(np.abs(z) < 1.96) < 0.99
+
+
+def test_auto_process_on_a_very_slow_load_is_calibrated():
+    """A load that moves with a period six times the recording: tuned on frames spread
+    over the recording, the constant-velocity noise does not collapse to its bound (it
+    did when tuned on short stretches), and the intervals stay calibrated."""
+    T = 1000
+    times = np.arange(T) * 0.01
+    truth = moving_point_load(times, period=60.0)
+    rec = simulate_recording(ROD, STATIONS, LM, truth, times, SIGMA,
+                             np.random.default_rng(7))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)   # no "reached their bounds"
+        s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
+                  method="ekf")
+    assert s.diagnostics["process"].kind == "constant_velocity"
+    assert not s.diagnostics["tuning"].diagnostics["at_bound"]
+    z = (s.theta - truth) / s.std[:, :3]
+    assert 0.93 < np.mean(np.abs(z[50:]) < 1.96) < 0.995

@@ -68,6 +68,8 @@ __all__ = [
     "StateConstraints",
     "default_process_noise",
     "guard_covariance",
+    "ProcessChoice",
+    "choose_process",
     "initial_state",
     "make_tracker",
     "nis_threshold",
@@ -77,6 +79,7 @@ __all__ = [
     "state_names",
     "track",
     "tune_noise",
+    "tuning_frames",
 ]
 
 #: default NIS gate: frames beyond the 0.999 quantile of χ²(rows) are rejected
@@ -676,13 +679,13 @@ class SequentialTracker:
 def rod_scales(model: Any) -> NDArray[np.float64]:
     """Typical magnitude of each θ component from the rod's scales, (n,).
 
-    Locations and widths: the rod length L (m). Forces: EI/L² (N), the force that bends
-    the rod to a curvature of about 1/L. Forces per length: EI/L³ (N/m). Temperature
-    change "dT": 1 K.
+    Locations and widths: the rod length L (m). Forces (point loads and distributed
+    loads' resultants): EI/L² (N), the force that bends the rod to a curvature of about
+    1/L. Temperature change "dT": 1 K.
     """
     rod = model.rod
     L, EI = rod.length, rod.EI
-    unit_scale = {"m": L, "N": EI / L ** 2, "N/m": EI / L ** 3}
+    unit_scale = {"m": L, "N": EI / L ** 2}
     lm = model.load_model
     out = [unit_scale[u] for u in lm.units]
     out += [1.0] * (int(model.n_params) - lm.n_params)  # dT
@@ -713,15 +716,22 @@ def default_process_noise(model: Any, kind: str = "random_walk", duration: float
 
 
 def _default_groups(model: Any) -> list[NDArray[np.int64]]:
-    """Tuning groups of θ: locations/widths (m) and everything else."""
+    """Tuning groups of θ: load locations (s, c), distributed-load widths (w), and
+    everything else (forces, dT).
+
+    A width is only weakly observable (its curvature signature is of second order) and
+    changes at its own pace, so it gets its own factor rather than sharing the
+    locations' (which the data fix much more tightly)."""
     lm = getattr(model, "load_model", None)
     n = int(model.n_params)
     if lm is None:
         return [np.arange(n)]
-    units = list(lm.units) + ["K"] * (n - lm.n_params)
-    geo = np.asarray([i for i, u in enumerate(units) if u == "m"], dtype=int)
-    rest = np.asarray([i for i, u in enumerate(units) if u != "m"], dtype=int)
-    return [g for g in (geo, rest) if g.size]
+    kinds = [nm.split(".")[-1] for nm in lm.names] + ["dT"] * (n - lm.n_params)
+    loc = np.asarray([i for i, k in enumerate(kinds) if k in ("s", "c")], dtype=int)
+    width = np.asarray([i for i, k in enumerate(kinds) if k == "w"], dtype=int)
+    rest = np.asarray([i for i, k in enumerate(kinds) if k not in ("s", "c", "w")],
+                      dtype=int)
+    return [g for g in (loc, width, rest) if g.size]
 
 
 # --------------------------------------------------------------------------- tuning
@@ -1040,30 +1050,148 @@ def snapshot_reinitialiser(model: MeasurementModel, *, noise_std: Any = None,
     return reinitialise
 
 
-#: a long recording is tuned on this many stretches spread over it
-TUNE_SEGMENTS = 4
+def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[np.int64]:
+    """Frames the automatic tuning scores: all of a recording with at most ``frames``
+    frames, else ``frames`` frames spread evenly over it (every k-th).
+
+    Spreading the frames (rather than scoring the first ones, or a few short stretches)
+    lets the fit see how the loads move over the whole recording: a slow motion looks
+    linear over a short stretch, where the likelihood of a constant-velocity model then
+    prefers (wrongly) no process noise at all. The process noise is a spectral density,
+    so it is estimated at the coarser frame interval and applies at the full rate."""
+    if n_frames <= frames:
+        return np.arange(n_frames)
+    return np.unique(np.linspace(0, n_frames - 1, int(frames)).round().astype(int))
 
 
-def _tuning_segments(model, Z, process, x0, P0, frames: int, noise_std, noise_pm):
-    """Frame ranges (with priors) for the automatic tuning: the whole recording when it
-    has at most ``frames`` frames, else ``TUNE_SEGMENTS`` stretches of
-    ``frames / TUNE_SEGMENTS`` frames spread evenly over it (the first from the tracker's
-    prior, the others from a snapshot of their first usable frame), so that the fitted
-    noise represents the whole recording."""
-    T = Z.shape[0]
-    if T <= frames:
-        return [(0, T, x0, P0)]
-    length = max(frames // TUNE_SEGMENTS, 3)
-    starts = np.linspace(0, T - length, TUNE_SEGMENTS).astype(int)
-    segs = [(0, length, x0, P0)]
-    for a in starts[1:]:
-        try:
-            m, P, _ = initial_state(model, Z[a:a + length], process, noise_std=noise_std,
-                                    noise_pm=noise_pm)
-        except (ValueError, ConvergenceError):
-            continue
-        segs.append((int(a), int(a) + length, m, P))
-    return segs
+#: filter passes at most per candidate of the automatic tuning (a candidate that fits
+#: the recording badly, e.g. constant velocity for a jittering load, converges slowly
+#: and is not chosen anyway)
+AUTO_MAX_EVALUATIONS = 60
+#: process kinds that ``process="auto"`` chooses between
+AUTO_PROCESSES = ("random_walk", "constant_velocity")
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessChoice:
+    """Result of :func:`choose_process`: the process model a tracker should use.
+
+    Attributes
+    ----------
+    process : ProcessModel
+    prior_mean : (n_state,), prior_cov : (n_state, n_state)
+        The tracker's prior for that process model.
+    initial : dict
+        How the prior was obtained ("source", "frame").
+    tuning : NoiseTuning or None
+        The fit of the chosen model (None when the noise was not tuned).
+    log_likelihood : dict
+        Innovation log-likelihood on the tuning frames of each candidate kind.
+    """
+
+    process: ProcessModel
+    prior_mean: NDArray[np.float64]
+    prior_cov: NDArray[np.float64]
+    initial: dict
+    tuning: NoiseTuning | None
+    log_likelihood: Mapping[str, float]
+
+
+def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
+                   noise_cov: ArrayLike, *, process: str | ProcessModel = "auto",
+                   process_noise: str | ArrayLike = "auto",
+                   noise_std: Any = None, noise_pm: Any = None,
+                   prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
+                   gate: float | None = DEFAULT_GATE,
+                   tune_frames: int = DEFAULT_TUNE_FRAMES) -> ProcessChoice:
+    """The process model (motion model and noise) and prior of :func:`track`.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+    times : (T,) s, measurements : (T, m)
+    noise_cov : (m, m) measurement noise covariance R
+    process : {"auto", "random_walk", "constant_velocity"} or ProcessModel
+        "auto": fit both kinds and keep the one with the larger innovation
+        log-likelihood on the tuning frames (both have one noise factor per group, so
+        this is also the AIC choice). A ProcessModel is used as it is.
+    process_noise : "auto", "rod" or (n,) array_like
+        "auto": rod-scale density tuned on the frames of :func:`tuning_frames`; "rod":
+        the rod-scale density untuned ("auto" kinds then compared by the likelihood of
+        one pass each); an array: q per θ component of the named kind (of a random
+        walk with ``process="auto"``).
+    noise_std, noise_pm, prior : as for :func:`track`
+    gate : NIS gate of the tuning passes
+    tune_frames : int, frames scored (spread over the recording)
+
+    Returns
+    -------
+    ProcessChoice
+    """
+    t = _check_times(times)
+    Z = np.asarray(measurements, dtype=float)
+    T, n = t.size, int(model.n_params)
+    if int(tune_frames) != tune_frames or tune_frames < 3:
+        raise ValueError(f"tune_frames must be an integer >= 3, got {tune_frames}")
+    duration = float(t[-1] - t[0]) if T > 1 else 1.0
+    if isinstance(process, ProcessModel):
+        if process.n_params != n:
+            raise ValueError(f"process has {process.n_params} parameters, the model {n}")
+        x0, P0, info = initial_state(model, Z, process, noise_std=noise_std,
+                                     noise_pm=noise_pm, prior=prior)
+        return ProcessChoice(process, x0, P0, info, None, {})
+    kind = str(process)
+    if kind not in ("auto",) + AUTO_PROCESSES:
+        raise ValueError(f"process must be 'auto', 'random_walk', 'constant_velocity' or a "
+                         f"ProcessModel, got {process!r}")
+    kinds = AUTO_PROCESSES if kind == "auto" else (kind,)
+    if isinstance(process_noise, str):
+        if process_noise not in ("auto", "rod"):
+            raise ValueError(f"process_noise must be 'auto', 'rod' or an array, got "
+                             f"{process_noise!r}")
+        candidates = [default_process_noise(model, k, duration) for k in kinds]
+    else:
+        q = np.broadcast_to(np.asarray(process_noise, dtype=float), (n,))
+        # densities of one kind: with "auto" they are a random walk's (θ²/s)
+        candidates = [ProcessModel("random_walk" if kind == "auto" else kind, q)]
+    tune = isinstance(process_noise, str) and process_noise == "auto" and T > 2
+    idx = tuning_frames(T, int(tune_frames))
+    R = _check_covariance("noise_cov", noise_cov, int(model.n_meas))
+    x0, P0, info = initial_state(model, Z, candidates[0], noise_std=noise_std,
+                                 noise_pm=noise_pm, prior=prior)
+    results = []
+    for proc in candidates:
+        if proc.n_state == x0.size:
+            m0, C0 = x0, P0
+        else:   # the same θ prior, with (or without) rates
+            m0, C0, _ = initial_state(model, Z, proc, prior=(x0[:n], P0[:n, :n]))
+        tuning = None
+        if tune:
+            tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0, R,
+                                tune_measurement=False, groups=_default_groups(model),
+                                gate=gate, xtol=0.05, ftol=0.05,
+                                max_evaluations=AUTO_MAX_EVALUATIONS)
+            proc, ll = tuning.process, tuning.log_likelihood
+        elif len(candidates) > 1:
+            from .kalman import EKFTracker
+
+            fw = EKFTracker(model=model, process=proc, prior_mean=m0, prior_cov=C0,
+                            noise_cov=R, gate=gate).forward(t[idx], Z[idx])
+            ll = float(np.nansum(fw["robust_log_likelihood"]))
+        else:
+            ll = float("nan")
+        results.append((proc, m0, C0, tuning, ll))
+    best = max(range(len(results)),
+               key=lambda i: results[i][4] if np.isfinite(results[i][4]) else -np.inf)
+    proc, m0, C0, tuning, _ = results[best]
+    if tuning is not None and tuning.diagnostics["at_bound"]:
+        warnings.warn(f"the tuned process-noise factors {tuning.process_scale} "
+                      f"({proc.kind}) reached their bounds: the tuning frames hardly "
+                      f"constrain the noise (e.g. a load that does not move within them); "
+                      f"check the result or pass process_noise explicitly",
+                      RuntimeWarning, stacklevel=3)
+    lls = {r[0].kind: r[4] for r in results} if len(results) > 1 else {}
+    return ProcessChoice(proc, m0, C0, info, tuning, lls)
 
 
 # --------------------------------------------------------------------------- façade
@@ -1104,7 +1232,7 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
           method: str = "ukf", noise_std: float | ArrayLike = 0.02,
           wavelengths: ArrayLike | None = None, fiber: MulticoreFiber | None = None,
           noise_pm: float | ArrayLike = 1.0, temperature: bool = False,
-          process: str | ProcessModel = "random_walk",
+          process: str | ProcessModel = "auto",
           process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
           gate: float | None = DEFAULT_GATE, robust: float | None = None,
@@ -1143,22 +1271,29 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
         Wavelength noise standard deviation, pm (wavelength level).
     temperature : bool
         Wavelength level: also track a uniform temperature change dT (K).
-    process : {"random_walk", "constant_velocity"} or ProcessModel
-        Motion model of θ. A ProcessModel fixes the process noise too.
+    process : {"auto", "random_walk", "constant_velocity"} or ProcessModel
+        Motion model of θ. "auto" (default): both kinds are fitted (see
+        ``process_noise``) and the one with the larger innovation log-likelihood on the
+        tuning frames is used (:func:`choose_process`) — constant velocity for loads
+        that move smoothly, random walk for loads that jump or jitter. With constant
+        velocity the state holds θ and its rates ("<name>.rate"): ``mean`` is then
+        (T, 2n), and ``series.theta`` is always θ (T, n). A ProcessModel fixes the
+        process noise too.
     process_noise : "auto", "rod" or (n,) array_like
         Spectral density of the process noise.
 
         * "auto" (default): start from the rod-scale density of
           :func:`default_process_noise` (every component wanders by 10 % of its rod scale
-          — L for locations, EI/L² for forces, EI/L³ for forces per length, 1 K for dT —
-          over the recording's duration), then fit one factor for the locations/widths
-          and one for everything else to ``tune_frames`` frames (the whole recording if
-          shorter, else four stretches spread over it) by maximising the EKF innovation
-          log-likelihood (:func:`tune_noise`; R stays as given by ``noise_std``/
-          ``noise_pm``). Costs about 30–40 EKF passes over those frames.
+          — L for locations and widths, EI/L² for forces and resultants, 1 K for dT —
+          over the recording's duration), then fit one factor for the locations, one for
+          the widths of distributed loads and one for everything else to ``tune_frames``
+          frames (the whole recording if shorter, else that many spread evenly over it,
+          :func:`tuning_frames`) by maximising the EKF innovation log-likelihood
+          (:func:`tune_noise`; R stays as given by ``noise_std``/``noise_pm``). Costs
+          about 30–60 EKF passes over those frames per candidate kind.
         * "rod": the rod-scale density, untuned.
         * an array: q per θ component (θ²/s for a random walk, θ²/s³ for constant
-          velocity).
+          velocity; with ``process="auto"`` an array is a random walk's density).
     prior : Estimate or (mean, cov), optional
         Prior of θ (or of the full state) at the first frame. Default: the snapshot
         estimate of the first usable frame with its covariance × 100.
@@ -1180,10 +1315,13 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
     Returns
     -------
     EstimateSeries
-        ``times``, ``mean`` (T, n), ``cov`` (T, n, n), ``names``, ``loads(k)``,
+        ``times``, ``mean`` (T, n_state), ``cov`` (T, n_state, n_state), ``theta``
+        (T, n), ``names``, ``loads(k)``,
         ``magnitudes``/``magnitude_std``, ``nis``, ``log_likelihood``, ``rejected``;
         diagnostics also hold "method", "process" (the ProcessModel used), "noise_cov",
-        "initial" (how the prior was obtained) and "tuning" (a NoiseTuning or None).
+        "initial" (how the prior was obtained), "tuning" (a NoiseTuning or None) and
+        "process_log_likelihood" (kind -> log-likelihood of the candidates of
+        ``process="auto"``).
     """
     t = _check_times(times)
     T = t.size
@@ -1231,47 +1369,10 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
     R = model.noise_covariance(sd)
     n = model.n_params
 
-    # process model
-    duration = float(t[-1] - t[0]) if T > 1 else 1.0
-    tuning = None
-    if isinstance(process, ProcessModel):
-        proc = process
-        if proc.n_params != n:
-            raise ValueError(f"process has {proc.n_params} parameters, the model {n}")
-        kind = proc.kind
-    else:
-        kind = str(process)
-        if kind not in ("random_walk", "constant_velocity"):
-            raise ValueError(f"process must be 'random_walk', 'constant_velocity' or a "
-                             f"ProcessModel, got {process!r}")
-        if isinstance(process_noise, str):
-            if process_noise not in ("auto", "rod"):
-                raise ValueError(f"process_noise must be 'auto', 'rod' or an array, got "
-                                 f"{process_noise!r}")
-            proc = default_process_noise(model, kind, duration)
-        else:
-            q = np.broadcast_to(np.asarray(process_noise, dtype=float), (n,))
-            proc = ProcessModel(kind, q)
-
-    x0, P0, init_info = initial_state(model, Z, proc, noise_std=noise_std,
-                                      noise_pm=noise_pm, prior=prior)
-
-    if not isinstance(process, ProcessModel) and isinstance(process_noise, str) \
-            and process_noise == "auto" and T > 2:
-        if int(tune_frames) != tune_frames or tune_frames < 3:
-            raise ValueError(f"tune_frames must be an integer >= 3, got {tune_frames}")
-        segs = _tuning_segments(model, Z, proc, x0, P0, int(tune_frames), noise_std,
-                                noise_pm)
-        tuning = tune_noise(model, proc, t, Z, x0, P0, R, tune_measurement=False,
-                            groups=_default_groups(model), gate=gate, xtol=0.05, ftol=0.05,
-                            segments=segs)
-        proc = tuning.process
-        if tuning.diagnostics["at_bound"]:
-            warnings.warn(f"the tuned process-noise factors {tuning.process_scale} reached "
-                          f"their bounds: the tuning frames hardly constrain the noise (e.g. "
-                          f"a load that does not move, or moves smoothly, within them); "
-                          f"check the result or pass process_noise explicitly / a larger "
-                          f"tune_frames", RuntimeWarning, stacklevel=2)
+    choice = choose_process(model, t, Z, R, process=process, process_noise=process_noise,
+                            noise_std=noise_std, noise_pm=noise_pm, prior=prior, gate=gate,
+                            tune_frames=tune_frames)
+    proc, x0, P0 = choice.process, choice.prior_mean, choice.prior_cov
 
     if method.lower() in _KALMAN_METHODS and "reinitialise" not in tracker_kwargs:
         tracker_kwargs["reinitialise"] = snapshot_reinitialiser(model, noise_std=noise_std,
@@ -1280,8 +1381,9 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
                            noise_cov=R, gate=gate, robust=robust, lag=lag, **tracker_kwargs)
     series = tracker.run(t, Z)
     diag = dict(series.diagnostics)
-    diag.update({"method": method, "process": proc, "noise_cov": R, "initial": init_info,
-                 "tuning": tuning, "model": model})
+    diag.update({"method": method, "process": proc, "noise_cov": R,
+                 "initial": choice.initial, "tuning": choice.tuning,
+                 "process_log_likelihood": dict(choice.log_likelihood), "model": model})
     return EstimateSeries(series.times, series.mean, series.cov, series.names,
                           series.load_model, nis=series.nis,
                           log_likelihood=series.log_likelihood, rejected=series.rejected,
