@@ -461,3 +461,25 @@ def test_auto_process_on_a_very_slow_load_is_calibrated():
     assert not s.diagnostics["tuning"].diagnostics["at_bound"]
     z = (s.theta - truth) / s.std[:, :3]
     assert 0.93 < np.mean(np.abs(z[50:]) < 1.96) < 0.995
+
+
+def test_distributed_contact_default_is_calibrated():
+    """A contact patch that moves, widens and grows (scenario "distributed-contact"):
+    with the resultant in θ every component's 95 % interval covers the truth (the width
+    weakest: its signature is of second order), and so does the resultant magnitude.
+    With the force per length in θ the width and intensity intervals covered ≈ 20 %, and
+    a location test on |q|·w froze the patch in the UKF."""
+    from fbgfilter import scenarios
+
+    sim = scenarios.simulate_scenario("distributed-contact", rng=np.random.default_rng(0),
+                                      frames=250)
+    s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations, loads="dist:1",
+              method="ukf", noise_std=sim.noise)
+    z = np.abs(s.theta - sim.truth) / s.std[:, :4]
+    coverage = np.mean(z < 1.959964, axis=0)
+    assert np.all(coverage > 0.85) and np.mean(coverage) < 0.99, coverage
+    resultant = np.hypot(sim.truth[:, 2], sim.truth[:, 3])
+    zm = np.abs(s.magnitudes[:, 0] - resultant) / s.magnitude_std[:, 0]
+    assert 0.93 < np.mean(zm < 1.959964) <= 1.0
+    rmse = np.sqrt(np.mean((s.magnitudes[:, 0] - resultant) ** 2))
+    assert rmse < 0.01 * resultant.max()

@@ -164,21 +164,15 @@ def robust_log_likelihood(nis: float, logdet: float, dof: int, threshold: float)
 
 
 def _significant(x: NDArray[np.float64], P: NDArray[np.float64], fi: NDArray[np.int64],
-                 wi: int | None, snr: float) -> bool:
-    """Is the load's force magnitude (|f|, or |q|·w for a distributed load) at least
+                 snr: float) -> bool:
+    """Is the load's force magnitude |f| (a distributed load's resultant) at least
     ``snr`` standard deviations (delta method, as ``LoadModel.magnitudes``)?"""
     f = x[fi]
     norm = float(np.sqrt(f @ f))
     if norm == 0.0:
         return False
-    g = np.zeros(P.shape[0])
-    g[fi] = f / norm
-    mag = norm
-    if wi is not None:
-        g[fi] *= x[wi]
-        g[wi] = norm
-        mag = norm * x[wi]
-    return mag * mag >= snr * snr * float(g @ P @ g)
+    g = f / norm
+    return norm * norm >= snr * snr * float(g @ P[np.ix_(fi, fi)] @ g)
 
 
 def _check_vector(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
@@ -387,13 +381,9 @@ class SequentialTracker:
             groups.append(np.asarray(idx, dtype=int))
         return groups
 
-    def _force_index(self) -> list[tuple[NDArray[np.int64], int | None]]:
-        """Per load, (force indices, width index or None) in θ."""
-        lm = self.load_model
-        out = []
-        for k, fi in enumerate(lm.force_index()):
-            out.append((np.asarray(fi, dtype=int), None if k < lm.n_point else int(fi[0]) - 1))
-        return out
+    def _force_index(self) -> list[NDArray[np.int64]]:
+        """Per load, its force (resultant) indices in θ."""
+        return [np.asarray(fi, dtype=int) for fi in self.load_model.force_index()]
 
     # ------------------------------------------------------------------ filter hooks
     def _get_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -555,8 +545,8 @@ class SequentialTracker:
         """Consider update: do not correct the locations of loads without a detectable
         force (see ``freeze_snr``)."""
         x, P = self._get_state()
-        weak = [k for k, (fi, wi) in enumerate(self._force_blocks)
-                if not _significant(x, P, fi, wi, self.freeze_snr)]
+        weak = [k for k, fi in enumerate(self._force_blocks)
+                if not _significant(x, P, fi, self.freeze_snr)]
         if not weak:
             return
         idx = np.concatenate([self._load_groups[k] for k in weak])
