@@ -101,8 +101,9 @@ def accuracy(name, make, n, rng):
     """Fixed-hypothesis, cold-started estimates of n random frames.
 
     Force error per load: |ΔF| of the transverse force vector (point loads) or of the
-    resultant (qx, qy)·w (distributed loads), as a fraction of the largest applied
-    force (resultant) in the set; the error of q itself is reported too."""
+    resultant (fx, fy) of θ (distributed loads), as a fraction of the largest applied
+    force (resultant) in the set; the error of the force per length q = F / w is
+    reported too."""
     f_err, f_rel, f_max, loc_err, w_err, q_err, q_max, times = [], [], [], [], [], [], [], []
     conv = 0
     for _ in range(n):
@@ -121,8 +122,10 @@ def accuracy(name, make, n, rng):
         lidx = lm.location_index()
 
         def resultant(th, k):
-            f = th[fidx[k]]
-            return f if k < lm.n_point else f * th[lidx[k] + 1]
+            return th[fidx[k]]
+
+        def per_length(th, k):
+            return th[fidx[k]] / th[lidx[k] + 1]
 
         frame_max = max(np.linalg.norm(resultant(truth, k)) for k in range(lm.n_loads))
         for k in range(lm.n_loads):
@@ -133,8 +136,8 @@ def accuracy(name, make, n, rng):
             loc_err.append(abs(est.mean[lidx[k]] - truth[lidx[k]]))
             if k >= lm.n_point:
                 w_err.append(abs(est.mean[lidx[k] + 1] - truth[lidx[k] + 1]))
-                q_err.append(np.linalg.norm(est.mean[fidx[k]] - truth[fidx[k]]))
-                q_max.append(np.linalg.norm(truth[fidx[k]]))
+                q_err.append(np.linalg.norm(per_length(est.mean, k) - per_length(truth, k)))
+                q_max.append(np.linalg.norm(per_length(truth, k)))
     f_err, loc_err = np.array(f_err), np.array(loc_err)
     print(f"  {name:<18} n={n:4d}  mean |ΔF| = {1e3 * f_err.mean():.2f} mN = "
           f"{100 * f_err.mean() / max(f_max):.2f} % of the max applied force "

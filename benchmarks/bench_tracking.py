@@ -10,8 +10,10 @@ Sections:
 1. Accuracy table: force RMSE (fx, fy pooled), location RMSE, 95 % interval coverage (all
    components) and frames per second of every estimator, against the per-frame snapshot
    estimate (``estimate_snapshot`` warm-started from the previous frame). All estimators
-   share the process noise tuned by ``fg.track``'s default (random walk); the table also
-   shows ``fg.track`` with its defaults end to end and a constant-velocity variant.
+   share the process model chosen and tuned by ``fg.track``'s default (``process="auto"``);
+   the table also shows ``fg.track`` with its defaults end to end and the random-walk
+   alternative; then the default against the speed of the load, and a changing
+   distributed contact (coverage of every θ component and of the resultant).
    Graph methods are included when ``fbgfilter.estimators.graph`` imports.
 2. Speed: median step rate (online ``step``) of the UKF and EKF with one point load, and
    of the UKF with two distributed loads, with the cost of the bare rod evaluations of
@@ -115,20 +117,22 @@ def accuracy(frames: int) -> None:
         el = time.perf_counter() - t0
         results[m] = metrics(s.mean, s.cov, truth, lm)
         rows.append((m, results[m], frames / el, "lag 0.2 s" if m == "fixed-lag" else ""))
-    cv = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf",
-               process="constant_velocity")
-    rows.append(("fg.track ukf, const. velocity", metrics(cv.mean, cv.cov, truth, lm),
-                 float("nan"), "tuned CV process"))
-    cvs = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf-rts",
-                process=cv.diagnostics["process"])
-    rows.append(("ukf-rts, const. velocity", metrics(cvs.mean, cvs.cov, truth, lm),
+    rw = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf",
+               process="random_walk")
+    rows.append(("fg.track ukf, random walk", metrics(rw.mean, rw.cov, truth, lm),
+                 float("nan"), "tuned RW process"))
+    rws = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf-rts",
+                process=rw.diagnostics["process"])
+    rows.append(("ukf-rts, random walk", metrics(rws.mean, rws.cov, truth, lm),
                  float("nan"), ""))
 
     print(f"== 1. accuracy: slowly moving point load, {frames} frames at {RATE:.0f} Hz, "
           f"sigma = {SIGMA} 1/m")
     q = np.array2string(proc.spectral_density, precision=3)
-    print(f"tuned process noise (random walk): q = {q} (factors "
-          f"{np.array2string(tun.process_scale, precision=3)} on the rod-scale default)")
+    lls = {k: round(v, 1) for k, v in default.diagnostics["process_log_likelihood"].items()}
+    print(f"process chosen by fg.track: {proc.kind} (innovation log-likelihoods {lls}); "
+          f"q = {q} (factors {np.array2string(tun.process_scale, precision=3)} on the "
+          f"rod-scale default)")
     print(f"{'estimator':<30} {'force RMSE mN':>14} {'/snapshot':>10} {'loc RMSE mm':>12} "
           f"{'coverage95':>11} {'frames/s':>10}  notes")
     for name, r, hz, note in rows:
@@ -148,7 +152,7 @@ def accuracy(frames: int) -> None:
                                      initial=prev)
             sm.append(prev.mean[1:])
         rs = np.sqrt(np.mean((np.array(sm) - tr[::5, 1:]) ** 2))
-        for kind in ("random_walk", "constant_velocity"):
+        for kind in ("auto", "random_walk", "constant_velocity"):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 f = track(times, rc.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
@@ -158,6 +162,8 @@ def accuracy(frames: int) -> None:
             a, b = metrics(f.mean, f.cov, tr, lm), metrics(sm_.mean, sm_.cov, tr, lm)
             bound = " (tuning at bound)" if f.diagnostics["tuning"].diagnostics["at_bound"] \
                 else ""
+            if kind == "auto":
+                bound += f" -> {f.diagnostics['process'].kind}"
             print(f"{period:>9.0f} {kind:<18} {a['force_rmse'] / rs:>14.2f} "
                   f"{b['force_rmse'] / rs:>14.2f} {a['coverage']:>9.3f} "
                   f"{b['coverage']:>13.3f}{bound}")
@@ -170,6 +176,28 @@ def accuracy(frames: int) -> None:
           f"smoothed <= filtered: {'met' if s_ok else 'NOT met'}")
 
 
+def distributed_contact() -> None:
+    """Coverage of a changing distributed contact with the defaults."""
+    from fbgfilter import scenarios
+
+    print("\ndistributed contact (scenario 'distributed-contact', 250 frames, dist:1, "
+          "fg.track defaults): 95 % coverage per component and of the resultant |F|")
+    print(f"{'seed':>5} {'method':<9} {'process':<18} {'c':>6} {'w':>6} {'fx':>6} {'fy':>6} "
+          f"{'|F|':>6} {'|F| RMSE mN':>12}")
+    for seed in (0, 1):
+        sim = scenarios.simulate_scenario("distributed-contact",
+                                          rng=np.random.default_rng(seed), frames=250)
+        res = np.hypot(sim.truth[:, 2], sim.truth[:, 3])
+        for method in ("ukf", "ukf-rts"):
+            s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations,
+                      loads="dist:1", method=method, noise_std=sim.noise)
+            cov = np.mean(np.abs(s.theta - sim.truth) / s.std[:, :4] < 1.959964, axis=0)
+            cm = np.mean(np.abs(s.magnitudes[:, 0] - res) / s.magnitude_std[:, 0] < 1.959964)
+            rm = 1e3 * np.sqrt(np.mean((s.magnitudes[:, 0] - res) ** 2))
+            print(f"{seed:>5} {method:<9} {s.diagnostics['process'].kind:<18} "
+                  + " ".join(f"{v:>6.3f}" for v in cov) + f" {cm:>6.3f} {rm:>12.3f}")
+
+
 # --------------------------------------------------------------------------- 2. speed
 @dataclass
 class SpeedCase:
@@ -180,9 +208,11 @@ class SpeedCase:
 
 
 def _dist2_truth(times):
+    # two patches 40 and 50 mm wide; θ holds their resultants (force per length × width)
     w = 2 * np.pi * times / 20.0
-    return np.stack([0.06 + 0.01 * np.sin(w), 0.04 + 0 * w, 4.0 + np.sin(w), 2.0 + 0 * w,
-                     0.15 + 0.01 * np.cos(w), 0.05 + 0 * w, -3.0 + 0 * w, 3.0 + np.cos(w)], 1)
+    return np.stack([0.06 + 0.01 * np.sin(w), 0.04 + 0 * w, 0.04 * (4.0 + np.sin(w)),
+                     0.04 * (2.0 + 0 * w), 0.15 + 0.01 * np.cos(w), 0.05 + 0 * w,
+                     0.05 * (-3.0 + 0 * w), 0.05 * (3.0 + np.cos(w))], 1)
 
 
 def speed(runs: int, steps: int = 400) -> None:
@@ -300,6 +330,7 @@ def main() -> None:
     ap.add_argument("--long", type=int, default=100_000)
     args = ap.parse_args()
     accuracy(args.frames)
+    distributed_contact()
     speed(args.runs)
     health(args.long)
 

@@ -1,8 +1,9 @@
 """Compare the estimators on one simulated scenario: snapshot, EKF, UKF, smoother, iSAM2.
 
 Simulates a named scenario (default: a contact sliding along the demo rod, 20 gratings,
-curvature noise 0.02 1/m), tunes the process noise once on the first frames (shared by
-every tracker, so the comparison is about the estimators, not the tuning), runs
+curvature noise 0.02 1/m), chooses and tunes the process model once on frames spread
+over the recording (shared by every tracker, so the comparison is about the estimators,
+not the tuning), runs
 
 * ``snapshot`` — each frame on its own (least squares, warm-started from the previous),
 * ``ekf`` / ``ukf`` — extended / unscented Kalman filter (online),
@@ -29,7 +30,7 @@ import numpy as np
 from fbgfilter import plot
 from fbgfilter.estimate import EstimateSeries
 from fbgfilter.estimators.snapshot import estimate_snapshot
-from fbgfilter.estimators.tracking import track
+from fbgfilter.estimators.tracking import track, tuning_frames
 from fbgfilter.scenarios import SCENARIOS, score, simulate_scenario
 
 METHODS = ("snapshot", "ekf", "ukf", "smoother", "isam2")
@@ -64,12 +65,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{sim.n_frames} frames at 100 Hz, {sim.stations.size} gratings, "
           f"noise {sim.noise} 1/m, loads {sim.load_model.spec}")
 
-    # one process model for every tracker: tuned on the first 100 frames
+    # one process model for every tracker: random walk or constant velocity, whichever
+    # explains 100 frames spread over the recording better, with its noise tuned there
     t0 = time.perf_counter()
-    k = min(100, sim.n_frames)
-    tuned = track(sim.times[:k], sim.data[:k], method="ekf", tune_frames=k, **common)
+    idx = tuning_frames(sim.n_frames, 100)
+    tuned = track(sim.times[idx], sim.data[idx], method="ekf", tune_frames=idx.size, **common)
     process = tuned.diagnostics["process"]
-    print(f"process noise tuned on {k} frames in {time.perf_counter() - t0:.1f} s")
+    print(f"process {process.kind} chosen and tuned on {idx.size} frames in "
+          f"{time.perf_counter() - t0:.1f} s")
 
     runs: dict[str, EstimateSeries] = {}
     rates = []

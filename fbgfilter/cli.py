@@ -42,9 +42,10 @@ __all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
            "estimate_recording", "tune_process", "read_inputs", "accuracy_table"]
 
 PROG = "fbgfilter"
-UNITS = ("Units are SI: lengths and arc lengths in m, forces in N, distributed loads in "
-         "N/m, curvature in 1/m, time in s; Bragg wavelengths in nm and wavelength noise "
-         "in pm (printed tables show arc length s in mm).")
+UNITS = ("Units are SI: lengths and arc lengths in m, forces in N (a distributed load's "
+         "estimate is its resultant; the bend command takes its force per length in N/m), "
+         "curvature in 1/m, time in s; Bragg wavelengths in nm and wavelength noise in pm "
+         "(printed tables show arc length s in mm).")
 
 #: every estimation method: the per-frame snapshot estimator and the trackers of
 #: fbgfilter.estimators.tracking.METHODS (kept equal by tests/test_cli.py)
@@ -854,8 +855,10 @@ def _run_compare(args: argparse.Namespace) -> int:
         if r.note:
             print(r.note)
     if tune_s:
-        print(f"process noise tuned on the first {min(args.tune_frames, data.n_frames)} "
-              f"frames in {tune_s:.1f} s (shared by the trackers)")
+        kind = next((r.series.diagnostics["process"].kind for r in runs
+                     if "process" in r.series.diagnostics), "")
+        print(f"process {kind} chosen and tuned on {min(args.tune_frames, data.n_frames)} "
+              f"frames spread over the recording in {tune_s:.1f} s (shared by the trackers)")
     if data.truth is None:
         print("no truth columns in the recording: accuracy not scored")
     elif any(truth_of(r.series) is None for r in runs):
@@ -1096,7 +1099,8 @@ COMMANDS: tuple[Command, ...] = (
         description=("Run several estimation methods on one recording and print per method "
                      "the force RMSE (mN), location RMSE (mm) and 95 % interval coverage "
                      "(when the recording has truth columns) and the speed (frames/s). The "
-                     "trackers share one process noise tuned on the first frames. " + UNITS),
+                     "trackers share one process model, chosen and tuned on frames spread "
+                     "over the recording. " + UNITS),
         add_arguments=_compare_arguments,
         run=_run_compare,
     ),

@@ -318,7 +318,7 @@ class LoadModel:
         """Each load's force magnitude and its standard deviation (delta method).
 
         Point loads: |(fx, fy)| in N. Distributed loads: the resultant |(fx, fy)| in N
-        (the total force the rod model applies when the interval lies on the rod).
+        (the total force the rod model applies, also when the interval is clipped).
 
         Parameters
         ----------
