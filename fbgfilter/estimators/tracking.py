@@ -1159,7 +1159,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
         if tune:
             tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0, R,
                                 tune_measurement=False, groups=_default_groups(model),
-                                gate=gate, xtol=0.05, ftol=0.05,
+                                gate=gate, xtol=0.1, ftol=0.5,
                                 max_evaluations=AUTO_MAX_EVALUATIONS)
             proc, ll = tuning.process, tuning.log_likelihood
         elif len(candidates) > 1:
