@@ -177,6 +177,49 @@ def test_filters_and_smoothers_are_consistent_on_the_rod(kind, name):
         assert 0.93 <= coverage <= 0.97, (label, coverage)
 
 
+LM_DIST = fg.LoadModel.from_spec("dist:1", 0.2)
+MODEL_DIST = fg.MeasurementModel(ROD, STATIONS, LM_DIST)
+
+
+@pytest.mark.parametrize("name", ["ekf", "ukf"])
+def test_distributed_load_filters_are_consistent(name):
+    """One distributed load (c, w, fx, fy) whose centre, width and resultant wander as a
+    random walk: mean NEES in the 95 % χ² band and coverage in [93 %, 97 %] for the
+    filter and its RTS smoother — the width, whose curvature signature is of second
+    order, included."""
+    rng = np.random.default_rng(200)
+    n_runs, T = 40, 41
+    times = np.arange(T) * 0.01
+    proc = ProcessModel("random_walk", np.array([2e-3, 2e-3, 0.05, 0.05]) ** 2)
+    m0 = np.array([0.12, 0.05, 0.25, -0.15])
+    P0 = np.diag([2e-3, 4e-3, 1e-2, 1e-2]) ** 2
+    R_dist = MODEL_DIST.noise_covariance(SIGMA)
+    res = {"filtered": ([], []), "smoothed": ([], [])}
+    for _ in range(n_runs):
+        X = sample_process(proc, m0 + np.linalg.cholesky(P0) @ rng.standard_normal(4),
+                           times, rng)
+        rec = simulate_recording(ROD, STATIONS, LM_DIST, X, times, SIGMA, rng)
+        s = MAKERS[name](model=MODEL_DIST, process=proc, prior_mean=m0, prior_cov=P0,
+                         noise_cov=R_dist, smooth=True).run(times, rec.measurements)
+        res["filtered"][0].append(s.diagnostics["filtered_mean"] - X)
+        res["filtered"][1].append(s.diagnostics["filtered_cov"])
+        res["smoothed"][0].append(s.mean - X)
+        res["smoothed"][1].append(s.cov)
+    for label, (err, cov) in res.items():
+        err, cov = np.array(err), np.array(cov)
+        frames = np.arange(5, T, 10)
+        nees = np.einsum("rti,rtij,rtj->rt", err[:, frames],
+                         np.linalg.inv(cov[:, frames]), err[:, frames])
+        N = nees.size
+        lo, hi = chi2.ppf([0.025, 0.975], N * 4) / N
+        assert lo < nees.mean() < hi, (label, nees.mean(), lo, hi)
+        z = err[:, 5:] / np.sqrt(np.diagonal(cov[:, 5:], axis1=2, axis2=3))
+        assert 0.93 <= np.mean(np.abs(z) < 1.959964) <= 0.97, label
+        # every component, the width included, within a wider per-component band
+        per = np.mean(np.abs(z) < 1.959964, axis=(0, 1))
+        assert np.all((per > 0.92) & (per < 0.98)), (label, per)
+
+
 # --------------------------------------------------------------------------- faults
 def _moving_recording(seed, T=300, period=3.0, **faults):
     rng = np.random.default_rng(seed)
