@@ -48,3 +48,21 @@ def check_curvature_std(noise_std: ArrayLike, n_stations: int,
     if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
         raise ValueError(f"{name} must be positive and finite (1/m)")
     return sd.copy()
+
+
+def check_covariance(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
+    """A covariance (n, n): finite, symmetric (to 1e-10 relative) and positive definite,
+    else ValueError naming ``name``; returned exactly symmetrised."""
+    c = np.array(value, dtype=float)
+    if c.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n}, {n}), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"{name} must be finite (NaN or inf found)")
+    if not np.allclose(c, c.T, rtol=1e-10, atol=1e-300):
+        raise ValueError(f"{name} must be symmetric")
+    c = 0.5 * (c + c.T)
+    try:
+        np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{name} must be positive definite") from None
+    return c

@@ -53,6 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..estimate import Estimate, EstimateSeries
 from ..rod import ConvergenceError
 from .process import ProcessModel
+from .._validate import check_covariance
 from .._validate import check_times as _check_times
 
 __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
@@ -73,18 +74,6 @@ def _finite_array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArra
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (NaN or inf found)")
     return arr
-
-
-def _covariance(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
-    c = _finite_array(name, value, (n, n))
-    if not np.allclose(c, c.T, rtol=1e-10, atol=0.0):
-        raise ValueError(f"{name} must be symmetric")
-    c = 0.5 * (c + c.T)
-    try:
-        np.linalg.cholesky(c)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"{name} must be positive definite") from None
-    return c
 
 
 def _check_measurements(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:
@@ -251,8 +240,8 @@ class _GraphProblem:
         self.process = process
         self.n, self.m, self.n_state = n, m, ns
         self.prior_mean = _finite_array("prior_mean", prior_mean, (ns,))
-        self.prior_cov = _covariance("prior_cov", prior_cov, ns)
-        self.noise_cov = _covariance("noise_cov", noise_cov, m)
+        self.prior_cov = check_covariance("prior_cov", prior_cov, ns)
+        self.noise_cov = check_covariance("noise_cov", noise_cov, m)
         if robust is not None:
             robust = float(robust)
             if not (np.isfinite(robust) and robust > 0):

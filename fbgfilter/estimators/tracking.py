@@ -54,6 +54,7 @@ from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import ConvergenceError, Rod, SolverOptions
 from .process import ProcessModel
+from .._validate import check_covariance as _check_covariance
 from .._validate import check_times as _check_times
 
 __all__ = [
@@ -182,22 +183,6 @@ def _check_vector(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} must be finite (NaN or inf found)")
     return v
-
-
-def _check_covariance(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
-    c = np.array(value, dtype=float)
-    if c.shape != (n, n):
-        raise ValueError(f"{name} must have shape ({n}, {n}), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ValueError(f"{name} must be finite (NaN or inf found)")
-    if not np.allclose(c, c.T, rtol=1e-10, atol=1e-300):
-        raise ValueError(f"{name} must be symmetric")
-    c = 0.5 * (c + c.T)
-    try:
-        np.linalg.cholesky(c)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"{name} must be positive definite") from None
-    return c
 
 
 # --------------------------------------------------------------------------- constraints
