@@ -397,3 +397,19 @@ def test_bad_arguments_raise_value_errors():
         EKFTracker(**good).run([0.0, 1.0], np.zeros((3, 3)))
     with pytest.raises(ValueError, match="increasing"):
         EKFTracker(**good).run([0.0, 0.0], np.zeros((2, 3)))
+
+
+def test_guard_covariance_floors_eigenvalues_and_stays_exactly_symmetric():
+    from fbgfilter.estimators.tracking import guard_covariance
+
+    rng = np.random.default_rng(12)
+    V = np.linalg.qr(rng.standard_normal((6, 6)))[0]
+    P = (V * np.array([1e2, 1.0, 1e-3, 1e-9, -1e-6, -2.0])) @ V.T   # indefinite
+    G = guard_covariance(P)
+    assert np.array_equal(G, G.T)
+    w = np.linalg.eigvalsh(G)
+    assert w.min() > 0 and w.min() == pytest.approx(1e-12 * 1e2, rel=1e-3)
+    np.testing.assert_allclose(w[-3:], [1e-3, 1.0, 1e2], rtol=1e-9)
+    # a positive-definite input comes back (symmetrised) unchanged
+    S = (V * np.array([3.0, 2.0, 1.0, 0.5, 0.1, 0.01])) @ V.T
+    np.testing.assert_allclose(guard_covariance(S), 0.5 * (S + S.T), rtol=0, atol=0)

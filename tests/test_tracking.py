@@ -526,3 +526,15 @@ def test_distributed_contact_default_is_calibrated():
     assert 0.93 < np.mean(zm < 1.959964) <= 1.0
     rmse = np.sqrt(np.mean((s.magnitudes[:, 0] - resultant) ** 2))
     assert rmse < 0.01 * resultant.max()
+
+
+def test_track_warns_when_it_keeps_reacquiring():
+    """Two loads tracked as one: the frames keep failing the gate and the track keeps
+    being re-acquired from snapshots — reported, not silent."""
+    from fbgfilter import scenarios
+
+    sim = scenarios.simulate_scenario("two-point", rng=np.random.default_rng(3), frames=120)
+    with pytest.warns(RuntimeWarning, match="re-acquired from a snapshot"):
+        s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations, loads="point:1",
+                  method="ekf", noise_std=sim.noise, process="random_walk")
+    assert np.sum(s.diagnostics["reacquired"]) > 12 and s.rejected.sum() > 50

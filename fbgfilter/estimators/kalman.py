@@ -313,14 +313,19 @@ class UKFTracker(_KalmanTracker):
     freeze_snr, reinitialise, t0
         As :class:`EKFTracker`.
     alpha, beta, kappa : float
-        Merwe scaled sigma-point parameters. The default (1, 2, 0) spreads the 2n+1
-        points at ±sqrt(n) standard deviations with non-negative covariance weights
-        (robust to the nonlinearity of the rod, no weight cancellation).
+        Merwe scaled sigma-point parameters; the 2n+1 points lie at ±alpha·sqrt(n + kappa)
+        standard deviations. Default alpha = min(1, sqrt(3 / n)), beta = 2, kappa = 0:
+        the points at ±sqrt(3) σ (Julier's n + κ = 3, which matches the Gaussian's fourth
+        moment along each axis) for every state size; for n > 3 the central weight is
+        negative and the covariance is guarded positive definite. A spread of ±sqrt(n) σ
+        (alpha = 1) reaches far into the rod's nonlinearity for larger states — e.g.
+        ±3.5 σ for two point loads with rates, where the broad prior of the first frames
+        then gave innovations far beyond the gate and repeated re-acquisition.
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
                  prior_cov: ArrayLike, noise_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
-                 alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0,
+                 alpha: float | None = None, beta: float = 2.0, kappa: float = 0.0,
                  smooth: bool = False, max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
                  freeze_snr: float | None = DEFAULT_FREEZE_SNR,
                  reinitialise: Callable | None = None, t0: float | None = None) -> None:
@@ -328,6 +333,8 @@ class UKFTracker(_KalmanTracker):
                          prior_cov=prior_cov, noise_cov=noise_cov, gate=gate,
                          max_rejections=max_rejections, freeze_snr=freeze_snr,
                          reinitialise=reinitialise, t0=t0, smooth=smooth)
+        if alpha is None:
+            alpha = min(1.0, float(np.sqrt(3.0 / self.n_state)))
         if not (np.isfinite(alpha) and alpha > 0):
             raise ValueError(f"alpha must be positive, got {alpha!r}")
         if not (np.isfinite(beta) and np.isfinite(kappa)) or self.n_state + kappa <= 0:

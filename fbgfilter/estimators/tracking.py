@@ -141,7 +141,8 @@ def guard_covariance(P: NDArray[np.float64], floor: float = EIG_FLOOR) -> NDArra
         w, V = np.linalg.eigh(P)
         top = max(float(w.max()), np.finfo(float).tiny)
         w = np.maximum(w, floor * top)
-        return (V * w) @ V.T
+        P = (V * w) @ V.T
+        return 0.5 * (P + P.T)  # exactly symmetric (the product is not, in rounding)
 
 
 def innovation_log_likelihood(nis: float, logdet: float, dof: int) -> float:
@@ -1043,6 +1044,8 @@ def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[n
 #: the recording badly, e.g. constant velocity for a jittering load, converges slowly
 #: and is not chosen anyway)
 AUTO_MAX_EVALUATIONS = 60
+#: :func:`track` warns when more than this fraction of the frames was re-acquired
+REACQUIRE_WARN_FRACTION = 0.1
 #: process kinds that ``process="auto"`` chooses between
 AUTO_PROCESSES = ("random_walk", "constant_velocity")
 
@@ -1356,6 +1359,13 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
                            noise_cov=R, gate=gate, robust=robust, lag=lag, **tracker_kwargs)
     series = tracker.run(t, Z)
     diag = dict(series.diagnostics)
+    n_reacq = int(np.sum(diag.get("reacquired", 0)))
+    if n_reacq > max(5, REACQUIRE_WARN_FRACTION * T):
+        warnings.warn(f"the track was re-acquired from a snapshot in {n_reacq} of {T} frames: "
+                      f"the frames keep disagreeing with the prediction (a load model with "
+                      f"too few loads, too little process noise, or noise_std too small); "
+                      f"the estimates are then close to per-frame snapshots",
+                      RuntimeWarning, stacklevel=2)
     diag.update({"method": method, "process": proc, "noise_cov": R,
                  "initial": choice.initial, "tuning": choice.tuning,
                  "process_log_likelihood": dict(choice.log_likelihood), "model": model})
