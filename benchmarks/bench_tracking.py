@@ -95,7 +95,8 @@ def accuracy(frames: int) -> None:
     el = time.perf_counter() - t0
     tun = default.diagnostics["tuning"]
     rows.append(("fg.track defaults (ukf)", metrics(default.mean, default.cov, truth, lm),
-                 frames / el, f"incl. init + tuning ({tun.n_evaluations} EKF passes)"))
+                 frames / el, f"incl. choice + tuning ({default.diagnostics['tuning_passes']} "
+                              f"EKF passes over 300 frames)"))
     proc = default.diagnostics["process"]
     model = default.diagnostics["model"]
     # every estimator from the same prior and process model as the default call

@@ -322,6 +322,8 @@ def test_track_default_is_accurate_and_consistent():
     ll = s.diagnostics["process_log_likelihood"]
     assert s.diagnostics["process"].kind == "constant_velocity"
     assert ll["constant_velocity"] > ll["random_walk"]
+    passes = s.diagnostics["tuning_passes"]
+    assert s.diagnostics["tuning"].n_evaluations < passes <= 2 * 60
     assert s.names == LM.names + tuple(f"{n}.rate" for n in LM.names)
     assert s.theta.shape == (T, 3) and s.mean.shape == (T, 6)
     np.testing.assert_array_equal(s.theta, s.mean[:, :3])

@@ -1065,6 +1065,8 @@ class ProcessChoice:
         The fit of the chosen model (None when the noise was not tuned).
     log_likelihood : dict
         Innovation log-likelihood on the tuning frames of each candidate kind.
+    n_evaluations : int
+        Filter passes over the tuning frames, all candidates together.
     """
 
     process: ProcessModel
@@ -1073,6 +1075,7 @@ class ProcessChoice:
     initial: dict
     tuning: NoiseTuning | None
     log_likelihood: Mapping[str, float]
+    n_evaluations: int = 0
 
 
 def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
@@ -1117,7 +1120,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
             raise ValueError(f"process has {process.n_params} parameters, the model {n}")
         x0, P0, info = initial_state(model, Z, process, noise_std=noise_std,
                                      noise_pm=noise_pm, prior=prior)
-        return ProcessChoice(process, x0, P0, info, None, {})
+        return ProcessChoice(process, x0, P0, info, None, {}, 0)
     kind = str(process)
     if kind not in ("auto",) + AUTO_PROCESSES:
         raise ValueError(f"process must be 'auto', 'random_walk', 'constant_velocity' or a "
@@ -1138,6 +1141,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
     x0, P0, info = initial_state(model, Z, candidates[0], noise_std=noise_std,
                                  noise_pm=noise_pm, prior=prior)
     results = []
+    passes = 0
     for proc in candidates:
         if proc.n_state == x0.size:
             m0, C0 = x0, P0
@@ -1150,12 +1154,14 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
                                 gate=gate, xtol=0.1, ftol=0.5,
                                 max_evaluations=AUTO_MAX_EVALUATIONS)
             proc, ll = tuning.process, tuning.log_likelihood
+            passes += tuning.n_evaluations
         elif len(candidates) > 1:
             from .kalman import EKFTracker
 
             fw = EKFTracker(model=model, process=proc, prior_mean=m0, prior_cov=C0,
                             noise_cov=R, gate=gate).forward(t[idx], Z[idx])
             ll = float(np.nansum(fw["robust_log_likelihood"]))
+            passes += 1
         else:
             ll = float("nan")
         results.append((proc, m0, C0, tuning, ll))
@@ -1169,7 +1175,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
                       f"check the result or pass process_noise explicitly",
                       RuntimeWarning, stacklevel=3)
     lls = {r[0].kind: r[4] for r in results} if len(results) > 1 else {}
-    return ProcessChoice(proc, m0, C0, info, tuning, lls)
+    return ProcessChoice(proc, m0, C0, info, tuning, lls, passes)
 
 
 # --------------------------------------------------------------------------- façade
@@ -1299,7 +1305,7 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
         diagnostics also hold "method", "process" (the ProcessModel used), "noise_cov",
         "initial" (how the prior was obtained), "tuning" (a NoiseTuning or None) and
         "process_log_likelihood" (kind -> log-likelihood of the candidates of
-        ``process="auto"``).
+        ``process="auto"``) and "tuning_passes" (EKF passes the choice took).
     """
     t = _check_times(times)
     T = t.size
@@ -1368,7 +1374,8 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
                       RuntimeWarning, stacklevel=2)
     diag.update({"method": method, "process": proc, "noise_cov": R,
                  "initial": choice.initial, "tuning": choice.tuning,
-                 "process_log_likelihood": dict(choice.log_likelihood), "model": model})
+                 "process_log_likelihood": dict(choice.log_likelihood),
+                 "tuning_passes": choice.n_evaluations, "model": model})
     return EstimateSeries(series.times, series.mean, series.cov, series.names,
                           series.load_model, nis=series.nis,
                           log_likelihood=series.log_likelihood, rejected=series.rejected,
