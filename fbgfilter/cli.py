@@ -332,6 +332,13 @@ def _track_inputs(data, config, temperature: bool) -> dict:
                 noise_pm=config.noise_pm, temperature=temperature)
 
 
+def _tuning_span(tune_frames: int, n_frames: int) -> str:
+    """Which frames the process tuning scores, in words."""
+    if n_frames <= tune_frames:
+        return f"all {n_frames} frames"
+    return f"{tune_frames} frames spread over the recording's {n_frames}"
+
+
 def tune_process(data, config, loads: str, *, process: str = "auto",
                  tune_frames: int = DEFAULT_TUNE_FRAMES, temperature: bool = True):
     """The process model :func:`~fbgfilter.estimators.tracking.track` chooses and tunes on
@@ -474,8 +481,8 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
             process, tune_s = tune_process(data, config, loads,
                                            process=process or "auto",
                                            tune_frames=tune_frames, temperature=temperature)
-        note = (f"process {process.kind} tuned on {min(tune_frames, data.n_frames)} frames "
-                f"spread over the recording in {tune_s:.1f} s")
+        note = (f"process {process.kind} tuned on {_tuning_span(tune_frames, data.n_frames)} "
+                f"in {tune_s:.1f} s")
     start = time.perf_counter()
     with progress.stage(method):
         series = track(data.times, rod=config.rod, loads=loads, method=method,
@@ -661,8 +668,8 @@ def _run_demo(args: argparse.Namespace) -> int:
                                 tune_frames=DEMO_TUNE_FRAMES, progress=progress)
     kind = next((r.series.diagnostics["process"].kind for r in runs
                  if "process" in r.series.diagnostics), "")
-    print(f"process {kind} chosen and tuned on {min(DEMO_TUNE_FRAMES, sim.n_frames)} frames "
-          f"spread over the recording in {tune_s:.1f} s (shared by the trackers)")
+    print(f"process {kind} chosen and tuned on {_tuning_span(DEMO_TUNE_FRAMES, sim.n_frames)} "
+          f"in {tune_s:.1f} s (shared by the trackers)")
     print(accuracy_table(runs, lambda s: _truth_for(data, s)))
     for r in runs:
         csv_path, _ = io.write_estimates(out / f"demo_{r.method}.csv", r.series)
@@ -857,8 +864,9 @@ def _run_compare(args: argparse.Namespace) -> int:
     if tune_s:
         kind = next((r.series.diagnostics["process"].kind for r in runs
                      if "process" in r.series.diagnostics), "")
-        print(f"process {kind} chosen and tuned on {min(args.tune_frames, data.n_frames)} "
-              f"frames spread over the recording in {tune_s:.1f} s (shared by the trackers)")
+        print(f"process {kind} chosen and tuned on "
+              f"{_tuning_span(args.tune_frames, data.n_frames)} in {tune_s:.1f} s (shared by "
+              f"the trackers)")
     if data.truth is None:
         print("no truth columns in the recording: accuracy not scored")
     elif any(truth_of(r.series) is None for r in runs):
