@@ -413,3 +413,38 @@ def test_guard_covariance_floors_eigenvalues_and_stays_exactly_symmetric():
     # a positive-definite input comes back (symmetrised) unchanged
     S = (V * np.array([3.0, 2.0, 1.0, 0.5, 0.1, 0.01])) @ V.T
     np.testing.assert_allclose(guard_covariance(S), 0.5 * (S + S.T), rtol=0, atol=0)
+
+
+def test_cholesky_ekf_update_equals_filterpys():
+    """The EKF's update (gain and NIS/log|S| from one solve) reproduces filterpy's own
+    ExtendedKalmanFilter.update, with or without a subset of rows."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from fbgfilter.estimators.kalman import _CholeskyEKF
+
+    rng = np.random.default_rng(21)
+    n, m = 5, 12
+    A = rng.standard_normal((n, n))
+    P = A @ A.T + 0.1 * np.eye(n)
+    x = rng.standard_normal(n)
+    for rows in (np.arange(m), np.array([0, 3, 4, 9])):
+        H = rng.standard_normal((rows.size, n))
+        h = rng.standard_normal(rows.size)
+        B = rng.standard_normal((rows.size, rows.size))
+        R = B @ B.T + 0.5 * np.eye(rows.size)
+        z = rng.standard_normal(rows.size)
+        ref, got = ExtendedKalmanFilter(n, m), _CholeskyEKF(n, m)
+        for kf in (ref, got):
+            kf.x, kf.P = x.copy(), P.copy()
+            kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: h, R=R)
+        for name in ("x", "P", "K", "S", "y"):
+            np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=1e-10,
+                                       atol=1e-12, err_msg=name)
+        assert got.nis == pytest.approx(float(ref.y @ np.linalg.solve(ref.S, ref.y)),
+                                        rel=1e-12)
+        assert got.logdet == pytest.approx(np.linalg.slogdet(ref.S)[1], rel=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        bad = _CholeskyEKF(n, m)
+        bad.x, bad.P = x.copy(), -np.eye(n)
+        bad.update(np.zeros(2), HJacobian=lambda _x: np.ones((2, n)), Hx=lambda _x: np.zeros(2),
+                   R=1e-3 * np.eye(2))

@@ -80,6 +80,40 @@ class _WarmEvaluator:
         self.base_moment = None
 
 
+class _CholeskyEKF(ExtendedKalmanFilter):
+    """filterpy's ExtendedKalmanFilter with the gain, the NIS and log|S| from one solve
+    with the innovation covariance S and its Cholesky factor, instead of filterpy's
+    explicit ``scipy.linalg.inv(S)`` plus a separate determinant; the same Joseph-form
+    covariance update and attributes (``y``, ``S``, ``K``), plus ``nis`` and ``logdet``.
+    numpy's LAPACK calls are used: scipy's wrappers cost ≈ 35 µs each here."""
+
+    nis: float = float("nan")
+    logdet: float = float("nan")
+
+    def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
+        if R is None:
+            R = self.R
+        H = HJacobian(self.x, *args)
+        PHT = self.P @ H.T
+        S = H @ PHT + R
+        L = np.linalg.cholesky(S)  # LinAlgError when S is not positive definite
+        y = residual(z, Hx(self.x, *hx_args))
+        sol = np.linalg.solve(S, np.column_stack([PHT.T, y]))
+        K = sol[:, :-1].T
+        self.S, self.K, self.y = S, K, y
+        self.nis = float(y @ sol[:, -1])
+        self.logdet = float(2.0 * np.sum(np.log(np.diag(L))))
+        if not np.isfinite(self.nis):
+            raise np.linalg.LinAlgError("innovation is not finite")
+        self.x = self.x + K @ y
+        I_KH = self._I - K @ H
+        self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
+        self.z = np.array(z, dtype=float)
+        self.x_post = self.x.copy()
+        self.P_post = self.P.copy()
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+
+
 def _innovation_stats(y: NDArray[np.float64], S: NDArray[np.float64],
                       SI: NDArray[np.float64]) -> tuple[float, float]:
     """(NIS, log|S|) from filterpy's innovation y, its covariance S and inverse SI."""
@@ -209,7 +243,7 @@ class EKFTracker(_KalmanTracker):
                          reinitialise=reinitialise, t0=t0, smooth=smooth)
         self.iterations = int(iterations)
         self.step_tol = float(step_tol)
-        kf = ExtendedKalmanFilter(dim_x=self.n_state, dim_z=self.n_meas)
+        kf = _CholeskyEKF(dim_x=self.n_state, dim_z=self.n_meas)
         kf.x = self.prior_mean.copy()  # 1-D state: filterpy's algebra works on 1-D arrays
         kf.P = self.prior_cov.copy()
         kf.R = self.noise_cov
@@ -245,7 +279,7 @@ class EKFTracker(_KalmanTracker):
         x_pred, P_pred = kf.x.copy(), kf.P.copy()
         h, H = self._linearise(x_pred, rows)
         kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: h, R=R)
-        nis, logdet = _innovation_stats(kf.y, kf.S, kf.SI)
+        nis, logdet = kf.nis, kf.logdet
         # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
         # linearisation at the prediction, which can be poor when the prediction is
         # uncertain (e.g. the curvature profile's kink at the load after a gap)
