@@ -602,8 +602,9 @@ DEMO_SCENARIO = "moving-contact"
 DEMO_FRAMES = 250
 DEMO_RATE = 100.0
 DEMO_METHODS = "ukf,smoother"
-#: frames the demo tunes the process noise on (a third of the default, for speed)
-DEMO_TUNE_FRAMES = 100
+#: frames the demo chooses and tunes the process model on (a fifth of the default, for speed;
+#: on the demo scenario 60 frames and all 250 give the same accuracy to 2 %)
+DEMO_TUNE_FRAMES = 60
 
 
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
