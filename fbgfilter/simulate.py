@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from .estimators.process import ProcessModel
 from .loads import LoadModel
 from .rod import Rod, SolverOptions, _check_stations, solve_batch
+from ._validate import check_curvature_std
 
 __all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
 
@@ -138,12 +139,7 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
                          f"{load_model.names}, got {th.shape}")
     if not np.all(np.isfinite(th)):
         raise ValueError("truth must be finite")
-    try:
-        sd = np.broadcast_to(np.asarray(noise_std, dtype=float), (M, 2))
-    except ValueError:
-        raise ValueError(f"noise_std must be a scalar or broadcastable to ({M}, 2)") from None
-    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
-        raise ValueError("noise_std must be positive and finite")
+    sd = check_curvature_std(noise_std, M)
     dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale)
     curv = truth_curvature(rod, st, load_model, th, options)[:, :, :2]
     curv = curv + sd * rng.standard_normal((T, M, 2))

@@ -540,3 +540,15 @@ def test_track_warns_when_it_keeps_reacquiring():
         s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations, loads="point:1",
                   method="ekf", noise_std=sim.noise, process="random_walk")
     assert np.sum(s.diagnostics["reacquired"]) > 12 and s.rejected.sum() > 50
+
+
+def test_track_and_simulation_reject_bad_noise_std():
+    rec = _moving_recording(1, T=5)
+    for bad, msg in (([0.02, 0.02, 0.02], r"noise_std must be a scalar, \(2,\) per"),
+                     (-0.02, "noise_std must be positive and finite"),
+                     (np.nan, "noise_std must be positive and finite")):
+        with pytest.raises(ValueError, match=msg):
+            track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=bad)
+        with pytest.raises(ValueError, match=msg):
+            simulate_recording(ROD, STATIONS, LM, rec.truth, rec.times, bad,
+                               np.random.default_rng(0))

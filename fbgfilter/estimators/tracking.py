@@ -55,6 +55,7 @@ from ..model import MeasurementModel
 from ..rod import ConvergenceError, Rod, SolverOptions
 from .process import ProcessModel
 from .._validate import check_covariance as _check_covariance
+from .._validate import check_curvature_std
 from .._validate import check_times as _check_times
 
 __all__ = [
@@ -1342,11 +1343,7 @@ def track(times: ArrayLike, curvature: ArrayLike | None = None, *, rod: Rod,
         if data.shape != (T, M, 2):
             raise ValueError(f"curvature must have shape ({T}, {M}, 2) (T, M, 2), got "
                              f"{data.shape}")
-        try:
-            sd = np.broadcast_to(np.asarray(noise_std, dtype=float), (M, 2)).reshape(-1)
-        except ValueError:
-            raise ValueError(f"noise_std must be a scalar or broadcastable to ({M}, 2)") \
-                from None
+        sd = check_curvature_std(noise_std, M).reshape(-1)
     if np.any(np.isinf(data)):
         raise ValueError("measurements must not contain inf (use NaN for missing values)")
     Z = data.reshape(T, -1)
