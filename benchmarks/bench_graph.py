@@ -24,7 +24,7 @@ import numpy as np
 
 import fbgfilter as fg
 from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
-from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.process import ProcessModel
 
 DT = 0.01
 SIGMA = 0.02

@@ -36,7 +36,7 @@ import numpy as np
 
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
-from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.process import ProcessModel
 from fbgfilter.estimators.snapshot import estimate_snapshot
 from fbgfilter.estimators.tracking import initial_state, make_tracker, track
 from fbgfilter.simulate import moving_point_load, simulate_recording

@@ -23,8 +23,9 @@ from .fiber import Calibration, CurvatureMeasurement, MulticoreFiber, calibrate
 __version__ = "0.1.0"
 from .loads import LoadModel, parse_load_spec
 from .model import MeasurementModel, ModelEvaluation
+from .sensor import Sensor
 from .estimate import Estimate, EstimateSeries
-from .estimators.process import ProcessModel
+from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature
 from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot, estimate_snapshot_wavelengths
 from .estimators.tracking import NoiseTuning, track, tune_noise

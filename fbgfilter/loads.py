@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .rod import DistributedLoad, LoadStructure, PointLoad
 
-__all__ = ["LoadModel", "parse_load_spec"]
+__all__ = ["LoadBlock", "LoadModel", "parse_load_spec"]
 
 #: smallest width of a distributed load, as a fraction of the rod length
 MIN_WIDTH_FRACTION = 1e-3
@@ -63,6 +63,66 @@ def parse_load_spec(spec: str) -> tuple[int, int]:
             raise ValueError(f"unknown load kind {kind!r} in spec {spec!r}; "
                              f"use 'point:K', 'dist:K', their sum with '+', or 'none'")
     return n_point, n_dist
+
+
+@dataclass(frozen=True, eq=False)
+class LoadBlock:
+    """Where one load's parameters sit in θ (a view of the layout; owned by LoadModel).
+
+    Attributes
+    ----------
+    kind : {"point", "dist"}
+    label : str
+        "p<i>" or "d<j>", the prefix of the load's θ names.
+    index : (width,) int array
+        θ indices of the block, in the order of ``components``.
+    components : tuple of str
+        ("s", "fx", "fy"[, "fz"]) for a point load, ("c", "w", "fx", "fy") for a
+        distributed load.
+    """
+
+    kind: str
+    label: str
+    index: NDArray[np.int64]
+    components: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        idx = np.asarray(self.index, dtype=np.int64).copy()
+        idx.setflags(write=False)
+        object.__setattr__(self, "index", idx)
+
+    @property
+    def slice(self) -> slice:
+        """The block as a slice of θ."""
+        return slice(int(self.index[0]), int(self.index[-1]) + 1)
+
+    def of(self, component: str) -> int:
+        """θ index of one component ("s", "c", "w", "fx", "fy", "fz")."""
+        try:
+            return int(self.index[self.components.index(component)])
+        except ValueError:
+            raise KeyError(f"load {self.label} ({self.kind}) has no component "
+                           f"{component!r}; it has {self.components}") from None
+
+    @property
+    def location(self) -> int:
+        """θ index of the location (a point load's s, a distributed load's centre c)."""
+        return int(self.index[0])
+
+    @property
+    def force(self) -> NDArray[np.int64]:
+        """θ indices of the transverse force (fx, fy) (a distributed load's resultant)."""
+        return np.array([self.of("fx"), self.of("fy")], dtype=np.int64)
+
+    @property
+    def width(self) -> int | None:
+        """θ index of a distributed load's width, None for a point load."""
+        return self.of("w") if "w" in self.components else None
+
+    @property
+    def axial(self) -> int | None:
+        """θ index of a point load's axial force fz, None without one."""
+        return self.of("fz") if "fz" in self.components else None
 
 
 @dataclass(frozen=True)
@@ -120,10 +180,7 @@ class LoadModel:
 
     @property
     def names(self) -> tuple[str, ...]:
-        comps = ("s", "fx", "fy", "fz")[: self.point_width]
-        out = [f"p{i}.{c}" for i in range(self.n_point) for c in comps]
-        out += [f"d{j}.{c}" for j in range(self.n_dist) for c in ("c", "w", "fx", "fy")]
-        return tuple(out)
+        return tuple(f"{b.label}.{c}" for b in self.blocks for c in b.components)
 
     @property
     def units(self) -> tuple[str, ...]:
@@ -135,21 +192,52 @@ class LoadModel:
         """Raw rod-solver structure of these loads."""
         return LoadStructure(("point",) * self.n_point + ("dist",) * self.n_dist)
 
+    @functools.cached_property
+    def blocks(self) -> tuple[LoadBlock, ...]:
+        """The θ layout: one :class:`LoadBlock` per load, point loads first, then
+        distributed loads. Every other module asks this instead of computing indices."""
+        point = ("s", "fx", "fy", "fz")[: self.point_width]
+        dist = ("c", "w", "fx", "fy")
+        out = []
+        k = 0
+        for i in range(self.n_point):
+            out.append(LoadBlock("point", f"p{i}", np.arange(k, k + len(point)), point))
+            k += len(point)
+        for j in range(self.n_dist):
+            out.append(LoadBlock("dist", f"d{j}", np.arange(k, k + len(dist)), dist))
+            k += len(dist)
+        return tuple(out)
+
+    @property
+    def point_blocks(self) -> tuple[LoadBlock, ...]:
+        """The point loads' blocks, (n_point,)."""
+        return self.blocks[: self.n_point]
+
+    @property
+    def dist_blocks(self) -> tuple[LoadBlock, ...]:
+        """The distributed loads' blocks, (n_dist,)."""
+        return self.blocks[self.n_point:]
+
+    def index(self, name: str) -> int:
+        """θ index of a parameter name such as "p0.fx" or "d1.w"."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no parameter {name!r} in {self.spec} (names "
+                           f"{self.names})") from None
+
     def location_index(self) -> NDArray[np.int64]:
         """Indices of each load's location parameter (s or c), (K,)."""
-        pw = self.point_width
-        idx = [pw * i for i in range(self.n_point)]
-        idx += [pw * self.n_point + 4 * j for j in range(self.n_dist)]
-        return np.asarray(idx, dtype=int)
+        return np.asarray([b.location for b in self.blocks], dtype=np.int64)
 
     def force_index(self) -> list[NDArray[np.int64]]:
         """For each load, the indices of its transverse force (a distributed load's
         resultant)."""
-        pw = self.point_width
-        out = [np.arange(pw * i + 1, pw * i + 3) for i in range(self.n_point)]
-        out += [np.arange(pw * self.n_point + 4 * j + 2, pw * self.n_point + 4 * j + 4)
-                for j in range(self.n_dist)]
-        return out
+        return [b.force for b in self.blocks]
+
+    def width_index(self) -> NDArray[np.int64]:
+        """Indices of the distributed loads' widths, (n_dist,)."""
+        return np.asarray([b.width for b in self.dist_blocks], dtype=np.int64)
 
     def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box bounds (lower, upper), each (n,): locations in [0, L], widths in

@@ -10,14 +10,14 @@ Measurement vectors are 1-D and station-major:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, _check_stations, solve_batch
+from .rod import Rod, SolverOptions, check_stations, solve_batch
 
 __all__ = ["MeasurementModel", "ModelEvaluation"]
 
@@ -47,6 +47,9 @@ class MeasurementModel:
     temperature : bool
         At wavelength level, append a uniform temperature change dT (K) to θ.
     options : SolverOptions
+    noise_cov : (m, m) array_like, optional
+        Measurement noise covariance R in the units of z squared ((1/m)² or nm²), as
+        :meth:`fbgfilter.Sensor.model` sets it; None when the noise is unknown.
     """
 
     rod: Rod
@@ -56,6 +59,7 @@ class MeasurementModel:
     level: str = "curvature"
     temperature: bool = False
     options: SolverOptions = field(default_factory=SolverOptions)
+    noise_cov: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         if self.level not in ("curvature", "wavelength"):
@@ -68,11 +72,20 @@ class MeasurementModel:
             if self.temperature:
                 raise ValueError("temperature is a wavelength-level parameter")
             st = np.asarray(self.stations, dtype=float)
-        st = _check_stations(self.rod, st).copy()
+        st = check_stations(self.rod, st).copy()
         st.setflags(write=False)
         object.__setattr__(self, "stations", st)
         if abs(self.load_model.length - self.rod.length) > 1e-12 * self.rod.length:
             raise ValueError("load_model.length must equal rod.length")
+        if self.noise_cov is not None:
+            from ._validate import check_covariance
+            R = check_covariance("noise_cov", self.noise_cov, self.n_meas)
+            R.setflags(write=False)
+            object.__setattr__(self, "noise_cov", R)
+
+    def with_load_model(self, load_model: LoadModel) -> "MeasurementModel":
+        """The same sensor model for another load model (e.g. another hypothesis)."""
+        return replace(self, load_model=load_model)
 
     # ----------------------------------------------------------------- sizes
     @property

@@ -387,7 +387,9 @@ def _plan_for(kinds: tuple[str, ...]):
     return plan, perm, loc, starts
 
 
-def _check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
+def check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
+    """Grating stations (M,) in m as a writable C-contiguous float array: non-empty,
+    1-D, finite and inside [0, L]; else ValueError."""
     st = np.ascontiguousarray(stations, dtype=float)
     if not st.flags.writeable:
         # numba compiles a separate specialisation for read-only arrays (~10 s)
@@ -509,7 +511,7 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     if p.ndim != 2 or p.shape[1] != structure.n_params:
         raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
                          f"{structure.kinds}, got {np.shape(params)}")
-    st = stations if _checked else _check_stations(rod, stations)
+    st = stations if _checked else check_stations(rod, stations)
     if not st.flags.writeable:
         st = st.copy()  # a read-only array would compile a second numba signature
     _check_params(rod, structure, p)
@@ -626,7 +628,7 @@ def solve_static(rod: Rod, loads: Sequence[Load], stations: ArrayLike, *,
     """
     structure = LoadStructure.of(loads)
     params = structure.params(loads, _checked=True)
-    st = _check_stations(rod, stations)
+    st = check_stations(rod, stations)
     pos, rot, curv, n, m, jac, m0, nint = _solve_arrays(
         rod, structure, params[None, :], st, jacobian, options, initial_moment, True, True)
     return RodSolution(st, pos[0], rot[0], curv[0], n[0], m[0],

@@ -49,7 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from .estimate import EstimateSeries
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, _check_stations
+from .rod import Rod, SolverOptions, check_stations
 from .simulate import check_faults, moving_point_load, simulate_recording, truth_curvature
 
 __all__ = [
@@ -376,7 +376,7 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
     _check_rng(rng)
     if not isinstance(fiber, MulticoreFiber):
         raise ValueError(f"fiber must be a MulticoreFiber, got {type(fiber).__name__}")
-    st = _check_stations(rod, fiber.stations)
+    st = check_stations(rod, fiber.stations)
     tau = _phase(times)  # validates
     t = np.asarray(times, dtype=float)
     T, M, C = tau.size, st.size, fiber.n_cores

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .estimators.process import ProcessModel
+from .process import ProcessModel
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, _check_stations, solve_batch
+from .rod import Rod, SolverOptions, check_stations, solve_batch
 from ._validate import check_curvature_std
 
 __all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
@@ -127,7 +127,7 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator")
-    st = _check_stations(rod, stations)
+    st = check_stations(rod, stations)
     M = st.size
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):

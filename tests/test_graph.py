@@ -14,7 +14,7 @@ from scipy import optimize, stats
 
 import fbgfilter as fg
 from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
-from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.process import ProcessModel
 
 L = 0.2
 STATIONS = np.linspace(0.005, 0.195, 20)

@@ -19,7 +19,7 @@ from scipy.stats import chi2, multivariate_normal
 
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker, rts_smooth
-from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.process import ProcessModel
 
 
 # --------------------------------------------------------------------------- stand-in models

@@ -15,7 +15,7 @@ from scipy.stats import binom, chi2
 
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
-from fbgfilter.estimators.process import ProcessModel
+from fbgfilter.process import ProcessModel
 from fbgfilter.estimators.snapshot import estimate_snapshot
 from fbgfilter.estimators.tracking import default_process_noise, track, tune_noise, tuning_frames
 from fbgfilter.simulate import (Recording, moving_point_load, sample_process,

@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..estimate import Estimate, EstimateSeries
 from ..rod import ConvergenceError
-from .process import ProcessModel
+from ..process import ProcessModel
 from .._validate import check_covariance
 from .._validate import check_times as _check_times
 

@@ -38,7 +38,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..estimate import EstimateSeries
 from ..rod import ConvergenceError
-from .process import ProcessModel
+from ..process import ProcessModel
 from .tracking import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
                        SequentialTracker, guard_covariance)
 

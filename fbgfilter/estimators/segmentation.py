@@ -40,7 +40,7 @@ from scipy.optimize import least_squares
 
 from ..loads import LoadModel
 from ..model import MeasurementModel
-from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, _check_stations
+from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
 from .._validate import check_curvature_std
 
 __all__ = [
@@ -94,7 +94,7 @@ def small_deflection_curvature(rod: Rod, loads, stations: ArrayLike) -> NDArray[
         Their axial (z) components do not bend the straight rod and are ignored.
     stations : (M,) array_like, m
     """
-    s = _check_stations(rod, stations)
+    s = check_stations(rod, stations)
     ei = rod.EI
     out = np.zeros((s.size, 2))
     for ld in loads:
@@ -623,7 +623,7 @@ def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
         Bad shapes or values, no finite measurement, or a fixed hypothesis with more
         parameters than valid measurements.
     """
-    st = _check_stations(rod, stations)
+    st = check_stations(rod, stations)
     u, var = _curvature_and_variance(rod, st, curvature, noise_std)
     u = u - unloaded_curvature(rod, st)
     data = _make_data(rod, st, u, var)

@@ -85,7 +85,7 @@ from ..fiber import MulticoreFiber
 from ..loads import MIN_WIDTH_FRACTION, LoadModel
 from ..model import MeasurementModel
 from ..rod import ConvergenceError, DistributedLoad, PointLoad, Rod, SolverOptions, \
-    _check_stations
+    check_stations
 from .segmentation import SegmentationStarts, hypothesis_specs, unloaded_curvature
 from .._validate import check_curvature_std
 
@@ -1540,7 +1540,7 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
         raise ValueError(f"max_iter must be a positive integer, got {max_iter}")
     if not force_scale > 0:
         raise ValueError(f"force_scale must be positive, got {force_scale}")
-    st = _check_stations(rod, stations)
+    st = check_stations(rod, stations)
     data = _prepare(st, curvature, noise_std, noise_cov)
     runner = _Runner(rod, data, axial=axial, options=options, solver=solver,
                      max_iter=int(max_iter), tol=float(tol), n_starts=int(n_starts),
@@ -1821,7 +1821,7 @@ def crlb(rod: Rod, stations: ArrayLike | None = None, loads: Sequence | None = N
         if stations is None:
             raise ValueError("give stations or a fiber")
         st = np.asarray(stations, dtype=float)
-    st = _check_stations(rod, st)
+    st = check_stations(rod, st)
     M = st.size
     cov = _station_cov(M, noise_std, noise_cov, np.zeros(2 * M, bool))
     Rinv = np.zeros((2 * M, 2 * M))

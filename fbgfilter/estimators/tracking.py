@@ -53,7 +53,7 @@ from ..fiber import MulticoreFiber
 from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import ConvergenceError, Rod, SolverOptions
-from .process import ProcessModel
+from ..process import ProcessModel
 from .._validate import check_covariance as _check_covariance
 from .._validate import check_curvature_std
 from .._validate import check_times as _check_times
