@@ -1830,3 +1830,52 @@ def crlb(rod: Rod, stations: ArrayLike | None = None, loads: Sequence | None = N
     mm = MeasurementModel(rod, st, load_model, options=options)
     _, H = mm.h_and_jacobian(th)
     return _robust_inverse(H.T @ Rinv @ H)[0]
+
+
+def estimate_frame(model: MeasurementModel, z: ArrayLike,
+                   loads: str | LoadModel | None = None, **kwargs: Any) -> Estimate:
+    """Snapshot estimate from one model-space frame, with the model's own noise R.
+
+    The entry point for code that holds a :class:`MeasurementModel` (the trackers'
+    initialisation and re-acquisition); :func:`estimate_snapshot` is the same for a
+    :class:`~fbgfilter.Sensor` and a frame in the sensor's units.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        With ``noise_cov`` set (curvature level: 2×2 blocks per station are used;
+        wavelength level: the diagonal, per station and core).
+    z : (m,) array_like
+        One 1-D frame in the model's layout (see :mod:`fbgfilter.model`), NaN allowed.
+    loads : str or LoadModel, optional
+        Hypothesis ("auto", "point:1", ...); default the model's load model.
+    **kwargs
+        Passed to the snapshot estimator (``initial``, ``warm_check``, ``k_max``, ...).
+
+    Returns
+    -------
+    Estimate
+        θ of the loads only: a wavelength-level model's "dT" is not part of it.
+    """
+    if model.noise_cov is None:
+        raise ValueError("estimate_frame needs a model with noise_cov (the sensor's noise "
+                         "is unknown)")
+    zz = np.asarray(z, dtype=float)
+    if zz.shape != (model.n_meas,):
+        raise ValueError(f"z must have shape ({model.n_meas},), got {zz.shape}")
+    if loads is None:
+        loads = model.load_model
+    if isinstance(loads, LoadModel):
+        kwargs.setdefault("axial", loads.axial)
+        loads = loads.spec
+    kwargs.setdefault("options", model.options)
+    R = model.noise_cov
+    M = model.n_stations
+    if model.level == "curvature":
+        cov = np.stack([R[2 * j:2 * j + 2, 2 * j:2 * j + 2] for j in range(M)])
+        return estimate_snapshot(model.rod, model.stations, zz.reshape(M, 2), None, loads,
+                                 noise_cov=cov, **kwargs)
+    fib = model.fiber
+    noise_pm = np.sqrt(np.diag(R)).reshape(M, fib.n_cores) * 1e3
+    return estimate_snapshot_wavelengths(model.rod, fib, zz.reshape(M, fib.n_cores),
+                                         noise_pm=noise_pm, loads=loads, **kwargs)
