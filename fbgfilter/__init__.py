@@ -27,7 +27,7 @@ from .sensor import Sensor
 from .estimate import Estimate, EstimateSeries
 from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature
-from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot, estimate_snapshot_wavelengths
+from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot
 from .estimators.tracking import NoiseTuning, track, tune_noise
 from .simulate import Recording, moving_point_load, sample_process, simulate_recording
 

@@ -31,6 +31,7 @@ except ImportError:  # prepend import mode puts tests/ itself on sys.path
 ROD = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 STATIONS = np.linspace(0.005, 0.195, 20)
 EI = ROD.EI
+SENSOR = fg.Sensor(ROD, STATIONS, noise_std=0.02)
 
 
 def analytic_curvature(loads, s=STATIONS):
@@ -84,7 +85,7 @@ def test_small_deflection_curvature_is_the_limit_of_the_rod_solver():
 def test_segmentation_is_exact_on_small_deflection_profiles(spec):
     loads = CASES[spec]
     u = analytic_curvature(loads)
-    seg = segment_curvature(ROD, STATIONS, u, 0.02, loads="auto")
+    seg = segment_curvature(SENSOR, u, loads="auto")
     assert seg.spec == spec
     truth = theta_of(spec, loads)
     np.testing.assert_allclose(seg.theta, truth, rtol=1e-6, atol=1e-7)
@@ -97,8 +98,7 @@ def test_segmentation_is_exact_on_small_deflection_profiles(spec):
 
 def test_fixed_hypothesis_and_breakpoints():
     loads = CASES["point:1+dist:1"]
-    seg = segment_curvature(ROD, STATIONS, analytic_curvature(loads), 0.02,
-                            loads="dist:1+point:1")
+    seg = segment_curvature(SENSOR, analytic_curvature(loads), loads="dist:1+point:1")
     assert seg.spec == "point:1+dist:1" and len(seg.fits) == 1
     np.testing.assert_allclose(seg.breakpoints, [0.0313, 0.0722, 0.1834], atol=1e-8)
     kinds = [type(ld) for ld in seg.loads]
@@ -111,7 +111,7 @@ def test_segmentation_in_the_small_load_limit_of_the_rod_solver():
     scale = 1e-3
     small = [fg.PointLoad(ld.s, np.asarray(ld.force) * scale) for ld in loads]
     u = fg.solve_static(ROD, small, STATIONS).curvature[:, :2]
-    seg = segment_curvature(ROD, STATIONS, u, 0.02 * scale, loads="auto")
+    seg = segment_curvature(fg.Sensor(ROD, STATIONS, noise_std=0.02 * scale), u, loads="auto")
     assert seg.spec == "point:2"
     th = seg.theta
     truth = theta_of("point:2", small)
@@ -126,7 +126,7 @@ def test_noisy_profiles_select_the_number_of_loads():
     for spec in ("point:1", "point:2", "dist:1", "point:1+dist:1"):
         for _ in range(3):
             u = analytic_curvature(CASES[spec]) + 0.02 * rng.standard_normal((20, 2))
-            seg = segment_curvature(ROD, STATIONS, u, 0.02, loads="auto")
+            seg = segment_curvature(SENSOR, u, loads="auto")
             trials += 1
             correct += (fg.LoadModel.from_spec(seg.spec, 0.2).n_loads
                         == fg.LoadModel.from_spec(spec, 0.2).n_loads)
@@ -138,7 +138,7 @@ def test_missing_stations_are_left_out():
     u = analytic_curvature(loads)
     u[[2, 9, 15]] = np.nan
     u[5, 1] = np.nan
-    seg = segment_curvature(ROD, STATIONS, u, 0.02, loads="point:2")
+    seg = segment_curvature(SENSOR, u, loads="point:2")
     np.testing.assert_allclose(seg.theta, theta_of("point:2", loads), rtol=1e-6, atol=1e-7)
     assert seg.n_valid == 40 - 7
     assert np.all(np.isfinite(seg.best.fitted))
@@ -149,7 +149,7 @@ def test_precurvature_baseline_is_removed():
     # unloaded (a zero tip force: see /work/notes/snapshot_bugs.md)
     u = fg.solve_static(rod, [fg.PointLoad(0.2, (0.0, 0.0, 0.0))], STATIONS).curvature
     assert np.abs(u[:, 1] - 2.0).max() < 1e-12
-    seg = segment_curvature(rod, STATIONS, u, 0.02)
+    seg = segment_curvature(fg.Sensor(rod, STATIONS, noise_std=0.02), u)
     assert seg.spec == "none"
 
 
@@ -165,21 +165,39 @@ def test_hypothesis_specs():
 
 def test_bad_input():
     u = analytic_curvature(CASES["point:1"])
-    with pytest.raises(ValueError, match="curvature must have shape"):
-        segment_curvature(ROD, STATIONS, u[:5], 0.02)
+    with pytest.raises(ValueError, match="measurements must be curvature"):
+        segment_curvature(SENSOR, u[:5])
     with pytest.raises(ValueError, match="no finite value"):
-        segment_curvature(ROD, STATIONS, np.full((20, 2), np.nan), 0.02)
+        segment_curvature(SENSOR, np.full((20, 2), np.nan))
     with pytest.raises(ValueError, match="noise_std"):
-        segment_curvature(ROD, STATIONS, u, -1.0)
+        segment_curvature(fg.Sensor(ROD, STATIONS, noise_std=-1.0), u)
     with pytest.raises(ValueError, match=r"noise_std must be a scalar, \(2,\) per "
                                          r"component or \(20, 2\); got shape \(3,\)"):
-        segment_curvature(ROD, STATIONS, u, [0.02, 0.02, 0.02])
+        segment_curvature(fg.Sensor(ROD, STATIONS, noise_std=[0.02, 0.02, 0.02]), u)
+    with pytest.raises(ValueError, match="noise"):
+        segment_curvature(fg.Sensor(ROD, STATIONS), u)
     few = np.full((20, 2), np.nan)
     few[0] = u[0]
     with pytest.raises(ValueError, match="more parameters"):
-        segment_curvature(ROD, STATIONS, few, 0.02, loads="point:1")
+        segment_curvature(SENSOR, few, loads="point:1")
     with pytest.raises(ValueError, match="inf"):
-        segment_curvature(ROD, STATIONS, np.where(u > 0, np.inf, u), 0.02)
+        segment_curvature(SENSOR, np.where(u > 0, np.inf, u))
+    # the old form shows the Sensor form
+    with pytest.raises(TypeError, match=r"fg\.segment_curvature\(sensor, curvature\)"):
+        segment_curvature(ROD, STATIONS, u, 0.02)
+
+
+def test_wavelength_sensor_segments_the_converted_curvature():
+    """At wavelength level the frame is converted (common mode rejected) and segmented
+    with the propagated per-component variances."""
+    fiber = fg.MulticoreFiber(STATIONS)
+    loads = CASES["point:1+dist:1"]
+    u = analytic_curvature(loads)
+    wl = fiber.wavelengths(u, temperature_change=5.0)
+    seg = segment_curvature(fg.Sensor(ROD, fiber=fiber, noise_pm=1.0), wl, loads="auto")
+    assert seg.spec == "point:1+dist:1"
+    np.testing.assert_allclose(seg.theta, theta_of("point:1+dist:1", loads), rtol=1e-5,
+                               atol=1e-6)
 
 
 def test_reconstructed_shape_matches_the_rod_solver_at_large_deflection():

@@ -41,7 +41,8 @@ from scipy.optimize import least_squares
 from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
-from .._validate import check_curvature_std
+from ..sensor import Sensor
+from ._frames import curvature_frame, sensor_first
 
 __all__ = [
     "Segmentation",
@@ -548,22 +549,6 @@ def _fit_hypothesis(data: _Data, cand: _Candidates, lm: LoadModel, n_best: int,
 
 
 # ----------------------------------------------------------------------------- public
-def _curvature_and_variance(rod: Rod, stations: NDArray[np.float64], curvature: ArrayLike,
-                            noise_std: ArrayLike
-                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    M = stations.size
-    u = np.asarray(curvature, dtype=float)
-    if u.shape == (2 * M,):
-        u = u.reshape(M, 2)
-    if u.ndim != 2 or u.shape[0] != M or u.shape[1] not in (2, 3):
-        raise ValueError(f"curvature must have shape ({M}, 2) or ({M}, 3) (u1, u2[, u3] at "
-                         f"the {M} stations), got {u.shape}")
-    u = u[:, :2]
-    if np.any(np.isinf(u)):
-        raise ValueError("curvature must not contain inf (use NaN for missing stations)")
-    return u, check_curvature_std(noise_std, M) ** 2
-
-
 def unloaded_curvature(rod: Rod, stations: NDArray[np.float64],
                        options: SolverOptions = SolverOptions()) -> NDArray[np.float64]:
     """Curvature (u1, u2) of the unloaded rod (precurvature, self-weight), (M, 2) 1/m."""
@@ -575,8 +560,8 @@ def unloaded_curvature(rod: Rod, stations: NDArray[np.float64],
     return np.zeros((stations.size, 2))
 
 
-def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
-                      noise_std: ArrayLike = 0.02, loads: str = "auto", *, k_max: int = 2,
+@sensor_first("segment_curvature", "fg.segment_curvature(sensor, curvature)")
+def segment_curvature(sensor: Sensor, z: ArrayLike, loads: str = "auto", *, k_max: int = 2,
                       kinds: tuple[str, ...] = ("point", "dist"),
                       point_step: float | None = None, dist_step: float | None = None,
                       refine: bool = True, n_starts: int = 2) -> Segmentation:
@@ -584,16 +569,16 @@ def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
 
     Parameters
     ----------
-    rod : Rod
-        Gives L and EI. The curvature of the unloaded rod (precurvature, self-weight)
-        is subtracted first.
-    stations : (M,) array_like
-        Grating arc lengths, m.
-    curvature : (M, 2) or (M, 3) array_like
-        Measured (u1, u2[, u3]) at the stations, 1/m (u3 ignored). NaN marks a missing
+    sensor : Sensor
+        Its rod gives L and EI (the curvature of the unloaded rod — precurvature,
+        self-weight — is subtracted first); its noise (must be known) weighs the
+        curvature components, as independent (a wavelength-level sensor's per-station
+        covariance enters by its diagonal).
+    z : (M, 2) or (M, C) array_like
+        One frame in the sensor's units: measured (u1, u2) at the stations, 1/m ((M, 3)
+        with u3 accepted, u3 ignored), or Bragg wavelengths in nm, converted to
+        curvature by :meth:`Sensor.curvature_from_wavelengths`. NaN marks a missing
         value; those rows are left out.
-    noise_std : float or array_like broadcastable to (M, 2)
-        Standard deviation of each curvature component, 1/m.
     loads : str
         A hypothesis such as "point:2" or "point:1+dist:1", or "auto": every
         hypothesis with 0..k_max loads of ``kinds``, selected by BIC.
@@ -619,13 +604,17 @@ def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
 
     Raises
     ------
+    TypeError
+        ``sensor`` is not a Sensor (the old form ``segment_curvature(rod, stations,
+        curvature, noise_std, ...)``).
     ValueError
-        Bad shapes or values, no finite measurement, or a fixed hypothesis with more
-        parameters than valid measurements.
+        Unknown noise, bad shapes or values, no finite measurement, or a fixed
+        hypothesis with more parameters than valid measurements.
     """
-    st = check_stations(rod, stations)
-    u, var = _curvature_and_variance(rod, st, curvature, noise_std)
-    u = u - unloaded_curvature(rod, st)
+    rod, st = sensor.rod, sensor.stations
+    u, cov, _ = curvature_frame(sensor, z, "segment_curvature")
+    var = np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1)
+    u = u - unloaded_curvature(rod, st, sensor.options)
     data = _make_data(rod, st, u, var)
     if data.n_valid == 0:
         raise ValueError("curvature has no finite value (all stations missing)")

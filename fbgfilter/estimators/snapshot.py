@@ -1,8 +1,9 @@
-"""Snapshot (per-frame) load estimation from one curvature profile, with uncertainty.
+"""Snapshot (per-frame) load estimation from one frame of a sensor, with uncertainty.
 
 Model-based estimation inverts the full Cosserat measurement model
 (:class:`fbgfilter.MeasurementModel`, exact Jacobian) frame by frame. This module is
-the façade; the parts live where their concern is, imports running one way:
+the façade; the parts live where their concern is, imports running one way
+(façade → hypotheses → runner → posterior, optimiser → problem):
 
 * :mod:`.snapshot_problem` — one frame's whitened data and the problem of one
   hypothesis in internal variables φ, its bounds and its evaluation;
@@ -17,15 +18,21 @@ the façade; the parts live where their concern is, imports running one way:
   the escapes from ambiguous or collapsed optima;
 * :mod:`.hypotheses` — **number of loads** (``loads="auto"``): hypotheses compared by
   their evidence (or BIC);
-* here: :func:`estimate_snapshot`, :func:`estimate_frame` and the **precision limit**
+* here: :func:`estimate_snapshot` (a :class:`~fbgfilter.Sensor` and one frame in its
+  units), :func:`estimate_frame` (a :class:`~fbgfilter.MeasurementModel` and one
+  model-space frame; both share :func:`_fit_frame`) and the **precision limit**
   :func:`crlb`, the Cramér–Rao bound (JᵀR⁻¹J)⁻¹ on θ.
 
-Wavelength-level input: :func:`estimate_snapshot_wavelengths` converts wavelengths to
-curvature with :meth:`fbgfilter.MulticoreFiber.curvature_from_wavelengths` (per-station
-weighted least squares that rejects the common mode) and passes the curvature and its
-propagated per-station 2×2 covariance (``noise_cov``) to :func:`estimate_snapshot`.
-For a linear fiber model with a per-station common mode this loses no information on
-the curvature.
+The noise is the sensor's (or the model's R): the fit works on the curvature (u1, u2)
+per station with its per-station 2×2 covariance.
+
+Wavelength-level input (a sensor with a fiber or a calibration): the wavelengths are
+converted to curvature by :meth:`fbgfilter.Sensor.curvature_from_wavelengths` — with a
+fiber :meth:`fbgfilter.MulticoreFiber.curvature_from_wavelengths` (per-station weighted
+least squares that rejects the common mode: temperature and axial strain, whatever the
+sensor's ``temperature`` setting), with a calibration its gains — and the curvature
+with its propagated per-station 2×2 covariance is fitted. For a linear fiber model with
+a per-station common mode this loses no information on the curvature.
 """
 
 from __future__ import annotations
@@ -36,47 +43,31 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..estimate import Estimate
-from ..fiber import MulticoreFiber
+from ..fiber import CurvatureMeasurement
 from ..loads import LoadModel
 from ..model import MeasurementModel
-from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
+from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
+from ..sensor import Sensor
+from ._frames import converted_cov, curvature_frame, sensor_first
 from .hypotheses import Hypothesis, _estimate_auto
 from .snapshot_posterior import _estimate, _log_evidence, _robust_inverse
-from .snapshot_problem import FORCE_SCALE, _prepare, _station_cov
+from .snapshot_problem import FORCE_SCALE, _prepare
 from .snapshot_runner import _initial_for, _Runner
 
 __all__ = [
     "estimate_snapshot",
-    "estimate_snapshot_wavelengths",
+    "estimate_frame",
     "crlb",
     "Hypothesis",
     "FORCE_SCALE",
 ]
 
-
-# ============================================================================ public API
-def _check_prior(prior, n: int):
-    if prior is None:
-        return None
-    try:
-        mu, P = prior
-    except (TypeError, ValueError):
-        raise ValueError("prior must be a pair (mean (n,), covariance (n, n))") from None
-    mu = np.asarray(mu, dtype=float)
-    P = np.asarray(P, dtype=float)
-    if mu.shape != (n,) or P.shape != (n, n):
-        raise ValueError(f"prior mean must be ({n},) and covariance ({n}, {n}); got "
-                         f"{mu.shape}, {P.shape}")
-    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(P))):
-        raise ValueError("prior must be finite")
-    if not np.allclose(P, P.T, rtol=1e-9, atol=0.0) or np.any(np.linalg.eigvalsh(P) <= 0):
-        raise ValueError("prior covariance must be symmetric positive definite")
-    return mu, P
+_SNAPSHOT_FORM = "fg.estimate_snapshot(sensor, curvature, loads='auto')"
+_CRLB_FORM = "fg.crlb(sensor, loads)"
 
 
-def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
-                      noise_std: float | ArrayLike | None = 0.02, loads: str = "auto", *,
-                      noise_cov: ArrayLike | None = None,
+@sensor_first("estimate_snapshot", _SNAPSHOT_FORM)
+def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                       prior: tuple[ArrayLike, ArrayLike] | None = None,
                       initial: ArrayLike | Estimate | None = None,
                       k_max: int = 2, kinds: tuple[str, ...] = ("point", "dist"),
@@ -85,28 +76,24 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
                       n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
                       tol: float = 1e-6, warm_check: float | None = 1e-6,
                       force_scale: float = FORCE_SCALE,
-                      options: SolverOptions = SolverOptions(),
                       time: float | None = None) -> Estimate:
-    """Estimate the loads on the rod from one measured curvature profile.
+    """Estimate the loads on the rod from one frame of a sensor.
 
     Parameters
     ----------
-    rod : Rod
-    stations : (M,) array_like
-        Grating arc lengths, m.
-    curvature : (M, 2) or (M, 3) array_like
-        Measured (u1, u2[, u3]) at the stations, 1/m, body frame; u3 is ignored.
-        NaN marks a missing value: those rows are left out (see ``diagnostics``).
-    noise_std : float or array_like broadcastable to (M, 2)
-        Standard deviation of each curvature component, 1/m (independent noise).
+    sensor : Sensor
+        The rod, the stations (or fiber / calibration), the noise (must be known) and
+        the rod solver options.
+    z : (M, 2) or (M, C) array_like
+        One frame in the sensor's units: curvature (u1, u2) in 1/m, body frame, at a
+        curvature-level sensor ((M, 3) with u3 is accepted, u3 ignored); Bragg
+        wavelengths in nm of the C cores at a wavelength-level sensor. NaN marks a
+        missing value: those rows are left out (see ``diagnostics``); a station with
+        fewer than three usable cores is missing.
     loads : str
         A fixed hypothesis ("point:1", "point:2", "dist:2", "point:1+dist:1", ...) or
         "auto": compare ``hypotheses`` (default: every combination of 0..``k_max``
         loads of ``kinds``) and return the most probable one.
-    noise_cov : (M, 2, 2) array_like, optional
-        Per-station covariance of (u1, u2), (1/m)²; replaces ``noise_std`` (e.g. the
-        covariance propagated from wavelengths, see
-        :func:`estimate_snapshot_wavelengths`).
     prior : (mean (n,), cov (n, n)), optional
         Gaussian prior on θ for a fixed hypothesis: the estimate is then the MAP.
     initial : (n,) array_like or Estimate, optional
@@ -121,14 +108,15 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
     hypotheses : sequence of str, optional
         Explicit list of hypotheses for "auto" (overrides ``k_max`` and ``kinds``).
     criterion : {"evidence", "bic"}
-        How "auto" weighs hypotheses: Laplace evidence (prior in the module docstring,
-        hypotheses equally probable) or BIC (posterior ∝ exp(−BIC/2)).
+        How "auto" weighs hypotheses: Laplace evidence (prior in
+        :mod:`.snapshot_posterior`, hypotheses equally probable) or BIC (posterior ∝
+        exp(−BIC/2)).
     axial : bool
         Also estimate the axial force component of point loads (only resolved through
         large deflection).
     n_starts : int
         Distinct segmentation starts per hypothesis when started cold (plus the scaled,
-        exchanged-role and greedy starts of the module docstring).
+        exchanged-role and greedy starts of :mod:`.snapshot_runner`).
     solver : {"lm", "scipy"}
         Own batched projected Levenberg–Marquardt (default, fastest) or
         ``scipy.optimize.least_squares(method="trf")`` with the exact Jacobian.
@@ -145,8 +133,6 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
     force_scale : float
         Prior standard deviation of each force component (point force, or resultant of
         a distributed load) in the evidence, N.
-    options : SolverOptions
-        Rod discretisation.
     time : float, optional
         Time stamp stored in the estimate, s.
 
@@ -156,18 +142,128 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
         ``mean``, ``cov``, ``names``, ``loads``, ``magnitudes``, ``magnitude_std`` and
         ``diagnostics`` with: "spec", "cost" (½ whitened χ², incl. prior), "chi2",
         "dof", "p_value", "nfev", "nit", "converged", "n_valid" (valid measurement
-        rows), "missing_stations", "residuals" ((M, 2) measured − fitted, NaN where
-        missing), "whitened_residuals", "rcond" (reciprocal condition of the scaled
-        information; tiny → some directions are not resolved and have very large
-        variance), "base_moment", "start", "log_evidence", "bic", "refit"; for "auto"
-        also "hypotheses" (tuple of :class:`Hypothesis`, in the order compared),
-        "probabilities" ({spec: probability}) and "criterion".
+        rows), "missing_stations", "residuals" ((M, 2) measured − fitted curvature, NaN
+        where missing), "whitened_residuals", "rcond" (reciprocal condition of the
+        scaled information; tiny → some directions are not resolved and have very
+        large variance), "base_moment", "start", "log_evidence", "bic", "refit"; for
+        "auto" also "hypotheses" (tuple of :class:`Hypothesis`, in the order
+        compared), "probabilities" ({spec: probability}) and "criterion". At
+        wavelength level also "common_mode" (M,) (NaN with a calibration) and
+        "curvature" (M, 2), the converted frame.
 
     Raises
     ------
+    TypeError
+        ``sensor`` is not a :class:`~fbgfilter.Sensor` (the old form
+        ``estimate_snapshot(rod, stations, curvature, noise_std, ...)``).
     ValueError
-        Bad shapes or values; every station missing; a fixed hypothesis with more
-        parameters than valid measurements.
+        Unknown noise; bad shapes or values; every station missing; a fixed hypothesis
+        with more parameters than valid measurements.
+    """
+    curvature, cov, meas = curvature_frame(sensor, z, "estimate_snapshot")
+    opts = dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
+                hypotheses=hypotheses, criterion=criterion, axial=axial,
+                n_starts=n_starts, solver=solver, max_iter=max_iter, tol=tol,
+                warm_check=warm_check, force_scale=force_scale, time=time)
+    if meas is None:
+        return _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
+                          loads, **opts)
+    return _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads, **opts)
+
+
+def estimate_frame(model: MeasurementModel, z: ArrayLike,
+                   loads: str | LoadModel | None = None, **kwargs: Any) -> Estimate:
+    """Snapshot estimate from one model-space frame, with the model's own noise R.
+
+    The entry point for code that holds a :class:`MeasurementModel` (the trackers'
+    initialisation and re-acquisition); :func:`estimate_snapshot` is the same for a
+    :class:`~fbgfilter.Sensor` and a frame in the sensor's units (both call
+    :func:`_fit_frame`).
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        With ``noise_cov`` set (curvature level: 2×2 blocks per station are used;
+        wavelength level: the diagonal, per station and core).
+    z : (m,) array_like
+        One 1-D frame in the model's layout (see :mod:`fbgfilter.model`), NaN allowed.
+    loads : str or LoadModel, optional
+        Hypothesis ("auto", "point:1", ...); default the model's load model.
+    **kwargs
+        The keyword options of :func:`estimate_snapshot` (``initial``, ``warm_check``,
+        ``k_max``, ...).
+
+    Returns
+    -------
+    Estimate
+        θ of the loads only: a wavelength-level model's "dT" is not part of it.
+    """
+    if model.noise_cov is None:
+        raise ValueError("estimate_frame needs a model with noise_cov (the sensor's noise "
+                         "is unknown)")
+    zz = np.asarray(z, dtype=float)
+    if zz.shape != (model.n_meas,):
+        raise ValueError(f"z must have shape ({model.n_meas},), got {zz.shape}")
+    if loads is None:
+        loads = model.load_model
+    if isinstance(loads, LoadModel):
+        kwargs.setdefault("axial", loads.axial)
+        loads = loads.spec
+    R = model.noise_cov
+    M = model.n_stations
+    if model.level == "curvature":
+        cov = np.stack([R[2 * j:2 * j + 2, 2 * j:2 * j + 2] for j in range(M)])
+        return _fit_frame(model.rod, model.stations, model.options, zz.reshape(M, 2), cov,
+                          loads, **kwargs)
+    fib = model.fiber
+    noise_pm = np.sqrt(np.diag(R)).reshape(M, fib.n_cores) * 1e3
+    meas = fib.curvature_from_wavelengths(zz.reshape(M, fib.n_cores), noise_pm=noise_pm)
+    return _fit_converted(model.rod, model.stations, model.options, meas, loads, **kwargs)
+
+
+def _fit_converted(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
+                   meas: CurvatureMeasurement, loads: str, **kwargs: Any) -> Estimate:
+    """:func:`_fit_frame` of one wavelength frame converted to curvature (``meas``:
+    (M, 2) curvature, (M, 2, 2) covariance); the conversion's common mode and curvature
+    go to the diagnostics."""
+    M = stations.size
+    if meas.curvature.shape != (M, 2):
+        raise ValueError(f"one wavelength frame must give curvature of shape ({M}, 2), "
+                         f"got {meas.curvature.shape}")
+    est = _fit_frame(rod, stations, options, meas.curvature, converted_cov(meas), loads,
+                     **kwargs)
+    diag = dict(est.diagnostics)
+    diag["common_mode"] = np.array(meas.common_mode)
+    diag["curvature"] = np.array(meas.curvature)
+    return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
+                    diagnostics=diag)
+
+
+def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
+               curvature: NDArray[np.float64], cov: NDArray[np.float64],
+               loads: str = "auto", *,
+               prior: tuple[ArrayLike, ArrayLike] | None = None,
+               initial: ArrayLike | Estimate | None = None,
+               k_max: int = 2, kinds: tuple[str, ...] = ("point", "dist"),
+               hypotheses: Sequence[str] | None = None,
+               criterion: str = "evidence", axial: bool = False,
+               n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
+               tol: float = 1e-6, warm_check: float | None = 1e-6,
+               force_scale: float = FORCE_SCALE,
+               time: float | None = None) -> Estimate:
+    """The snapshot fit of one curvature frame: the implementation behind
+    :func:`estimate_snapshot` and :func:`estimate_frame`.
+
+    Parameters
+    ----------
+    rod : Rod
+    stations : (M,) checked station arc lengths, m
+    options : SolverOptions
+    curvature : (M, 2)
+        (u1, u2), 1/m, NaN at missing values.
+    cov : (M, 2, 2)
+        Per-station covariance of (u1, u2), (1/m)² (used at the valid rows only).
+    loads, prior, ... : as :func:`estimate_snapshot`
     """
     if criterion not in ("evidence", "bic"):
         raise ValueError(f"criterion must be 'evidence' or 'bic', got {criterion!r}")
@@ -179,8 +275,7 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
         raise ValueError(f"max_iter must be a positive integer, got {max_iter}")
     if not force_scale > 0:
         raise ValueError(f"force_scale must be positive, got {force_scale}")
-    st = check_stations(rod, stations)
-    data = _prepare(st, curvature, noise_std, noise_cov)
+    data = _prepare(stations, curvature, cov)
     runner = _Runner(rod, data, axial=axial, options=options, solver=solver,
                      max_iter=int(max_iter), tol=float(tol), n_starts=int(n_starts),
                      force_scale=float(force_scale))
@@ -215,96 +310,62 @@ def estimate_snapshot(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
                           time=time)
 
 
-def estimate_snapshot_wavelengths(rod: Rod, fiber: MulticoreFiber, wavelengths: ArrayLike,
-                                  reference: ArrayLike | None = None,
-                                  noise_pm: float | ArrayLike = 1.0, loads: str = "auto",
-                                  **kwargs: Any) -> Estimate:
-    """Estimate the loads from one multicore-FBG read-out (wavelength level).
-
-    The wavelengths are converted to curvature per station by
-    :meth:`MulticoreFiber.curvature_from_wavelengths` (which rejects the common mode:
-    temperature and axial strain); the curvature and its propagated (M, 2, 2)
-    covariance go to :func:`estimate_snapshot` as ``curvature`` and ``noise_cov``.
-    Stations with fewer than three usable cores are missing (NaN).
-
-    Parameters
-    ----------
-    rod : Rod
-    fiber : MulticoreFiber
-        Its stations are the measurement stations.
-    wavelengths : (M, C) array_like
-        Measured Bragg wavelengths, nm (NaN for a missing core).
-    reference : (M, C) array_like, optional
-        Zero-strain wavelengths, nm (default the fiber's Bragg wavelengths).
-    noise_pm : float or array_like (C,) or (M, C)
-        Wavelength noise standard deviation, pm.
-    loads : str
-        As in :func:`estimate_snapshot`.
-    **kwargs
-        Passed on to :func:`estimate_snapshot` (not ``noise_std`` / ``noise_cov``).
-
-    Returns
-    -------
-    Estimate
-        As :func:`estimate_snapshot`, with ``diagnostics["common_mode"]`` (M,) and
-        ``diagnostics["curvature"]`` (M, 2).
-    """
-    if "noise_std" in kwargs or "noise_cov" in kwargs:
-        raise ValueError("estimate_snapshot_wavelengths takes noise_pm; the curvature "
-                         "covariance follows from it")
-    meas = fiber.curvature_from_wavelengths(wavelengths, reference=reference,
-                                            noise_pm=noise_pm)
-    if meas.curvature.shape != (fiber.n_stations, 2):
-        raise ValueError(f"wavelengths must have shape ({fiber.n_stations}, "
-                         f"{fiber.n_cores}) (one read-out)")
-    cov = np.where(meas.valid[:, None, None], meas.covariance, np.eye(2))
-    est = estimate_snapshot(rod, fiber.stations, meas.curvature, None, loads,
-                            noise_cov=cov, **kwargs)
-    diag = dict(est.diagnostics)
-    diag["common_mode"] = np.array(meas.common_mode)
-    diag["curvature"] = np.array(meas.curvature)
-    return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
-                    diagnostics=diag)
+# ============================================================================ public API
+def _check_prior(prior, n: int):
+    if prior is None:
+        return None
+    try:
+        mu, P = prior
+    except (TypeError, ValueError):
+        raise ValueError("prior must be a pair (mean (n,), covariance (n, n))") from None
+    mu = np.asarray(mu, dtype=float)
+    P = np.asarray(P, dtype=float)
+    if mu.shape != (n,) or P.shape != (n, n):
+        raise ValueError(f"prior mean must be ({n},) and covariance ({n}, {n}); got "
+                         f"{mu.shape}, {P.shape}")
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(P))):
+        raise ValueError("prior must be finite")
+    if not np.allclose(P, P.T, rtol=1e-9, atol=0.0) or np.any(np.linalg.eigvalsh(P) <= 0):
+        raise ValueError("prior covariance must be symmetric positive definite")
+    return mu, P
 
 
-def crlb(rod: Rod, stations: ArrayLike | None = None, loads: Sequence | None = None,
-         noise_std: float | ArrayLike | None = 0.02, *,
-         theta: ArrayLike | None = None, load_model: LoadModel | None = None,
-         noise_cov: ArrayLike | None = None,
-         fiber: MulticoreFiber | None = None, noise_pm: float | ArrayLike = 1.0,
-         options: SolverOptions = SolverOptions()) -> NDArray[np.float64]:
+@sensor_first("crlb", _CRLB_FORM)
+def crlb(sensor: Sensor, loads: Sequence | None = None, *,
+         theta: ArrayLike | None = None,
+         load_model: LoadModel | None = None) -> NDArray[np.float64]:
     """Cramér–Rao bound on θ: the inverse Fisher information (JᵀR⁻¹J)⁻¹, (n, n).
 
     The load configuration is given either as ``loads`` (PointLoad / DistributedLoad
     objects; θ and the load model follow, with the axial component included when a
     point load has a non-zero fz) or as ``theta`` with ``load_model``. Rows and columns
     are ordered as ``load_model.names``. Directions the sensor cannot resolve get very
-    large variances (see the module docstring).
+    large variances (see :mod:`.snapshot_posterior`).
 
     Parameters
     ----------
-    rod : Rod
-    stations : (M,) array_like, optional
-        Grating arc lengths, m (not needed with ``fiber``).
+    sensor : Sensor
+        Its noise must be known: R is the per-station curvature covariance
+        (:meth:`Sensor.curvature_noise_cov`: the curvature noise, or the wavelength
+        noise propagated through the fiber's common-mode-rejecting inverse or the
+        calibration gains); its stations and rod solver options are used.
     loads : sequence of PointLoad, DistributedLoad, optional
     theta : (n,) array_like, optional
     load_model : LoadModel, optional
-    noise_std : float or array_like broadcastable to (M, 2)
-        Curvature noise per component, 1/m.
-    noise_cov : (M, 2, 2) array_like, optional
-        Per-station curvature covariance, (1/m)²; replaces ``noise_std``.
-    fiber : MulticoreFiber, optional
-        Use its stations and the curvature covariance propagated from ``noise_pm``
-        (:meth:`MulticoreFiber.curvature_noise_covariance`).
-    noise_pm : float or array_like
-        Wavelength noise std, pm (with ``fiber``).
-    options : SolverOptions
 
     Returns
     -------
     (n, n) array
+
+    Raises
+    ------
+    TypeError
+        ``sensor`` is not a Sensor (the old form ``crlb(rod, stations, loads, ...)``).
+    ValueError
+        The sensor's noise is unknown; neither or both of ``loads`` and ``theta``.
     """
-    L = rod.length
+    sensor.require_noise("crlb")
+    L = sensor.rod.length
     if (loads is None) == (theta is None):
         raise ValueError("give either loads (load objects) or theta with load_model")
     if loads is not None:
@@ -316,78 +377,21 @@ def crlb(rod: Rod, stations: ArrayLike | None = None, loads: Sequence | None = N
             pts = [ld for ld in loads if isinstance(ld, PointLoad)]
             axial = any(ld.force[2] != 0 for ld in pts)
             load_model = LoadModel(L, len(pts), len(loads) - len(pts), axial=axial)
+        load_model = sensor.load_model(load_model)
         th = load_model.theta(loads)
     else:
         if load_model is None:
             raise ValueError("theta needs its load_model")
+        load_model = sensor.load_model(load_model)
         th = np.asarray(theta, dtype=float)
         if th.shape != (load_model.n_params,):
             raise ValueError(f"theta must have shape ({load_model.n_params},) for "
                              f"{load_model.names}; got {th.shape}")
-    if fiber is not None:
-        st = np.asarray(fiber.stations, dtype=float)
-        if stations is not None and not np.allclose(np.asarray(stations, float), st):
-            raise ValueError("stations differ from fiber.stations")
-        noise_cov = fiber.curvature_noise_covariance(noise_pm)
-    else:
-        if stations is None:
-            raise ValueError("give stations or a fiber")
-        st = np.asarray(stations, dtype=float)
-    st = check_stations(rod, st)
-    M = st.size
-    cov = _station_cov(M, noise_std, noise_cov, np.zeros(2 * M, bool))
+    cov = sensor.curvature_noise_cov()
+    M = sensor.n_stations
     Rinv = np.zeros((2 * M, 2 * M))
     for j in range(M):
         Rinv[2 * j:2 * j + 2, 2 * j:2 * j + 2] = np.linalg.inv(cov[j])
-    mm = MeasurementModel(rod, st, load_model, options=options)
+    mm = MeasurementModel(sensor.rod, sensor.stations, load_model, options=sensor.options)
     _, H = mm.h_and_jacobian(th)
     return _robust_inverse(H.T @ Rinv @ H)[0]
-
-
-def estimate_frame(model: MeasurementModel, z: ArrayLike,
-                   loads: str | LoadModel | None = None, **kwargs: Any) -> Estimate:
-    """Snapshot estimate from one model-space frame, with the model's own noise R.
-
-    The entry point for code that holds a :class:`MeasurementModel` (the trackers'
-    initialisation and re-acquisition); :func:`estimate_snapshot` is the same for a
-    :class:`~fbgfilter.Sensor` and a frame in the sensor's units.
-
-    Parameters
-    ----------
-    model : MeasurementModel
-        With ``noise_cov`` set (curvature level: 2×2 blocks per station are used;
-        wavelength level: the diagonal, per station and core).
-    z : (m,) array_like
-        One 1-D frame in the model's layout (see :mod:`fbgfilter.model`), NaN allowed.
-    loads : str or LoadModel, optional
-        Hypothesis ("auto", "point:1", ...); default the model's load model.
-    **kwargs
-        Passed to the snapshot estimator (``initial``, ``warm_check``, ``k_max``, ...).
-
-    Returns
-    -------
-    Estimate
-        θ of the loads only: a wavelength-level model's "dT" is not part of it.
-    """
-    if model.noise_cov is None:
-        raise ValueError("estimate_frame needs a model with noise_cov (the sensor's noise "
-                         "is unknown)")
-    zz = np.asarray(z, dtype=float)
-    if zz.shape != (model.n_meas,):
-        raise ValueError(f"z must have shape ({model.n_meas},), got {zz.shape}")
-    if loads is None:
-        loads = model.load_model
-    if isinstance(loads, LoadModel):
-        kwargs.setdefault("axial", loads.axial)
-        loads = loads.spec
-    kwargs.setdefault("options", model.options)
-    R = model.noise_cov
-    M = model.n_stations
-    if model.level == "curvature":
-        cov = np.stack([R[2 * j:2 * j + 2, 2 * j:2 * j + 2] for j in range(M)])
-        return estimate_snapshot(model.rod, model.stations, zz.reshape(M, 2), None, loads,
-                                 noise_cov=cov, **kwargs)
-    fib = model.fiber
-    noise_pm = np.sqrt(np.diag(R)).reshape(M, fib.n_cores) * 1e3
-    return estimate_snapshot_wavelengths(model.rod, fib, zz.reshape(M, fib.n_cores),
-                                         noise_pm=noise_pm, loads=loads, **kwargs)

@@ -24,7 +24,6 @@ from ..loads import MIN_WIDTH_FRACTION, LoadModel
 from ..model import MeasurementModel
 from ..rod import ConvergenceError
 from .segmentation import unloaded_curvature
-from .._validate import check_curvature_std
 
 #: prior standard deviation of each force component in the evidence, N
 FORCE_SCALE = 2.0
@@ -74,56 +73,53 @@ class _Data:
 
 
 def _as_curvature(curvature: ArrayLike, M: int) -> NDArray[np.float64]:
-    u = np.asarray(curvature, dtype=float)
-    if u.shape == (2 * M,):
-        u = u.reshape(M, 2)
-    if u.ndim != 2 or u.shape[0] != M or u.shape[1] not in (2, 3):
-        raise ValueError(f"curvature must have shape ({M}, 2) or ({M}, 3): (u1, u2[, u3]) "
-                         f"in 1/m at the {M} stations; got shape {u.shape}")
-    u = np.array(u[:, :2])
+    """One frame's curvature (M, 2) (u1, u2), 1/m, checked; NaN marks a missing value."""
+    u = np.array(curvature, dtype=float)
+    if u.shape != (M, 2):
+        raise ValueError(f"curvature must have shape ({M}, 2): (u1, u2) in 1/m at the "
+                         f"{M} stations; got shape {u.shape}")
     if np.any(np.isinf(u)):
         raise ValueError("curvature must not contain inf (use NaN for a missing station)")
     return u
 
 
-def _station_cov(M: int, noise_std: ArrayLike | None, noise_cov: ArrayLike | None,
-                 missing_rows: NDArray[np.bool_]) -> NDArray[np.float64]:
-    if noise_cov is not None:
-        c = np.array(noise_cov, dtype=float)
-        if c.shape != (M, 2, 2):
-            raise ValueError(f"noise_cov must have shape ({M}, 2, 2) (per-station covariance "
-                             f"of (u1, u2), (1/m)²); got {c.shape}")
-        used = ~missing_rows.reshape(M, 2)
-        pair = used[:, :, None] & used[:, None, :]
-        if not np.all(np.isfinite(c[pair])):
-            raise ValueError("noise_cov must be finite at the valid stations")
-        c = np.where(pair, c, np.eye(2))
-        if not np.allclose(c, np.swapaxes(c, 1, 2), rtol=1e-9, atol=0.0):
-            raise ValueError("noise_cov must be symmetric")
-        det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] ** 2
-        if np.any(c[:, 0, 0] <= 0) or np.any(c[:, 1, 1] <= 0) or np.any(det <= 0):
-            raise ValueError("noise_cov must be positive definite at every valid station")
-        return c
-    if noise_std is None:
-        raise ValueError("give noise_std (1/m) or noise_cov ((M, 2, 2), (1/m)²)")
-    sd = check_curvature_std(noise_std, M)
-    c = np.zeros((M, 2, 2))
-    c[:, 0, 0] = sd[:, 0] ** 2
-    c[:, 1, 1] = sd[:, 1] ** 2
+def _station_cov(cov: ArrayLike, missing_rows: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """The per-station curvature covariance (M, 2, 2), (1/m)², checked at the valid
+    rows (``missing_rows``: (2M,) station-major); entries of missing rows are replaced
+    by those of the identity."""
+    c = np.array(cov, dtype=float)
+    M = missing_rows.size // 2
+    if c.shape != (M, 2, 2):
+        raise ValueError(f"the curvature covariance must have shape ({M}, 2, 2) "
+                         f"(per-station covariance of (u1, u2), (1/m)²); got {c.shape}")
+    used = ~missing_rows.reshape(M, 2)
+    pair = used[:, :, None] & used[:, None, :]
+    if not np.all(np.isfinite(c[pair])):
+        raise ValueError("the curvature covariance must be finite at the valid stations")
+    c = np.where(pair, c, np.eye(2))
+    if not np.allclose(c, np.swapaxes(c, 1, 2), rtol=1e-9, atol=0.0):
+        raise ValueError("the curvature covariance must be symmetric")
+    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] ** 2
+    if np.any(c[:, 0, 0] <= 0) or np.any(c[:, 1, 1] <= 0) or np.any(det <= 0):
+        raise ValueError("the curvature covariance must be positive definite at every "
+                         "valid station")
     return c
 
 
-def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, noise_std, noise_cov
+def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, cov: ArrayLike
              ) -> _Data:
+    """One frame's data: curvature (M, 2) with NaN at missing values and its per-station
+    covariance (M, 2, 2). A diagonal covariance (independent components, e.g. a
+    curvature sensor's ``noise_std``) is whitened element by element."""
     M = stations.size
     u = _as_curvature(curvature, M)
     bad = ~np.isfinite(u)
-    cov = _station_cov(M, noise_std, noise_cov, bad.reshape(-1))
+    cov = _station_cov(cov, bad.reshape(-1))
     rows = np.flatnonzero(~bad.reshape(-1))
     if rows.size == 0:
         raise ValueError("curvature has no finite value: every station is missing")
     missing = tuple(int(j) for j in np.flatnonzero(bad.any(axis=1)))
-    if noise_cov is None:
+    if np.all(cov[:, 0, 1] == 0.0) and np.all(cov[:, 1, 0] == 0.0):
         var = np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1).reshape(-1)[rows]
         return _Data(stations, np.where(bad, np.nan, u), cov, rows, u.reshape(-1)[rows],
                      None, 1.0 / np.sqrt(var), float(np.sum(np.log(var))), missing)
