@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .rod import DistributedLoad, LoadStructure, PointLoad
 
-__all__ = ["LoadBlock", "LoadModel", "parse_load_spec"]
+__all__ = ["LoadBlock", "LoadModel", "LoadParams", "parse_load_spec"]
 
 #: smallest width of a distributed load, as a fraction of the rod length
 MIN_WIDTH_FRACTION = 1e-3
@@ -123,6 +123,38 @@ class LoadBlock:
     def axial(self) -> int | None:
         """θ index of a point load's axial force fz, None without one."""
         return self.of("fz") if "fz" in self.components else None
+
+    @property
+    def forces(self) -> NDArray[np.int64]:
+        """θ indices of every force component: (fx, fy) and a point load's fz."""
+        fz = self.axial
+        return self.force if fz is None else np.append(self.force, fz)
+
+
+@dataclass(frozen=True, eq=False)
+class LoadParams:
+    """One load's entries of θ by meaning, for code that moves loads between load
+    models (:meth:`LoadModel.split`, :meth:`LoadModel.join`).
+
+    Attributes
+    ----------
+    kind : {"point", "dist"}
+    location : float
+        A point load's s or a distributed load's centre c, m.
+    force : (2,) array
+        Transverse force (fx, fy) (a distributed load's resultant), N.
+    width : float or None
+        A distributed load's width w, m (None for a point load).
+    fz : float or None
+        A point load's axial force, N (None: not in θ; 0 when joined into an axial
+        model).
+    """
+
+    kind: str
+    location: float
+    force: NDArray[np.float64]
+    width: float | None = None
+    fz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -238,6 +270,62 @@ class LoadModel:
     def width_index(self) -> NDArray[np.int64]:
         """Indices of the distributed loads' widths, (n_dist,)."""
         return np.asarray([b.width for b in self.dist_blocks], dtype=np.int64)
+
+    def split(self, theta: ArrayLike) -> tuple[LoadParams, ...]:
+        """θ (n,) as one :class:`LoadParams` per load, in the order of ``blocks``."""
+        th = np.asarray(theta, dtype=float)
+        if th.shape != (self.n_params,):
+            raise ValueError(f"theta must have shape ({self.n_params},) for {self.spec}, "
+                             f"got {th.shape}")
+        out = []
+        for b in self.blocks:
+            out.append(LoadParams(
+                b.kind, float(th[b.location]), th[b.force].copy(),
+                width=None if b.width is None else float(th[b.width]),
+                fz=None if b.axial is None else float(th[b.axial])))
+        return tuple(out)
+
+    def join(self, loads: Sequence[LoadParams]) -> NDArray[np.float64]:
+        """θ (n,) from one :class:`LoadParams` per load (the inverse of :meth:`split`):
+        point loads fill the point blocks and distributed loads the distributed blocks,
+        each in the order given; a missing fz is 0 in an axial model.
+
+        Raises
+        ------
+        ValueError
+            Not n_point point loads and n_dist distributed loads, a point load with
+            fz for a model without it, or a distributed load without a width.
+        """
+        points = [p for p in loads if p.kind == "point"]
+        dists = [p for p in loads if p.kind == "dist"]
+        if len(points) != self.n_point or len(dists) != self.n_dist or \
+                len(points) + len(dists) != len(loads):
+            raise ValueError(f"{len(points)} point and {len(dists)} distributed loads do "
+                             f"not fill the load model {self.spec}")
+        th = np.zeros(self.n_params)
+        for b, p in zip(self.point_blocks, points):
+            th[b.location] = p.location
+            th[b.force] = p.force
+            if p.fz is not None:
+                if b.axial is None:
+                    raise ValueError(f"{self.spec} has no axial force (axial=False)")
+                th[b.axial] = p.fz
+        for b, p in zip(self.dist_blocks, dists):
+            if p.width is None:
+                raise ValueError("a distributed load needs its width")
+            th[b.location] = p.location
+            th[b.width] = p.width
+            th[b.force] = p.force
+        return th
+
+    def sort_order(self, theta: ArrayLike) -> NDArray[np.int64]:
+        """Permutation of θ (n,) that sorts the point loads by s and the distributed
+        loads by c (loads of one kind are exchangeable; ties keep their order)."""
+        th = np.asarray(theta, dtype=float)
+        points = sorted(self.point_blocks, key=lambda b: th[b.location])
+        dists = sorted(self.dist_blocks, key=lambda b: th[b.location])
+        blocks = [b.index for b in points + dists]
+        return np.concatenate(blocks) if blocks else np.zeros(0, dtype=np.int64)
 
     def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box bounds (lower, upper), each (n,): locations in [0, L], widths in

@@ -78,3 +78,51 @@ def test_magnitude_std_is_the_delta_method_of_the_resultant():
     _, sd = lm.magnitudes(th, cov)
     g = np.array([0.0, 0.0, 0.6, 0.8])      # d|F| / dθ
     assert sd[0] == pytest.approx(np.sqrt(g @ cov @ g), rel=1e-12)
+
+
+def test_forces_of_a_block_include_the_axial_component():
+    lm = fg.LoadModel.from_spec("point:2+dist:1", L, axial=True)
+    p1, d0 = lm.point_blocks[1], lm.dist_blocks[0]
+    assert list(p1.forces) == [lm.index("p1.fx"), lm.index("p1.fy"), lm.index("p1.fz")]
+    assert list(d0.forces) == [lm.index("d0.fx"), lm.index("d0.fy")]
+    plain = fg.LoadModel.from_spec("point:1", L)
+    assert list(plain.point_blocks[0].forces) == [1, 2]
+
+
+def test_split_and_join_are_inverse_and_place_loads_by_kind():
+    lm = fg.LoadModel.from_spec("point:2+dist:1", L, axial=True)
+    th = np.arange(1.0, lm.n_params + 1.0)
+    parts = lm.split(th)
+    assert [p.kind for p in parts] == ["point", "point", "dist"]
+    assert parts[1].location == th[lm.index("p1.s")] and parts[1].fz == th[lm.index("p1.fz")]
+    assert parts[2].width == th[lm.index("d0.w")]
+    np.testing.assert_array_equal(parts[2].force, th[[lm.index("d0.fx"), lm.index("d0.fy")]])
+    np.testing.assert_array_equal(lm.join(parts), th)
+    # kinds go to their own blocks whatever the order given; each kind keeps its order
+    np.testing.assert_array_equal(lm.join([parts[2], parts[0], parts[1]]), th)
+    # into an axial model a load without fz gets fz = 0
+    plain = fg.LoadModel.from_spec("point:2+dist:1", L)
+    th2 = lm.join(plain.split(np.arange(1.0, plain.n_params + 1.0)))
+    assert th2[lm.index("p0.fz")] == 0.0 and th2[lm.index("p1.fz")] == 0.0
+    assert th2[lm.index("p1.fy")] == 6.0 and th2[lm.index("d0.c")] == 7.0
+    with pytest.raises(ValueError, match="axial"):
+        plain.join(parts)
+    with pytest.raises(ValueError, match="do not fill"):
+        lm.join(parts[:2])
+    with pytest.raises(ValueError, match="shape"):
+        lm.split(th[:-1])
+
+
+def test_sort_order_sorts_each_kind_by_location():
+    lm = fg.LoadModel.from_spec("point:2+dist:2", L)
+    th = np.array([0.15, 1.0, 2.0, 0.05, 3.0, 4.0,
+                   0.12, 0.02, 5.0, 6.0, 0.08, 0.03, 7.0, 8.0])
+    order = lm.sort_order(th)
+    np.testing.assert_array_equal(order, [3, 4, 5, 0, 1, 2, 10, 11, 12, 13, 6, 7, 8, 9])
+    sorted_th = th[order]
+    assert sorted_th[lm.index("p0.s")] == 0.05 and sorted_th[lm.index("d0.c")] == 0.08
+    # already sorted, and ties: unchanged
+    np.testing.assert_array_equal(lm.sort_order(sorted_th), np.arange(lm.n_params))
+    tie = fg.LoadModel.from_spec("point:2", L)
+    np.testing.assert_array_equal(tie.sort_order([0.1, 1, 2, 0.1, 3, 4]), np.arange(6))
+    assert fg.LoadModel.from_spec("none", L).sort_order(np.zeros(0)).size == 0

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from ..loads import LoadModel
+from ..loads import LoadModel, LoadParams
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
 from ..sensor import Sensor
@@ -147,14 +147,7 @@ class SegmentFit:
     def breakpoints(self) -> NDArray[np.float64]:
         """Sorted breakpoints of the piecewise polynomial (point-load locations and
         distributed-load edges), m."""
-        lm = self.load_model
-        pw = lm.point_width
-        pts = [self.theta[pw * i] for i in range(lm.n_point)]
-        base = pw * lm.n_point
-        for j in range(lm.n_dist):
-            c, w = self.theta[base + 4 * j], self.theta[base + 4 * j + 1]
-            pts += [c - 0.5 * w, c + 0.5 * w]
-        return np.sort(np.asarray(pts, dtype=float))
+        return np.sort(_phi_of_theta(self.load_model, self.theta))
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,18 +281,19 @@ def _theta(kinds: tuple[str, ...], phi: NDArray[np.float64], coef: NDArray[np.fl
     i = 0
     for k, (cx, cy) in zip(kinds, coef):
         if k == "point":
-            points.append([phi[i], cx, cy] + ([0.0] if lm.axial else []))
+            points.append(LoadParams("point", phi[i], np.array([cx, cy])))
             i += 1
         else:
             a, b = sorted((phi[i], phi[i + 1]))
             sgn = 1.0 if phi[i + 1] >= phi[i] else -1.0
             # the amplitudes are forces per length; θ holds the resultant
-            dists.append([0.5 * (a + b), b - a, sgn * cx * (b - a), sgn * cy * (b - a)])
+            dists.append(LoadParams("dist", 0.5 * (a + b),
+                                    np.array([sgn * cx * (b - a), sgn * cy * (b - a)]),
+                                    width=b - a))
             i += 2
-    points.sort(key=lambda r: r[0])
-    dists.sort(key=lambda r: r[0])
-    flat = [v for r in points + dists for v in r]
-    return np.asarray(flat, dtype=float)
+    points.sort(key=lambda p: p.location)
+    dists.sort(key=lambda p: p.location)
+    return lm.join(points + dists)
 
 
 def _kinds(lm: LoadModel) -> tuple[str, ...]:
@@ -307,11 +301,10 @@ def _kinds(lm: LoadModel) -> tuple[str, ...]:
 
 
 def _phi_of_theta(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-    pw = lm.point_width
-    phi = [theta[pw * i] for i in range(lm.n_point)]
-    base = pw * lm.n_point
-    for j in range(lm.n_dist):
-        c, w = theta[base + 4 * j], theta[base + 4 * j + 1]
+    """The breakpoints of θ: point-load locations, then each distributed load's edges."""
+    phi = [theta[b.location] for b in lm.point_blocks]
+    for b in lm.dist_blocks:
+        c, w = theta[b.location], theta[b.width]
         phi += [c - 0.5 * w, c + 0.5 * w]
     return np.asarray(phi, dtype=float)
 

@@ -37,7 +37,6 @@ from numpy.typing import NDArray
 from scipy.special import chdtrc, ndtr
 
 from ..estimate import Estimate
-from ..loads import LoadModel
 from ..rod import ConvergenceError
 from .snapshot_problem import _Fit, _Problem, _location_and_force_blocks, \
     _weak_prior_information
@@ -119,15 +118,15 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
         lo, hi = prob.lo, prob.hi
     else:
         Mx = np.eye(n)                      # φ = Mx ψ
-        for k in prob.dist_idx:
-            Mx[k:k + 2, k:k + 2] = [[1.0, -0.5], [1.0, 0.5]]
+        for kc, kw in prob.edge_idx:
+            Mx[np.ix_([kc, kw], [kc, kw])] = [[1.0, -0.5], [1.0, 0.5]]
         psi = fit.phi.copy()
         lo, hi = prob.lo.copy(), prob.hi.copy()
-        for k in prob.dist_idx:
-            a, b = fit.phi[k], fit.phi[k + 1]
-            psi[k], psi[k + 1] = 0.5 * (a + b), b - a
-            lo[k], hi[k] = 0.0, L
-            lo[k + 1], hi[k + 1] = prob.wmin, L
+        for kc, kw in prob.edge_idx:
+            a, b = fit.phi[kc], fit.phi[kw]
+            psi[kc], psi[kw] = 0.5 * (a + b), b - a
+            lo[kc], hi[kc] = 0.0, L
+            lo[kw], hi[kw] = prob.wmin, L
         Jd = fit.J[:m] @ Mx
         loc, frc, fpl = _location_and_force_blocks(lm)
         hp = np.zeros(n)
@@ -140,26 +139,26 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
                     - 0.5 * float(np.sum((f / force_scale) ** 2))
                     - f.size * (np.log(force_scale) + 0.5 * _LOG2PI))
         Hpost = Jd.T @ Jd + np.diag(hp)
-        if secant and prob.dist_idx:
+        if secant and prob.edge_idx:
             g = Jd.T @ rd
             step = float(np.median(np.diff(data.stations))) if data.stations.size > 1 else L
             trials, moves = [], []
-            for k in prob.dist_idx:
+            for ka, kb in prob.edge_idx:
                 p2 = fit.phi.copy()
-                p2[k] = max(p2[k] - 0.5 * step, 0.0)
-                p2[k + 1] = min(p2[k + 1] + 0.5 * step, L)
+                p2[ka] = max(p2[ka] - 0.5 * step, 0.0)
+                p2[kb] = min(p2[kb] + 0.5 * step, L)
                 trials.append(p2)
                 moves.append(np.linalg.solve(Mx, p2 - fit.phi))
             try:
                 ev = prob.model.evaluate(prob.theta(np.asarray(trials)))
                 r2 = data.whiten(ev.z[:, data.rows] - data.y)
-                for k, d, rr in zip(prob.dist_idx, moves, r2):
-                    dw = d[k + 1]
+                for (_, kw), d, rr in zip(prob.edge_idx, moves, r2):
+                    dw = d[kw]
                     if dw <= 0:
                         continue
                     rise = 0.5 * float(rr @ rr) - 0.5 * chi2 - float(g @ d)
                     h_sec = 2.0 * rise / dw ** 2
-                    Hpost[k + 1, k + 1] = max(Hpost[k + 1, k + 1], h_sec + hp[k + 1])
+                    Hpost[kw, kw] = max(Hpost[kw, kw], h_sec + hp[kw])
             except ConvergenceError:
                 pass
     sign, logdet = np.linalg.slogdet(Hpost)
@@ -179,22 +178,7 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
     return float(logz), float(bic), chi2
 
 
-
 # ============================================================================ estimates
-def _block_order(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Permutation of θ that sorts the point loads by s and the distributed loads by c
-    (loads of one kind are exchangeable)."""
-    pw = lm.point_width
-    blocks = [np.arange(pw * i, pw * i + pw) for i in range(lm.n_point)]
-    blocks.sort(key=lambda b: theta[b[0]])
-    base = pw * lm.n_point
-    dblocks = [np.arange(base + 4 * j, base + 4 * j + 4) for j in range(lm.n_dist)]
-    dblocks.sort(key=lambda b: theta[b[0]])
-    allb = blocks + dblocks
-    return np.concatenate(allb) if allb else np.zeros(0, int)
-
-
-
 def _covariance(prob: _Problem, fit: _Fit, force_scale: float
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """θ and its Gauss–Newton covariance, load blocks sorted by location; and the
@@ -211,7 +195,7 @@ def _covariance(prob: _Problem, fit: _Fit, force_scale: float
     cov = D @ cov_phi @ D.T
     cov = 0.5 * (cov + cov.T)
     if prob.prior is None:
-        order = _block_order(prob.lm, theta)
+        order = prob.lm.sort_order(theta)
         theta, cov = theta[order], cov[np.ix_(order, order)]
     return theta, cov, rcond
 

@@ -173,20 +173,22 @@ class _Problem:
         # strictly inside LoadModel's own width clip (its derivative is 0 below it)
         wmin = MIN_WIDTH_FRACTION * L * (1.0 + 1e-6)
         self.wmin = wmin
+        # the optimiser's own bounds, deliberately not LoadModel.bounds(): they depend on
+        # the data (s_vis: where the first valid grating is) and are in φ (edges), and
+        # the forces are bounded where the rod model stops making sense
         lo = np.full(n, -np.inf)
         hi = np.full(n, np.inf)
-        pw = lm.point_width
         # a load proximal of every valid grating bends nothing that is measured: such
         # loads are excluded (a quarter grating spacing beyond the first one), so that an
         # unneeded extra load cannot hide there at no cost in the evidence
         self.s_vis = _visible_from(data.stations, data.curvature, L)
-        for i in range(lm.n_point):
-            lo[pw * i], hi[pw * i] = self.s_vis, L
-        base = pw * lm.n_point
-        self.dist_idx = [base + 4 * j for j in range(lm.n_dist)]
-        for k in self.dist_idx:
-            lo[k], hi[k] = 0.0, L - wmin
-            lo[k + 1], hi[k + 1] = max(wmin, self.s_vis), L
+        for b in lm.point_blocks:
+            lo[b.location], hi[b.location] = self.s_vis, L
+        #: φ indices (a, b) of each distributed load's edges: θ's (c, w) slots
+        self.edge_idx = [(b.location, b.width) for b in lm.dist_blocks]
+        for ka, kb in self.edge_idx:
+            lo[ka], hi[ka] = 0.0, L - wmin
+            lo[kb], hi[kb] = max(wmin, self.s_vis), L
         # forces (and resultants) beyond FL²/EI = FORCE_BOUND are outside any sensible
         # use of the rod model (and make the rod solve slow): bounded
         _, frc, fpl = _location_and_force_blocks(lm)
@@ -213,16 +215,16 @@ class _Problem:
     # -- parameter transforms (batched over leading axes)
     def phi(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.array(theta, dtype=float)
-        for k in self.dist_idx:
-            c, w = p[..., k].copy(), p[..., k + 1].copy()
-            p[..., k], p[..., k + 1] = c - 0.5 * w, c + 0.5 * w
+        for ka, kb in self.edge_idx:
+            c, w = p[..., ka].copy(), p[..., kb].copy()
+            p[..., ka], p[..., kb] = c - 0.5 * w, c + 0.5 * w
         return p
 
     def theta(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         t = np.array(phi, dtype=float)
         L = self.lm.length
-        for k in self.dist_idx:
-            a, b = t[..., k].copy(), t[..., k + 1].copy()
+        for ka, kb in self.edge_idx:
+            a, b = t[..., ka].copy(), t[..., kb].copy()
             c, w = 0.5 * (a + b), b - a
             # keep c ± w/2 inside [0, L] in floating point (LoadModel's clip would
             # otherwise zero the derivative at a load ending exactly at the base or tip)
@@ -231,27 +233,27 @@ class _Problem:
                 if not np.any(out):
                     break
                 w = np.where(out, np.nextafter(w, 0.0), w)
-            t[..., k], t[..., k + 1] = c, w
+            t[..., ka], t[..., kb] = c, w
         return t
 
     def dtheta(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """dθ/dφ, (..., n, n)."""
         D = np.broadcast_to(self._eye, phi.shape + (self.n,)).copy()
-        for k in self.dist_idx:
-            D[..., k, k] = D[..., k, k + 1] = 0.5
-            D[..., k + 1, k], D[..., k + 1, k + 1] = -1.0, 1.0
+        for kc, kw in self.edge_idx:
+            D[..., kc, kc] = D[..., kc, kw] = 0.5
+            D[..., kw, kc], D[..., kw, kw] = -1.0, 1.0
         return D
 
     def project(self, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         """Clip to the box and keep every distributed load at least wmin wide."""
         p = np.clip(phi, self.lo, self.hi)
-        for k in self.dist_idx:
-            a, b = p[..., k], p[..., k + 1]
+        for ka, kb in self.edge_idx:
+            a, b = p[..., ka], p[..., kb]
             narrow = (b - a) < self.wmin
             if np.any(narrow):
                 mid = np.clip(0.5 * (a + b), 0.5 * self.wmin, self.lm.length - 0.5 * self.wmin)
-                p[..., k] = np.where(narrow, mid - 0.5 * self.wmin, a)
-                p[..., k + 1] = np.where(narrow, mid + 0.5 * self.wmin, b)
+                p[..., ka] = np.where(narrow, mid - 0.5 * self.wmin, a)
+                p[..., kb] = np.where(narrow, mid + 0.5 * self.wmin, b)
         return p
 
     # -- evaluation
@@ -290,13 +292,13 @@ class _Problem:
         if bad is not None:
             r[bad] = np.inf
         Hv = H[:, rows, :]
-        if self.dist_idx:
+        if self.edge_idx:
             D = self.dtheta(phi)
             Hv = Hv @ D
         J = data.whiten_jacobian(Hv)
         if self.prior is not None:
             mu, U = self.prior
-            UD = U @ (D if self.dist_idx else self._eye)
+            UD = U @ (D if self.edge_idx else self._eye)
             r = np.concatenate([r, (th - mu) @ U.T], axis=1)
             J = np.concatenate([J, np.broadcast_to(UD, (J.shape[0],) + UD.shape[-2:])],
                                axis=1)
@@ -340,16 +342,13 @@ def _visible_from(stations: NDArray[np.float64], curvature: NDArray[np.float64],
 def _location_and_force_blocks(lm: LoadModel):
     """Indices in φ of: locations (s, a, b), point forces (fx, fy[, fz]), and the
     distributed-load resultants (fx, fy)."""
-    pw = lm.point_width
     loc, frc, fpl = [], [], []
-    for i in range(lm.n_point):
-        loc.append(pw * i)
-        frc += list(range(pw * i + 1, pw * i + pw))
-    base = pw * lm.n_point
-    for j in range(lm.n_dist):
-        k = base + 4 * j
-        loc += [k, k + 1]
-        fpl += [k + 2, k + 3]
+    for b in lm.point_blocks:
+        loc.append(b.location)
+        frc += list(b.forces)
+    for b in lm.dist_blocks:
+        loc += [b.location, b.width]
+        fpl += list(b.force)
     return np.asarray(loc, int), np.asarray(frc, int), np.asarray(fpl, int)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..estimate import Estimate
-from ..loads import LoadModel
+from ..loads import LoadModel, LoadParams
 from ..model import MeasurementModel
 from ..rod import Rod, SolverOptions
 from .segmentation import SegmentationStarts, unloaded_curvature
@@ -56,15 +56,6 @@ def _initial_for(initial, spec: str) -> tuple[NDArray[np.float64], NDArray | Non
     return np.asarray(initial, dtype=float), None
 
 
-def _blocks(lm: LoadModel, theta: NDArray[np.float64]):
-    """Point blocks and distributed blocks of θ as lists of arrays."""
-    pw = lm.point_width
-    pts = [theta[pw * i:pw * i + pw] for i in range(lm.n_point)]
-    base = pw * lm.n_point
-    dists = [theta[base + 4 * j:base + 4 * j + 4] for j in range(lm.n_dist)]
-    return pts, dists
-
-
 def _nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
                   th_t: NDArray[np.float64] | None, spacing: float
                   ) -> NDArray[np.float64] | None:
@@ -79,42 +70,41 @@ def _nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
     if lm_t.axial != lm_w.axial or (lm_t.n_point, lm_t.n_dist) == (lm_w.n_point, lm_w.n_dist):
         return None
     L = lm_t.length
-    ax = [0.0] if lm_t.axial else []
     w2 = min(1.5 * spacing, L)
-    pw, dw = _blocks(lm_w, th_w)
-    loads = [("point", b, float(np.hypot(b[1], b[2]))) for b in pw]
-    loads += [("dist", b, float(np.hypot(b[2], b[3]))) for b in dw]
-    loads.sort(key=lambda x: -x[2])
+    loads = sorted(lm_w.split(th_w), key=lambda p: -float(np.hypot(*p.force)))
     points, dists = [], []
-    for kind, b, _ in loads:
-        if kind == "point" and len(points) < lm_t.n_point:
-            points.append(np.asarray(b, dtype=float))
-        elif kind == "dist" and len(dists) < lm_t.n_dist:
-            dists.append(np.asarray(b, dtype=float))
-        elif kind == "point" and len(dists) < lm_t.n_dist:
-            c = float(np.clip(b[0], w2 / 2, L - w2 / 2))
-            dists.append(np.array([c, w2, b[1], b[2]]))
-        elif kind == "dist" and len(points) < lm_t.n_point:
-            points.append(np.array([b[0], b[2], b[3]] + ax))
+    for p in loads:
+        if p.kind == "point" and len(points) < lm_t.n_point:
+            points.append(p)
+        elif p.kind == "dist" and len(dists) < lm_t.n_dist:
+            dists.append(p)
+        elif p.kind == "point" and len(dists) < lm_t.n_dist:
+            c = float(np.clip(p.location, w2 / 2, L - w2 / 2))
+            dists.append(LoadParams("dist", c, p.force, width=w2))
+        elif p.kind == "dist" and len(points) < lm_t.n_point:
+            points.append(LoadParams("point", p.location, p.force))
     if len(points) < lm_t.n_point or len(dists) < lm_t.n_dist:
         if th_t is None:
             return None
-        pt, dt = _blocks(lm_t, th_t)
+        own = lm_t.split(th_t)
+        pt = [p for p in own if p.kind == "point"]
+        dt = [p for p in own if p.kind == "dist"]
 
         def farthest(cands, k):
             cands, out = list(cands), []
             for _ in range(k):
-                ref = [b[0] for b in points + dists + out]
-                far = max(cands, key=lambda b: min([abs(b[0] - x) for x in ref] or [np.inf]))
+                ref = [p.location for p in points + dists + out]
+                far = max(cands, key=lambda p: min([abs(p.location - x) for x in ref]
+                                                   or [np.inf]))
                 out.append(far)
                 cands = [c for c in cands if c is not far]
             return out
 
         points += farthest(pt, lm_t.n_point - len(points))
         dists += farthest(dt, lm_t.n_dist - len(dists))
-    points.sort(key=lambda b: b[0])
-    dists.sort(key=lambda b: b[0])
-    return np.concatenate(points + dists) if points or dists else np.zeros(0)
+    points.sort(key=lambda p: p.location)
+    dists.sort(key=lambda p: p.location)
+    return lm_t.join(points + dists)
 
 
 def _extra_starts(lm: LoadModel, theta: NDArray[np.float64]) -> list[NDArray[np.float64]]:
@@ -134,12 +124,11 @@ def _swap_roles(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64
     """A start with the first point load and the first distributed load exchanged
     (a narrow distributed load can take the part of a point load and vice versa)."""
     t = theta.copy()
-    pw = lm.point_width
-    k = pw * lm.n_point
-    s, f = theta[0], theta[1:3]
-    c, w, F = theta[k], max(theta[k + 1], 1e-3 * lm.length), theta[k + 2:k + 4]
-    t[0], t[1:3] = c, F
-    t[k], t[k + 1], t[k + 2:k + 4] = s, w, f
+    p, d = lm.point_blocks[0], lm.dist_blocks[0]
+    s, f = theta[p.location], theta[p.force]
+    c, w, F = theta[d.location], max(theta[d.width], 1e-3 * lm.length), theta[d.force]
+    t[p.location], t[p.force] = c, F
+    t[d.location], t[d.width], t[d.force] = s, w, f
     return t
 
 
@@ -280,15 +269,11 @@ class _Runner:
                 continue
             res = np.full(2 * data.stations.size, np.nan)
             res[data.rows] = -data.unwhiten(fit_s.r[:m])
-            new = _pad_axial(self.segmenter().one_more(res.reshape(-1, 2), kind),
-                             LoadModel(lm.length, int(kind == "point"), int(kind == "dist"),
-                                       lm.axial))
+            one = LoadModel(lm.length, int(kind == "point"), int(kind == "dist"), lm.axial)
+            new = _pad_axial(self.segmenter().one_more(res.reshape(-1, 2), kind), one)
             th_s = prob_s.theta(fit_s.phi)
-            cut = sub.point_width * sub.n_point
-            if kind == "point":
-                t = np.concatenate([th_s[:cut], new, th_s[cut:]])
-            else:
-                t = np.concatenate([th_s, new])
+            # the new load is the last of its kind
+            t = lm.join(sub.split(th_s) + one.split(new))
             out.append((t, f"greedy:{sub.spec}+{kind}"))
         return out
 
@@ -359,8 +344,8 @@ class _Runner:
             return fit, known
         spacing = float(np.median(np.diff(st)))
         th = prob.theta(fit.phi)
-        pw = lm.point_width
-        loc = th[[pw * i for i in range(lm.n_point)]]
+        pts = lm.point_blocks
+        loc = th[[b.location for b in pts]]
         starts = []
         for i in range(lm.n_point):
             for j in range(i + 1, lm.n_point):
@@ -370,12 +355,12 @@ class _Runner:
                 k = int(np.searchsorted(st, c))
                 lo = st[k - 1] if k > 0 else 0.0
                 hi = st[k] if k < st.size else lm.length
-                fi = slice(pw * i + 1, pw * i + pw)
-                fj = slice(pw * j + 1, pw * j + pw)
+                fi, fj = pts[i].forces, pts[j].forces
                 half = 0.5 * (th[fi] + th[fj])
                 for u, v, split in ((0.3, 0.7, True), (0.15, 0.85, True), (0.3, 0.7, False)):
                     t = th.copy()
-                    t[pw * i], t[pw * j] = lo + u * (hi - lo), lo + v * (hi - lo)
+                    t[pts[i].location] = lo + u * (hi - lo)
+                    t[pts[j].location] = lo + v * (hi - lo)
                     if split:
                         t[fi], t[fj] = half, half
                     starts.append(t)
@@ -417,24 +402,21 @@ class _Runner:
         st = self.data.stations[valid]
         spacing = float(np.median(np.diff(st))) if st.size > 1 else lm.length / 10
         th = prob.theta(fit.phi)
-        pw = lm.point_width
-        base = pw * lm.n_point
         L = lm.length
         starts = []
-        for j in range(lm.n_dist):
-            k = base + 4 * j
-            c, w, Q = th[k], th[k + 1], th[k + 2:k + 4]
+        for d in lm.dist_blocks:
+            c, w, Q = th[d.location], th[d.width], th[d.force]
             if w >= spacing:
                 continue
             w2 = min(1.5 * spacing, L)
             t = th.copy()
-            t[k], t[k + 1] = np.clip(c, w2 / 2, L - w2 / 2), w2
+            t[d.location], t[d.width] = np.clip(c, w2 / 2, L - w2 / 2), w2
             starts.append(t)
-            for i in range(lm.n_point):
-                s, f = th[pw * i], th[pw * i + 1:pw * i + 3]
+            for p in lm.point_blocks:
+                s, f = th[p.location], th[p.force]
                 t = th.copy()
-                t[pw * i], t[pw * i + 1:pw * i + 3] = c, Q
-                t[k], t[k + 1], t[k + 2:k + 4] = np.clip(s, w2 / 2, L - w2 / 2), w2, f
+                t[p.location], t[p.force] = c, Q
+                t[d.location], t[d.width], t[d.force] = np.clip(s, w2 / 2, L - w2 / 2), w2, f
                 starts.append(t)
         if not starts:
             return fit
@@ -478,10 +460,8 @@ class _Runner:
 
 
 def _pad_axial(theta: NDArray[np.float64], lm: LoadModel) -> NDArray[np.float64]:
+    """θ of ``lm`` from θ of the same loads without the axial force (fz = 0)."""
     if not lm.axial or theta.size == lm.n_params:
         return theta
-    out = []
-    for i in range(lm.n_point):
-        out += list(theta[3 * i:3 * i + 3]) + [0.0]
-    out += list(theta[3 * lm.n_point:])
-    return np.asarray(out)
+    plain = LoadModel(lm.length, lm.n_point, lm.n_dist)
+    return lm.join(plain.split(theta))
