@@ -38,6 +38,7 @@ from fbgfilter.estimators.snapshot import crlb, estimate_snapshot  # noqa: E402
 ROD = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 STATIONS = np.linspace(0.005, 0.195, 20)
 SIGMA = 0.02
+SENSOR = fg.Sensor(ROD, STATIONS, noise_std=SIGMA)
 L = ROD.length
 
 
@@ -111,7 +112,7 @@ def accuracy(name, make, n, rng):
         spec = spec_of(loads)
         lm = fg.LoadModel.from_spec(spec, L)
         y = measure(loads, rng)
-        est, dt = timed(lambda: estimate_snapshot(ROD, STATIONS, y, SIGMA, spec))
+        est, dt = timed(lambda: estimate_snapshot(SENSOR, y, spec))
         times.append(dt)
         conv += bool(est.diagnostics["converged"])
         truth = lm.theta(sorted([ld for ld in loads if isinstance(ld, fg.PointLoad)],
@@ -120,12 +121,13 @@ def accuracy(name, make, n, rng):
                                   key=lambda d: d.start))
         fidx = lm.force_index()
         lidx = lm.location_index()
+        blocks = lm.blocks
 
         def resultant(th, k):
             return th[fidx[k]]
 
         def per_length(th, k):
-            return th[fidx[k]] / th[lidx[k] + 1]
+            return th[blocks[k].force] / th[blocks[k].width]
 
         frame_max = max(np.linalg.norm(resultant(truth, k)) for k in range(lm.n_loads))
         for k in range(lm.n_loads):
@@ -135,7 +137,8 @@ def accuracy(name, make, n, rng):
             f_max.append(np.linalg.norm(resultant(truth, k)))
             loc_err.append(abs(est.mean[lidx[k]] - truth[lidx[k]]))
             if k >= lm.n_point:
-                w_err.append(abs(est.mean[lidx[k] + 1] - truth[lidx[k] + 1]))
+                wk = blocks[k].width
+                w_err.append(abs(est.mean[wk] - truth[wk]))
                 q_err.append(np.linalg.norm(per_length(est.mean, k) - per_length(truth, k)))
                 q_max.append(np.linalg.norm(per_length(truth, k)))
     f_err, loc_err = np.array(f_err), np.array(loc_err)
@@ -167,7 +170,7 @@ def load_count(n_per, rng):
         for _ in range(c):
             loads = make(rng)
             y = measure(loads, rng)
-            est, dt = timed(lambda: estimate_snapshot(ROD, STATIONS, y, SIGMA, "auto"))
+            est, dt = timed(lambda: estimate_snapshot(SENSOR, y, "auto"))
             times.append(dt)
             truth = spec_of(loads)
             total += 1
@@ -198,12 +201,11 @@ def efficiency(name, loads, n, rng):
     u = fg.solve_static(ROD, loads, STATIONS).curvature[:, :2]
     est, sd = [], []
     for _ in range(n):
-        e = estimate_snapshot(ROD, STATIONS, u + SIGMA * rng.standard_normal(u.shape), SIGMA,
-                              spec)
+        e = estimate_snapshot(SENSOR, u + SIGMA * rng.standard_normal(u.shape), spec)
         est.append(e.mean)
         sd.append(e.std)
     est, sd = np.array(est), np.array(sd)
-    bound = np.sqrt(np.diag(crlb(ROD, STATIONS, loads, noise_std=SIGMA)))
+    bound = np.sqrt(np.diag(crlb(SENSOR, loads)))
     rmse = np.sqrt(np.mean((est - truth) ** 2, axis=0))
     cover = np.abs(est - truth) <= 1.959964 * sd
     ratio = rmse / bound
@@ -224,11 +226,11 @@ def track_frames(make_loads, n, rng):
 
 
 def run_tracking(frames, loads, **kw):
-    prev = estimate_snapshot(ROD, STATIONS, frames[0], SIGMA, loads, **kw)
+    prev = estimate_snapshot(SENSOR, frames[0], loads, **kw)
     t = time.perf_counter()
     nfev = 0
     for y in frames[1:]:
-        prev = estimate_snapshot(ROD, STATIONS, y, SIGMA, loads, initial=prev, **kw)
+        prev = estimate_snapshot(SENSOR, y, loads, initial=prev, **kw)
         nfev += prev.diagnostics.get("nfev_total", prev.diagnostics["nfev"])
     dt = time.perf_counter() - t
     return (len(frames) - 1) / dt, nfev / (len(frames) - 1)
@@ -237,7 +239,7 @@ def run_tracking(frames, loads, **kw):
 def run_cold(frames, loads, **kw):
     t = time.perf_counter()
     for y in frames:
-        estimate_snapshot(ROD, STATIONS, y, SIGMA, loads, **kw)
+        estimate_snapshot(SENSOR, y, loads, **kw)
     return len(frames) / (time.perf_counter() - t)
 
 
@@ -258,7 +260,7 @@ def tracking_count(rng, n_seg):
     refits = 0
     t = time.perf_counter()
     for loads, y in frames:
-        prev = estimate_snapshot(ROD, STATIONS, y, SIGMA, "auto", initial=prev)
+        prev = estimate_snapshot(SENSOR, y, "auto", initial=prev)
         ok += prev.load_model.n_loads == len(loads)
         refits += bool(prev.diagnostics["refit"])
     dt = time.perf_counter() - t
@@ -306,7 +308,7 @@ def main() -> None:
     args = parser.parse_args()
     q = args.quick
     rng = np.random.default_rng(20240603)
-    estimate_snapshot(ROD, STATIONS, measure([point(rng)], rng), SIGMA, "auto")  # JIT load
+    estimate_snapshot(SENSOR, measure([point(rng)], rng), "auto")  # JIT load
 
     print("Accuracy (fixed hypothesis, cold start: segmentation + model-based fit)")
     a1 = accuracy("point:1", lambda r: [point(r)], 20 if q else 200, rng)

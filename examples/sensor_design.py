@@ -1,7 +1,8 @@
 """Sensor design: the precision limit of load estimation over grating layouts (Cramér–Rao).
 
 For a 0.2 N point contact anywhere along the demo rod, the Cramér–Rao bound
-(:func:`fbgfilter.estimators.snapshot.crlb`, the inverse Fisher information of one frame)
+(:func:`fbgfilter.crlb` of a :class:`fbgfilter.Sensor`, the inverse Fisher information of
+one frame)
 gives the smallest standard deviation any unbiased estimator can reach for its location
 and force. Compared layouts of gratings on [5 mm, 195 mm]:
 
@@ -30,9 +31,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+import fbgfilter as fg
 from fbgfilter import plot
-from fbgfilter.estimators.snapshot import crlb
-from fbgfilter.rod import PointLoad
 from fbgfilter.scenarios import DEFAULT_ROD
 
 FORCE = 0.2        # N, along +x
@@ -40,6 +40,8 @@ NOISE = 0.02       # 1/m per component
 FIRST, LAST = 0.005, 0.195
 #: a location standard deviation above this (m, the rod length) means "cannot be located"
 UNRESOLVED = DEFAULT_ROD.length
+#: one point load (s, fx, fy); the force along the load is fx
+LOAD_MODEL = fg.LoadModel.from_spec("point:1", DEFAULT_ROD.length)
 
 
 def layouts() -> dict[str, np.ndarray]:
@@ -53,12 +55,13 @@ def layouts() -> dict[str, np.ndarray]:
 
 def bounds(stations: np.ndarray, locations: np.ndarray, noise: float = NOISE) -> np.ndarray:
     """(K, 2) Cramér–Rao standard deviations (σ_s m, σ_F N) at each contact location."""
+    sensor = fg.Sensor(DEFAULT_ROD, stations, noise_std=noise)
+    idx = [LOAD_MODEL.index("p0.s"), LOAD_MODEL.index("p0.fx")]
     out = []
     for s in locations:
-        cov = crlb(DEFAULT_ROD, stations, [PointLoad(float(s), (FORCE, 0.0, 0.0))],
-                   noise_std=noise)
-        # θ = (s, fx, fy); the force along the load is fx
-        out.append(np.sqrt([cov[0, 0], cov[1, 1]]))
+        cov = fg.crlb(sensor, [fg.PointLoad(float(s), (FORCE, 0.0, 0.0))],
+                      load_model=LOAD_MODEL)
+        out.append(np.sqrt(np.diag(cov)[idx]))
     return np.array(out)
 
 

@@ -1,15 +1,17 @@
 """Load-count selection (``loads="auto"``): hypotheses compared by their evidence.
 
-* **number of loads** (``loads="auto"``): every hypothesis with 0..``k_max`` loads
-  (point and distributed) is fitted and compared by its Laplace evidence (or BIC); the
-  result is the most probable hypothesis' estimate, with every hypothesis and its
-  posterior probability in ``diagnostics["hypotheses"]``. Hypotheses are fitted with
-  fewer loads first. Cold, once a hypothesis fits the data (χ² p-value ≥
-  ``SCREEN_P_VALUE``), every hypothesis with more loads is first fitted quickly from
-  its greedy starts only; if that fit is already far below the best log evidence
-  (``PRUNE_MARGIN``, allowing for its remaining Gauss–Newton improvement) it is not
-  refined (``diagnostics["pruned"]``), otherwise it gets all its starts. The starts
-  with the forces scaled up are not used by "auto" (see ``AUTO_SCALED_START``).
+Every hypothesis with 0..``k_max`` loads (point and distributed) is fitted and compared
+by its Laplace evidence (or BIC; :mod:`.snapshot_posterior`); the result is the most
+probable hypothesis' estimate, with every hypothesis (:class:`Hypothesis`) and its
+posterior probability in ``diagnostics["hypotheses"]``. Hypotheses are fitted with
+fewer loads first. Cold, once a hypothesis fits the data (χ² p-value ≥
+``SCREEN_P_VALUE``), every hypothesis with more loads is first fitted quickly from its
+greedy starts only; if that fit is already far below the best log evidence
+(``PRUNE_MARGIN``, allowing for its remaining Gauss–Newton improvement) it is not
+refined (``diagnostics["pruned"]``), otherwise it gets all its starts. The starts with
+the forces scaled up are not used by "auto" (see ``AUTO_SCALED_START``). Warm (from
+the previous frame's estimate), the other hypotheses start from the chosen one's loads
+when the leading hypothesis changes.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ PRUNE_MARGIN = 3.0
 #: are compared; the chosen one is then refined to the full ``tol`` / ``max_iter``
 AUX_TOL = 1e-2
 AUX_MAX_ITER = 12
+#: with warm starts (tracking) the hypotheses other than the chosen one are refined a
+#: few iterations per frame only (see ``RACE_ITERATIONS_WARM``)
 AUX_MAX_ITER_WARM = 6
 #: "auto", cold: a hypothesis is first fitted only from its greedy starts (``_Runner.screen``)
 #: when a hypothesis with fewer loads fits with a χ² p-value at least this; it gets the

@@ -94,13 +94,20 @@ def _station_cov(cov: ArrayLike, missing_rows: NDArray[np.bool_]) -> NDArray[np.
                          f"(per-station covariance of (u1, u2), (1/m)²); got {c.shape}")
     used = ~missing_rows.reshape(M, 2)
     pair = used[:, :, None] & used[:, None, :]
-    if not np.all(np.isfinite(c[pair])):
+    # (kept lean: it runs for every frame)
+    if pair.all():
+        finite = np.isfinite(c).all()
+    else:
+        finite = np.isfinite(c[pair]).all()
+        c = np.where(pair, c, np.eye(2))
+    if not finite:
         raise ValueError("the curvature covariance must be finite at the valid stations")
-    c = np.where(pair, c, np.eye(2))
-    if not np.allclose(c, np.swapaxes(c, 1, 2), rtol=1e-9, atol=0.0):
+    c00, c01, c10, c11 = c[:, 0, 0], c[:, 0, 1], c[:, 1, 0], c[:, 1, 1]
+    asym = np.abs(c01 - c10)
+    # symmetric to 1e-9 relative (numpy.allclose(c, cᵀ, rtol=1e-9, atol=0))
+    if (asym > 1e-9 * np.abs(c10)).any() or (asym > 1e-9 * np.abs(c01)).any():
         raise ValueError("the curvature covariance must be symmetric")
-    det = c[:, 0, 0] * c[:, 1, 1] - c[:, 0, 1] ** 2
-    if np.any(c[:, 0, 0] <= 0) or np.any(c[:, 1, 1] <= 0) or np.any(det <= 0):
+    if (c00 <= 0).any() or (c11 <= 0).any() or (c00 * c11 - c01 ** 2 <= 0).any():
         raise ValueError("the curvature covariance must be positive definite at every "
                          "valid station")
     return c
