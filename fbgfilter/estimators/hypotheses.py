@@ -24,10 +24,10 @@ import numpy as np
 from ..estimate import Estimate
 from ..loads import LoadModel
 from .segmentation import hypothesis_specs
-from .snapshot_posterior import _estimate, _log_evidence
-from .snapshot_problem import _Data, _Problem, _fit_ok
-from .snapshot_runner import RACE_ITERATIONS, RACE_ITERATIONS_WARM, _initial_for, \
-    _nested_start, _Runner
+from .snapshot_posterior import make_estimate, log_evidence
+from .snapshot_problem import FrameData, Problem, fit_acceptable
+from .snapshot_runner import RACE_ITERATIONS, RACE_ITERATIONS_WARM, Runner, nested_start, \
+    warm_start_for
 
 #: "auto": a hypothesis whose log evidence is this far below the best after the race
 #: (allowing for its remaining Gauss–Newton improvement) is not refined further
@@ -39,7 +39,7 @@ AUX_MAX_ITER = 12
 #: with warm starts (tracking) the hypotheses other than the chosen one are refined a
 #: few iterations per frame only (see ``RACE_ITERATIONS_WARM``)
 AUX_MAX_ITER_WARM = 6
-#: "auto", cold: a hypothesis is first fitted only from its greedy starts (``_Runner.screen``)
+#: "auto", cold: a hypothesis is first fitted only from its greedy starts (``Runner.screen``)
 #: when a hypothesis with fewer loads fits with a χ² p-value at least this; it gets the
 #: full set of starts unless that quick fit is already pruned (PRUNE_MARGIN)
 SCREEN_P_VALUE = 1e-3
@@ -78,22 +78,22 @@ class Hypothesis:
     estimate: Estimate
 
 
-def _screen_eligible(runner: "_Runner", prob: _Problem, fitted) -> bool:
-    """Screen a hypothesis (quick fit first, :meth:`_Runner.screen`)? When a fitted
+def _screen_eligible(runner: "Runner", prob: Problem, fitted) -> bool:
+    """Screen a hypothesis (quick fit first, :meth:`Runner.screen`)? When a fitted
     hypothesis with fewer loads already explains the data (χ² p-value ≥
     SCREEN_P_VALUE)."""
     if runner.solver != "lm" or prob.lm.n_loads < 1:
         return False
-    return any(e[1].lm.n_loads < prob.lm.n_loads and _fit_ok(e[1], e[2], SCREEN_P_VALUE)
+    return any(e[1].lm.n_loads < prob.lm.n_loads and fit_acceptable(e[1], e[2], SCREEN_P_VALUE)
                for e in fitted)
 
 
 
-def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
-                   hypotheses: Sequence[str] | None, k_max: int, kinds: tuple[str, ...],
-                   axial: bool, initial: Estimate | None, tol: float,
-                   warm_check: float | None, criterion: str, force_scale: float,
-                   solver: str, time: float | None) -> Estimate:
+def estimate_auto(runner: Runner, data: FrameData, L: float, *,
+                  hypotheses: Sequence[str] | None, k_max: int, kinds: tuple[str, ...],
+                  axial: bool, initial: Estimate | None, tol: float,
+                  warm_check: float | None, criterion: str, force_scale: float,
+                  solver: str, time: float | None) -> Estimate:
     """The "auto" estimate: every hypothesis fitted and compared (see the module
     docstring); the most probable one's estimate with all of them in its
     diagnostics."""
@@ -118,19 +118,19 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
         # whether hypotheses with more loads are screened (stable: ties keep their order)
         for s in sorted(specs, key=lambda x: LoadModel.from_spec(x, L).n_loads):
             prob = runner.problem(s)
-            warm = _initial_for(initial, s) if use_warm else None
+            warm = warm_start_for(initial, s) if use_warm else None
             fit, screened = None, False
             if not use_warm and _screen_eligible(runner, prob, entries.values()):
                 fit = runner.screen(prob, tol=aux_tol)
-                z = _log_evidence(prob, fit, force_scale, secant=False)[0]
+                z = log_evidence(prob, fit, force_scale, secant=False)[0]
                 screened = z + 10.0 * fit.decrement + 2.0 < best_z - PRUNE_MARGIN
                 if not screened:
                     fit = None
             if fit is None:
                 starts, labels, m0 = runner.starts(prob, warm, scaled=AUTO_SCALED_START)
                 if use_warm:
-                    nest = _nested_start(initial.load_model, initial.theta, prob.lm,
-                                         None if warm is None else warm[0], runner.spacing())
+                    nest = nested_start(initial.load_model, initial.theta, prob.lm,
+                                        None if warm is None else warm[0], runner.spacing())
                     if nest is not None and warm is not None:
                         starts, labels, m0 = starts + [nest], labels + ["warm:nested"], None
                     elif nest is not None:
@@ -140,7 +140,7 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
                         warm = (nest, None)
                 iters = RACE_ITERATIONS_WARM if warm is not None else RACE_ITERATIONS
                 fit = runner.race(prob, starts, labels, m0, iters, tol=aux_tol)
-            z = _log_evidence(prob, fit, force_scale, secant=False)[0]
+            z = log_evidence(prob, fit, force_scale, secant=False)[0]
             best_z = max(best_z, z)
             runner.fitted[s] = (prob, fit)
             entries[s] = [s, prob, fit, warm is not None, z, screened]
@@ -155,7 +155,7 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
                     fit = runner.escape(prob, fit, max_iter=AUX_MAX_ITER, tol=aux_tol)
             else:
                 fit.pruned = True
-            z, bic, chi2 = _log_evidence(prob, fit, force_scale)
+            z, bic, chi2 = log_evidence(prob, fit, force_scale)
             out.append((s, prob, fit, z, bic, chi2, False, warm))
         return out
 
@@ -171,8 +171,8 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
             s, prob, fit = t[0], t[1], t[2]
             nest = None
             if s != s_ref and prob.n:
-                nest = _nested_start(prob_ref.lm, th_ref, prob.lm, prob.theta(fit.phi),
-                                     runner.spacing())
+                nest = nested_start(prob_ref.lm, th_ref, prob.lm, prob.theta(fit.phi),
+                                    runner.spacing())
             if nest is None:
                 out.append(t)
                 continue
@@ -180,7 +180,7 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
                              tol=aux_tol)
             f2 = runner.finish(prob, f2, tol=aux_tol, max_iter=AUX_MAX_ITER_WARM)
             if f2.cost < fit.cost:
-                z, bic, chi2 = _log_evidence(prob, f2, force_scale)
+                z, bic, chi2 = log_evidence(prob, f2, force_scale)
                 t = (s, prob, f2, z, bic, chi2, t[6], t[7])
             out.append(t)
         return out
@@ -189,7 +189,7 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
     refit = False
     if initial is not None and warm_check is not None:
         best = max(results, key=score_of)
-        if not _fit_ok(best[1], best[2], warm_check):
+        if not fit_acceptable(best[1], best[2], warm_check):
             cold = fit_all(False)
             results = [c if c[2].cost < w[2].cost else w for w, c in zip(results, cold)]
             refit = True
@@ -211,9 +211,9 @@ def _estimate_auto(runner: _Runner, data: _Data, L: float, *,
             fit = runner.finish(prob, fit)
             fit, modes = runner.explore(prob, fit, force_scale)
             if modes or fit is not fit0:
-                logz, bic, _ = _log_evidence(prob, fit, force_scale)
-        est = _estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
-                        extra={"log_evidence": logz, "bic": bic, "refit": rf,
+                logz, bic, _ = log_evidence(prob, fit, force_scale)
+        est = make_estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
+                            extra={"log_evidence": logz, "bic": bic, "refit": rf,
                                "solver": solver, "pruned": fit.pruned})
         hyps.append(Hypothesis(s, prob.n, logz, bic, float(p), est))
     chosen = hyps[k].estimate

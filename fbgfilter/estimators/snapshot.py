@@ -49,10 +49,10 @@ from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
 from ..sensor import Sensor
 from ._frames import converted_cov, curvature_frame, sensor_first
-from .hypotheses import Hypothesis, _estimate_auto
-from .snapshot_posterior import _estimate, _log_evidence, _robust_inverse
-from .snapshot_problem import FORCE_SCALE, _prepare
-from .snapshot_runner import _initial_for, _Runner
+from .hypotheses import Hypothesis, estimate_auto
+from .snapshot_posterior import make_estimate, log_evidence, robust_inverse
+from .snapshot_problem import FORCE_SCALE, prepare_frame
+from .snapshot_runner import warm_start_for, Runner
 
 __all__ = [
     "estimate_snapshot",
@@ -275,10 +275,10 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
         raise ValueError(f"max_iter must be a positive integer, got {max_iter}")
     if not force_scale > 0:
         raise ValueError(f"force_scale must be positive, got {force_scale}")
-    data = _prepare(stations, curvature, cov)
-    runner = _Runner(rod, data, axial=axial, options=options, solver=solver,
-                     max_iter=int(max_iter), tol=float(tol), n_starts=int(n_starts),
-                     force_scale=float(force_scale))
+    data = prepare_frame(stations, curvature, cov)
+    runner = Runner(rod, data, axial=axial, options=options, solver=solver,
+                    max_iter=int(max_iter), tol=float(tol), n_starts=int(n_starts),
+                    force_scale=float(force_scale))
     L = rod.length
 
     if not isinstance(loads, str):
@@ -291,11 +291,11 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
             raise ValueError(f"loads={loads!r} has {lm.n_params} parameters but only "
                              f"{data.n_valid} valid measurements remain")
         prob = runner.problem(spec, _check_prior(prior, lm.n_params))
-        fit, refit = runner.fit(prob, _initial_for(initial, spec), warm_check)
+        fit, refit = runner.fit(prob, warm_start_for(initial, spec), warm_check)
         fit, modes = runner.explore(prob, fit, force_scale)
-        logz, bic, _ = _log_evidence(prob, fit, force_scale)
-        return _estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
-                         extra={"log_evidence": logz, "bic": bic, "refit": refit,
+        logz, bic, _ = log_evidence(prob, fit, force_scale)
+        return make_estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
+                             extra={"log_evidence": logz, "bic": bic, "refit": refit,
                                 "solver": solver})
 
     # ------------------------------------------------------------------ "auto"
@@ -304,10 +304,10 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     if initial is not None and not isinstance(initial, Estimate):
         raise ValueError("for loads='auto', initial must be an Estimate (a θ vector does "
                          "not say which hypothesis it belongs to)")
-    return _estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max, kinds=kinds,
-                          axial=axial, initial=initial, tol=tol, warm_check=warm_check,
-                          criterion=criterion, force_scale=force_scale, solver=solver,
-                          time=time)
+    return estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max, kinds=kinds,
+                         axial=axial, initial=initial, tol=tol, warm_check=warm_check,
+                         criterion=criterion, force_scale=force_scale, solver=solver,
+                         time=time)
 
 
 # ============================================================================ public API
@@ -394,4 +394,4 @@ def crlb(sensor: Sensor, loads: Sequence | None = None, *,
         Rinv[2 * j:2 * j + 2, 2 * j:2 * j + 2] = np.linalg.inv(cov[j])
     mm = MeasurementModel(sensor.rod, sensor.stations, load_model, options=sensor.options)
     _, H = mm.h_and_jacobian(th)
-    return _robust_inverse(H.T @ Rinv @ H)[0]
+    return robust_inverse(H.T @ Rinv @ H)[0]

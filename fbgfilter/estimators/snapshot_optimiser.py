@@ -1,4 +1,4 @@
-"""Batched projected Levenberg–Marquardt on a :class:`~.snapshot_problem._Problem`, and
+"""Batched projected Levenberg–Marquardt on a :class:`~.snapshot_problem.Problem`, and
 the same fit with scipy.
 
 For a fixed hypothesis the problem is bounded nonlinear least squares on the whitened
@@ -19,14 +19,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from .snapshot_problem import _Data, _Fit, _Problem
+from .snapshot_problem import FrameData, Fit, Problem
 
 #: the last Gauss–Newton step is taken without a further rod solve when it is predicted
-#: to improve ½χ² by less than this (see ``_lm``)
+#: to improve ½χ² by less than this (see ``levenberg_marquardt``)
 FINAL_STEP_TOL = 1e-3
 
 
-def _cost_noise(r: NDArray[np.float64], data: "_Data") -> NDArray[np.float64]:
+def _cost_noise(r: NDArray[np.float64], data: "FrameData") -> NDArray[np.float64]:
     """Evaluation noise of ½|r|² (B,) caused by a relative error ~1e-9 of the rod
     solution z: |r_data| · 1e-9 · |W z|, with |W z| ≤ |r_data| + |W y|."""
     rd = np.sqrt(np.sum(r[:, :data.n_valid] ** 2, axis=1))
@@ -42,13 +42,14 @@ def _free_mask(phi, g, lo, hi):
 
 
 
-#: ``_lm``: a start within this squared Mahalanobis distance (in the Gauss–Newton metric,
-#: i.e. ~0.1 standard deviations) of a better start is a duplicate and stops
+#: ``levenberg_marquardt``: a start within this squared Mahalanobis distance (in the
+#: Gauss–Newton metric, i.e. ~0.1 standard deviations) of a better start is a duplicate
+#: and stops
 DUPLICATE_D2 = 1e-2
 
 
 def _duplicates(act: NDArray[np.int64], phi: NDArray[np.float64], cost: NDArray[np.float64],
-                A: NDArray[np.float64], failed: NDArray[np.bool_], anchor: _Fit | None = None
+                A: NDArray[np.float64], failed: NDArray[np.bool_], anchor: Fit | None = None
                 ) -> NDArray[np.bool_]:
     """Which active starts (indices ``act``, Gauss–Newton matrices A (a, n, n)) lie
     within DUPLICATE_D2 of another start with a lower cost (ties: the lower index), or
@@ -78,10 +79,10 @@ def _cannot_win(act: NDArray[np.int64], cost: NDArray[np.float64], dec_a: NDArra
     return (dec_a < 1.0) & (c[act] - dec_a >= other - tie)
 
 
-def _lm(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | None,
-        labels: Sequence[str], *, max_iter: int = 60, tol: float = 1e-6,
-        lam0: float | NDArray[np.float64] = 1e-3, race_tie: float | None = None,
-        anchor: _Fit | None = None) -> list[_Fit]:
+def levenberg_marquardt(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | None,
+                        labels: Sequence[str], *, max_iter: int = 60, tol: float = 1e-6,
+                        lam0: float | NDArray[np.float64] = 1e-3, race_tie: float | None = None,
+                        anchor: Fit | None = None) -> list[Fit]:
     """Projected Levenberg–Marquardt (Nielsen damping, active bounds fixed) run on a
     batch of starts at once: one batched rod solve (h and J) per iteration.
 
@@ -204,13 +205,13 @@ def _lm(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | Non
         # no further progress possible at the rod solve's numerical noise floor
         conv[stuck] = dec[stuck] < np.maximum(100.0 * tol,
                                               10.0 * _cost_noise(r[stuck], prob.data))
-    return [_Fit(phi[b].copy(), r[b].copy(), J[b].copy(), float(cost[b]), mom[b].copy(),
-                 int(nit[b]), int(nfev[b]), bool(conv[b]), float(dec[b]), labels[b],
-                 float(lam[b])) for b in range(B)]
+    return [Fit(phi[b].copy(), r[b].copy(), J[b].copy(), float(cost[b]), mom[b].copy(),
+                int(nit[b]), int(nfev[b]), bool(conv[b]), float(dec[b]), labels[b],
+                float(lam[b])) for b in range(B)]
 
 
-def _scipy_fit(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | None,
-               label: str, *, max_iter: int = 60, tol: float = 1e-6) -> _Fit:
+def scipy_fit(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64] | None,
+              label: str, *, max_iter: int = 60, tol: float = 1e-6) -> Fit:
     """The same problem with scipy.optimize.least_squares (trf, exact Jacobian); fun and
     jac share one rod solve per point (cached on φ)."""
     if m0 is None:
@@ -254,12 +255,12 @@ def _scipy_fit(prob: _Problem, phi0: NDArray[np.float64], m0: NDArray[np.float64
         dec = 0.5 * float(gf @ dgn)
     else:
         dec = 0.0
-    return _Fit(x, r.copy(), J.copy(), 0.5 * float(r @ r), st["mom"].copy(), int(sol.nfev),
-                calls[0], bool(sol.status > 0 and dec < max(tol, 1e-6)), dec, label)
+    return Fit(x, r.copy(), J.copy(), 0.5 * float(r @ r), st["mom"].copy(), int(sol.nfev),
+               calls[0], bool(sol.status > 0 and dec < max(tol, 1e-6)), dec, label)
 
 
 
-def _none_fit(prob: _Problem) -> _Fit:
+def unloaded_fit(prob: Problem) -> Fit:
     r, J, mom = prob.evaluate(np.zeros((1, 0)), None)
-    return _Fit(np.zeros(0), r[0], J[0], 0.5 * float(r[0] @ r[0]), mom[0], 0, 1, True, 0.0,
-                "none")
+    return Fit(np.zeros(0), r[0], J[0], 0.5 * float(r[0] @ r[0]), mom[0], 0, 1, True, 0.0,
+               "none")

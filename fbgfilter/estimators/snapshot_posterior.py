@@ -38,8 +38,8 @@ from scipy.special import chdtrc, ndtr
 
 from ..estimate import Estimate
 from ..rod import ConvergenceError
-from .snapshot_problem import _Fit, _Problem, _location_and_force_blocks, \
-    _weak_prior_information
+from .snapshot_problem import Fit, Problem, location_and_force_index, \
+    weak_prior_information
 
 #: eigenvalues of a scaled information matrix below this fraction of the largest are
 #: floored there (a very large, finite variance)
@@ -48,7 +48,7 @@ _LOG2PI = np.log(2.0 * np.pi)
 
 
 # ============================================================================ covariance
-def _robust_inverse(H: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+def robust_inverse(H: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
     """Inverse of an information matrix (n, n); unresolved directions (scaled eigenvalue
     below RCOND × the largest) get the floored eigenvalue, i.e. a very large variance.
     Returns (covariance, reciprocal condition number of the scaled information)."""
@@ -81,8 +81,8 @@ def _rcond(H: NDArray[np.float64]) -> float:
 
 
 
-def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = True
-                  ) -> tuple[float, float, float]:
+def log_evidence(prob: Problem, fit: Fit, force_scale: float, secant: bool = True
+                 ) -> tuple[float, float, float]:
     """(log evidence, BIC, χ²) of a fitted hypothesis (Laplace at the estimate).
 
     Without a user prior the Laplace approximation is taken in ψ = (s, f | c, w, Q)
@@ -128,7 +128,7 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
             lo[kc], hi[kc] = 0.0, L
             lo[kw], hi[kw] = prob.wmin, L
         Jd = fit.J[:m] @ Mx
-        loc, frc, fpl = _location_and_force_blocks(lm)
+        loc, frc, fpl = location_and_force_index(lm)
         hp = np.zeros(n)
         hp[loc] = 12.0 / L ** 2
         hp[frc] = 1.0 / force_scale ** 2
@@ -166,7 +166,7 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
         logdet = float(np.sum(np.log(np.maximum(np.linalg.eigvalsh(Hpost), 1e-300))))
     logz = loglik + logprior + 0.5 * n * _LOG2PI - 0.5 * logdet
     # probability mass of the Laplace Gaussian inside the bounds
-    cov = np.linalg.inv(Hpost) if sign > 0 else _robust_inverse(Hpost)[0]
+    cov = np.linalg.inv(Hpost) if sign > 0 else robust_inverse(Hpost)[0]
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     b = np.isfinite(lo)
     if np.any(b):
@@ -179,8 +179,8 @@ def _log_evidence(prob: _Problem, fit: _Fit, force_scale: float, secant: bool = 
 
 
 # ============================================================================ estimates
-def _covariance(prob: _Problem, fit: _Fit, force_scale: float
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+def covariance(prob: Problem, fit: Fit, force_scale: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """θ and its Gauss–Newton covariance, load blocks sorted by location; and the
     reciprocal condition number of the data information."""
     H = fit.J.T @ fit.J                        # includes the prior rows when present
@@ -188,8 +188,8 @@ def _covariance(prob: _Problem, fit: _Fit, force_scale: float
     if prob.prior is None:
         # the weak prior's information bounds the variance of unresolved directions by
         # the prior spread (negligible wherever the data inform)
-        H = H + np.diag(_weak_prior_information(prob, force_scale))
-    cov_phi, _ = _robust_inverse(H)
+        H = H + np.diag(weak_prior_information(prob, force_scale))
+    cov_phi, _ = robust_inverse(H)
     D = prob.dtheta(fit.phi)
     theta = prob.theta(fit.phi)
     cov = D @ cov_phi @ D.T
@@ -200,15 +200,15 @@ def _covariance(prob: _Problem, fit: _Fit, force_scale: float
     return theta, cov, rcond
 
 
-def _estimate(prob: _Problem, fit: _Fit, *, time, extra: dict, force_scale: float,
-              modes: Sequence[tuple[_Fit, float]] = ()) -> Estimate:
+def make_estimate(prob: Problem, fit: Fit, *, time, extra: dict, force_scale: float,
+                  modes: Sequence[tuple[Fit, float]] = ()) -> Estimate:
     """The Estimate of a fit. ``modes``: other local optima (fit, log evidence) that fit
     the data about as well; the covariance is then the mixture's second moment about
     the estimate (weights ∝ evidence, the fit's own log evidence in extra)."""
     lm = prob.lm
     data = prob.data
     m = data.n_valid
-    theta, cov, rcond = _covariance(prob, fit, force_scale)
+    theta, cov, rcond = covariance(prob, fit, force_scale)
     mode_list = []
     if modes:
         logz = np.array([extra["log_evidence"]] + [z for _, z in modes])
@@ -216,7 +216,7 @@ def _estimate(prob: _Problem, fit: _Fit, *, time, extra: dict, force_scale: floa
         w /= w.sum()
         mix = w[0] * cov
         for wk, (f, _) in zip(w[1:], modes):
-            th_k, cov_k, _ = _covariance(prob, f, force_scale)
+            th_k, cov_k, _ = covariance(prob, f, force_scale)
             d = th_k - theta
             mix = mix + wk * (cov_k + np.outer(d, d))
             mode_list.append({"theta": th_k, "cost": f.cost, "weight": float(wk)})

@@ -2,7 +2,7 @@
 evaluation.
 
 One frame's valid curvature rows and their whitening W (W R Wᵀ = I, R the per-station
-2×2 covariance) are held by :class:`_Data`; :class:`_Problem` is the whitened residual
+2×2 covariance) are held by :class:`FrameData`; :class:`Problem` is the whitened residual
 r(φ) = W (h(θ(φ)) − y) [; U (θ(φ) − μ)] of one load hypothesis, with its box bounds.
 
 Internally a distributed load is optimised in its edges and resultant
@@ -33,7 +33,7 @@ FORCE_BOUND = 100.0
 
 # ============================================================================ data
 @dataclass(frozen=True, eq=False)
-class _Data:
+class FrameData:
     """One frame: valid measurement rows and their whitening."""
 
     stations: NDArray[np.float64]       # (M,)
@@ -113,8 +113,8 @@ def _station_cov(cov: ArrayLike, missing_rows: NDArray[np.bool_]) -> NDArray[np.
     return c
 
 
-def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, cov: ArrayLike
-             ) -> _Data:
+def prepare_frame(stations: NDArray[np.float64], curvature: ArrayLike, cov: ArrayLike
+                  ) -> FrameData:
     """One frame's data: curvature (M, 2) with NaN at missing values and its per-station
     covariance (M, 2, 2). A diagonal covariance (independent components, e.g. a
     curvature sensor's ``noise_std``) is whitened element by element."""
@@ -128,8 +128,8 @@ def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, cov: ArrayLike
     missing = tuple(int(j) for j in np.flatnonzero(bad.any(axis=1)))
     if np.all(cov[:, 0, 1] == 0.0) and np.all(cov[:, 1, 0] == 0.0):
         var = np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1).reshape(-1)[rows]
-        return _Data(stations, np.where(bad, np.nan, u), cov, rows, u.reshape(-1)[rows],
-                     None, 1.0 / np.sqrt(var), float(np.sum(np.log(var))), missing)
+        return FrameData(stations, np.where(bad, np.nan, u), cov, rows, u.reshape(-1)[rows],
+                         None, 1.0 / np.sqrt(var), float(np.sum(np.log(var))), missing)
     # per-station inverse Cholesky factor of the 2x2 covariance (W_j C_j W_jᵀ = I)
     l11 = np.sqrt(cov[:, 0, 0])
     l21 = cov[:, 1, 0] / l11
@@ -154,12 +154,12 @@ def _prepare(stations: NDArray[np.float64], curvature: ArrayLike, cov: ArrayLike
             big[2 * idx + a, 2 * idx + b] = Wfull[:, a, b]
     W = big[np.ix_(rows, rows)]
     logdet = float(np.sum(logdet_st[~bad.all(axis=1)]))
-    return _Data(stations, np.where(bad, np.nan, u), cov, rows, u.reshape(-1)[rows], W,
-                 None, logdet, missing)
+    return FrameData(stations, np.where(bad, np.nan, u), cov, rows, u.reshape(-1)[rows], W,
+                     None, logdet, missing)
 
 
 # ============================================================================ problem
-class _Problem:
+class Problem:
     """Whitened residual r(φ) = W (h(θ(φ)) − y) [; U (θ(φ) − μ)] of one hypothesis.
 
     φ is θ with each distributed load's (c, w) replaced by its edges
@@ -168,7 +168,7 @@ class _Problem:
     keeps the problem well conditioned.
     """
 
-    def __init__(self, model: MeasurementModel, data: _Data,
+    def __init__(self, model: MeasurementModel, data: FrameData,
                  prior: tuple[NDArray[np.float64], NDArray[np.float64]] | None):
         lm = model.load_model
         self.model = model
@@ -198,7 +198,7 @@ class _Problem:
             lo[kb], hi[kb] = max(wmin, self.s_vis), L
         # forces (and resultants) beyond FL²/EI = FORCE_BOUND are outside any sensible
         # use of the rod model (and make the rod solve slow): bounded
-        _, frc, fpl = _location_and_force_blocks(lm)
+        _, frc, fpl = location_and_force_index(lm)
         fb = FORCE_BOUND * model.rod.EI / L ** 2
         for idx in (frc, fpl):
             lo[idx], hi[idx] = -fb, fb
@@ -316,7 +316,7 @@ class _Problem:
 
 
 @dataclass
-class _Fit:
+class Fit:
     phi: NDArray[np.float64]
     r: NDArray[np.float64]
     J: NDArray[np.float64]
@@ -329,7 +329,7 @@ class _Fit:
     start: str
     lam: float = 1e-3
     pruned: bool = False
-    #: other optima that fit about as well (found by ``_Runner.escape``)
+    #: other optima that fit about as well (found by ``Runner.escape``)
     alternatives: list = field(default_factory=list)
 
 
@@ -346,7 +346,7 @@ def _visible_from(stations: NDArray[np.float64], curvature: NDArray[np.float64],
 
 
 
-def _location_and_force_blocks(lm: LoadModel):
+def location_and_force_index(lm: LoadModel):
     """Indices in φ of: locations (s, a, b), point forces (fx, fy[, fz]), and the
     distributed-load resultants (fx, fy)."""
     loc, frc, fpl = [], [], []
@@ -360,10 +360,10 @@ def _location_and_force_blocks(lm: LoadModel):
 
 
 
-def _weak_prior_information(prob: _Problem, force_scale: float) -> NDArray[np.float64]:
+def weak_prior_information(prob: Problem, force_scale: float) -> NDArray[np.float64]:
     """Diagonal information (n,) of the weakly-informative prior in φ: 12/L² for
     locations and edges, 1/force_scale² for forces and resultants."""
-    loc, frc, fpl = _location_and_force_blocks(prob.lm)
+    loc, frc, fpl = location_and_force_index(prob.lm)
     hp = np.zeros(prob.n)
     hp[loc] = 12.0 / prob.lm.length ** 2
     hp[frc] = 1.0 / force_scale ** 2
@@ -372,7 +372,7 @@ def _weak_prior_information(prob: _Problem, force_scale: float) -> NDArray[np.fl
 
 
 
-def _fit_ok(prob: _Problem, fit: _Fit, p_min: float) -> bool:
+def fit_acceptable(prob: Problem, fit: Fit, p_min: float) -> bool:
     """Is the fit statistically acceptable (χ² p-value ≥ p_min) and converged?"""
     if not np.isfinite(fit.cost):
         return False

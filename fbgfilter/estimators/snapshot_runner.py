@@ -1,4 +1,4 @@
-"""Starts, races and escapes: fitting the hypotheses of one frame (:class:`_Runner`).
+"""Starts, races and escapes: fitting the hypotheses of one frame (:class:`Runner`).
 
 Cold starts: the curvature segmentation (:mod:`fbgfilter.estimators.segmentation`),
 the same with the forces scaled up (large deflection), for mixed hypotheses the point
@@ -8,7 +8,7 @@ best one is finished. A warm start (the previous frame's estimate) replaces them
 its fit is statistically unacceptable the cold starts run as well. Two point loads
 closer than two grating spacings are also re-fitted inside one grating interval, and
 distributed loads that collapsed to zero width are restarted wider
-(:meth:`_Runner.explore`, :meth:`_Runner.escape`).
+(:meth:`Runner.explore`, :meth:`Runner.escape`).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from ..loads import LoadModel, LoadParams
 from ..model import MeasurementModel
 from ..rod import Rod, SolverOptions
 from .segmentation import SegmentationStarts, unloaded_curvature
-from .snapshot_optimiser import _lm, _none_fit, _scipy_fit
-from .snapshot_posterior import _covariance, _log_evidence
-from .snapshot_problem import FORCE_SCALE, _Data, _Fit, _Problem, _fit_ok, \
-    _location_and_force_blocks, _weak_prior_information
+from .snapshot_optimiser import levenberg_marquardt, scipy_fit, unloaded_fit
+from .snapshot_posterior import covariance, log_evidence
+from .snapshot_problem import FORCE_SCALE, FrameData, Fit, Problem, fit_acceptable, \
+    location_and_force_index, weak_prior_information
 
 #: iterations all starts (and, for "auto", all hypotheses) run before only the best
 #: start of each hypothesis, and only hypotheses that can still matter, continue
@@ -39,7 +39,7 @@ RACE_TIE: float | None = 0.05
 SCREEN_ITERATIONS = (3, 3)
 
 
-def _initial_for(initial, spec: str) -> tuple[NDArray[np.float64], NDArray | None] | None:
+def warm_start_for(initial, spec: str) -> tuple[NDArray[np.float64], NDArray | None] | None:
     """(θ0, base moment) for a hypothesis from a previous Estimate (or its hypotheses)."""
     if initial is None:
         return None
@@ -56,9 +56,9 @@ def _initial_for(initial, spec: str) -> tuple[NDArray[np.float64], NDArray | Non
     return np.asarray(initial, dtype=float), None
 
 
-def _nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
-                  th_t: NDArray[np.float64] | None, spacing: float
-                  ) -> NDArray[np.float64] | None:
+def nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
+                 th_t: NDArray[np.float64] | None, spacing: float
+                 ) -> NDArray[np.float64] | None:
     """Warm start for hypothesis T built from the previous frame's chosen hypothesis W.
 
     W's loads fill T's slots of the same kind, strongest (resultant) first; a load that
@@ -111,7 +111,7 @@ def _extra_starts(lm: LoadModel, theta: NDArray[np.float64]) -> list[NDArray[np.
     """A variant of a segmentation start with the forces scaled up (segmentation tends to
     underestimate forces when the lever arms shorten at large deflection)."""
     out = []
-    _, frc, fpl = _location_and_force_blocks(lm)
+    _, frc, fpl = location_and_force_index(lm)
     for scale in (1.6,):
         t = theta.copy()
         t[frc] *= scale
@@ -133,10 +133,10 @@ def _swap_roles(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64
 
 
 
-class _Runner:
+class Runner:
     """Fits hypotheses of one frame."""
 
-    def __init__(self, rod: Rod, data: _Data, *, axial: bool, options: SolverOptions,
+    def __init__(self, rod: Rod, data: FrameData, *, axial: bool, options: SolverOptions,
                  solver: str, max_iter: int, tol: float, n_starts: int,
                  force_scale: float = FORCE_SCALE):
         self.rod = rod
@@ -154,15 +154,15 @@ class _Runner:
         self._base_guess: NDArray[np.float64] | None | bool = False   # False: not yet
         #: fits of hypotheses done in this frame (spec -> (problem, fit)), reused as the
         #: base of greedy starts for hypotheses with one load more
-        self.fitted: dict[str, tuple[_Problem, _Fit]] = {}
+        self.fitted: dict[str, tuple[Problem, Fit]] = {}
 
-    def problem(self, spec: str, prior=None) -> _Problem:
+    def problem(self, spec: str, prior=None) -> Problem:
         lm = LoadModel.from_spec(spec, self.rod.length, axial=self.axial)
         mm = MeasurementModel(self.rod, self.data.stations, lm, options=self.options)
-        prob = _Problem(mm, self.data, prior)
+        prob = Problem(mm, self.data, prior)
         prob.base_guess = self.base_guess()
         if prior is None:
-            prob.ridge = _weak_prior_information(prob, self.force_scale)
+            prob.ridge = weak_prior_information(prob, self.force_scale)
         return prob
 
     def spacing(self) -> float:
@@ -213,7 +213,7 @@ class _Runner:
             self._seg_starts[key] = self.segmenter()(lm0, self.n_starts)
         return [_pad_axial(t, lm) for t in self._seg_starts[key]]
 
-    def starts(self, prob: _Problem, warm, scaled: bool = True
+    def starts(self, prob: Problem, warm, scaled: bool = True
                ) -> tuple[list, list, NDArray | None]:
         """Starts (θ list), their labels and the warm base moment (``scaled``: include
         the segmentation start with the forces scaled up)."""
@@ -243,7 +243,7 @@ class _Runner:
             labels.append(lab)
         return starts, labels, None
 
-    def sub_fit(self, spec: str) -> tuple[_Problem, _Fit]:
+    def sub_fit(self, spec: str) -> tuple[Problem, Fit]:
         if spec not in self.fitted:
             prob = self.problem(spec)
             fit = self.finish(prob, self.race(prob, *self.starts(prob, None), RACE_ITERATIONS))
@@ -277,25 +277,26 @@ class _Runner:
             out.append((t, f"greedy:{sub.spec}+{kind}"))
         return out
 
-    def race(self, prob: _Problem, starts: list, labels: list, m0, iters: int,
-             tol: float | None = None) -> _Fit:
+    def race(self, prob: Problem, starts: list, labels: list, m0, iters: int,
+             tol: float | None = None) -> Fit:
         """Run every start for up to ``iters`` iterations; the lowest-cost one."""
         tol = self.tol if tol is None else tol
         if prob.n == 0:
-            return _none_fit(prob)
+            return unloaded_fit(prob)
         phis = prob.project(np.asarray([prob.phi(t) for t in starts]))
         if self.solver == "scipy":
-            fits = [_scipy_fit(prob, p, m0 if k == 0 else None, lab, max_iter=self.max_iter,
-                               tol=self.tol) for k, (p, lab) in enumerate(zip(phis, labels))]
+            fits = [scipy_fit(prob, p, m0 if k == 0 else None, lab, max_iter=self.max_iter,
+                              tol=self.tol) for k, (p, lab) in enumerate(zip(phis, labels))]
         else:
-            # a warm base moment belongs to a single warm start; otherwise _lm starts the
-            # rod solves from the measured base moment
+            # a warm base moment belongs to a single warm start; otherwise
+            # levenberg_marquardt starts the rod solves from the measured base moment
             mom = None if m0 is None or len(starts) > 1 else np.asarray(m0).reshape(1, 3)
-            fits = _lm(prob, phis, mom, labels, max_iter=min(iters, self.max_iter), tol=tol,
-                       race_tie=RACE_TIE)
+            fits = levenberg_marquardt(prob, phis, mom, labels,
+                                       max_iter=min(iters, self.max_iter), tol=tol,
+                                       race_tie=RACE_TIE)
         return min(fits, key=lambda f: (f.cost if np.isfinite(f.cost) else np.inf))
 
-    def screen(self, prob: _Problem, tol: float | None = None) -> _Fit:
+    def screen(self, prob: Problem, tol: float | None = None) -> Fit:
         """A quick fit of a hypothesis from its greedy starts only (the fits with one
         load fewer plus the segmentation of their residual; for a single load the best
         segmentation start), a few iterations: enough to show that a load more than the
@@ -307,8 +308,8 @@ class _Runner:
                         SCREEN_ITERATIONS[0], tol=tol)
         return self.finish(prob, fit, tol=tol, max_iter=SCREEN_ITERATIONS[1])
 
-    def finish(self, prob: _Problem, fit: _Fit, tol: float | None = None,
-               max_iter: int | None = None) -> _Fit:
+    def finish(self, prob: Problem, fit: Fit, tol: float | None = None,
+               max_iter: int | None = None) -> Fit:
         """Continue the best start to convergence (or max_iter in total)."""
         tol = self.tol if tol is None else tol
         left = (self.max_iter if max_iter is None else max_iter) - fit.nit
@@ -316,14 +317,14 @@ class _Runner:
         if done or left <= 0 or self.solver == "scipy" or not np.isfinite(fit.cost):
             return fit
         m0 = fit.base_moment[None, :] if np.all(np.isfinite(fit.base_moment)) else None
-        f = _lm(prob, fit.phi[None, :], m0, [fit.start], max_iter=left, tol=tol,
-                lam0=fit.lam)[0]
+        f = levenberg_marquardt(prob, fit.phi[None, :], m0, [fit.start], max_iter=left, tol=tol,
+                                lam0=fit.lam)[0]
         f.nit += fit.nit
         f.nfev += fit.nfev
         return f
 
-    def explore(self, prob: _Problem, fit: _Fit, force_scale: float
-                ) -> tuple[_Fit, list[tuple[_Fit, float]]]:
+    def explore(self, prob: Problem, fit: Fit, force_scale: float
+                ) -> tuple[Fit, list[tuple[Fit, float]]]:
         """Look for other optima of point loads closer than two grating spacings.
 
         Within one interval between gratings two point loads act on the curvature
@@ -335,7 +336,7 @@ class _Runner:
         found (which may replace ``fit``). Optima found by :meth:`escape` are included.
         """
         lm = prob.lm
-        known = [(f, _log_evidence(prob, f, force_scale)[0]) for f in fit.alternatives]
+        known = [(f, log_evidence(prob, f, force_scale)[0]) for f in fit.alternatives]
         if lm.n_point < 2 or not np.isfinite(fit.cost) or self.solver == "scipy":
             return fit, known
         valid = np.isfinite(self.data.curvature).any(axis=1)
@@ -367,26 +368,27 @@ class _Runner:
         if not starts:
             return fit, known
         phis = prob.project(np.asarray([prob.phi(t) for t in starts]))
-        alts = _lm(prob, phis, None, ["ambiguity"] * len(starts), max_iter=self.max_iter,
-                   tol=self.tol, anchor=fit if fit.converged else None)
+        alts = levenberg_marquardt(prob, phis, None, ["ambiguity"] * len(starts),
+                                   max_iter=self.max_iter, tol=self.tol,
+                                   anchor=fit if fit.converged else None)
         alts = [a for a in alts if np.isfinite(a.cost) and a.cost < fit.cost + 5.0]
         if not alts:
             return fit, known
         allf = [fit] + alts
         best = min(allf, key=lambda f: f.cost)
-        base_th, base_cov, _ = _covariance(prob, best, force_scale)
+        base_th, base_cov, _ = covariance(prob, best, force_scale)
         sd = np.sqrt(np.maximum(np.diag(base_cov), 1e-300))
         others = []
         for f in allf:
             if f is best:
                 continue
-            th_f = _covariance(prob, f, force_scale)[0]
+            th_f = covariance(prob, f, force_scale)[0]
             if np.max(np.abs(th_f - base_th) / sd) > 1.0:
-                others.append((f, _log_evidence(prob, f, force_scale)[0]))
+                others.append((f, log_evidence(prob, f, force_scale)[0]))
         return best, others + known
 
-    def escape(self, prob: _Problem, fit: _Fit, max_iter: int | None = None,
-               tol: float | None = None) -> _Fit:
+    def escape(self, prob: Problem, fit: Fit, max_iter: int | None = None,
+               tol: float | None = None) -> Fit:
         """Restart distributed loads that collapsed to (nearly) zero width.
 
         At w → 0 a distributed load acts like a point load and the cost is stationary
@@ -421,23 +423,24 @@ class _Runner:
         if not starts:
             return fit
         phis = prob.project(np.asarray([prob.phi(t) for t in starts]))
-        alts = _lm(prob, phis, None, ["escape"] * len(starts),
-                   max_iter=self.max_iter if max_iter is None else max_iter,
-                   tol=self.tol if tol is None else tol, anchor=fit if fit.converged else None)
+        alts = levenberg_marquardt(prob, phis, None, ["escape"] * len(starts),
+                                   max_iter=self.max_iter if max_iter is None else max_iter,
+                                   tol=self.tol if tol is None else tol,
+                                   anchor=fit if fit.converged else None)
         alts = [f for f in alts if np.isfinite(f.cost)]
         best = min([fit] + alts, key=lambda f: f.cost)
         if best is not fit:
             best.nfev += fit.nfev
             best.nit += fit.nit
         # optima that fit about as well but differ: the data do not decide between them
-        th_b, cov_b, _ = _covariance(prob, best, self.force_scale)
+        th_b, cov_b, _ = covariance(prob, best, self.force_scale)
         sd = np.sqrt(np.maximum(np.diag(cov_b), 1e-300))
-        kept: list[_Fit] = []
+        kept: list[Fit] = []
         kept_th: list[NDArray[np.float64]] = []
         for f in [fit] + alts:
             if f is best or f.cost > best.cost + 2.0:
                 continue
-            th_f = _covariance(prob, f, self.force_scale)[0]
+            th_f = covariance(prob, f, self.force_scale)[0]
             if np.max(np.abs(th_f - th_b) / sd) > 1.0 and all(
                     np.max(np.abs(th_f - t) / sd) > 1.0 for t in kept_th):
                 kept.append(f)
@@ -445,11 +448,11 @@ class _Runner:
         best.alternatives = kept
         return best
 
-    def fit(self, prob: _Problem, warm, warm_check: float | None) -> tuple[_Fit, bool]:
+    def fit(self, prob: Problem, warm, warm_check: float | None) -> tuple[Fit, bool]:
         """Best fit of one hypothesis; returns (fit, whether a cold refit happened)."""
         if warm is not None:
             fit = self.finish(prob, self.race(prob, *self.starts(prob, warm), RACE_ITERATIONS))
-            if warm_check is None or _fit_ok(prob, fit, warm_check):
+            if warm_check is None or fit_acceptable(prob, fit, warm_check):
                 return fit, False
         cold = self.finish(prob, self.race(prob, *self.starts(prob, None), RACE_ITERATIONS))
         cold = self.escape(prob, cold)
