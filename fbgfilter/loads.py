@@ -38,6 +38,23 @@ __all__ = ["LoadBlock", "LoadModel", "LoadParams", "parse_load_spec"]
 MIN_WIDTH_FRACTION = 1e-3
 
 
+@functools.lru_cache(maxsize=64)
+def _layout(n_point: int, n_dist: int, axial: bool) -> tuple["LoadBlock", ...]:
+    """The blocks of a load model (they do not depend on the rod length; built once per
+    layout, as estimators build load models per frame; the blocks are immutable)."""
+    point = ("s", "fx", "fy", "fz") if axial else ("s", "fx", "fy")
+    dist = ("c", "w", "fx", "fy")
+    out = []
+    k = 0
+    for i in range(n_point):
+        out.append(LoadBlock("point", f"p{i}", np.arange(k, k + len(point)), point))
+        k += len(point)
+    for j in range(n_dist):
+        out.append(LoadBlock("dist", f"d{j}", np.arange(k, k + len(dist)), dist))
+        k += len(dist)
+    return tuple(out)
+
+
 def parse_load_spec(spec: str) -> tuple[int, int]:
     """Parse "point:2+dist:1" -> (number of point loads, number of distributed loads)."""
     if not isinstance(spec, str):
@@ -224,21 +241,11 @@ class LoadModel:
         """Raw rod-solver structure of these loads."""
         return LoadStructure(("point",) * self.n_point + ("dist",) * self.n_dist)
 
-    @functools.cached_property
+    @property
     def blocks(self) -> tuple[LoadBlock, ...]:
         """The θ layout: one :class:`LoadBlock` per load, point loads first, then
         distributed loads. Every other module asks this instead of computing indices."""
-        point = ("s", "fx", "fy", "fz")[: self.point_width]
-        dist = ("c", "w", "fx", "fy")
-        out = []
-        k = 0
-        for i in range(self.n_point):
-            out.append(LoadBlock("point", f"p{i}", np.arange(k, k + len(point)), point))
-            k += len(point)
-        for j in range(self.n_dist):
-            out.append(LoadBlock("dist", f"d{j}", np.arange(k, k + len(dist)), dist))
-            k += len(dist)
-        return tuple(out)
+        return _layout(self.n_point, self.n_dist, self.axial)
 
     @property
     def point_blocks(self) -> tuple[LoadBlock, ...]:

@@ -13,6 +13,7 @@ load may end exactly at the base or the tip); θ, covariance and names are repor
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -346,9 +347,12 @@ def _visible_from(stations: NDArray[np.float64], curvature: NDArray[np.float64],
 
 
 
-def location_and_force_index(lm: LoadModel):
+@functools.lru_cache(maxsize=64)
+def location_and_force_index(lm: LoadModel
+                             ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Indices in φ of: locations (s, a, b), point forces (fx, fy[, fz]), and the
-    distributed-load resultants (fx, fy)."""
+    distributed-load resultants (fx, fy) (read-only; cached, it is asked every
+    iteration)."""
     loc, frc, fpl = [], [], []
     for b in lm.point_blocks:
         loc.append(b.location)
@@ -356,7 +360,10 @@ def location_and_force_index(lm: LoadModel):
     for b in lm.dist_blocks:
         loc += [b.location, b.width]
         fpl += list(b.force)
-    return np.asarray(loc, int), np.asarray(frc, int), np.asarray(fpl, int)
+    out = tuple(np.asarray(x, int) for x in (loc, frc, fpl))
+    for x in out:
+        x.setflags(write=False)
+    return out
 
 
 
