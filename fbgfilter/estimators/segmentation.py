@@ -38,10 +38,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from ..loads import LoadModel
+from ..loads import LoadModel, LoadParams
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
-from .._validate import check_curvature_std
+from ..sensor import Sensor
+from ._frames import curvature_frame, sensor_first
 
 __all__ = [
     "Segmentation",
@@ -146,14 +147,7 @@ class SegmentFit:
     def breakpoints(self) -> NDArray[np.float64]:
         """Sorted breakpoints of the piecewise polynomial (point-load locations and
         distributed-load edges), m."""
-        lm = self.load_model
-        pw = lm.point_width
-        pts = [self.theta[pw * i] for i in range(lm.n_point)]
-        base = pw * lm.n_point
-        for j in range(lm.n_dist):
-            c, w = self.theta[base + 4 * j], self.theta[base + 4 * j + 1]
-            pts += [c - 0.5 * w, c + 0.5 * w]
-        return np.sort(np.asarray(pts, dtype=float))
+        return np.sort(_phi_of_theta(self.load_model, self.theta))
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,18 +281,19 @@ def _theta(kinds: tuple[str, ...], phi: NDArray[np.float64], coef: NDArray[np.fl
     i = 0
     for k, (cx, cy) in zip(kinds, coef):
         if k == "point":
-            points.append([phi[i], cx, cy] + ([0.0] if lm.axial else []))
+            points.append(LoadParams("point", phi[i], np.array([cx, cy])))
             i += 1
         else:
             a, b = sorted((phi[i], phi[i + 1]))
             sgn = 1.0 if phi[i + 1] >= phi[i] else -1.0
             # the amplitudes are forces per length; θ holds the resultant
-            dists.append([0.5 * (a + b), b - a, sgn * cx * (b - a), sgn * cy * (b - a)])
+            dists.append(LoadParams("dist", 0.5 * (a + b),
+                                    np.array([sgn * cx * (b - a), sgn * cy * (b - a)]),
+                                    width=b - a))
             i += 2
-    points.sort(key=lambda r: r[0])
-    dists.sort(key=lambda r: r[0])
-    flat = [v for r in points + dists for v in r]
-    return np.asarray(flat, dtype=float)
+    points.sort(key=lambda p: p.location)
+    dists.sort(key=lambda p: p.location)
+    return lm.join(points + dists)
 
 
 def _kinds(lm: LoadModel) -> tuple[str, ...]:
@@ -306,11 +301,10 @@ def _kinds(lm: LoadModel) -> tuple[str, ...]:
 
 
 def _phi_of_theta(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-    pw = lm.point_width
-    phi = [theta[pw * i] for i in range(lm.n_point)]
-    base = pw * lm.n_point
-    for j in range(lm.n_dist):
-        c, w = theta[base + 4 * j], theta[base + 4 * j + 1]
+    """The breakpoints of θ: point-load locations, then each distributed load's edges."""
+    phi = [theta[b.location] for b in lm.point_blocks]
+    for b in lm.dist_blocks:
+        c, w = theta[b.location], theta[b.width]
         phi += [c - 0.5 * w, c + 0.5 * w]
     return np.asarray(phi, dtype=float)
 
@@ -548,22 +542,6 @@ def _fit_hypothesis(data: _Data, cand: _Candidates, lm: LoadModel, n_best: int,
 
 
 # ----------------------------------------------------------------------------- public
-def _curvature_and_variance(rod: Rod, stations: NDArray[np.float64], curvature: ArrayLike,
-                            noise_std: ArrayLike
-                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    M = stations.size
-    u = np.asarray(curvature, dtype=float)
-    if u.shape == (2 * M,):
-        u = u.reshape(M, 2)
-    if u.ndim != 2 or u.shape[0] != M or u.shape[1] not in (2, 3):
-        raise ValueError(f"curvature must have shape ({M}, 2) or ({M}, 3) (u1, u2[, u3] at "
-                         f"the {M} stations), got {u.shape}")
-    u = u[:, :2]
-    if np.any(np.isinf(u)):
-        raise ValueError("curvature must not contain inf (use NaN for missing stations)")
-    return u, check_curvature_std(noise_std, M) ** 2
-
-
 def unloaded_curvature(rod: Rod, stations: NDArray[np.float64],
                        options: SolverOptions = SolverOptions()) -> NDArray[np.float64]:
     """Curvature (u1, u2) of the unloaded rod (precurvature, self-weight), (M, 2) 1/m."""
@@ -575,8 +553,8 @@ def unloaded_curvature(rod: Rod, stations: NDArray[np.float64],
     return np.zeros((stations.size, 2))
 
 
-def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
-                      noise_std: ArrayLike = 0.02, loads: str = "auto", *, k_max: int = 2,
+@sensor_first("segment_curvature", "fg.segment_curvature(sensor, curvature)")
+def segment_curvature(sensor: Sensor, z: ArrayLike, loads: str = "auto", *, k_max: int = 2,
                       kinds: tuple[str, ...] = ("point", "dist"),
                       point_step: float | None = None, dist_step: float | None = None,
                       refine: bool = True, n_starts: int = 2) -> Segmentation:
@@ -584,16 +562,16 @@ def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
 
     Parameters
     ----------
-    rod : Rod
-        Gives L and EI. The curvature of the unloaded rod (precurvature, self-weight)
-        is subtracted first.
-    stations : (M,) array_like
-        Grating arc lengths, m.
-    curvature : (M, 2) or (M, 3) array_like
-        Measured (u1, u2[, u3]) at the stations, 1/m (u3 ignored). NaN marks a missing
+    sensor : Sensor
+        Its rod gives L and EI (the curvature of the unloaded rod — precurvature,
+        self-weight — is subtracted first); its noise (must be known) weighs the
+        curvature components, as independent (a wavelength-level sensor's per-station
+        covariance enters by its diagonal).
+    z : (M, 2) or (M, C) array_like
+        One frame in the sensor's units: measured (u1, u2) at the stations, 1/m ((M, 3)
+        with u3 accepted, u3 ignored), or Bragg wavelengths in nm, converted to
+        curvature by :meth:`Sensor.curvature_from_wavelengths`. NaN marks a missing
         value; those rows are left out.
-    noise_std : float or array_like broadcastable to (M, 2)
-        Standard deviation of each curvature component, 1/m.
     loads : str
         A hypothesis such as "point:2" or "point:1+dist:1", or "auto": every
         hypothesis with 0..k_max loads of ``kinds``, selected by BIC.
@@ -619,13 +597,17 @@ def segment_curvature(rod: Rod, stations: ArrayLike, curvature: ArrayLike,
 
     Raises
     ------
+    TypeError
+        ``sensor`` is not a Sensor (the old form ``segment_curvature(rod, stations,
+        curvature, noise_std, ...)``).
     ValueError
-        Bad shapes or values, no finite measurement, or a fixed hypothesis with more
-        parameters than valid measurements.
+        Unknown noise, bad shapes or values, no finite measurement, or a fixed
+        hypothesis with more parameters than valid measurements.
     """
-    st = check_stations(rod, stations)
-    u, var = _curvature_and_variance(rod, st, curvature, noise_std)
-    u = u - unloaded_curvature(rod, st)
+    rod, st = sensor.rod, sensor.stations
+    u, cov, _ = curvature_frame(sensor, z, "segment_curvature")
+    var = np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1)
+    u = u - unloaded_curvature(rod, st, sensor.options)
     data = _make_data(rod, st, u, var)
     if data.n_valid == 0:
         raise ValueError("curvature has no finite value (all stations missing)")
