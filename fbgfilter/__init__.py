@@ -29,7 +29,8 @@ from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature
 from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot, estimate_snapshot_wavelengths
 from .estimators.tracking import NoiseTuning, track, tune_noise
-from .simulate import Recording, moving_point_load, sample_process, simulate_recording
+from .recording import Recording
+from .simulate import moving_point_load, sample_process, simulate_recording
 
 
 def __getattr__(name: str):

@@ -35,8 +35,11 @@ from typing import Any, Callable, Iterator, Sequence, TextIO
 import numpy as np
 
 from . import __version__
+# the trackers' method names and tuning default (no filterpy or gtsam behind them)
+from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS
 from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSolution,
                   solve_static)
+from .scenarios import DEFAULT_ROD as DEMO_ROD
 
 __all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
            "estimate_recording", "tune_process", "read_inputs", "accuracy_table"]
@@ -47,14 +50,10 @@ UNITS = ("Units are SI: lengths and arc lengths in m, forces in N (a distributed
          "curvature in 1/m, time in s; Bragg wavelengths in nm and wavelength noise in pm "
          "(printed tables show arc length s in mm).")
 
-#: every estimation method: the per-frame snapshot estimator and the trackers of
-#: fbgfilter.estimators.tracking.METHODS (kept equal by tests/test_cli.py)
-METHODS = ("snapshot", "ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts", "smoother",
-           "isam2", "fixed-lag")
+#: every estimation method: the per-frame snapshot estimator and the trackers
+METHODS = ("snapshot",) + tuple(TRACK_METHODS)
 #: default smoother lag of "fixed-lag", s
 DEFAULT_LAG = 0.1
-#: default frames used to tune the process noise (as fbgfilter.estimators.tracking.track)
-DEFAULT_TUNE_FRAMES = 300
 #: frames sampled by --loads auto (snapshot) to choose the load hypothesis
 AUTO_SAMPLES = 10
 
@@ -134,7 +133,6 @@ class Progress:
 # ---------------------------------------------------------------------------
 # bend: the static rod (the forward model)
 # ---------------------------------------------------------------------------
-DEMO_ROD = Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 DEMO_LOADS: tuple[Load, ...] = (
     PointLoad(0.12, (0.1, 0.0, 0.0)),
     DistributedLoad(0.04, 0.08, (0.0, 2.0, 0.0)),
@@ -296,7 +294,7 @@ def read_inputs(recording: Path, config_path: Path):
 
     Returns
     -------
-    (RecordingData, Config)
+    (Recording, Config)
 
     Raises
     ------
@@ -316,20 +314,45 @@ def read_inputs(recording: Path, config_path: Path):
                          f"the configuration {config_path} has {M} gratings "
                          f"([fiber] stations_m); use the configuration written with the "
                          f"recording")
-    if data.kind == "wavelength" and data.n_cores != config.fiber.n_cores:
+    if data.level == "wavelength" and data.n_cores != config.fiber.n_cores:
         raise ValueError(f"{recording}: the recording has {data.n_cores} cores per grating "
                          f"but the configuration {config_path} describes a fiber with "
                          f"{config.fiber.n_cores}")
     return data, config
 
 
-def _track_inputs(data, config, temperature: bool) -> dict:
-    """Keyword arguments of ``track`` for a recording's level."""
-    if data.kind == "curvature":
-        return dict(curvature=np.asarray(data.data), stations=config.stations,
-                    noise_std=config.noise_std)
-    return dict(wavelengths=np.asarray(data.data), fiber=config.fiber,
-                noise_pm=config.noise_pm, temperature=temperature)
+def recording_sensor(config, data, no_temperature: bool = False):
+    """The sensor of ``config`` at the recording's level; ``--no-temperature`` turns the
+    dT state off (else the configuration's ``temperature``, by default on)."""
+    return config.sensor(data.level, temperature=False if no_temperature else None)
+
+
+# The calls into the estimators, each in one place: the switch to the Sensor forms
+# (fg.track(sensor, times, z, ...), fg.estimate_snapshot(sensor, z, ...)) is a change
+# in these two functions only.
+def _track(sensor, times, frames, **kwargs):
+    """``track`` of frames (T, M, 2) or (T, M, C) of ``sensor`` (old call form)."""
+    from .estimators.tracking import track
+
+    if sensor.level == "curvature":
+        return track(times, frames, rod=sensor.rod, stations=sensor.stations,
+                     noise_std=sensor.noise_std, options=sensor.options, **kwargs)
+    return track(times, wavelengths=frames, fiber=sensor.fiber, rod=sensor.rod,
+                 noise_pm=sensor.noise_pm, temperature=sensor.temperature,
+                 options=sensor.options, **kwargs)
+
+
+def _snapshot(sensor, frame, loads, **kwargs):
+    """``estimate_snapshot`` of one frame (M, 2) or (M, C) of ``sensor`` (old call form:
+    at wavelength level via the fiber's curvature, without a dT state)."""
+    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
+
+    if sensor.level == "curvature":
+        return estimate_snapshot(sensor.rod, sensor.stations, frame, sensor.noise_std,
+                                 loads, options=sensor.options, **kwargs)
+    return estimate_snapshot_wavelengths(sensor.rod, sensor.fiber, frame,
+                                         noise_pm=sensor.noise_pm, loads=loads,
+                                         options=sensor.options, **kwargs)
 
 
 def _tuning_span(tune_frames: int, n_frames: int) -> str:
@@ -339,8 +362,8 @@ def _tuning_span(tune_frames: int, n_frames: int) -> str:
     return f"{tune_frames} frames spread over the recording's {n_frames}"
 
 
-def tune_process(data, config, loads: str, *, process: str = "auto",
-                 tune_frames: int = DEFAULT_TUNE_FRAMES, temperature: bool = True):
+def tune_process(sensor, data, loads: str, *, process: str = "auto",
+                 tune_frames: int = DEFAULT_TUNE_FRAMES):
     """The process model :func:`~fbgfilter.estimators.tracking.track` chooses and tunes on
     ``tune_frames`` frames spread over the recording (shared by every tracker in a
     comparison); ``process`` is "auto", "random_walk" or "constant_velocity".
@@ -349,7 +372,7 @@ def tune_process(data, config, loads: str, *, process: str = "auto",
     -------
     (ProcessModel, seconds)
     """
-    from .estimators.tracking import track, tuning_frames
+    from .estimators.tracking import tuning_frames
 
     if isinstance(tune_frames, bool) or int(tune_frames) != tune_frames or tune_frames < 3:
         raise ValueError(f"--tune-frames must be an integer >= 3, got {tune_frames}")
@@ -360,29 +383,18 @@ def tune_process(data, config, loads: str, *, process: str = "auto",
     start = time.perf_counter()
     # the frames track() itself would tune on; one EKF pass over them afterwards
     idx = tuning_frames(data.n_frames, k)
-    sub = _track_inputs(data, config, temperature)
-    for key in ("curvature", "wavelengths"):
-        if key in sub:
-            sub[key] = sub[key][idx]
-    series = track(data.times[idx], rod=config.rod, loads=loads, method="ekf",
-                   process=process, tune_frames=idx.size, **sub)
+    series = _track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
+                    method="ekf", process=process, tune_frames=idx.size)
     return series.diagnostics["process"], time.perf_counter() - start
 
 
-def _choose_hypothesis(data, config) -> tuple[str, str]:
+def _choose_hypothesis(sensor, data) -> tuple[str, str]:
     """The most frequent "auto" hypothesis over up to AUTO_SAMPLES evenly spaced frames."""
-    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
-
     frames = np.unique(np.linspace(0, data.n_frames - 1, AUTO_SAMPLES).round().astype(int))
     votes: Counter[str] = Counter()
     for k in frames:
         try:
-            if data.kind == "curvature":
-                est = estimate_snapshot(config.rod, config.stations, data.data[k],
-                                        config.noise_std, "auto")
-            else:
-                est = estimate_snapshot_wavelengths(config.rod, config.fiber, data.data[k],
-                                                    noise_pm=config.noise_pm, loads="auto")
+            est = _snapshot(sensor, data.data[k], "auto")
         except (ValueError, ConvergenceError):
             continue
         spec = est.load_model.spec
@@ -395,14 +407,12 @@ def _choose_hypothesis(data, config) -> tuple[str, str]:
     return spec, f"loads auto: {spec} (most probable in {n} of {len(frames)} sampled frames)"
 
 
-def _snapshot_series(data, config, spec: str, progress: Progress):
+def _snapshot_series(sensor, data, spec: str, progress: Progress):
     """Per-frame snapshot estimates, each warm-started from the previous one; frames that
     cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected."""
     from .estimate import EstimateSeries
-    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
-    from .loads import LoadModel
 
-    lm = LoadModel.from_spec(spec, config.rod.length)
+    lm = sensor.load_model(spec)
     T, n = data.n_frames, lm.n_params
     mean = np.full((T, n), np.nan)
     cov = np.full((T, n, n), np.nan)
@@ -414,13 +424,7 @@ def _snapshot_series(data, config, spec: str, progress: Progress):
             progress.count(k + 1, T)
             continue
         try:
-            if data.kind == "curvature":
-                est = estimate_snapshot(config.rod, config.stations, frame, config.noise_std,
-                                        spec, initial=prev, time=float(data.times[k]))
-            else:
-                est = estimate_snapshot_wavelengths(config.rod, config.fiber, frame,
-                                                    noise_pm=config.noise_pm, loads=spec,
-                                                    initial=prev, time=float(data.times[k]))
+            est = _snapshot(sensor, frame, spec, initial=prev, time=float(data.times[k]))
         except (ValueError, ConvergenceError):
             prev = None
         else:
@@ -431,16 +435,18 @@ def _snapshot_series(data, config, spec: str, progress: Progress):
                           diagnostics={"method": "snapshot"})
 
 
-def estimate_recording(data, config, method: str, loads: str, *, process=None,
-                       lag: float = DEFAULT_LAG, temperature: bool = True,
-                       tune_frames: int = DEFAULT_TUNE_FRAMES,
+def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
+                       lag: float = DEFAULT_LAG, tune_frames: int = DEFAULT_TUNE_FRAMES,
                        progress: Progress | None = None) -> MethodRun:
     """Run one estimation method over a recording.
 
     Parameters
     ----------
-    data : fbgfilter.io.RecordingData
-    config : fbgfilter.io.Config
+    sensor : fbgfilter.Sensor
+        The instrument at the recording's level, with its noise (and, at wavelength
+        level, whether a uniform temperature change dT is tracked), e.g. from
+        :func:`recording_sensor`.
+    data : fbgfilter.Recording
     method : str
         One of ``METHODS``.
     loads : str
@@ -451,8 +457,6 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
         :func:`~fbgfilter.estimators.tracking.track`).
     lag : float
         Smoother lag of "fixed-lag", s.
-    temperature : bool
-        Wavelength recordings: track a uniform temperature change dT (K) as well.
     tune_frames : int
         Frames used when the process noise is tuned here.
     progress : Progress, optional
@@ -461,8 +465,6 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
     -------
     MethodRun
     """
-    from .estimators.tracking import track
-
     method = _check_method(method)
     loads = _check_loads(loads, method)
     progress = progress or Progress(enabled=False)
@@ -471,23 +473,22 @@ def estimate_recording(data, config, method: str, loads: str, *, process=None,
         raise ValueError(f"--lag must be positive (s), got {lag}")
     if method == "snapshot":
         if loads == "auto":
-            loads, note = _choose_hypothesis(data, config)
+            loads, note = _choose_hypothesis(sensor, data)
         start = time.perf_counter()
         with progress.stage("snapshot"):
-            series = _snapshot_series(data, config, loads, progress)
+            series = _snapshot_series(sensor, data, loads, progress)
         return MethodRun(method, series, time.perf_counter() - start, note)
     if process is None or isinstance(process, str):
         with progress.stage("tuning the process noise"):
-            process, tune_s = tune_process(data, config, loads,
-                                           process=process or "auto",
-                                           tune_frames=tune_frames, temperature=temperature)
+            process, tune_s = tune_process(sensor, data, loads, process=process or "auto",
+                                           tune_frames=tune_frames)
         note = (f"process {process.kind} tuned on {_tuning_span(tune_frames, data.n_frames)} "
                 f"in {tune_s:.1f} s")
     start = time.perf_counter()
     with progress.stage(method):
-        series = track(data.times, rod=config.rod, loads=loads, method=method,
-                       process=process, lag=lag if method == "fixed-lag" else None,
-                       **_track_inputs(data, config, temperature))
+        series = _track(sensor, data.times, np.asarray(data.data), loads=loads,
+                        method=method, process=process,
+                        lag=lag if method == "fixed-lag" else None)
     return MethodRun(method, series, time.perf_counter() - start, note)
 
 
@@ -547,8 +548,8 @@ def _method_list(text: str) -> list[str]:
     return methods
 
 
-def _run_methods(data, config, methods: Sequence[str], loads: str, *, process: str,
-                 lag: float, temperature: bool, tune_frames: int,
+def _run_methods(sensor, data, methods: Sequence[str], loads: str, *, process: str,
+                 lag: float, tune_frames: int,
                  progress: Progress) -> tuple[list[MethodRun], float]:
     """Run several methods; the trackers share one tuned process model."""
     for m in methods:
@@ -556,10 +557,10 @@ def _run_methods(data, config, methods: Sequence[str], loads: str, *, process: s
     proc, tune_s = None, 0.0
     if any(m != "snapshot" for m in methods):
         with progress.stage("tuning the process noise"):
-            proc, tune_s = tune_process(data, config, loads, process=process,
-                                        tune_frames=tune_frames, temperature=temperature)
-    runs = [estimate_recording(data, config, m, loads, process=proc, lag=lag,
-                               temperature=temperature, progress=progress) for m in methods]
+            proc, tune_s = tune_process(sensor, data, loads, process=process,
+                                        tune_frames=tune_frames)
+    runs = [estimate_recording(sensor, data, m, loads, process=proc, lag=lag,
+                               progress=progress) for m in methods]
     return runs, tune_s
 
 
@@ -624,17 +625,18 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _write_simulation(sim, out_csv: Path, out_toml: Path, method: str = "ukf"):
+    """Write a simulated recording and the configuration of its sensor (the noise of the
+    other level is the default)."""
     from . import io
     from .fiber import MulticoreFiber
+    from .io.config import DEFAULT_NOISE_PM, DEFAULT_NOISE_STD
 
     fiber = sim.fiber if sim.fiber is not None else MulticoreFiber(sim.stations)
-    noise_std = sim.noise if sim.level == "curvature" else io.default_config().noise_std
-    noise_pm = sim.noise if sim.level == "wavelength" else io.default_config().noise_pm
+    noise_std = sim.noise if sim.level == "curvature" else DEFAULT_NOISE_STD
+    noise_pm = sim.noise if sim.level == "wavelength" else DEFAULT_NOISE_PM
     config = io.Config(rod=sim.rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
                        loads=sim.load_model.spec, method=method)
-    key = "curvature" if sim.level == "curvature" else "wavelengths"
-    io.write_recording(out_csv, sim.times, truth=sim.truth, truth_names=sim.load_model.names,
-                       **{key: sim.data})
+    io.write_recording(out_csv, sim)
     io.write_config(config, out_toml)
     return config
 
@@ -664,8 +666,8 @@ def _run_demo(args: argparse.Namespace) -> int:
           f"curvature noise {config.noise_std:g} 1/m")
     print(f"recording: {sim.n_frames} frames at {args.rate:g} Hz -> {rec_path} "
           f"(config {cfg_path})")
-    runs, tune_s = _run_methods(data, config, methods, spec, process="auto",
-                                lag=DEFAULT_LAG, temperature=True,
+    runs, tune_s = _run_methods(recording_sensor(config, data), data, methods, spec,
+                                process="auto", lag=DEFAULT_LAG,
                                 tune_frames=DEMO_TUNE_FRAMES, progress=progress)
     kind = next((r.series.diagnostics["process"].kind for r in runs
                  if "process" in r.series.diagnostics), "")
@@ -697,7 +699,7 @@ def _demo_figures(sim, data, runs: Sequence[MethodRun], out: Path) -> list[Path]
     k = int(np.argmax(sim.load_model.magnitudes(sim.truth)[0][:, 0]))
     best = runs[-1].series
     fig = plot.frame_figure(sim.rod, sim.stations, sim.data[k], best[k],
-                            measured_std=np.full((sim.stations.size, 2), sim.noise),
+                            measured_std=sim.sensor.noise_std,
                             true_loads=sim.load_model.loads(sim.truth[k]),
                             title=f"frame at t = {sim.times[k]:.2f} s ({runs[-1].method})")
     paths.append(plot.save_figure(fig, out / "demo_frame.png"))
@@ -809,8 +811,9 @@ def _run_estimate(args: argparse.Namespace) -> int:
     method = method or _check_method(config.method)
     loads = args.loads or config.loads
     progress = Progress(quiet=args.quiet)
-    run = estimate_recording(data, config, method, loads, process=args.process,
-                             lag=args.lag, temperature=not args.no_temperature,
+    sensor = recording_sensor(config, data, args.no_temperature)
+    run = estimate_recording(sensor, data, method, loads, process=args.process,
+                             lag=args.lag,
                              tune_frames=args.tune_frames, progress=progress)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     csv_path, npz_path = io.write_estimates(args.out, run.series)
@@ -854,11 +857,12 @@ def _run_compare(args: argparse.Namespace) -> int:
     data, config = read_inputs(args.recording, args.config)
     loads = args.loads or config.loads
     progress = Progress(quiet=args.quiet)
-    runs, tune_s = _run_methods(data, config, methods, loads, process=args.process,
-                                lag=args.lag, temperature=not args.no_temperature,
+    sensor = recording_sensor(config, data, args.no_temperature)
+    runs, tune_s = _run_methods(sensor, data, methods, loads, process=args.process,
+                                lag=args.lag,
                                 tune_frames=args.tune_frames, progress=progress)
     truth_of = lambda s: _truth_for(data, s)  # noqa: E731
-    print(f"{args.recording}: {data.n_frames} frames, {data.kind} level, loads {loads}")
+    print(f"{args.recording}: {data.n_frames} frames, {data.level} level, loads {loads}")
     for r in runs:
         if r.note:
             print(r.note)
@@ -984,7 +988,6 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_live(args: argparse.Namespace) -> int:
     from . import io, live
-    from .model import MeasurementModel
 
     config = io.load_config(args.config)
     method = (args.method or config.method).strip().lower()
@@ -999,15 +1002,8 @@ def _run_live(args: argparse.Namespace) -> int:
     lm = LoadModel.from_spec(loads, config.rod.length)
 
     def estimator_for(level: str) -> "live.LiveEstimator":
-        if level == "curvature":
-            model = MeasurementModel(config.rod, config.stations, lm)
-            noise = config.noise_std
-        else:
-            model = MeasurementModel(config.rod, config.stations, lm, fiber=config.fiber,
-                                     level="wavelength",
-                                     temperature=not args.no_temperature)
-            noise = config.noise_pm
-        return live.LiveEstimator(model, method, noise=noise, warmup=args.warmup,
+        sensor = config.sensor(level, temperature=False if args.no_temperature else None)
+        return live.LiveEstimator(sensor, method, loads=lm, warmup=args.warmup,
                                   timescale=args.timescale, lag=args.lag)
 
     # the level comes from --level, else from --columns or the stream's header line
@@ -1021,7 +1017,7 @@ def _run_live(args: argparse.Namespace) -> int:
             source = "--columns" if args.columns is not None else "header"
             raise live.FrameError(f"{source}: {what}, but --level {args.level}; drop "
                                   f"--level to take the level from the {source}")
-        return ready if level == ready.model.level else estimator_for(level)
+        return ready if level == ready.level else estimator_for(level)
 
     fmt = None
     if args.columns is not None:

@@ -12,7 +12,8 @@ each usable alone:
   :func:`header_level` tells from a header whether the stream is at curvature or
   wavelength level;
 * :class:`LiveEstimator` runs an online tracker (``ekf``, ``iekf``, ``ukf``, ``isam2``,
-  ``fixed-lag``) frame by frame. It starts from the snapshot estimate of the first usable
+  ``fixed-lag``) for a :class:`~fbgfilter.Sensor` (which holds the noise) frame by
+  frame. It starts from the snapshot estimate of the first usable
   frame (as :func:`fbgfilter.estimators.tracking.track`). The process noise is either tuned
   on the first ``warmup`` frames (held back, then all emitted at once) exactly as ``track``
   tunes it, or, with ``warmup=0``, the rod-scale default for a ``timescale``;
@@ -25,10 +26,11 @@ each usable alone:
   :func:`socket_lines` turns a TCP connection into such an iterable, with timeouts: a
   silent or dropped connection ends the stream with :class:`StreamError`, never a hang.
 
-The estimate lines have the columns of the estimates CSV of
-:func:`fbgfilter.io.write_estimates`: ``t``, every state entry and its standard
-deviation, per load its magnitude and location with 95 % intervals, ``nis`` and
-``rejected`` (0/1).
+The estimate lines are the rows of the estimates CSV of
+:func:`fbgfilter.io.write_estimates`, written by the same code
+(:func:`fbgfilter.io.estimate_columns`, :func:`fbgfilter.io.estimate_rows`): ``t``, every
+state entry and its standard deviation, per load its magnitude and location with 95 %
+intervals, ``nis`` and ``rejected`` (0/1).
 """
 
 from __future__ import annotations
@@ -44,8 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .estimate import Estimate
-from .io import Z95, RecordingColumns, classify_columns
-from .model import MeasurementModel
+from .io.estimates import estimate_columns, estimate_rows, format_estimate_row
+from .io.recordings import RecordingColumns, classify_columns
+from .loads import LoadModel
+from .sensor import Sensor
 
 __all__ = [
     "ONLINE_METHODS",
@@ -55,7 +59,6 @@ __all__ = [
     "header_level",
     "LiveEstimator",
     "StreamSummary",
-    "estimate_columns",
     "format_estimate",
     "run_stream",
     "socket_lines",
@@ -200,6 +203,13 @@ class FrameFormat:
         return cls(kind=kind, n_columns=len(names), time_column=time_col,
                    columns=tuple(found[e] for e in expected), separator=sep)
 
+    @classmethod
+    def for_sensor(cls, header: str | Sequence[str], sensor: Sensor) -> "FrameFormat":
+        """:meth:`from_header` with the stations (and cores, at wavelength level) of
+        ``sensor``; a header of the other level raises :class:`FrameError`."""
+        n_cores = sensor.n_channels if sensor.level == "wavelength" else None
+        return cls.from_header(header, n_stations=sensor.n_stations, n_cores=n_cores)
+
     def parse(self, line: str) -> tuple[float, NDArray[np.float64]]:
         """One data line -> (t s, z (m,)); an empty or ``nan`` cell is a missing value.
 
@@ -235,38 +245,15 @@ class FrameFormat:
 
 
 # =========================================================================== output
-def estimate_columns(names: Sequence[str], n_loads: int) -> list[str]:
-    """Column names of an estimate line (those of :func:`fbgfilter.io.write_estimates`)."""
-    cols = ["t"]
-    for n in names:
-        cols += [n, f"{n}_std"]
-    for k in range(n_loads):
-        cols += [f"load{k}_{q}{s}" for q in ("magnitude", "location")
-                 for s in ("", "_lo95", "_hi95")]
-    return cols + ["nis", "rejected"]
-
-
 def format_estimate(est: Estimate) -> str:
-    """One CSV line for an estimate, in the columns of :func:`estimate_columns`."""
-    lm = est.load_model
-    std = est.std
-    cells = [repr(float(est.time))]
-    for m, s in zip(est.mean, std):
-        cells += [repr(float(m)), repr(float(s))]
-    if lm.n_loads:
-        k = lm.n_params
-        mag, msd = lm.magnitudes(est.mean[:k], est.cov[:k, :k])
-        loc = est.mean[lm.location_index()]
-        lsd = std[lm.location_index()]
-        for i in range(lm.n_loads):
-            vals = (mag[i], max(mag[i] - Z95 * msd[i], 0.0), mag[i] + Z95 * msd[i],
-                    loc[i], min(max(loc[i] - Z95 * lsd[i], 0.0), lm.length),
-                    min(max(loc[i] + Z95 * lsd[i], 0.0), lm.length))
-            cells += [repr(float(v)) for v in vals]
+    """One CSV line for an estimate: the row :func:`fbgfilter.io.write_estimates` writes
+    for it (columns :func:`fbgfilter.io.estimate_columns`), with ``nis`` and
+    ``rejected`` from its diagnostics."""
     d = est.diagnostics
-    cells.append(repr(float(d.get("nis", np.nan))))
-    cells.append("1" if d.get("rejected", False) else "0")
-    return ",".join(cells)
+    row = estimate_rows([float(est.time)], est.mean[None], est.cov[None],
+                        [float(d.get("nis", np.nan))], [bool(d.get("rejected", False))],
+                        est.load_model)[0]
+    return format_estimate_row(row)
 
 
 # =========================================================================== estimator
@@ -275,13 +262,13 @@ class LiveEstimator:
 
     Parameters
     ----------
-    model : MeasurementModel
-        Curvature or wavelength level (with ``temperature`` for a dT state).
+    sensor : Sensor
+        The instrument, with its noise (curvature level: ``noise_std`` 1/m; wavelength
+        level: ``noise_pm`` pm, and ``temperature`` for a dT state).
     method : str
         One of ``ONLINE_METHODS``.
-    noise : float or array_like
-        Measurement noise: curvature std in 1/m (curvature level) or wavelength std in pm
-        (wavelength level), scalar or per measurement row.
+    loads : str or LoadModel
+        The load model ("point:1", ...).
     process : {"random_walk", "constant_velocity"}
     warmup : int
         Frames held back to tune the process noise as
@@ -297,9 +284,14 @@ class LiveEstimator:
         Passed to the tracker.
     """
 
-    def __init__(self, model: MeasurementModel, method: str = "ukf", *, noise: Any = 0.02,
-                 process: str = "random_walk", warmup: int = 0, timescale: float = 1.0,
-                 lag: float = 0.1, **tracker_kwargs: Any) -> None:
+    def __init__(self, sensor: Sensor, method: str = "ukf", *,
+                 loads: str | LoadModel = "point:1", process: str = "random_walk",
+                 warmup: int = 0, timescale: float = 1.0, lag: float = 0.1,
+                 **tracker_kwargs: Any) -> None:
+        if not isinstance(sensor, Sensor):
+            raise TypeError(f"LiveEstimator takes a fbgfilter.Sensor first, got "
+                            f"{type(sensor).__name__}: sensor = fg.Sensor(rod, stations, "
+                            f"noise_std=0.02); live.LiveEstimator(sensor, 'ukf')")
         method = str(method).lower()
         if method not in ONLINE_METHODS:
             raise ValueError(f"method must be an online method ({', '.join(ONLINE_METHODS)})"
@@ -311,16 +303,15 @@ class LiveEstimator:
             raise ValueError(f"warmup must be 0 or an integer >= 3 (frames), got {warmup!r}")
         if not (np.isfinite(timescale) and timescale > 0):
             raise ValueError(f"timescale must be positive (s), got {timescale}")
-        self.model = model
+        sensor.require_noise("live estimation")
+        self.sensor = sensor
+        self.model = sensor.model(loads)
         self.method = method
-        self.noise = noise
         self.process_kind = process
         self.warmup = int(warmup)
         self.timescale = float(timescale)
         self.lag = float(lag)
         self.tracker_kwargs = dict(tracker_kwargs)
-        R_sd = np.broadcast_to(np.asarray(noise, dtype=float), (model.n_meas,))
-        self.noise_cov = model.noise_covariance(R_sd)
         # import the estimators now, not when the first frame arrives
         from .estimators import tracking  # noqa: F401
         if method in ("isam2", "fixed-lag"):
@@ -333,6 +324,11 @@ class LiveEstimator:
         self._n_usable = 0
 
     @property
+    def level(self) -> str:
+        """The sensor's measurement level, "curvature" or "wavelength"."""
+        return self.sensor.level
+
+    @property
     def names(self) -> tuple[str, ...]:
         """State names of the estimates (θ names, "dT", "<name>.rate")."""
         names = tuple(self.model.names)
@@ -342,17 +338,7 @@ class LiveEstimator:
 
     @property
     def columns(self) -> list[str]:
-        return estimate_columns(self.names, self.model.load_model.n_loads)
-
-    def _noise_kwargs(self) -> dict:
-        if self.model.level == "curvature":
-            M = self.model.n_stations
-            sd = np.broadcast_to(np.asarray(self.noise, dtype=float),
-                                 (self.model.n_meas,)).reshape(M, 2)
-            return {"noise_std": sd}
-        return {"noise_pm": np.broadcast_to(np.asarray(self.noise, dtype=float),
-                                            (self.model.n_meas,)).reshape(
-            self.model.n_stations, -1)}
+        return estimate_columns(self.names, self.model.load_model)
 
     def offline_tracker(self, times: Sequence[float], measurements: NDArray[np.float64]):
         """A new tracker in the state the live one starts from, given the first frames.
@@ -366,36 +352,17 @@ class LiveEstimator:
         ValueError
             No frame with enough valid rows to initialise (fewer frames than needed).
         """
-        from .estimators.tracking import (default_process_noise, initial_state,
-                                          make_tracker, snapshot_reinitialiser, track)
-
         t = np.asarray(times, dtype=float)
         Z = np.asarray(measurements, dtype=float)
-        model = self.model
-        nk = self._noise_kwargs()
         if self.warmup:
-            if model.level == "curvature":
-                series = track(t, Z.reshape(t.size, model.n_stations, 2), rod=model.rod,
-                               stations=model.stations, loads=model.load_model,
-                               method="ekf", process=self.process_kind,
-                               tune_frames=t.size, options=model.options, **nk)
-            else:
-                fib = model.fiber
-                series = track(t, wavelengths=Z.reshape(t.size, fib.n_stations, fib.n_cores),
-                               fiber=fib, rod=model.rod, loads=model.load_model,
-                               method="ekf", temperature=model.temperature,
-                               process=self.process_kind, tune_frames=t.size,
-                               options=model.options, **nk)
-            proc = series.diagnostics["process"]
+            proc = _tuned_process(self.sensor, self.model, t, Z, self.process_kind)
         else:
-            proc = default_process_noise(model, self.process_kind, self.timescale)
-        x0, P0, _ = initial_state(model, Z, proc, **nk)
-        kwargs = dict(self.tracker_kwargs)
-        if self.method in ("ekf", "iekf", "ukf") and "reinitialise" not in kwargs:
-            kwargs["reinitialise"] = snapshot_reinitialiser(model, **nk)
-        return make_tracker(self.method, model=model, process=proc, prior_mean=x0,
-                            prior_cov=P0, noise_cov=self.noise_cov,
-                            lag=self.lag if self.method == "fixed-lag" else None, **kwargs)
+            from .estimators.tracking import default_process_noise
+
+            proc = default_process_noise(self.model, self.process_kind, self.timescale)
+        return _start_tracker(self.sensor, self.model, self.method, proc, Z,
+                              self.lag if self.method == "fixed-lag" else None,
+                              self.tracker_kwargs)
 
     def _usable(self, z: NDArray[np.float64]) -> bool:
         need = max(self.model.n_params + 1, 2 * self.model.load_model.n_params)
@@ -429,6 +396,47 @@ class LiveEstimator:
             return [self.tracker.step(tk, zk) for tk, zk in held]
         self._last_t = t
         return [self.tracker.step(t, z)]
+
+
+# The calls into the estimators, each in one place: the switch to the Sensor forms of
+# fg.track / initial_state / make_tracker is a change here only.
+def _noise_kwargs(sensor: Sensor) -> dict:
+    """The sensor's noise as the estimators' keyword (old form): noise_std or noise_pm."""
+    return {sensor.noise_name: sensor.noise}
+
+
+def _tuned_process(sensor: Sensor, model, times: NDArray[np.float64],
+                   Z: NDArray[np.float64], kind: str):
+    """The process model ``track`` tunes on the warm-up frames (k, m)."""
+    from .estimators.tracking import track
+
+    frames = Z.reshape((times.size,) + sensor.frame_shape)
+    if sensor.level == "curvature":
+        series = track(times, frames, rod=sensor.rod, stations=sensor.stations,
+                       loads=model.load_model, method="ekf", process=kind,
+                       tune_frames=times.size, options=sensor.options,
+                       **_noise_kwargs(sensor))
+    else:
+        series = track(times, wavelengths=frames, fiber=sensor.fiber, rod=sensor.rod,
+                       loads=model.load_model, method="ekf",
+                       temperature=sensor.temperature, process=kind,
+                       tune_frames=times.size, options=sensor.options,
+                       **_noise_kwargs(sensor))
+    return series.diagnostics["process"]
+
+
+def _start_tracker(sensor: Sensor, model, method: str, process, Z: NDArray[np.float64],
+                   lag: float | None, tracker_kwargs: dict):
+    """A tracker started from the snapshot estimate of the first usable frame of Z."""
+    from .estimators.tracking import initial_state, make_tracker, snapshot_reinitialiser
+
+    nk = _noise_kwargs(sensor)
+    x0, P0, _ = initial_state(model, Z, process, **nk)
+    kwargs = dict(tracker_kwargs)
+    if method in ("ekf", "iekf", "ukf") and "reinitialise" not in kwargs:
+        kwargs["reinitialise"] = snapshot_reinitialiser(model, **nk)
+    return make_tracker(method, model=model, process=process, prior_mean=x0, prior_cov=P0,
+                        noise_cov=model.noise_cov, lag=lag, **kwargs)
 
 
 # =========================================================================== streams
@@ -505,10 +513,7 @@ def run_stream(lines: Iterable[str],
         if fmt is None:
             try:
                 chosen = est if est is not None else estimator(header_level(text))
-                model = chosen.model
-                fmt = FrameFormat.from_header(
-                    text, n_stations=model.n_stations,
-                    n_cores=model.fiber.n_cores if model.level == "wavelength" else None)
+                fmt = FrameFormat.for_sensor(text, chosen.sensor)
             except FrameError as e:
                 if _is_number(re.split(r"[,;\t]", text, maxsplit=1)[0]):
                     raise FrameError(f"line {no}: no header line: the stream starts with a "
@@ -516,9 +521,9 @@ def run_stream(lines: Iterable[str],
                                      f"(t,u1_0,u2_0,... or t,wl_0_0,...) or give them "
                                      f"separately (fbgfilter live --columns)") from None
                 raise FrameError(f"line {no}: {e}") from None
-            if fmt.kind != model.level:
+            if fmt.kind != chosen.level:
                 raise FrameError(f"line {no}: header: a {fmt.kind} stream, but the "
-                                 f"estimator works at {model.level} level")
+                                 f"estimator works at {chosen.level} level")
             if est is None:
                 est = begin(chosen)
             continue

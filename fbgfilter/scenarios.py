@@ -18,8 +18,8 @@ story). The built-in scenarios (``SCENARIOS``), with forces sized for the demo r
 * ``"two-point"`` (``point:2``): a steady 0.12 N contact at 0.35 L and a second one
   sliding 0.65 L → 0.90 L while growing 0.10 → 0.25 N.
 
-Recordings (a frozen :class:`Simulation` holding ``times``, ``data``, ``truth`` and
-``load_model``):
+Recordings (a :class:`~fbgfilter.Recording` holding ``times``, ``data``, ``truth``,
+``load_model`` and the ``sensor`` it was simulated with):
 
 * curvature level — :func:`simulate_scenario` with ``level="curvature"`` uses
   :func:`fbgfilter.simulate.simulate_recording` (Gaussian curvature noise in 1/m,
@@ -30,26 +30,26 @@ Recordings (a frozen :class:`Simulation` holding ``times``, ``data``, ``truth`` 
   drift common to all cores and gratings (:func:`temperature_drift`, K) and white
   wavelength noise (pm), with the same kinds of faults.
 
-Scoring: :func:`score` compares an :class:`~fbgfilter.EstimateSeries` with the truth —
-force RMSE (N), location RMSE (m) and the coverage of the 95 % intervals — matching
-estimated loads to true loads per frame (loads of one kind may be reported in any order).
+Scoring against the truth lives in :mod:`fbgfilter.metrics` (:func:`~fbgfilter.metrics.score`,
+re-exported here).
 
 Every random draw comes from the ``numpy.random.Generator`` passed in.
 """
 
 from __future__ import annotations
 
-import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .estimate import EstimateSeries
 from .fiber import MulticoreFiber
 from .loads import LoadModel
+from .metrics import MIN_FORCE, Z95, Accuracy, score  # noqa: F401  (re-exported)
+from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations
+from .sensor import Sensor
 from .simulate import check_faults, moving_point_load, simulate_recording, truth_curvature
 
 __all__ = [
@@ -58,7 +58,6 @@ __all__ = [
     "DEFAULT_ROD",
     "DEFAULT_STATIONS",
     "Scenario",
-    "Simulation",
     "Accuracy",
     "scenario_truth",
     "simulate_scenario",
@@ -73,10 +72,6 @@ DEFAULT_ROD = Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 DEFAULT_STATIONS = np.linspace(0.005, 0.195, 20)
 DEFAULT_STATIONS.setflags(write=False)
 DEFAULT_SCENARIO = "moving-contact"
-#: two-sided 95 % quantile of the standard normal distribution
-Z95 = 1.959963984540054
-#: loads whose true force is below this (N) are "absent": their location is not scored
-MIN_FORCE = 0.01
 
 
 # =========================================================================== scenarios
@@ -233,73 +228,6 @@ def scenario_truth(name: str, times: ArrayLike, *, length: float = 0.2,
 
 
 # =========================================================================== recordings
-@dataclass(frozen=True, eq=False)
-class Simulation:
-    """A simulated recording with its ground truth.
-
-    Attributes
-    ----------
-    times : (T,) s
-    data : (T, M, 2) curvature (u1, u2) in 1/m, or (T, M, C) Bragg wavelengths in nm;
-        NaN for missing gratings (or cores) and dropped frames
-    truth : (T, n) true θ of ``load_model`` per frame
-    load_model : LoadModel
-    level : "curvature" or "wavelength"
-    rod : Rod
-    stations : (M,) grating arc lengths, m
-    noise : float
-        Measurement noise standard deviation: 1/m (curvature) or pm (wavelength).
-    fiber : MulticoreFiber or None
-        The fiber of a wavelength-level recording.
-    temperature : (T,) K or None
-        The common temperature change of a wavelength-level recording.
-    dropped : (T,) bool, frames dropped (all NaN)
-    outlier : (T,) bool, frames carrying a gross error
-    scenario : str
-        Scenario name ("" for a custom trajectory).
-    """
-
-    times: NDArray[np.float64]
-    data: NDArray[np.float64]
-    truth: NDArray[np.float64]
-    load_model: LoadModel
-    level: str
-    rod: Rod
-    stations: NDArray[np.float64]
-    noise: float
-    fiber: MulticoreFiber | None = None
-    temperature: NDArray[np.float64] | None = None
-    dropped: NDArray[np.bool_] | None = None
-    outlier: NDArray[np.bool_] | None = None
-    scenario: str = ""
-
-    def __post_init__(self) -> None:
-        if self.level not in ("curvature", "wavelength"):
-            raise ValueError(f"level must be 'curvature' or 'wavelength', got {self.level!r}")
-        T = np.shape(self.times)[0]
-        d = np.shape(self.data)
-        if len(d) != 3 or d[0] != T or (self.level == "curvature" and d[2] != 2):
-            raise ValueError(f"data must have shape ({T}, M, 2 or C), got {d}")
-        if np.shape(self.truth) != (T, self.load_model.n_params):
-            raise ValueError(f"truth must have shape ({T}, {self.load_model.n_params}), "
-                             f"got {np.shape(self.truth)}")
-        if self.level == "wavelength" and self.fiber is None:
-            raise ValueError("a wavelength-level simulation needs its fiber")
-        for name in ("dropped", "outlier"):
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, np.zeros(T, bool))
-
-    @property
-    def n_frames(self) -> int:
-        return int(np.shape(self.times)[0])
-
-    @property
-    def measurements(self) -> NDArray[np.float64]:
-        """(T, m) 1-D measurement vectors per frame (station-major, the layout of
-        ``MeasurementModel`` z)."""
-        return np.asarray(self.data).reshape(self.n_frames, -1)
-
-
 def _check_rng(rng) -> None:
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
@@ -334,7 +262,7 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
                          rng: np.random.Generator, *, temperature: ArrayLike | float = 0.0,
                          dropout: float = 0.0, missing: float = 0.0, outliers: float = 0.0,
                          outlier_scale: float = 30.0,
-                         options: SolverOptions = SolverOptions()) -> Simulation:
+                         options: SolverOptions = SolverOptions()) -> Recording:
     """Simulate a noisy multicore-FBG read-out (Bragg wavelengths) of a load trajectory.
 
     λ = fiber.wavelengths(u(θ), temperature_change=ΔT) + noise, with u the noise-free
@@ -370,8 +298,9 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
 
     Returns
     -------
-    Simulation
-        ``level="wavelength"``, ``data`` (T, M, C) nm, ``temperature`` (T,) K.
+    Recording
+        ``level="wavelength"``, ``data`` (T, M, C) nm, ``temperature`` (T,) K, and the
+        ``sensor`` (rod, fiber, ``noise_pm``) it was simulated with.
     """
     _check_rng(rng)
     if not isinstance(fiber, MulticoreFiber):
@@ -411,9 +340,9 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
         wl[k, hit] += outlier_scale * sd * rng.choice([-1.0, 1.0], size=(hit.size, C))
     wl[miss] = np.nan
     wl[drop] = np.nan
-    return Simulation(times=t, data=wl, truth=th, load_model=load_model, level="wavelength",
-                      rod=rod, stations=st, noise=float(noise_pm), fiber=fiber,
-                      temperature=dT, dropped=drop, outlier=out)
+    sensor = Sensor(rod, fiber=fiber, noise_pm=float(noise_pm), options=options)
+    return Recording(times=t, data=wl, level="wavelength", sensor=sensor, truth=th,
+                     load_model=load_model, temperature=dT, dropped=drop, outlier=out)
 
 
 def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
@@ -423,7 +352,7 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
                       noise_pm: float = 1.0, drift: float = 0.5, dropout: float = 0.0,
                       missing: float = 0.0, outliers: float = 0.0,
                       force_scale: float = 1.0,
-                      options: SolverOptions = SolverOptions()) -> Simulation:
+                      options: SolverOptions = SolverOptions()) -> Recording:
     """Simulate a named scenario as a curvature or wavelength recording.
 
     Parameters
@@ -459,7 +388,8 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
 
     Returns
     -------
-    Simulation
+    Recording
+        With ``scenario`` set to ``name``.
     """
     _check_rng(rng)
     if isinstance(frames, bool) or int(frames) != frames or frames < 2:
@@ -474,140 +404,13 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
         st = DEFAULT_STATIONS if stations is None else stations
         rec = simulate_recording(rod, st, lm, truth, times, noise_std, rng, dropout=dropout,
                                  missing=missing, outliers=outliers, options=options)
-        return Simulation(times=rec.times, data=rec.curvature, truth=rec.truth,
-                          load_model=lm, level="curvature", rod=rod, stations=rec.stations,
-                          noise=float(noise_std), fiber=fiber, dropped=rec.dropped,
-                          outlier=rec.outlier, scenario=str(name))
+        return replace(rec, scenario=str(name))
     if level == "wavelength":
         if fiber is None:
             fiber = MulticoreFiber(DEFAULT_STATIONS if stations is None else stations)
         dT = temperature_drift(times, drift, rng)
-        sim = simulate_wavelengths(rod, fiber, lm, truth, times, noise_pm, rng,
+        rec = simulate_wavelengths(rod, fiber, lm, truth, times, noise_pm, rng,
                                    temperature=dT, dropout=dropout, missing=missing,
                                    outliers=outliers, options=options)
-        return Simulation(times=sim.times, data=sim.data, truth=sim.truth, load_model=lm,
-                          level="wavelength", rod=rod, stations=sim.stations,
-                          noise=sim.noise, fiber=fiber, temperature=sim.temperature,
-                          dropped=sim.dropped, outlier=sim.outlier, scenario=str(name))
+        return replace(rec, scenario=str(name))
     raise ValueError(f"level must be 'curvature' or 'wavelength', got {level!r}")
-
-
-# =========================================================================== scoring
-@dataclass(frozen=True)
-class Accuracy:
-    """Errors of an estimate series against the truth.
-
-    Attributes
-    ----------
-    force_rmse : float
-        RMS over frames and loads of the error of each load's resultant force vector
-        |F̂ − F| (point and distributed loads: (fx, fy)), N.
-    location_rmse : float
-        RMS error of each present load's location (point: s; distributed: centre c), m.
-        Loads with a true force below ``min_force`` are absent and not scored.
-    coverage : float
-        Fraction of the θ components (absent loads' locations and widths excluded) whose
-        true value lies in the estimate's 95 % Gaussian interval, mean ± 1.96 σ.
-    n_frames : int
-        Frames scored (frames with a non-finite estimate are left out).
-    """
-
-    force_rmse: float
-    location_rmse: float
-    coverage: float
-    n_frames: int
-
-
-def _resultants(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(T, K, 2) resultant force vector of each load, N."""
-    out = [theta[:, fi] for fi in lm.force_index()]
-    return np.stack(out, axis=1) if out else np.zeros((theta.shape[0], 0, 2))
-
-
-def _blocks(lm: LoadModel) -> list[NDArray[np.int64]]:
-    """θ indices of each load's block, in load order."""
-    pw = lm.point_width
-    out = [np.arange(pw * i, pw * (i + 1)) for i in range(lm.n_point)]
-    base = pw * lm.n_point
-    out += [np.arange(base + 4 * j, base + 4 * (j + 1)) for j in range(lm.n_dist)]
-    return out
-
-
-def _match(lm: LoadModel, est: NDArray[np.float64], truth: NDArray[np.float64]
-           ) -> NDArray[np.int64]:
-    """(T, n) θ index permutation per frame that relabels the estimated loads of each
-    kind to the true loads with the nearest locations (sum of squared differences)."""
-    T, n = truth.shape
-    perm = np.tile(np.arange(n), (T, 1))
-    blocks = _blocks(lm)
-    loc = lm.location_index()
-    for kinds in (range(lm.n_point), range(lm.n_point, lm.n_loads)):
-        kinds = list(kinds)
-        if len(kinds) < 2:
-            continue
-        options = list(itertools.permutations(kinds))
-        cost = np.stack([np.sum((est[:, loc[list(p)]] - truth[:, loc[kinds]]) ** 2, axis=1)
-                         for p in options], axis=1)
-        best = np.argmin(cost, axis=1)
-        for i, p in enumerate(options):
-            rows = best == i
-            for dst, src in zip(kinds, p):
-                perm[np.ix_(rows, blocks[dst])] = blocks[src]
-    return perm
-
-
-def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FORCE
-          ) -> Accuracy:
-    """Force and location errors and interval coverage of an estimate series.
-
-    Parameters
-    ----------
-    series : EstimateSeries
-        Estimates; only the load parameters θ (the first ``load_model.n_params`` state
-        entries) are scored.
-    truth : (T, n) array_like
-        True θ per frame of the same load model.
-    min_force : float
-        A load whose true resultant force is below this (N) is absent in that frame:
-        its location (and width) is not scored.
-
-    Returns
-    -------
-    Accuracy
-        NaN entries when nothing could be scored (e.g. no present load).
-    """
-    if not isinstance(series, EstimateSeries):
-        raise ValueError(f"series must be an EstimateSeries, got {type(series).__name__}")
-    lm = series.load_model
-    n = lm.n_params
-    tr = np.asarray(truth, dtype=float)
-    if tr.shape != (len(series), n):
-        raise ValueError(f"truth must have shape ({len(series)}, {n}) for {lm.names}, "
-                         f"got {tr.shape}")
-    mean = np.asarray(series.mean[:, :n])
-    std = np.asarray(series.std[:, :n])
-    ok = np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
-    mean, std, tr = mean[ok], std[ok], tr[ok]
-    T = int(ok.sum())
-    if T == 0 or lm.n_loads == 0:
-        return Accuracy(np.nan, np.nan, np.nan, T)
-    perm = _match(lm, mean, tr)
-    rows = np.arange(T)[:, None]
-    mean, std = mean[rows, perm], std[rows, perm]
-
-    f_err = np.linalg.norm(_resultants(lm, mean) - _resultants(lm, tr), axis=2)  # (T, K)
-    present = np.linalg.norm(_resultants(lm, tr), axis=2) >= min_force
-    loc = lm.location_index()
-    l_err = (mean[:, loc] - tr[:, loc])[present]
-
-    scored = np.ones_like(tr, dtype=bool)
-    for k, blk in enumerate(_blocks(lm)):
-        geo = blk[:1] if k < lm.n_point else blk[:2]  # location (and width)
-        scored[np.ix_(~present[:, k], geo)] = False
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inside = np.abs(mean - tr) <= Z95 * std
-    return Accuracy(force_rmse=float(np.sqrt(np.mean(f_err ** 2))),
-                    location_rmse=float(np.sqrt(np.mean(l_err ** 2))) if l_err.size
-                    else float("nan"),
-                    coverage=float(np.mean(inside[scored])) if scored.any() else float("nan"),
-                    n_frames=T)

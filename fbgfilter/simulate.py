@@ -1,5 +1,7 @@
 """Time-varying load scenarios → simulated curvature recordings (with faults).
 
+Every simulator returns a :class:`~fbgfilter.Recording` (the one recording type).
+
 A scenario is a truth trajectory θ(t) of a :class:`~fbgfilter.LoadModel` sampled at the
 frame times; :func:`simulate_recording` solves the rod for every frame in one batched
 call and adds measurement noise and, optionally, faults: dropped frames, missing
@@ -10,55 +12,17 @@ a process model).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .process import ProcessModel
 from .loads import LoadModel
+from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations, solve_batch
+from .sensor import Sensor
 from ._validate import check_curvature_std
 
 __all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
-
-
-@dataclass(frozen=True, eq=False)
-class Recording:
-    """A simulated curvature recording.
-
-    Attributes
-    ----------
-    times : (T,) s
-    curvature : (T, M, 2) measured (u1, u2), 1/m; NaN for missing gratings and dropped
-        frames
-    truth : (T, n) true θ of ``load_model`` per frame
-    load_model : LoadModel
-    stations : (M,) grating arc lengths, m
-    noise_std : float or (M, 2) curvature noise standard deviation, 1/m
-    dropped : (T,) bool, frames dropped (all NaN)
-    outlier : (T,) bool, frames that carry a gross error (never a dropped frame)
-    """
-
-    times: NDArray[np.float64]
-    curvature: NDArray[np.float64]
-    truth: NDArray[np.float64]
-    load_model: LoadModel
-    stations: NDArray[np.float64]
-    noise_std: float | NDArray[np.float64]
-    dropped: NDArray[np.bool_] | None = None
-    outlier: NDArray[np.bool_] | None = None
-
-    def __post_init__(self) -> None:
-        T = np.shape(self.times)[0]
-        for name in ("dropped", "outlier"):
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, np.zeros(T, bool))
-
-    @property
-    def measurements(self) -> NDArray[np.float64]:
-        """(T, 2M) 1-D curvature-level measurement vectors (station-major)."""
-        return self.curvature.reshape(self.curvature.shape[0], -1)
 
 
 def _probability(name: str, p: float) -> float:
@@ -124,6 +88,8 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
     Returns
     -------
     Recording
+        ``level="curvature"``, ``data`` (T, M, 2) in 1/m, the truth, and the
+        ``sensor`` (rod, stations, ``noise_std``) it was simulated with.
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator")
@@ -158,9 +124,9 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
         curv[k, hit] += outlier_scale * sd[hit] * sign
     curv[miss] = np.nan
     curv[drop] = np.nan
-    noise = float(sd[0, 0]) if np.all(sd == sd[0, 0]) else np.array(sd)
-    return Recording(times=t, curvature=curv, truth=th, load_model=load_model,
-                     stations=st, noise_std=noise, dropped=drop, outlier=out)
+    sensor = Sensor(rod, st, noise_std=sd, options=options)
+    return Recording(times=t, data=curv, level="curvature", sensor=sensor, truth=th,
+                     load_model=load_model, dropped=drop, outlier=out)
 
 
 def moving_point_load(times: ArrayLike, *, length: float = 0.2,

@@ -386,7 +386,7 @@ def test_estimate_wavelength_recording(tmp_path, capsys):
     assert cli.main(["simulate", "ramp", "--level", "wavelength", "--frames", "8",
                      "--gratings", "8", "--out", str(rec)]) == 0
     data = io.read_recording(rec)
-    assert data.kind == "wavelength" and data.data.shape == (8, 8, 4)
+    assert data.level == "wavelength" and data.data.shape == (8, 8, 4)
     assert np.all(np.abs(data.data - 1550.0) < 1.0)  # nm
     out = tmp_path / "wl_est.csv"
     assert cli.main(["estimate", str(rec), "--config", str(rec.with_suffix(".toml")),

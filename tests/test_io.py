@@ -253,7 +253,7 @@ def test_curvature_recording_round_trip(tmp_path):
                        "true_p0.s", "true_p0.fx", "true_p0.fy"]
     assert rows[3][3] == "nan"  # u1 of station 1 at frame 2
     rec = io.read_recording(path)
-    assert rec.kind == "curvature" and rec.n_stations == 4 and rec.n_cores is None
+    assert rec.level == "curvature" and rec.n_stations == 4 and rec.n_cores is None
     np.testing.assert_array_equal(rec.times, times)
     np.testing.assert_array_equal(rec.data, u)  # NaN positions equal too
     np.testing.assert_array_equal(rec.truth, truth)
@@ -276,7 +276,7 @@ def test_wavelength_recording_round_trip(tmp_path):
     header = _csv_rows(path)[0]
     assert header[:6] == ["t", "wl_0_0", "wl_0_1", "wl_0_2", "wl_0_3", "wl_1_0"]
     rec = io.read_recording(path)
-    assert rec.kind == "wavelength"
+    assert rec.level == "wavelength"
     assert (rec.n_stations, rec.n_cores) == (20, 4)
     np.testing.assert_array_equal(rec.data, wl)
     assert rec.truth is None and rec.truth_names == ()
@@ -337,8 +337,8 @@ def test_expected_counts(tmp_path):
     both = _write(tmp_path, "t,u1_0,u2_0,wl_0_0\n0,1,2,1550\n", "b.csv")
     with pytest.raises(io.FileFormatError, match="both curvature"):
         io.read_recording(both)
-    assert io.read_recording(both, kind="curvature").data.shape == (1, 1, 2)
-    assert io.read_recording(both, kind="wavelength").data.shape == (1, 1, 1)
+    assert io.read_recording(both, level="curvature").data.shape == (1, 1, 2)
+    assert io.read_recording(both, level="wavelength").data.shape == (1, 1, 1)
 
 
 def _recording_error(tmp_path: Path, text: str) -> str:

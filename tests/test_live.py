@@ -24,7 +24,6 @@ import pytest
 
 import fbgfilter as fg
 from fbgfilter import cli, io, live
-from fbgfilter.model import MeasurementModel
 from fbgfilter.scenarios import simulate_scenario
 
 LOOPBACK = "127.0.0.1"
@@ -37,8 +36,8 @@ def sim():
 
 
 @pytest.fixture(scope="module")
-def model(sim):
-    return MeasurementModel(sim.rod, sim.stations, sim.load_model)
+def sensor(sim):
+    return sim.sensor  # rod, stations and noise_std of the simulation
 
 
 def _header(M: int) -> str:
@@ -116,9 +115,9 @@ def test_frame_format_bad_line(line, fragment):
         fmt.parse(line)
 
 
-def test_estimate_lines_are_the_estimates_csv(sim, model, tmp_path):
+def test_estimate_lines_are_the_estimates_csv(sim, sensor, tmp_path):
     """Header and values of the live lines equal what io.write_estimates writes."""
-    est = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+    est = live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3)
     ests = [e for k in range(5) for e in est.step(sim.times[k], sim.measurements[k])]
     series = fg.EstimateSeries(sim.times[:5], [e.mean for e in ests], [e.cov for e in ests],
                                ests[0].names, sim.load_model,
@@ -134,11 +133,11 @@ def test_estimate_lines_are_the_estimates_csv(sim, model, tmp_path):
 
 
 # =========================================================================== streams
-def test_stream_reports_bad_lines_and_matches_offline(sim, model):
+def test_stream_reports_bad_lines_and_matches_offline(sim, sensor):
     lines = _lines(sim)
     noisy = (["# a comment", "", lines[0]] + lines[1:30] + ["garbage"] + [lines[30]]
              + [lines[29]] + lines[31:])  # a malformed line and a repeated (stale) frame
-    est = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+    est = live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3)
     out, err = stdio.StringIO(), stdio.StringIO()
     summary = live.run_stream(noisy, est, out, err)
     assert (summary.frames, summary.skipped, summary.estimates) == (80, 2, 80)
@@ -147,67 +146,67 @@ def test_stream_reports_bad_lines_and_matches_offline(sim, model):
     assert messages[1].startswith("fbgfilter: line 35: time 0.28 s does not increase")
     columns, rows = _parse_output(out.getvalue())
     assert columns == est.columns and rows.shape[0] == 80
-    ref = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3).offline_tracker(
+    ref = live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3).offline_tracker(
         sim.times[:1], sim.measurements[:1]).run(sim.times, sim.measurements)
     np.testing.assert_array_equal(rows[:, 0], sim.times)
     np.testing.assert_allclose(_state_means(columns, rows, ref.names), ref.mean, rtol=1e-13)
     np.testing.assert_allclose(rows[:, columns.index("p0.s_std")], ref.std[:, 0], rtol=1e-13)
 
 
-def test_warmup_holds_frames_then_matches_offline(sim, model):
-    est = live.LiveEstimator(model, "ukf", noise=sim.noise, warmup=20)
+def test_warmup_holds_frames_then_matches_offline(sim, sensor):
+    est = live.LiveEstimator(sensor, "ukf", loads=sim.load_model, warmup=20)
     counts = [len(est.step(t, z)) for t, z in zip(sim.times, sim.measurements)]
     assert counts[:19] == [0] * 19 and counts[19] == 20 and counts[20:] == [1] * 60
     ref = est.offline_tracker(sim.times[:20], sim.measurements[:20]).run(sim.times,
                                                                           sim.measurements)
-    est2 = live.LiveEstimator(model, "ukf", noise=sim.noise, warmup=20)
+    est2 = live.LiveEstimator(sensor, "ukf", loads=sim.load_model, warmup=20)
     got = [e.mean for t, z in zip(sim.times, sim.measurements) for e in est2.step(t, z)]
     np.testing.assert_allclose(np.array(got), ref.mean, rtol=1e-12)
     # the tuned process noise differs from the untuned rod-scale default
     assert not np.allclose(est.tracker.process.spectral_density,
-                           live.LiveEstimator(model, "ukf", timescale=1.0).offline_tracker(
+                           live.LiveEstimator(sensor, "ukf", loads=sim.load_model, timescale=1.0).offline_tracker(
                                sim.times[:1], sim.measurements[:1]).process.spectral_density)
 
 
-def test_estimator_waits_for_a_usable_frame(sim, model):
-    est = live.LiveEstimator(model, "isam2", noise=sim.noise, timescale=0.3)
-    assert est.step(0.0, np.full(model.n_meas, np.nan)) == []  # dropped: no prior yet
+def test_estimator_waits_for_a_usable_frame(sim, sensor):
+    est = live.LiveEstimator(sensor, "isam2", loads=sim.load_model, timescale=0.3)
+    assert est.step(0.0, np.full(sensor.n_stations * 2, np.nan)) == []  # dropped: no prior yet
     out = est.step(0.01, sim.measurements[1])
     assert len(out) == 2 and out[0].diagnostics["rejected"]
     with pytest.raises(live.FrameError, match="3 measurement values, expected 40"):
         est.step(0.02, np.zeros(3))
 
 
-def test_stream_bad_header_and_level(sim, model):
-    est = live.LiveEstimator(model, "ekf", noise=sim.noise)
+def test_stream_bad_header_and_level(sim, sensor):
+    est = live.LiveEstimator(sensor, "ekf", loads=sim.load_model)
     with pytest.raises(live.FrameError, match="line 1: header: missing"):
         live.run_stream(["t,u1_0,u2_0", "0,1,2"], est, stdio.StringIO(), stdio.StringIO())
     wl_header = ",".join(["t"] + [f"wl_{j}_{k}" for j in range(20) for k in range(4)])
-    wl_model = MeasurementModel(sim.rod, sim.stations, sim.load_model,
-                                fiber=fg.MulticoreFiber(sim.stations), level="wavelength")
+    wl_sensor = fg.Sensor(sim.rod, fiber=fg.MulticoreFiber(sim.stations), noise_pm=1.0,
+                          temperature=False)
     with pytest.raises(live.FrameError, match="wavelength columns .* but the estimator "
                                               "works at curvature level"):
         live.run_stream([wl_header], est, stdio.StringIO(), stdio.StringIO())
-    wl_est = live.LiveEstimator(wl_model, "ekf", noise=1.0)
+    wl_est = live.LiveEstimator(wl_sensor, "ekf", loads=sim.load_model)
     with pytest.raises(live.FrameError, match="a curvature stream, but the estimator works "
                                               "at wavelength level"):
         live.run_stream([_header(20)], wl_est, stdio.StringIO(), stdio.StringIO())
 
 
-def test_stream_builds_the_estimator_for_the_header_level(sim, model):
+def test_stream_builds_the_estimator_for_the_header_level(sim, sensor):
     """Given a function of the level, run_stream calls it once with the level of the
     header (or frame_format) and its output equals a run with that estimator."""
     levels: list[str] = []
 
     def make(level):
         levels.append(level)
-        return live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+        return live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3)
 
     out = stdio.StringIO()
     summary = live.run_stream(["# comment", ""] + _lines(sim)[:11], make, out,
                               stdio.StringIO())
     ref = stdio.StringIO()
-    est = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3)
+    est = live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3)
     live.run_stream(_lines(sim)[:11], est, ref, stdio.StringIO())
     assert levels == ["curvature"] and summary.estimates == 10
     assert out.getvalue() == ref.getvalue()
@@ -228,8 +227,8 @@ def test_stream_builds_the_estimator_for_the_header_level(sim, model):
         live.run_stream(_lines(sim)[:2], refuse, stdio.StringIO(), stdio.StringIO())
 
 
-def test_stream_without_header(sim, model):
-    est = live.LiveEstimator(model, "ekf", noise=sim.noise)
+def test_stream_without_header(sim, sensor):
+    est = live.LiveEstimator(sensor, "ekf", loads=sim.load_model)
     for estimator in (est, lambda level: est):
         with pytest.raises(live.FrameError, match="line 2: no header line: the stream "
                                                   "starts with a frame"):
@@ -250,9 +249,9 @@ def test_stream_without_header(sim, model):
     (dict(method="ekf", timescale=0.0), "timescale must be positive"),
     (dict(method="ekf", process="jerk"), "process must be"),
 ])
-def test_estimator_bad_input(model, kwargs, fragment):
+def test_estimator_bad_input(sensor, kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
-        live.LiveEstimator(model, **kwargs)
+        live.LiveEstimator(sensor, **kwargs)
 
 
 # =========================================================================== sockets
@@ -348,7 +347,7 @@ def config_file(sim, tmp_path_factory):
     return path
 
 
-def test_cli_live_stdin(sim, model, config_file, monkeypatch, capsys):
+def test_cli_live_stdin(sim, sensor, config_file, monkeypatch, capsys):
     text = "\n".join(_lines(sim)[:41] + ["0.3,oops"] + _lines(sim)[41:]) + "\n"
     monkeypatch.setattr(sys, "stdin", stdio.StringIO(text))
     assert cli.main(["live", "--config", str(config_file), "--warmup", "0",
@@ -359,7 +358,7 @@ def test_cli_live_stdin(sim, model, config_file, monkeypatch, capsys):
     err = captured.err.splitlines()
     assert err[0] == "fbgfilter: line 42: 2 cells, expected 41 (skipped)"
     assert err[1].startswith("fbgfilter live: 80 frames, 1 lines skipped, 80 estimates")
-    ref = live.LiveEstimator(model, "ekf", noise=sim.noise, timescale=0.3).offline_tracker(
+    ref = live.LiveEstimator(sensor, "ekf", loads=sim.load_model, timescale=0.3).offline_tracker(
         sim.times[:1], sim.measurements[:1]).run(sim.times, sim.measurements)
     np.testing.assert_allclose(_state_means(columns, rows, ref.names), ref.mean, rtol=1e-13)
 
@@ -398,9 +397,9 @@ def test_cli_live_level_from_a_wavelength_header(wl_sim, config_file, level, mon
     assert captured.err == ""
     columns, out = _parse_output(captured.out)
     config = io.load_config(config_file)
-    wl_model = MeasurementModel(config.rod, config.stations, config.load_model,
-                                fiber=config.fiber, level="wavelength", temperature=True)
-    ref = live.LiveEstimator(wl_model, "ekf", noise=config.noise_pm, timescale=0.3
+    wl_sensor = config.sensor("wavelength")
+    assert wl_sensor.temperature  # the CLI's default: a dT state
+    ref = live.LiveEstimator(wl_sensor, "ekf", loads=config.load_model, timescale=0.3
                              ).offline_tracker(s.times[:1], s.measurements[:1]).run(
         s.times, s.measurements)
     assert "dT" in columns and out.shape[0] == s.n_frames
@@ -541,7 +540,7 @@ def test_live_socket_keeps_up_at_1khz(tmp_path):
     assert late < 0.25, f"lag {late:.3f} s at the end of the stream"
     assert late - early < 0.1, f"lag grew from {early:.3f} s to {late:.3f} s"
 
-    model = MeasurementModel(s.rod, s.stations, s.load_model)
-    ref = live.LiveEstimator(model, "ekf", noise=s.noise, timescale=0.3).offline_tracker(
+    ref = live.LiveEstimator(s.sensor, "ekf", loads=s.load_model, timescale=0.3
+                             ).offline_tracker(
         s.times[:1], s.measurements[:1]).run(s.times, s.measurements)
     np.testing.assert_allclose(_state_means(columns, rows, ref.names), ref.mean, rtol=1e-12)

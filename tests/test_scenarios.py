@@ -253,79 +253,35 @@ def test_simulate_bad_input(kwargs, fragment):
         sc.simulate_scenario(**{"frames": 4, **kwargs})
 
 
-def test_simulation_checks_shapes():
+def test_simulations_are_recordings_with_their_sensor():
+    """Both levels return the one Recording type, with the sensor they simulated."""
+    curv = sc.simulate_scenario("ramp", rng=np.random.default_rng(0), frames=4)
+    wl = sc.simulate_scenario("ramp", rng=np.random.default_rng(0), frames=4,
+                              level="wavelength", noise_pm=2.0)
+    for rec in (curv, wl):
+        assert isinstance(rec, fg.Recording) and rec.scenario == "ramp"
+        assert rec.sensor.level == rec.level and rec.data.shape[1:] == rec.sensor.frame_shape
+        assert rec.truth_names == rec.load_model.names and rec.rod is ROD
+    assert curv.noise == 0.02 and curv.fiber is None and curv.temperature is None
+    assert wl.noise == 2.0 and wl.fiber is wl.sensor.fiber and wl.temperature.shape == (4,)
+    np.testing.assert_array_equal(wl.stations, sc.DEFAULT_STATIONS)
+    with pytest.raises(AttributeError, match="no curvature"):
+        wl.curvature
+
+
+def test_recording_checks_shapes():
     lm = fg.LoadModel.from_spec("point:1", L)
+    sensor = fg.Sensor(ROD, np.full(4, 0.1) + 0.01 * np.arange(4), noise_std=0.02)
     with pytest.raises(ValueError, match="truth must have shape"):
-        sc.Simulation(times=np.zeros(3), data=np.zeros((3, 4, 2)), truth=np.zeros((3, 2)),
-                      load_model=lm, level="curvature", rod=ROD, stations=np.ones(4) * 0.1,
-                      noise=0.02)
-    with pytest.raises(ValueError, match="needs its fiber"):
-        sc.Simulation(times=np.zeros(3), data=np.zeros((3, 4, 4)), truth=np.zeros((3, 3)),
-                      load_model=lm, level="wavelength", rod=ROD, stations=np.ones(4) * 0.1,
-                      noise=1.0)
-
-
-# =========================================================================== scoring
-def _series(lm, mean, std) -> EstimateSeries:
-    T, n = mean.shape
-    cov = np.zeros((T, n, n))
-    idx = np.arange(n)
-    cov[:, idx, idx] = np.broadcast_to(std, (T, n)) ** 2
-    return EstimateSeries(np.arange(T, dtype=float), mean, cov, lm.names, lm)
-
-
-def test_score_of_known_offsets():
-    lm = fg.LoadModel.from_spec("point:1", L)
-    T = 10
-    truth = np.column_stack([np.full(T, 0.1), np.full(T, 0.2), np.zeros(T)])
-    # location +1 mm (σ 1 mm: inside), fx +3 mN (σ 1 mN: outside), fy -4 mN (σ 10 mN: inside)
-    mean = truth + [1e-3, 3e-3, -4e-3]
-    acc = sc.score(_series(lm, mean, np.array([1e-3, 1e-3, 10e-3])), truth)
-    assert acc.force_rmse == pytest.approx(5e-3, rel=1e-12)   # |(3, -4)| mN
-    assert acc.location_rmse == pytest.approx(1e-3, rel=1e-12)
-    assert acc.coverage == pytest.approx(2 / 3)
-    assert acc.n_frames == T
-
-
-def test_score_matches_loads_whatever_their_order():
-    lm = fg.LoadModel.from_spec("point:2", L)
-    _, truth = sc.scenario_truth("two-point", _times(20))
-    rng = np.random.default_rng(0)
-    mean = truth + 1e-3 * rng.standard_normal(truth.shape)
-    std = np.full(6, 2e-3)
-    swapped = mean[:, [3, 4, 5, 0, 1, 2]]
-    a = sc.score(_series(lm, mean, std), truth)
-    b = sc.score(_series(lm, swapped, std), truth)
-    assert a == b
-
-
-def test_score_ignores_absent_locations_and_failed_frames():
-    lm = fg.LoadModel.from_spec("point:1", L)
-    truth = np.array([[0.1, 0.2, 0.0], [0.1, 0.0, 0.0], [0.1, 0.2, 0.0]])
-    mean = truth.copy()
-    mean[1, 0] = 0.15  # the location of an absent load is anything
-    mean[2] = np.nan   # a frame the estimator could not do
-    acc = sc.score(_series(lm, mean, np.full(3, 1e-3)), truth)
-    assert acc.location_rmse == 0.0 and acc.force_rmse == 0.0
-    assert acc.coverage == 1.0 and acc.n_frames == 2
-
-
-def test_score_distributed_uses_the_resultant():
-    lm = fg.LoadModel.from_spec("dist:1", L)
-    truth = np.array([[0.1, 0.04, 0.2, 0.0]])  # 0.2 N total over 4 cm
-    mean = np.array([[0.1, 0.05, 0.2, 0.0]])   # 0.2 N over 5 cm: no force error
-    acc = sc.score(_series(lm, mean, np.full(4, 1e-3)), truth)
-    assert acc.force_rmse == pytest.approx(0.0, abs=1e-15)
-    assert acc.coverage == pytest.approx(0.75)  # only w is off by > 1.96σ
-    mean2 = np.array([[0.1, 0.04, 0.23, 0.04]])  # resultant off by (0.03, 0.04) N
-    acc2 = sc.score(_series(lm, mean2, np.full(4, 1e-3)), truth)
-    assert acc2.force_rmse == pytest.approx(0.05, rel=1e-12)
-
-
-def test_score_bad_input():
-    lm = fg.LoadModel.from_spec("point:1", L)
-    s = _series(lm, np.zeros((2, 3)), np.ones(3))
-    with pytest.raises(ValueError, match="truth must have shape"):
-        sc.score(s, np.zeros((3, 3)))
-    with pytest.raises(ValueError, match="EstimateSeries"):
-        sc.score("not a series", np.zeros((2, 3)))
+        fg.Recording(times=np.arange(3.0), data=np.zeros((3, 4, 2)), level="curvature",
+                     sensor=sensor, truth=np.zeros((3, 2)), load_model=lm)
+    with pytest.raises(ValueError, match="wavelength recording with a curvature-level"):
+        fg.Recording(times=np.arange(3.0), data=np.zeros((3, 4, 4)), level="wavelength",
+                     sensor=sensor, truth=np.zeros((3, 3)), load_model=lm)
+    with pytest.raises(ValueError, match=r"data frames are \(5, 2\), the sensor's \(4, 2\)"):
+        fg.Recording(times=np.arange(3.0), data=np.zeros((3, 5, 2)), level="curvature",
+                     sensor=sensor)
+    with pytest.raises(ValueError, match=r"data must have shape \(T, M, 2\)"):
+        fg.Recording(times=np.arange(3.0), data=np.zeros((3, 4, 4)), level="curvature")
+    with pytest.raises(ValueError, match="level must be"):
+        fg.Recording(times=np.arange(3.0), data=np.zeros((3, 4, 2)), level="strain")

@@ -1,0 +1,223 @@
+"""Estimate files: an :class:`~fbgfilter.EstimateSeries` as a readable CSV plus an
+``.npz`` with the full covariances (the round-trip source).
+
+One estimate row — its columns (:func:`estimate_columns`), values
+(:func:`estimate_rows`) and text (:func:`format_estimate_row`) — is defined here once,
+for :func:`write_estimates` and the live stream of :mod:`fbgfilter.live`. The format:
+``docs/file-formats.md``.
+"""
+
+from __future__ import annotations
+
+from os import PathLike
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..estimate import EstimateSeries
+from ..loads import LoadModel
+from ..metrics import intervals95
+from ._common import FileFormatError, _fmt, _list
+
+__all__ = ["estimate_columns", "estimate_rows", "format_estimate_row", "write_estimates",
+           "read_estimates", "ESTIMATES_FORMAT_VERSION"]
+
+PathType = str | PathLike
+
+#: version of the estimates .npz layout
+ESTIMATES_FORMAT_VERSION = 1
+
+
+def estimate_columns(names: Sequence[str], load_model: LoadModel) -> list[str]:
+    """Column names of an estimate row.
+
+    ``t``, then ``<name>, <name>_std`` for every state name, then per load ``k``:
+    ``load<k>_magnitude, load<k>_magnitude_lo95, load<k>_magnitude_hi95,
+    load<k>_location, load<k>_location_lo95, load<k>_location_hi95``, then ``nis`` and
+    ``rejected``.
+
+    Parameters
+    ----------
+    names : sequence of str, (n,)
+        State names (θ names first, then e.g. "dT", "<name>.rate").
+    load_model : LoadModel
+    """
+    cols = ["t"]
+    for n in names:
+        cols += [n, f"{n}_std"]
+    for k in range(load_model.n_loads):
+        cols += [f"load{k}_{q}{s}" for q in ("magnitude", "location")
+                 for s in ("", "_lo95", "_hi95")]
+    return cols + ["nis", "rejected"]
+
+
+def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayLike,
+                  rejected: ArrayLike, load_model: LoadModel) -> NDArray[np.float64]:
+    """The values of estimate rows, in the columns of :func:`estimate_columns`.
+
+    Intervals are Gaussian, mean ± 1.96 std (delta method for the magnitude), the
+    magnitude's clipped at 0 and the location's to [0, L].
+
+    Parameters
+    ----------
+    times : (T,) s
+    mean : (T, n) state means
+    cov : (T, n, n) state covariances
+    nis : (T,) normalised innovation squared (NaN when none)
+    rejected : (T,) bool
+    load_model : LoadModel
+        Of the first ``load_model.n_params`` state entries.
+
+    Returns
+    -------
+    (T, 1 + 2 n + 6 K + 2) array
+        ``rejected`` as 0.0 / 1.0.
+    """
+    t = np.asarray(times, dtype=float)
+    mu = np.asarray(mean, dtype=float)
+    P = np.asarray(cov, dtype=float)
+    std = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
+    blocks = [t[:, None]]
+    for i in range(mu.shape[1]):
+        blocks += [mu[:, i:i + 1], std[:, i:i + 1]]
+    lm = load_model
+    if lm.n_loads:
+        k_par = lm.n_params
+        mag, mag_std = lm.magnitudes(mu[:, :k_par], P[:, :k_par, :k_par])
+        loc_idx = lm.location_index()
+        loc, loc_std = mu[:, loc_idx], std[:, loc_idx]
+        mag_lo, mag_hi = intervals95(mag, mag_std, lower=0.0)
+        loc_lo, loc_hi = intervals95(loc, loc_std, 0.0, lm.length)
+        for k in range(lm.n_loads):
+            blocks.append(np.column_stack([mag[:, k], mag_lo[:, k], mag_hi[:, k],
+                                           loc[:, k], loc_lo[:, k], loc_hi[:, k]]))
+    blocks += [np.asarray(nis, dtype=float)[:, None],
+               np.asarray(rejected, dtype=bool).astype(float)[:, None]]
+    return np.hstack(blocks)
+
+
+def format_estimate_row(row: ArrayLike) -> str:
+    """One CSV line (without the newline) of an estimate row of :func:`estimate_rows`:
+    floats at full precision (``repr``), ``nan`` for NaN, ``rejected`` as 0 or 1."""
+    values = np.asarray(row, dtype=float).tolist()
+    cells = list(map(repr, values[:-1]))
+    cells.append("1" if values[-1] else "0")
+    return ",".join(cells)
+
+
+def _npz_path(path: PathType) -> Path:
+    return Path(path).with_suffix(".npz")
+
+
+def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]:
+    """Write an estimate series as CSV (for reading) and ``.npz`` (for round trips).
+
+    The CSV has the columns of :func:`estimate_columns` (``t``, ``<name>, <name>_std``
+    for every state name, per load its magnitude and location with 95 % intervals,
+    ``nis`` and ``rejected`` 0/1), one row per frame as :func:`estimate_rows` computes
+    it.
+
+    The ``.npz`` next to it (same name, suffix ``.npz``) holds ``times`` (T,), ``mean``
+    (T, n), ``cov`` (T, n, n), ``names`` (n,), ``load_spec``, ``rod_length`` (m),
+    ``axial``, ``nis`` (T,), ``rejected`` (T,), ``log_likelihood`` and
+    ``format_version``. Diagnostics are not stored.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The CSV file (its ``.npz`` sibling is written too; both are overwritten).
+    series : EstimateSeries
+
+    Returns
+    -------
+    (csv_path, npz_path) : tuple of Path
+    """
+    if not isinstance(series, EstimateSeries):
+        raise ValueError(f"series must be an EstimateSeries, got {type(series).__name__}")
+    csv_path = Path(path)
+    if csv_path.suffix.lower() == ".npz":
+        raise ValueError(f"path must be the CSV file (the .npz is written next to it), "
+                         f"got {csv_path}")
+    npz_path = _npz_path(csv_path)
+    lm = series.load_model
+    names = list(series.names)
+    for n in names:
+        if any(ch in n for ch in ",\n\r\""):
+            raise ValueError(f"parameter name {n!r} must not contain separators")
+    header = estimate_columns(names, lm)
+    table = estimate_rows(series.times, series.mean, series.cov, series.nis,
+                          series.rejected, lm)
+    out = Path(csv_path)
+    with open(out, "w", encoding="utf-8", newline="") as fh:
+        fh.write(f"# fbgfilter estimates (docs/file-formats.md): loads {lm.spec} on a "
+                 f"{_fmt(lm.length)} m rod; full covariances in {npz_path.name}\n")
+        fh.write(",".join(header) + "\n")
+        for row in table:
+            fh.write(format_estimate_row(row) + "\n")
+    np.savez(npz_path, format_version=np.int64(ESTIMATES_FORMAT_VERSION),
+             times=series.times, mean=series.mean, cov=series.cov,
+             names=np.array(names, dtype=str), load_spec=np.array(lm.spec),
+             rod_length=np.float64(lm.length), axial=np.bool_(lm.axial),
+             nis=series.nis, rejected=series.rejected,
+             log_likelihood=np.float64(series.log_likelihood))
+    return out, npz_path
+
+
+_NPZ_KEYS = ("format_version", "times", "mean", "cov", "names", "load_spec", "rod_length",
+             "axial", "nis", "rejected", "log_likelihood")
+
+
+def read_estimates(path: PathType) -> EstimateSeries:
+    """Read an estimate series written by :func:`write_estimates`.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The CSV or the ``.npz`` file; the data come from the ``.npz`` (which has the full
+        covariances and the load model).
+
+    Returns
+    -------
+    EstimateSeries
+        ``diagnostics`` is empty.
+
+    Raises
+    ------
+    FileNotFoundError
+        The ``.npz`` is missing.
+    FileFormatError
+        The ``.npz`` lacks a field or has inconsistent shapes.
+    """
+    npz_path = _npz_path(path)
+    if not npz_path.exists():
+        raise FileNotFoundError(f"{npz_path}: not found; read_estimates needs the .npz that "
+                                f"write_estimates writes next to the CSV (the CSV alone has no "
+                                f"covariances)")
+    try:
+        with np.load(npz_path, allow_pickle=False) as z:
+            missing = [k for k in _NPZ_KEYS if k not in z.files]
+            if missing:
+                raise FileFormatError(f"{npz_path}: not an fbgfilter estimates file (missing "
+                                      f"{_list(missing)})")
+            d = {k: z[k] for k in _NPZ_KEYS}
+    except (OSError, ValueError) as err:
+        if isinstance(err, FileFormatError):
+            raise
+        raise FileFormatError(f"{npz_path}: not a readable .npz file ({err})") from None
+    if int(d["format_version"]) != ESTIMATES_FORMAT_VERSION:
+        raise FileFormatError(f"{npz_path}: format_version {int(d['format_version'])} is not "
+                              f"supported (expected {ESTIMATES_FORMAT_VERSION})")
+    try:
+        lm = LoadModel.from_spec(str(d["load_spec"]), float(d["rod_length"]),
+                                 axial=bool(d["axial"]))
+        names = tuple(str(n) for n in d["names"])
+        if names[: lm.n_params] != lm.names:
+            raise ValueError(f"names {names[: lm.n_params]} do not start with the load "
+                             f"model's {lm.names}")
+        return EstimateSeries(times=d["times"], mean=d["mean"], cov=d["cov"], names=names,
+                              load_model=lm, nis=d["nis"], rejected=d["rejected"],
+                              log_likelihood=float(d["log_likelihood"]))
+    except ValueError as err:
+        raise FileFormatError(f"{npz_path}: {err}") from None

@@ -1,0 +1,195 @@
+"""Scoring estimates against the truth, and the Gaussian intervals the outputs report.
+
+:func:`score` compares an :class:`~fbgfilter.EstimateSeries` with the true θ of a
+simulated recording — force RMSE (N), location RMSE (m) and the coverage of the 95 %
+intervals — matching estimated loads to true loads per frame (loads of one kind may be
+reported in any order). :func:`intervals95` gives the mean ± 1.96 σ interval of a
+value that is clipped to its range (a magnitude at 0, a location to the rod), the
+interval of the estimates CSV and the live stream.
+
+The θ layout (which entries belong to which load, where the location and the force sit)
+is asked from :attr:`fbgfilter.LoadModel.blocks`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .estimate import EstimateSeries
+from .loads import LoadModel
+
+__all__ = ["Z95", "MIN_FORCE", "Accuracy", "score", "match_loads", "coverage",
+           "intervals95"]
+
+#: two-sided 95 % quantile of the standard normal distribution
+Z95 = 1.959963984540054
+#: loads whose true force is below this (N) are "absent": their location is not scored
+MIN_FORCE = 0.01
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """Errors of an estimate series against the truth.
+
+    Attributes
+    ----------
+    force_rmse : float
+        RMS over frames and loads of the error of each load's resultant force vector
+        |F̂ − F| (point and distributed loads: (fx, fy)), N.
+    location_rmse : float
+        RMS error of each present load's location (point: s; distributed: centre c), m.
+        Loads with a true force below ``min_force`` are absent and not scored.
+    coverage : float
+        Fraction of the θ components (absent loads' locations and widths excluded) whose
+        true value lies in the estimate's 95 % Gaussian interval, mean ± 1.96 σ.
+    n_frames : int
+        Frames scored (frames with a non-finite estimate are left out).
+    """
+
+    force_rmse: float
+    location_rmse: float
+    coverage: float
+    n_frames: int
+
+
+def intervals95(value: ArrayLike, std: ArrayLike, lower: float = -np.inf,
+                upper: float = np.inf) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The Gaussian 95 % interval value ± 1.96 std, clipped to [lower, upper].
+
+    Parameters
+    ----------
+    value, std : array_like, same shape
+    lower, upper : float
+        The range of the quantity (0 for a magnitude; 0 and L for a location, m).
+
+    Returns
+    -------
+    lo95, hi95 : arrays of the shape of ``value``
+    """
+    v = np.asarray(value, dtype=float)
+    s = np.asarray(std, dtype=float)
+    return np.clip(v - Z95 * s, lower, upper), np.clip(v + Z95 * s, lower, upper)
+
+
+def _resultants(lm: LoadModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(T, K, 2) resultant force vector of each load, N."""
+    out = [theta[:, b.force] for b in lm.blocks]
+    return np.stack(out, axis=1) if out else np.zeros((theta.shape[0], 0, 2))
+
+
+def match_loads(lm: LoadModel, estimate: ArrayLike, truth: ArrayLike) -> NDArray[np.int64]:
+    """θ index permutation per frame that relabels the estimated loads of each kind to
+    the true loads with the nearest locations (sum of squared differences).
+
+    Parameters
+    ----------
+    lm : LoadModel
+    estimate, truth : (T, n) array_like
+        Estimated and true θ per frame.
+
+    Returns
+    -------
+    (T, n) int array
+        ``estimate[t, perm[t]]`` is the estimate in the truth's load order.
+    """
+    est = np.asarray(estimate, dtype=float)
+    tr = np.asarray(truth, dtype=float)
+    T, n = tr.shape
+    perm = np.tile(np.arange(n), (T, 1))
+    blocks = lm.blocks
+    loc = lm.location_index()
+    for kinds in (range(lm.n_point), range(lm.n_point, lm.n_loads)):
+        kinds = list(kinds)
+        if len(kinds) < 2:
+            continue
+        options = list(itertools.permutations(kinds))
+        cost = np.stack([np.sum((est[:, loc[list(p)]] - tr[:, loc[kinds]]) ** 2, axis=1)
+                         for p in options], axis=1)
+        best = np.argmin(cost, axis=1)
+        for i, p in enumerate(options):
+            rows = best == i
+            for dst, src in zip(kinds, p):
+                perm[np.ix_(rows, blocks[dst].index)] = blocks[src].index
+    return perm
+
+
+def coverage(mean: ArrayLike, std: ArrayLike, truth: ArrayLike,
+             where: ArrayLike | None = None) -> float:
+    """Fraction of the entries whose true value lies in mean ± 1.96 std.
+
+    Parameters
+    ----------
+    mean, std, truth : array_like, same shape
+    where : bool array_like of that shape, optional
+        The entries to count (default: all).
+
+    Returns
+    -------
+    float
+        NaN when no entry is counted.
+    """
+    m, s, t = (np.asarray(a, dtype=float) for a in (mean, std, truth))
+    mask = np.ones(m.shape, bool) if where is None else np.asarray(where, bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = np.abs(m - t) <= Z95 * s
+    return float(np.mean(inside[mask])) if mask.any() else float("nan")
+
+
+def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FORCE
+          ) -> Accuracy:
+    """Force and location errors and interval coverage of an estimate series.
+
+    Parameters
+    ----------
+    series : EstimateSeries
+        Estimates; only the load parameters θ (the first ``load_model.n_params`` state
+        entries) are scored.
+    truth : (T, n) array_like
+        True θ per frame of the same load model.
+    min_force : float
+        A load whose true resultant force is below this (N) is absent in that frame:
+        its location (and width) is not scored.
+
+    Returns
+    -------
+    Accuracy
+        NaN entries when nothing could be scored (e.g. no present load).
+    """
+    if not isinstance(series, EstimateSeries):
+        raise ValueError(f"series must be an EstimateSeries, got {type(series).__name__}")
+    lm = series.load_model
+    n = lm.n_params
+    tr = np.asarray(truth, dtype=float)
+    if tr.shape != (len(series), n):
+        raise ValueError(f"truth must have shape ({len(series)}, {n}) for {lm.names}, "
+                         f"got {tr.shape}")
+    mean = np.asarray(series.mean[:, :n])
+    std = np.asarray(series.std[:, :n])
+    ok = np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
+    mean, std, tr = mean[ok], std[ok], tr[ok]
+    T = int(ok.sum())
+    if T == 0 or lm.n_loads == 0:
+        return Accuracy(np.nan, np.nan, np.nan, T)
+    perm = match_loads(lm, mean, tr)
+    rows = np.arange(T)[:, None]
+    mean, std = mean[rows, perm], std[rows, perm]
+
+    f_err = np.linalg.norm(_resultants(lm, mean) - _resultants(lm, tr), axis=2)  # (T, K)
+    present = np.linalg.norm(_resultants(lm, tr), axis=2) >= min_force
+    loc = lm.location_index()
+    l_err = (mean[:, loc] - tr[:, loc])[present]
+
+    scored = np.ones_like(tr, dtype=bool)
+    for k, blk in enumerate(lm.blocks):
+        # an absent load's geometry (location, and a patch's width) is not scored
+        geo = [blk.location] + ([blk.width] if blk.width is not None else [])
+        scored[np.ix_(~present[:, k], geo)] = False
+    return Accuracy(force_rmse=float(np.sqrt(np.mean(f_err ** 2))),
+                    location_rmse=float(np.sqrt(np.mean(l_err ** 2))) if l_err.size
+                    else float("nan"),
+                    coverage=coverage(mean, std, tr, scored),
+                    n_frames=T)
