@@ -228,6 +228,67 @@ def test_config_constructor_checks():
         io.Config(rod=rod, fiber=fg.MulticoreFiber([0.1]), loads="beam:1")
 
 
+def test_config_sensor_is_what_the_cli_used():
+    """The Sensor of the default config has the rod, stations and noise the CLI and live
+    passed to the estimators before (rod, config.stations, noise_std / fiber, noise_pm,
+    a dT state by default), and the R they computed from them."""
+    c = io.default_config()
+    curv = c.sensor("curvature")
+    assert curv.level == "curvature" and curv.rod is c.rod and curv.fiber is None
+    np.testing.assert_array_equal(curv.stations, c.stations)
+    np.testing.assert_array_equal(curv.noise_std, np.full((20, 2), c.noise_std))
+    assert curv.temperature is False and curv.frame_shape == (20, 2)
+    model = fg.MeasurementModel(c.rod, c.stations, c.load_model)
+    np.testing.assert_array_equal(curv.model(c.loads).noise_cov,
+                                  model.noise_covariance(c.noise_std))
+    wl = c.sensor("wavelength")
+    assert wl.level == "wavelength" and wl.rod is c.rod and wl.fiber is c.fiber
+    np.testing.assert_array_equal(wl.noise_pm, np.full((20, 4), c.noise_pm))
+    assert wl.temperature is True and wl.frame_shape == (20, 4)  # the CLI's default
+    wl_model = fg.MeasurementModel(c.rod, c.stations, c.load_model, fiber=c.fiber,
+                                   level="wavelength", temperature=True)
+    np.testing.assert_array_equal(wl.model(c.loads).noise_cov,
+                                  wl_model.noise_covariance(c.noise_pm))
+    assert c.sensor("wavelength", temperature=False).temperature is False  # --no-temperature
+    with pytest.raises(ValueError, match="level must be"):
+        c.sensor("strain")
+
+
+def test_config_temperature_key(tmp_path):
+    c = io.default_config()
+    text = io.write_config(c, tmp_path / "d.toml").read_text()
+    assert c.temperature is None and "\ntemperature =" not in text  # the default: no key
+    off = io.Config(rod=c.rod, fiber=c.fiber, temperature=False)
+    back = io.load_config(io.write_config(off, tmp_path / "off.toml"))
+    assert back.temperature is False
+    assert back.sensor("wavelength").temperature is False
+    assert back.sensor("wavelength", temperature=True).temperature is True
+    assert back.sensor("curvature").temperature is False  # no dT at curvature level
+    text = (tmp_path / "off.toml").read_text().replace("temperature = false",
+                                                       'temperature = "no"')
+    with pytest.raises(io.ConfigError, match=r"\[estimation\] temperature: must be true or "
+                                             r"false, got the string 'no'"):
+        io.load_config(_write(tmp_path, text, "bad.toml"))
+
+
+def test_section_readers_serve_a_second_reader(tmp_path):
+    """The [rod], [fiber] and [noise] readers take a parsed table and a source name, as
+    an instrument-file reader would call them."""
+    path = io.write_config(io.default_config(), tmp_path / "c.toml")
+    import tomllib
+
+    doc = tomllib.loads(path.read_text())
+    rod = io.read_rod_section(doc["rod"], "instrument.toml")
+    fiber = io.read_fiber_section(doc["fiber"], rod, "instrument.toml")
+    c = io.load_config(path)
+    assert rod.EI == c.rod.EI and rod.length == c.rod.length
+    np.testing.assert_array_equal(fiber.stations, c.fiber.stations)
+    assert io.read_noise_section(doc["noise"], "instrument.toml") == (0.02, 1.0)
+    assert io.read_noise_section({}, "instrument.toml") == (0.02, 1.0)
+    with pytest.raises(io.ConfigError, match=r"^instrument.toml: \[rod\] lenght_m: unknown"):
+        io.read_rod_section({"lenght_m": 0.2}, "instrument.toml")
+
+
 # =========================================================================== recordings
 def _csv_rows(path: Path) -> list[list[str]]:
     with open(path, newline="", encoding="utf-8") as fh:
@@ -435,6 +496,36 @@ def test_write_recording_checks(tmp_path):
     assert not p.exists()
 
 
+@pytest.mark.parametrize("level", ["curvature", "wavelength"])
+def test_simulated_recording_round_trip(tmp_path, level):
+    """One Recording type: simulate -> write_recording -> read_recording gives the same
+    frames and truth, attributed to the same sensor."""
+    from fbgfilter.scenarios import simulate_scenario
+
+    sim = simulate_scenario("two-point", rng=np.random.default_rng(4), frames=6,
+                            level=level, missing=0.1)
+    assert isinstance(sim, fg.Recording)
+    path = io.write_recording(tmp_path / "r.csv", sim)
+    back = io.read_recording(path, sensor=sim.sensor)
+    assert isinstance(back, fg.Recording) and back.level == sim.level == level
+    assert back.sensor is sim.sensor
+    np.testing.assert_array_equal(back.times, sim.times)
+    np.testing.assert_array_equal(back.data, sim.data)
+    np.testing.assert_array_equal(back.measurements, sim.measurements)
+    np.testing.assert_array_equal(back.truth, sim.truth)
+    assert back.truth_names == sim.load_model.names
+    assert back.dropped is None and back.outlier is None  # not known from a file
+    plain = io.read_recording(path)
+    assert plain.sensor is None and plain.n_stations == sim.n_stations
+    np.testing.assert_array_equal(plain.data, sim.data)
+    with pytest.raises(AttributeError, match="no sensor"):
+        plain.stations
+    with pytest.raises(ValueError, match="nothing else"):
+        io.write_recording(tmp_path / "x.csv", sim, truth=sim.truth)
+    with pytest.raises(ValueError, match="not both"):
+        io.read_recording(path, n_stations=20, sensor=sim.sensor)
+
+
 # =========================================================================== estimates
 def _series(rng, spec="point:1+dist:1", extra=("dT",), T=5):
     lm = fg.LoadModel.from_spec(spec, 0.2)
@@ -543,3 +634,22 @@ def test_estimates_errors(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(io.FileFormatError, match="not a readable .npz"):
         io.read_estimates(tmp_path / "junk.npz")
+
+
+def test_one_estimate_row_writer_for_files_and_live(tmp_path):
+    """live.format_estimate of an estimate is the line write_estimates writes for it
+    (two loads, a dT state, a rejected frame without a NIS)."""
+    from fbgfilter import live
+
+    series = _series(np.random.default_rng(7), spec="point:1+dist:1", extra=("dT",))
+    series = fg.EstimateSeries(series.times, series.mean, series.cov, series.names,
+                               series.load_model, nis=[1.5, np.nan, 0.2, 3.0, 2.0],
+                               rejected=[False, True, False, False, True])
+    csv_path, _ = io.write_estimates(tmp_path / "e.csv", series)
+    lines = [ln for ln in csv_path.read_text().splitlines() if not ln.startswith("#")]
+    assert lines[0] == ",".join(io.estimate_columns(series.names, series.load_model))
+    for k, line in enumerate(lines[1:]):
+        e = series[k]
+        e = fg.Estimate(e.mean, e.cov, e.names, e.load_model, e.time,
+                        diagnostics={"nis": series.nis[k], "rejected": series.rejected[k]})
+        assert live.format_estimate(e) == line
