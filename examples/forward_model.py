@@ -48,10 +48,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # curvature -> fiber -> wavelengths (nm), a noisy read-out, and back to curvature
     fiber = fg.MulticoreFiber(stations)
+    sensor = fg.Sensor(rod, fiber=fiber, noise_pm=NOISE_PM)              # the instrument
     wavelengths = fiber.wavelengths(sol.curvature)                        # (M, C) nm
     rng = np.random.default_rng(args.seed)
-    readout = wavelengths + 1e-3 * NOISE_PM * rng.standard_normal(wavelengths.shape)
-    meas = fiber.curvature_from_wavelengths(readout, noise_pm=NOISE_PM)
+    readout = wavelengths + 1e-3 * NOISE_PM * rng.standard_normal(sensor.frame_shape)
+    meas = sensor.curvature_from_wavelengths(readout)
     std = np.sqrt(np.diagonal(meas.covariance, axis1=-2, axis2=-1))       # (M, 2) 1/m
 
     shift_pm = np.round(1e3 * (wavelengths - fiber.bragg_wavelength), 2) + 0.0  # no "-0.00"

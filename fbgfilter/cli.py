@@ -355,6 +355,11 @@ def _snapshot(sensor, frame, loads, **kwargs):
                                          options=sensor.options, **kwargs)
 
 
+def _noise_unit(sensor) -> str:
+    """The unit of the sensor's noise: "1/m" (curvature) or "pm" (wavelength)."""
+    return {"noise_std": "1/m", "noise_pm": "pm"}[sensor.noise_name]
+
+
 def _tuning_span(tune_frames: int, n_frames: int) -> str:
     """Which frames the process tuning scores, in words."""
     if n_frames <= tune_frames:
@@ -632,10 +637,10 @@ def _write_simulation(sim, out_csv: Path, out_toml: Path, method: str = "ukf"):
     from .io.config import DEFAULT_NOISE_PM, DEFAULT_NOISE_STD
 
     fiber = sim.fiber if sim.fiber is not None else MulticoreFiber(sim.stations)
-    noise_std = sim.noise if sim.level == "curvature" else DEFAULT_NOISE_STD
-    noise_pm = sim.noise if sim.level == "wavelength" else DEFAULT_NOISE_PM
-    config = io.Config(rod=sim.rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
-                       loads=sim.load_model.spec, method=method)
+    noise = {"noise_std": DEFAULT_NOISE_STD, "noise_pm": DEFAULT_NOISE_PM,
+             sim.sensor.noise_name: sim.noise}
+    config = io.Config(rod=sim.rod, fiber=fiber, loads=sim.load_model.spec, method=method,
+                       **noise)
     io.write_recording(out_csv, sim)
     io.write_config(config, out_toml)
     return config
@@ -775,8 +780,9 @@ def _run_simulate(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg.parent.mkdir(parents=True, exist_ok=True)
     _write_simulation(sim, out, cfg)
-    noise = (f"{sim.noise:g} 1/m" if sim.level == "curvature"
-             else f"{sim.noise:g} pm, drift up to {args.drift:g} K")
+    noise = f"{sim.noise:g} {_noise_unit(sim.sensor)}"
+    if sim.level == "wavelength":
+        noise += f", drift up to {args.drift:g} K"
     print(f"{args.scenario}: {sim.n_frames} frames at {args.rate:g} Hz, {sim.level} level, "
           f"{sim.stations.size} gratings, noise {noise}; loads {sim.load_model.spec}")
     print(f"recording: {out}")
