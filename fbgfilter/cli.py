@@ -16,8 +16,8 @@ an entry:
 Errors from bad input (``ValueError``), failed rod solves
 (:class:`fbgfilter.ConvergenceError`) and file or stream problems (``OSError``) end the
 program with exit status 1 and a one-line message on stderr; usage errors exit with
-status 2. matplotlib, the estimators, filterpy and gtsam are imported only by the
-commands that use them.
+status 2. matplotlib, filterpy and gtsam are imported only by the commands that use
+them.
 """
 
 from __future__ import annotations
@@ -509,7 +509,7 @@ def accuracy_table(runs: Sequence[MethodRun], truth_of: Callable[[Any], Any] | N
                    ) -> str:
     """A text table: force RMSE (mN), location RMSE (mm), 95 % coverage and speed
     (frames/s) per method; accuracy columns show "-" without a matching truth."""
-    from .scenarios import score
+    from .metrics import score
 
     head = (f"{'method':<10} {'force RMSE [mN]':>16} {'location RMSE [mm]':>19} "
             f"{'95% coverage':>13} {'speed [frames/s]':>17}")
@@ -527,7 +527,7 @@ def accuracy_table(runs: Sequence[MethodRun], truth_of: Callable[[Any], Any] | N
 
 
 def _scores(runs: Sequence[MethodRun], truth_of) -> tuple[np.ndarray, np.ndarray]:
-    from .scenarios import score
+    from .metrics import score
 
     f, s = [], []
     for r in runs:
