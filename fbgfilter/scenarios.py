@@ -50,6 +50,7 @@ from .metrics import MIN_FORCE, Z95, Accuracy, score  # noqa: F401  (re-exported
 from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations
 from .sensor import Sensor
+from ._validate import check_times
 from .simulate import check_faults, moving_point_load, simulate_recording, truth_curvature
 
 __all__ = [
@@ -77,12 +78,7 @@ DEFAULT_SCENARIO = "moving-contact"
 # =========================================================================== scenarios
 def _phase(times: ArrayLike) -> NDArray[np.float64]:
     """Normalised time τ ∈ [0, 1] over the recording (0 for a single frame)."""
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)):
-        raise ValueError(f"times must be a non-empty finite 1-D array (T,), got shape "
-                         f"{t.shape}")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("times must be strictly increasing")
+    t = check_times(times)
     span = float(t[-1] - t[0])
     return (t - t[0]) / span if span > 0 else np.zeros_like(t)
 

@@ -20,7 +20,7 @@ from .loads import LoadModel
 from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations, solve_batch
 from .sensor import Sensor
-from ._validate import check_curvature_std
+from ._validate import check_curvature_std, check_times
 
 __all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
 
@@ -95,9 +95,7 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
         raise ValueError("rng must be a numpy.random.Generator")
     st = check_stations(rod, stations)
     M = st.size
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise ValueError("times must be a non-empty, finite, strictly increasing (T,) array")
+    t = check_times(times)
     T = t.size
     th = np.asarray(truth, dtype=float)
     if th.shape != (T, load_model.n_params):
@@ -173,9 +171,7 @@ def sample_process(process: ProcessModel, x0: ArrayLike, times: ArrayLike,
     ``times[0]`` (x_{k+1} = F(dt) x_k + w_k, w_k ~ N(0, Q(dt)))."""
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator")
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size == 0 or np.any(np.diff(t) <= 0):
-        raise ValueError("times must be a non-empty, strictly increasing (T,) array")
+    t = check_times(times)
     x = np.asarray(x0, dtype=float)
     if x.shape != (process.n_state,):
         raise ValueError(f"x0 must have shape ({process.n_state},), got {x.shape}")
