@@ -42,7 +42,8 @@ from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSo
 from .scenarios import DEFAULT_ROD as DEMO_ROD
 
 __all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
-           "estimate_recording", "tune_process", "read_inputs", "accuracy_table"]
+           "estimate_recording", "tune_process", "read_inputs", "recording_sensor",
+           "accuracy_table"]
 
 PROG = "fbgfilter"
 UNITS = ("Units are SI: lengths and arc lengths in m, forces in N (a distributed load's "
