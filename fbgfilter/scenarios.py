@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .metrics import MIN_FORCE, Z95, Accuracy, score  # noqa: F401  (re-exported)
+from .metrics import MIN_FORCE, Z95, Accuracy, score  # noqa: F401 (re-exported)
 from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations
 from .sensor import Sensor

@@ -1,9 +1,10 @@
-"""Scenarios, simulated recordings (curvature and wavelength level) and scoring.
+"""Scenarios and simulated recordings (curvature and wavelength level); scoring is in
+test_metrics.
 
 References: the scenario sizes stated in the docstrings (closed-form profiles), the rod
 solved frame by frame with ``solve_static`` (an independent path to the batched
 simulation), the fiber's wavelength law written out by hand, χ² and binomial bounds for
-the seeded noise and faults, and hand-built estimate series for the scores.
+the seeded noise and faults.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from scipy import stats
 
 import fbgfilter as fg
 from fbgfilter import scenarios as sc
-from fbgfilter.estimate import EstimateSeries
 from fbgfilter.simulate import moving_point_load
 
 ROD = sc.DEFAULT_ROD
