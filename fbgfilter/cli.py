@@ -36,7 +36,8 @@ import numpy as np
 
 from . import __version__
 # the trackers' method names and tuning default (no filterpy or gtsam behind them)
-from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS
+from .estimators.snapshot import estimate_snapshot
+from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS, track
 from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSolution,
                   solve_static)
 from .scenarios import DEFAULT_ROD as DEMO_ROD
@@ -328,34 +329,6 @@ def recording_sensor(config, data, no_temperature: bool = False):
     return config.sensor(data.level, temperature=False if no_temperature else None)
 
 
-# The calls into the estimators, each in one place: the switch to the Sensor forms
-# (fg.track(sensor, times, z, ...), fg.estimate_snapshot(sensor, z, ...)) is a change
-# in these two functions only.
-def _track(sensor, times, frames, **kwargs):
-    """``track`` of frames (T, M, 2) or (T, M, C) of ``sensor`` (old call form)."""
-    from .estimators.tracking import track
-
-    if sensor.level == "curvature":
-        return track(times, frames, rod=sensor.rod, stations=sensor.stations,
-                     noise_std=sensor.noise_std, options=sensor.options, **kwargs)
-    return track(times, wavelengths=frames, fiber=sensor.fiber, rod=sensor.rod,
-                 noise_pm=sensor.noise_pm, temperature=sensor.temperature,
-                 options=sensor.options, **kwargs)
-
-
-def _snapshot(sensor, frame, loads, **kwargs):
-    """``estimate_snapshot`` of one frame (M, 2) or (M, C) of ``sensor`` (old call form:
-    at wavelength level via the fiber's curvature, without a dT state)."""
-    from .estimators.snapshot import estimate_snapshot, estimate_snapshot_wavelengths
-
-    if sensor.level == "curvature":
-        return estimate_snapshot(sensor.rod, sensor.stations, frame, sensor.noise_std,
-                                 loads, options=sensor.options, **kwargs)
-    return estimate_snapshot_wavelengths(sensor.rod, sensor.fiber, frame,
-                                         noise_pm=sensor.noise_pm, loads=loads,
-                                         options=sensor.options, **kwargs)
-
-
 def _noise_unit(sensor) -> str:
     """The unit of the sensor's noise: "1/m" (curvature) or "pm" (wavelength)."""
     return {"noise_std": "1/m", "noise_pm": "pm"}[sensor.noise_name]
@@ -389,7 +362,7 @@ def tune_process(sensor, data, loads: str, *, process: str = "auto",
     start = time.perf_counter()
     # the frames track() itself would tune on; one EKF pass over them afterwards
     idx = tuning_frames(data.n_frames, k)
-    series = _track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
+    series = track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
                     method="ekf", process=process, tune_frames=idx.size)
     return series.diagnostics["process"], time.perf_counter() - start
 
@@ -400,7 +373,7 @@ def _choose_hypothesis(sensor, data) -> tuple[str, str]:
     votes: Counter[str] = Counter()
     for k in frames:
         try:
-            est = _snapshot(sensor, data.data[k], "auto")
+            est = estimate_snapshot(sensor, data.data[k], "auto")
         except (ValueError, ConvergenceError):
             continue
         spec = est.load_model.spec
@@ -430,7 +403,8 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress):
             progress.count(k + 1, T)
             continue
         try:
-            est = _snapshot(sensor, frame, spec, initial=prev, time=float(data.times[k]))
+            est = estimate_snapshot(sensor, frame, spec, initial=prev,
+                                    time=float(data.times[k]))
         except (ValueError, ConvergenceError):
             prev = None
         else:
@@ -492,7 +466,7 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
                 f"in {tune_s:.1f} s")
     start = time.perf_counter()
     with progress.stage(method):
-        series = _track(sensor, data.times, np.asarray(data.data), loads=loads,
+        series = track(sensor, data.times, np.asarray(data.data), loads=loads,
                         method=method, process=process,
                         lag=lag if method == "fixed-lag" else None)
     return MethodRun(method, series, time.perf_counter() - start, note)
