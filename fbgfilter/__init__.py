@@ -28,7 +28,8 @@ from .estimate import Estimate, EstimateSeries
 from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature
 from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot, estimate_snapshot_wavelengths
-from .estimators.tracking import NoiseTuning, track, tune_noise
+from .estimators.tracking import track
+from .estimators.tuning import NoiseTuning, tune_noise
 from .simulate import Recording, moving_point_load, sample_process, simulate_recording
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .loads import LoadModel
+from .process import ProcessModel
 
 __all__ = ["Estimate", "EstimateSeries"]
 
@@ -109,6 +110,18 @@ class EstimateSeries:
         Total innovation log-likelihood (NaN for estimators without one).
     rejected : (T,) bool — frames rejected as outliers (or dropped)
     diagnostics : mapping
+        Estimator-specific information (string keys).
+    method : str or None
+        The tracking method that produced the series ("ukf", "ekf-rts", "smoother", ...).
+    process : ProcessModel or None
+        The process model used (chosen and tuned by :func:`fbgfilter.track`).
+    tuning : NoiseTuning or None
+        The process-noise fit of :func:`fbgfilter.track` (None when not tuned).
+    filtered_mean : (T, n_state) or None
+        For a smoother (the "-rts" methods, "fixed-lag"): the filtered means that
+        ``mean`` smooths; None otherwise.
+    filtered_cov : (T, n_state, n_state) or None
+        The filtered covariances, alongside ``filtered_mean``.
     """
 
     times: NDArray[np.float64]
@@ -120,6 +133,11 @@ class EstimateSeries:
     log_likelihood: float = float("nan")
     rejected: NDArray[np.bool_] | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    method: str | None = None
+    process: ProcessModel | None = None
+    tuning: Any = None
+    filtered_mean: NDArray[np.float64] | None = None
+    filtered_cov: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)
@@ -138,6 +156,15 @@ class EstimateSeries:
         rej = np.zeros(T, bool) if self.rejected is None else np.asarray(self.rejected, bool)
         object.__setattr__(self, "nis", nis)
         object.__setattr__(self, "rejected", rej)
+        if (self.filtered_mean is None) != (self.filtered_cov is None):
+            raise ValueError("give filtered_mean and filtered_cov together")
+        if self.filtered_mean is not None:
+            fm, fc = _readonly(self.filtered_mean), _readonly(self.filtered_cov)
+            if fm.shape != mean.shape or fc.shape != cov.shape:
+                raise ValueError(f"filtered_mean {fm.shape} and filtered_cov {fc.shape} must "
+                                 f"have the shapes of mean {mean.shape} and cov {cov.shape}")
+            object.__setattr__(self, "filtered_mean", fm)
+            object.__setattr__(self, "filtered_cov", fc)
 
     def __len__(self) -> int:
         return self.times.shape[0]
@@ -145,6 +172,17 @@ class EstimateSeries:
     def __getitem__(self, k: int) -> Estimate:
         return Estimate(self.mean[k], self.cov[k], self.names, self.load_model,
                         float(self.times[k]))
+
+    @property
+    def filtered(self) -> "EstimateSeries | None":
+        """The filtered series a smoother's estimates were smoothed from (same times,
+        names, NIS and rejections), or None when the series is not a smoother's."""
+        if self.filtered_mean is None:
+            return None
+        return EstimateSeries(self.times, self.filtered_mean, self.filtered_cov, self.names,
+                              self.load_model, nis=self.nis,
+                              log_likelihood=self.log_likelihood, rejected=self.rejected,
+                              method=self.method, process=self.process)
 
     @property
     def std(self) -> NDArray[np.float64]:

@@ -32,11 +32,18 @@ never be pulled back. The factor therefore extends h linearly outside the box,
 h(θ) ≈ h(c) + H(c)(θ − c) with c = clip(θ) and H(c) the derivative from inside, and the
 reported means are clipped.
 
-The estimators only use this duck-typed interface of the measurement model:
+The EKF that seeds the batch smoother and chooses iSAM2's linearisation points is the
+Gaussian core's (:mod:`fbgfilter.estimators.gaussian`), as are the NIS and the innovation
+log-likelihood of each step.
+
+Every estimator is built like the Kalman trackers,
+``Estimator(*, model, process, prior_mean, prior_cov, <options>)``, with R from
+``model.noise_cov``. They only use this duck-typed interface of the measurement model:
 ``evaluate(theta (B, n), jacobian=bool, initial_moment=(B, 3) or None)`` returning an
 object with ``z`` (B, m), ``jacobian`` (B, m, n) and ``base_moment`` (B, 3), and the
-attributes ``n_meas``, ``n_params``, ``names`` and ``load_model`` (a ``LoadModel``
-whose ``bounds()`` cover the first ``load_model.n_params`` entries of θ).
+attributes ``n_meas``, ``n_params``, ``names``, ``noise_cov`` (R, (m, m)) and
+``load_model`` (a ``LoadModel`` whose ``bounds()`` cover the first
+``load_model.n_params`` entries of θ).
 """
 
 from __future__ import annotations
@@ -55,6 +62,9 @@ from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .._validate import check_covariance
 from .._validate import check_times as _check_times
+from .gaussian import (innovation_statistics, iterated_condition, log_likelihood, predict,
+                       rts_smooth)
+from .sequential import model_noise_cov, state_names
 
 __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
 
@@ -227,7 +237,7 @@ class _GraphProblem:
     """Validated problem definition shared by the three estimators."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, robust: float | None) -> None:
+                 prior_cov: ArrayLike, robust: float | None) -> None:
         if not isinstance(process, ProcessModel):
             raise ValueError(f"process must be a ProcessModel, got {type(process).__name__}")
         n = int(model.n_params)
@@ -241,16 +251,13 @@ class _GraphProblem:
         self.n, self.m, self.n_state = n, m, ns
         self.prior_mean = _finite_array("prior_mean", prior_mean, (ns,))
         self.prior_cov = check_covariance("prior_cov", prior_cov, ns)
-        self.noise_cov = check_covariance("noise_cov", noise_cov, m)
+        self.noise_cov = model_noise_cov(model)
         if robust is not None:
             robust = float(robust)
             if not (np.isfinite(robust) and robust > 0):
                 raise ValueError(f"robust must be a positive Huber threshold or None, got {robust}")
         self.robust = robust
-        names = tuple(model.names)
-        if process.kind == "constant_velocity":
-            names = names + tuple(f"{nm}.rate" for nm in names)
-        self.names = names
+        self.names = state_names(model.names, process)
         self.load_model = model.load_model
         lo = np.full(n, -np.inf)
         hi = np.full(n, np.inf)
@@ -334,25 +341,27 @@ class _GraphProblem:
 
     def innovation(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                    x_pred: NDArray[np.float64], P_pred: NDArray[np.float64]):
-        """Linearised innovation at the prediction: (rows, ν, H_state, S) or None."""
+        """Statistics of the linearised innovation at the prediction: (NIS,
+        log-likelihood), or None for a dropped frame (caches h, H at the prediction)."""
         rows = np.flatnonzero(np.isfinite(z))
         if rows.size == 0:
             return None
         h, H = ev.at(k, x_pred[: self.n])
         Hs = self.state_jacobian(H[rows])
-        S = Hs @ P_pred @ Hs.T + self.noise_cov[np.ix_(rows, rows)]
-        return rows, z[rows] - h[rows], Hs, _symmetrise(S)
+        S = _symmetrise(Hs @ P_pred @ Hs.T + self.noise_cov[np.ix_(rows, rows)])
+        nis, logdet = innovation_statistics(z[rows] - h[rows], S)
+        return nis, log_likelihood(nis, logdet, rows.size)
 
     def iterated_update(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                         x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
                         tol: NDArray[np.float64], max_iter: int):
-        """Iterated EKF update of frame k (Gauss–Newton on prediction + measurement, with
-        Huber IRLS weights when robust).
+        """Iterated EKF update of frame k (:func:`~fbgfilter.estimators.gaussian.iterated_condition`:
+        Gauss–Newton on prediction + measurement, with Huber IRLS weights when robust).
 
         Returns
         -------
         x_lin : the last linearisation point (evaluated, so its h and H are cached)
-        x_post, P_post : the update linearised at x_lin
+        x_post, P_post : the update linearised at x_lin (mean clipped onto the rod)
         Iterations stop once the update moves less than ``tol`` (per component) from
         x_lin, or after ``max_iter`` evaluations. A dropped frame returns the prediction.
         """
@@ -360,31 +369,18 @@ class _GraphProblem:
         if rows.size == 0:
             return x_pred, x_pred, P_pred
         R = self.noise_cov[np.ix_(rows, rows)]
-        x_lin = x_pred
-        for it in range(max_iter):
-            h, H = ev.at(k, x_lin[: self.n])
-            Hs = self.state_jacobian(H[rows])
-            e = z[rows] - h[rows]
-            Rw = R
-            if self.robust is not None:
-                # Huber weights w of the rows' standardised residuals: R -> W^-1/2 R W^-1/2
-                iw = np.sqrt(np.maximum(1.0, np.abs(e) / np.sqrt(np.diag(R)) / self.robust))
-                Rw = iw[:, None] * R * iw[None, :]
-            S = _symmetrise(Hs @ P_pred @ Hs.T + Rw)
-            K = np.linalg.solve(S, Hs @ P_pred).T
-            x_post = self.clip_mean(x_pred + K @ (e - Hs @ (x_pred - x_lin)))
-            if np.all(np.abs(x_post - x_lin) <= tol) or it == max_iter - 1:
-                break
-            x_lin = x_post
-        return x_lin, x_post, _symmetrise(P_pred - K @ S @ K.T)
 
+        def linearise(x):
+            h, H = ev.at(k, x[: self.n])
+            return h[rows], self.state_jacobian(H[rows])
 
-def _nis_loglik(nu: NDArray[np.float64], S: NDArray[np.float64]) -> tuple[float, float]:
-    L = np.linalg.cholesky(S)
-    w = np.linalg.solve(L, nu)
-    nis = float(w @ w)
-    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
-    return nis, -0.5 * (nis + logdet + nu.size * np.log(2.0 * np.pi))
+        def converged(x_lin, upd) -> bool:
+            return bool(np.all(np.abs(self.clip_mean(upd.mean) - x_lin) <= tol))
+
+        _, last, x_lin, _ = iterated_condition(x_pred, P_pred, z[rows], linearise, R,
+                                               max_iter=max_iter, converged=converged,
+                                               project=self.clip_mean, robust=self.robust)
+        return x_lin, self.clip_mean(last.mean), _symmetrise(last.cov)
 
 
 # --------------------------------------------------------------------------- batch
@@ -458,14 +454,13 @@ class GraphSmoother:
     Parameters
     ----------
     model : MeasurementModel (or an object with the same interface, see module docstring)
+        With ``noise_cov``, the measurement noise covariance R (m, m).
     process : ProcessModel
         Random walk (state θ) or constant velocity (state (θ, θ̇)).
     prior_mean : (n_state,) array_like
         Prior mean of the first frame's state.
     prior_cov : (n_state, n_state) array_like
         Prior covariance of the first frame's state.
-    noise_cov : (m, m) array_like
-        Measurement noise covariance R (e.g. ``model.noise_covariance(0.02)``).
     robust : float, optional
         Huber threshold k (e.g. 1.345), in standard deviations of a whitened measurement
         row: each row whose whitened residual r exceeds k gets the weight k / |r|. A
@@ -486,14 +481,14 @@ class GraphSmoother:
     (``gtsam.Marginals``).
     """
 
-    def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, robust: float | None = None, *,
+    def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, robust: float | None = None,
                  max_iterations: int = 50, step_tolerance: float = 1e-2) -> None:
         if int(max_iterations) != max_iterations or max_iterations < 1:
             raise ValueError(f"max_iterations must be a positive integer, got {max_iterations}")
         if not (np.isfinite(step_tolerance) and step_tolerance > 0):
             raise ValueError(f"step_tolerance must be positive, got {step_tolerance}")
-        self._p = _GraphProblem(model, process, prior_mean, prior_cov, noise_cov, robust)
+        self._p = _GraphProblem(model, process, prior_mean, prior_cov, robust)
         self.max_iterations = int(max_iterations)
         self.step_tolerance = float(step_tolerance)
 
@@ -514,19 +509,15 @@ class GraphSmoother:
         x, P = p.prior_mean.copy(), p.prior_cov.copy()
         for k in range(T):
             if k:
-                F = p.process.transition(t[k] - t[k - 1])
-                Fs[k] = F
-                x = F @ x
-                P = _symmetrise(F @ P @ F.T + p.process.noise(t[k] - t[k - 1]))
+                dt = t[k] - t[k - 1]
+                Fs[k] = p.process.transition(dt)
+                x, P = predict(x, P, Fs[k], p.process.noise(dt))
             xp[k], Pp[k] = x, P
             # the first frame is iterated: its prior may be far from the measurement
             tol = 1e-3 * np.sqrt(np.diag(P))
             _, x, P = p.iterated_update(ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
             xf[k], Pf[k] = x, P
-        xs = xf.copy()
-        for k in range(T - 2, -1, -1):
-            G = np.linalg.solve(Pp[k + 1], Fs[k + 1] @ Pf[k]).T
-            xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
+        xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
         return p.clip_mean(xs)
 
     def run(self, times: ArrayLike, measurements: ArrayLike,
@@ -595,7 +586,7 @@ class GraphSmoother:
                        "seconds_initial": t_init - start, "seconds_optimize": t_lm - t_init,
                        "seconds_marginals": t_marg - t_lm}
         return EstimateSeries(t, p.clip_mean(mean), cov, p.names, p.load_model,
-                              rejected=rejected, diagnostics=diagnostics)
+                              rejected=rejected, diagnostics=diagnostics, process=p.process)
 
 
 # --------------------------------------------------------------------------- online
@@ -603,10 +594,10 @@ class _IncrementalTracker:
     """Shared step logic of the iSAM2 and fixed-lag trackers."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, robust: float | None,
+                 prior_cov: ArrayLike, robust: float | None,
                  relinearize_threshold: ArrayLike | None, max_relinearizations: int,
                  wildfire_threshold: float | None) -> None:
-        self._p = p = _GraphProblem(model, process, prior_mean, prior_cov, noise_cov, robust)
+        self._p = p = _GraphProblem(model, process, prior_mean, prior_cov, robust)
         if int(max_relinearizations) != max_relinearizations or max_relinearizations < 0:
             raise ValueError(f"max_relinearizations must be an integer >= 0, "
                              f"got {max_relinearizations}")
@@ -711,15 +702,14 @@ class _IncrementalTracker:
             graph.add(p.prior_factor())
         else:
             dt = t - self._t_last
-            F = p.process.transition(dt)
-            x_pred = F @ self._x
-            P_pred = _symmetrise(F @ self._P @ F.T + p.process.noise(dt))
+            x_pred, P_pred = predict(self._x, self._P, p.process.transition(dt),
+                                     p.process.noise(dt))
             graph.add(p.process_factor(k, dt))
         nis = loglik = np.nan
         inn = p.innovation(self._ev, k, zv, x_pred, P_pred)  # caches h, H at the prediction
         mf = None
         if inn is not None:
-            nis, loglik = _nis_loglik(inn[1], inn[3])
+            nis, loglik = inn
             mf = p.measurement_factor(self._ev, k, zv)
             graph.add(mf[0])
         # linearise the new measurement where an iterated EKF update converges, so that
@@ -762,9 +752,12 @@ class _IncrementalTracker:
                                                      for e in estimates]),
                        "n_evaluations": self._ev.n_evaluations}
         diagnostics.update(extra or {})
+        extra = extra or {}
         return EstimateSeries(times, mean, cov, p.names, p.load_model, nis=nis,
                               log_likelihood=float(np.nansum(ll)), rejected=rejected,
-                              diagnostics=diagnostics)
+                              diagnostics=diagnostics, process=p.process,
+                              filtered_mean=extra.get("filtered_mean"),
+                              filtered_cov=extra.get("filtered_cov"))
 
     def _validated(self, times: ArrayLike, measurements: ArrayLike):
         t = _check_times(times)
@@ -778,7 +771,7 @@ class ISAM2Tracker(_IncrementalTracker):
 
     Parameters
     ----------
-    model, process, prior_mean, prior_cov, noise_cov, robust
+    model, process, prior_mean, prior_cov, robust
         As for ``GraphSmoother``.
     relinearize_threshold : (n_state,) array_like or float, optional
         A state is relinearised when any component of its linear step exceeds this
@@ -799,11 +792,11 @@ class ISAM2Tracker(_IncrementalTracker):
     previous frame's filtered marginal propagated by the process model.
     """
 
-    def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, robust: float | None = None, *,
+    def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, robust: float | None = None,
                  relinearize_threshold: ArrayLike | None = None, max_relinearizations: int = 10,
                  wildfire_threshold: float | None = None) -> None:
-        super().__init__(model, process, prior_mean, prior_cov, noise_cov, robust,
+        super().__init__(model, process, prior_mean, prior_cov, robust,
                          relinearize_threshold, max_relinearizations, wildfire_threshold)
 
     def _new_solver(self) -> None:
@@ -868,7 +861,7 @@ class FixedLagTracker(_IncrementalTracker):
 
     Parameters
     ----------
-    model, process, prior_mean, prior_cov, noise_cov, robust
+    model, process, prior_mean, prior_cov, robust
         As for ``GraphSmoother``.
     lag : float
         Smoother lag, s (> 0).
@@ -884,15 +877,14 @@ class FixedLagTracker(_IncrementalTracker):
     frames up to ``lag`` seconds after it.
     """
 
-    def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, robust: float | None = None, *,
-                 lag: float, relinearize_threshold: ArrayLike | None = None,
+    def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, lag: float, robust: float | None = None, relinearize_threshold: ArrayLike | None = None,
                  max_relinearizations: int = 10, wildfire_threshold: float = 0.0) -> None:
         lag = float(lag)
         if not (np.isfinite(lag) and lag > 0):
             raise ValueError(f"lag must be positive and finite (seconds), got {lag}")
         self.lag = lag
-        super().__init__(model, process, prior_mean, prior_cov, noise_cov, robust,
+        super().__init__(model, process, prior_mean, prior_cov, robust,
                          relinearize_threshold, max_relinearizations, wildfire_threshold)
 
     def _new_solver(self) -> None:

@@ -1,20 +1,22 @@
 """Kalman-filter load trackers on filterpy: EKF, iterated EKF, UKF and RTS smoothing.
 
 This is the only module of the project that imports filterpy. Both filters wrap a
-filterpy object behind the tracker interface of :mod:`fbgfilter.estimators.tracking`
+filterpy object behind the tracker interface of :mod:`fbgfilter.estimators.sequential`
 (1-D vectors in and out, ``step(t, z) -> Estimate``, ``run(times, Z) -> EstimateSeries``):
 
-* :class:`EKFTracker` — ``filterpy.kalman.ExtendedKalmanFilter`` with the exact Jacobian
-  of the measurement model (one rod solve with sensitivities per update; filterpy's
-  update uses the Joseph form). ``iterations > 1`` gives the iterated EKF (Gauss–Newton
-  on the update's MAP problem: relinearise at the new mean, keep the prediction as the
-  prior), reusing filterpy's update for every iteration.
+* :class:`EKFTracker` — ``filterpy.kalman.ExtendedKalmanFilter``'s prediction and the
+  update of the Gaussian core (:func:`~fbgfilter.estimators.gaussian.condition`: gain,
+  NIS and log|S| from one solve and one Cholesky factor, Joseph-form covariance, as
+  filterpy's) with the exact Jacobian of the measurement model (one rod solve with
+  sensitivities per update). ``iterations > 1`` gives the iterated EKF
+  (:func:`~fbgfilter.estimators.gaussian.iterated_condition`: Gauss–Newton on the
+  update's MAP problem, relinearising at the new mean with the prediction as the prior).
 * :class:`UKFTracker` — ``filterpy.kalman.UnscentedKalmanFilter`` with Merwe scaled
   sigma points. filterpy calls ``hx`` once per sigma point; here all sigma points go
   through the rod in ONE batched ``model.evaluate`` call (sigma points whose θ part
   equals the mean's — the rate directions of a constant-velocity state — are not
   solved again), and the cross-covariance is vectorised.
-* Smoothing (``smooth=True``, the "-rts" methods): a Rauch–Tung–Striebel backward pass
+* Smoothing (``smooth=True``, the "-rts" methods): the core's Rauch–Tung–Striebel pass
   over the stored filtered and predicted moments with the transition F(dt) of every
   step, so irregular time steps are exact. The process model is linear, so this is also
   the unscented RTS smoother (an unscented transform of a linear map is exact);
@@ -34,13 +36,13 @@ import numpy as np
 from filterpy.kalman import (ExtendedKalmanFilter, MerweScaledSigmaPoints,
                              UnscentedKalmanFilter, unscented_transform)
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..estimate import EstimateSeries
 from ..rod import ConvergenceError
 from ..process import ProcessModel
-from .tracking import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
-                       SequentialTracker, guard_covariance)
+from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
+from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
+                         SequentialTracker, guard_covariance)
 
 __all__ = ["EKFTracker", "UKFTracker", "rts_smooth"]
 
@@ -78,84 +80,6 @@ class _WarmEvaluator:
 
     def reset(self) -> None:
         self.base_moment = None
-
-
-class _CholeskyEKF(ExtendedKalmanFilter):
-    """filterpy's ExtendedKalmanFilter with the gain, the NIS and log|S| from one solve
-    with the innovation covariance S and its Cholesky factor, instead of filterpy's
-    explicit ``scipy.linalg.inv(S)`` plus a separate determinant; the same Joseph-form
-    covariance update and attributes (``y``, ``S``, ``K``), plus ``nis`` and ``logdet``.
-    numpy's LAPACK calls are used: scipy's wrappers cost ≈ 35 µs each here."""
-
-    nis: float = float("nan")
-    logdet: float = float("nan")
-
-    def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract):
-        if R is None:
-            R = self.R
-        H = HJacobian(self.x, *args)
-        PHT = self.P @ H.T
-        S = H @ PHT + R
-        L = np.linalg.cholesky(S)  # LinAlgError when S is not positive definite
-        y = residual(z, Hx(self.x, *hx_args))
-        sol = np.linalg.solve(S, np.column_stack([PHT.T, y]))
-        K = sol[:, :-1].T
-        self.S, self.K, self.y = S, K, y
-        self.nis = float(y @ sol[:, -1])
-        self.logdet = float(2.0 * np.sum(np.log(np.diag(L))))
-        if not np.isfinite(self.nis):
-            raise np.linalg.LinAlgError("innovation is not finite")
-        self.x = self.x + K @ y
-        I_KH = self._I - K @ H
-        self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
-        self.z = np.array(z, dtype=float)
-        self.x_post = self.x.copy()
-        self.P_post = self.P.copy()
-        self._log_likelihood = self._likelihood = self._mahalanobis = None
-
-
-def _innovation_stats(y: NDArray[np.float64], S: NDArray[np.float64],
-                      SI: NDArray[np.float64]) -> tuple[float, float]:
-    """(NIS, log|S|) from filterpy's innovation y, its covariance S and inverse SI."""
-    nis = float(y @ SI @ y)
-    sign, logdet = np.linalg.slogdet(S)
-    if sign <= 0 or not np.isfinite(nis):
-        raise np.linalg.LinAlgError("innovation covariance is not positive definite")
-    return nis, float(logdet)
-
-
-def rts_smooth(x_filt: NDArray[np.float64], P_filt: NDArray[np.float64],
-               x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
-               F: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Rauch–Tung–Striebel backward pass.
-
-    Parameters
-    ----------
-    x_filt, P_filt : (T, n), (T, n, n)
-        Filtered moments.
-    x_pred, P_pred : (T, n), (T, n, n)
-        Predicted moments of each frame (before its update), as used by the filter.
-    F : (T, n, n)
-        Transition into each frame (F[k] maps frame k−1 to frame k; F[0] is unused).
-
-    Returns
-    -------
-    x_smooth (T, n), P_smooth (T, n, n)
-    """
-    T = x_filt.shape[0]
-    xs = np.array(x_filt, dtype=float)
-    Ps = np.array(P_filt, dtype=float)
-    for k in range(T - 2, -1, -1):
-        A = F[k + 1] @ P_filt[k]  # (P_filt F^T)^T
-        try:
-            C = cho_solve(cho_factor(P_pred[k + 1], check_finite=False), A,
-                          check_finite=False).T
-        except LinAlgError:
-            C = np.linalg.lstsq(P_pred[k + 1], A, rcond=None)[0].T
-        xs[k] = x_filt[k] + C @ (xs[k + 1] - x_pred[k + 1])
-        Pk = P_filt[k] + C @ (Ps[k + 1] - P_pred[k + 1]) @ C.T
-        Ps[k] = 0.5 * (Pk + Pk.T)
-    return xs, Ps
 
 
 class _KalmanTracker(SequentialTracker):
@@ -204,11 +128,10 @@ class EKFTracker(_KalmanTracker):
     Parameters
     ----------
     model : MeasurementModel or duck-typed equivalent (see :class:`SequentialTracker`)
+        With ``noise_cov``, the measurement noise covariance R (m, m).
     process : ProcessModel
     prior_mean : (n_state,), prior_cov : (n_state, n_state)
         State prior at the first step's time (or ``t0``).
-    noise_cov : (m, m)
-        Measurement noise covariance R.
     gate : float or None
         NIS gate probability (default 0.999); None disables gating.
     iterations : int
@@ -224,11 +147,11 @@ class EKFTracker(_KalmanTracker):
         :meth:`run` returns RTS-smoothed estimates.
     max_rejections, freeze_snr, reinitialise, t0
         Track-loss handling, locations of weak loads, time of the prior: see
-        :class:`~fbgfilter.estimators.tracking.SequentialTracker`.
+        :class:`~fbgfilter.estimators.sequential.SequentialTracker`.
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
+                 prior_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
                  iterations: int = 1, step_tol: float = 1e-3, smooth: bool = False,
                  max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
                  freeze_snr: float | None = DEFAULT_FREEZE_SNR,
@@ -238,12 +161,13 @@ class EKFTracker(_KalmanTracker):
         if not (np.isfinite(step_tol) and step_tol > 0):
             raise ValueError(f"step_tol must be positive, got {step_tol!r}")
         super().__init__(model=model, process=process, prior_mean=prior_mean,
-                         prior_cov=prior_cov, noise_cov=noise_cov, gate=gate,
+                         prior_cov=prior_cov, gate=gate,
                          max_rejections=max_rejections, freeze_snr=freeze_snr,
                          reinitialise=reinitialise, t0=t0, smooth=smooth)
         self.iterations = int(iterations)
         self.step_tol = float(step_tol)
-        kf = _CholeskyEKF(dim_x=self.n_state, dim_z=self.n_meas)
+        # filterpy's EKF does the prediction; the update is the Gaussian core's
+        kf = ExtendedKalmanFilter(dim_x=self.n_state, dim_z=self.n_meas)
         kf.x = self.prior_mean.copy()  # 1-D state: filterpy's algebra works on 1-D arrays
         kf.P = self.prior_cov.copy()
         kf.R = self.noise_cov
@@ -276,31 +200,34 @@ class EKFTracker(_KalmanTracker):
 
     def _update(self, z, rows, R, limit):
         kf = self._kf
-        x_pred, P_pred = kf.x.copy(), kf.P.copy()
+        x_pred, P_pred = kf.x, kf.P
         h, H = self._linearise(x_pred, rows)
-        kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: h, R=R)
-        nis, logdet = kf.nis, kf.logdet
+        first = condition(x_pred, P_pred, z, h, H, R)
         # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
         # linearisation at the prediction, which can be poor when the prediction is
         # uncertain (e.g. the curvature profile's kink at the load after a gap)
-        rescue = np.isfinite(limit) and nis > limit
+        rescue = np.isfinite(limit) and first.nis > limit
         n_iter = max(self.iterations, RESCUE_ITERATIONS) if rescue else self.iterations
-        if n_iter == 1:
-            return Innovation(nis, logdet, kf.K, kf.S, kf.y)
-        x_i = kf.x
-        for _ in range(1, n_iter):
-            x_i = self.constraints.clip(x_i)
-            h_i, H_i = self._linearise(x_i, rows)
-            h_pred = h_i + H_i @ (x_pred - x_i)  # h linearised at x_i, evaluated at x_pred
-            kf.x, kf.P = x_pred.copy(), P_pred.copy()
-            kf.update(z, HJacobian=lambda _x: H_i, Hx=lambda _x: h_pred, R=R)
-            step = kf.x - x_i
-            x_i = kf.x
-            if np.all(np.abs(step) <= self.step_tol * np.sqrt(np.maximum(np.diag(kf.P), 0))):
-                break
+        last = first
+        if n_iter > 1:
+            tol = self.step_tol
+
+            def linearise(x):
+                return (h, H) if x is x_pred else self._linearise(x, rows)
+
+            def converged(x_lin, upd: Update) -> bool:
+                # the EKF relinearises at least once: never converged at the prediction
+                return x_lin is not x_pred and bool(np.all(
+                    np.abs(upd.mean - x_lin) <= tol * np.sqrt(np.maximum(np.diag(upd.cov), 0))))
+
+            _, last, _, _ = iterated_condition(x_pred, P_pred, z, linearise, R,
+                                               max_iter=n_iter, converged=converged,
+                                               project=self.constraints.clip, first=first)
+        kf.x, kf.P = last.mean, last.cov
+        nis = first.nis
         if rescue:
-            nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(kf.x))
-        return Innovation(nis, logdet, kf.K, kf.S, kf.y)
+            nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(last.mean))
+        return Innovation(nis, first.logdet, last.gain, last.S, last.y)
 
     def _map_nis(self, z, rows, R, x_pred, P_pred, x_map) -> float:
         """Nonlinear NIS: twice the MAP cost of the update at x_map,
@@ -343,7 +270,7 @@ class UKFTracker(_KalmanTracker):
 
     Parameters
     ----------
-    model, process, prior_mean, prior_cov, noise_cov, gate, smooth, max_rejections,
+    model, process, prior_mean, prior_cov, gate, smooth, max_rejections,
     freeze_snr, reinitialise, t0
         As :class:`EKFTracker`.
     alpha, beta, kappa : float
@@ -358,13 +285,13 @@ class UKFTracker(_KalmanTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, noise_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
+                 prior_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
                  alpha: float | None = None, beta: float = 2.0, kappa: float = 0.0,
                  smooth: bool = False, max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
                  freeze_snr: float | None = DEFAULT_FREEZE_SNR,
                  reinitialise: Callable | None = None, t0: float | None = None) -> None:
         super().__init__(model=model, process=process, prior_mean=prior_mean,
-                         prior_cov=prior_cov, noise_cov=noise_cov, gate=gate,
+                         prior_cov=prior_cov, gate=gate,
                          max_rejections=max_rejections, freeze_snr=freeze_snr,
                          reinitialise=reinitialise, t0=t0, smooth=smooth)
         if alpha is None:
@@ -423,5 +350,5 @@ class UKFTracker(_KalmanTracker):
         it = iter(Zs)
         kf.update(z, R=R, hx=lambda _s: next(it))
         self._stale = True
-        nis, logdet = _innovation_stats(kf.y, kf.S, kf.SI)
+        nis, logdet = innovation_statistics(kf.y, kf.S)
         return Innovation(nis, logdet, kf.K, kf.S, kf.y)

@@ -1,0 +1,305 @@
+"""Load tracking over time: the one-call façade :func:`track` and :func:`make_tracker`.
+
+The pieces live below this module, imports running one way:
+
+* :mod:`~fbgfilter.estimators.gaussian` — the Gaussian update core (pure functions);
+* :mod:`~fbgfilter.estimators.sequential` — the sequential-tracker base (gating,
+  constraints, covariance guard, defaults);
+* :mod:`~fbgfilter.estimators.kalman` (filterpy) and :mod:`~fbgfilter.estimators.graph`
+  (gtsam) — the trackers, imported here only when a method asks for them;
+* :mod:`~fbgfilter.estimators.initialisation` — the prior and re-acquisition from
+  snapshots;
+* :mod:`~fbgfilter.estimators.tuning` — process noise and process choice.
+
+Every tracker is built the same way, ``Tracker(*, model, process, prior_mean, prior_cov,
+<method options>)`` with R from ``model.noise_cov``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..estimate import Estimate, EstimateSeries
+from ..loads import LoadModel
+from ..process import ProcessModel
+from ..sensor import Sensor, require_sensor
+from .._validate import check_times as _check_times
+from .initialisation import initial_state, snapshot_frame, snapshot_reinitialiser
+from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
+                         Innovation, SequentialTracker, StateConstraints, guard_covariance,
+                         nis_threshold, state_names)
+from .tuning import (DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice, choose_process,
+                     default_process_noise, rod_scales, tune_noise, tuning_frames)
+
+__all__ = ["METHODS", "make_tracker", "track"]
+
+# re-exported for the old import paths (fbgfilter.estimators.tracking.<name>)
+_REEXPORTS = (DEFAULT_FREEZE_SNR, DEFAULT_MAX_REJECTIONS, DEFAULT_TUNE_FRAMES, Innovation,
+              SequentialTracker, StateConstraints, guard_covariance, nis_threshold,
+              state_names, NoiseTuning, ProcessChoice, choose_process, default_process_noise,
+              rod_scales, tune_noise, tuning_frames, initial_state, snapshot_frame,
+              snapshot_reinitialiser)
+
+#: methods of :func:`track`
+METHODS = ("ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts", "smoother", "isam2",
+           "fixed-lag")
+KALMAN_METHODS = METHODS[:6]
+GRAPH_METHODS = METHODS[6:]
+#: :func:`track` warns when more than this fraction of the frames was re-acquired
+REACQUIRE_WARN_FRACTION = 0.1
+#: iterations of the iterated EKF ("iekf", "iekf-rts") unless given
+IEKF_ITERATIONS = 5
+
+
+def _check_method(method: str) -> str:
+    m = str(method).lower()
+    if m not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return m
+
+
+def _tracker_class(method: str):
+    if method in KALMAN_METHODS:
+        from . import kalman
+
+        return kalman.UKFTracker if method.startswith("ukf") else kalman.EKFTracker
+    from . import graph
+
+    return {"smoother": graph.GraphSmoother, "isam2": graph.ISAM2Tracker,
+            "fixed-lag": graph.FixedLagTracker}[method]
+
+
+def _kalman_gate(gate: float | bool | None) -> float | None:
+    """The Kalman filters' gate from :func:`track`'s: None → the default, False → off."""
+    if gate is None:
+        return DEFAULT_GATE
+    if gate is False:
+        return None
+    return gate
+
+
+def _method_options(method: str, gate: float | bool | None, robust: float | None,
+                    lag: float | None, method_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The method-specific constructor options of a :func:`track` method, checked.
+
+    Raises ValueError for an explicit ``gate``, ``robust`` or ``lag`` that does not apply
+    to the method, a missing ``lag`` for "fixed-lag", and keyword arguments the tracker
+    does not take.
+    """
+    kalman = method in KALMAN_METHODS
+    wrong = [name for name, value, applies in (("gate", gate, kalman),
+                                               ("robust", robust, not kalman),
+                                               ("lag", lag, method == "fixed-lag"))
+             if value is not None and not applies]
+    if wrong:
+        where = {"gate": "the Kalman filters (" + ", ".join(KALMAN_METHODS) + ")",
+                 "robust": "the factor graphs (" + ", ".join(GRAPH_METHODS) + ")",
+                 "lag": "method='fixed-lag'"}
+        raise ValueError("; ".join(f"{name} applies to {where[name]} only, not to "
+                                   f"method={method!r}" for name in wrong))
+    if method == "fixed-lag" and lag is None:
+        raise ValueError("method='fixed-lag' needs lag (seconds)")
+    opts = dict(method_kwargs)
+    fixed: dict[str, Any] = {}
+    if kalman:
+        fixed["smooth"] = method.endswith("-rts")
+        opts["gate"] = _kalman_gate(gate)
+        if method.startswith("iekf"):
+            opts.setdefault("iterations", IEKF_ITERATIONS)
+    else:
+        opts["robust"] = robust
+        if method == "fixed-lag":
+            opts["lag"] = lag
+    cls = _tracker_class(method)
+    params = inspect.signature(cls.__init__).parameters
+    allowed = [p for p in params if p not in ("self", "model", "process", "prior_mean",
+                                              "prior_cov") and p not in fixed]
+    unknown = sorted(set(opts) - set(allowed))
+    if unknown:
+        clash = [k for k in unknown if k in fixed]
+        hint = f" ({', '.join(clash)} follows from the method name)" if clash else ""
+        raise ValueError(f"method={method!r} does not take {', '.join(unknown)}{hint}; "
+                         f"its options are {', '.join(allowed)}")
+    opts.update(fixed)
+    return opts
+
+
+def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
+                 prior_cov: ArrayLike, gate: float | bool | None = None,
+                 robust: float | None = None, lag: float | None = None,
+                 **method_kwargs: Any):
+    """The tracker of a :func:`track` method name.
+
+    Parameters
+    ----------
+    method : str
+        "ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts" (Kalman filters of
+        :mod:`~fbgfilter.estimators.kalman`), "smoother", "isam2", "fixed-lag" (factor
+        graphs of :mod:`~fbgfilter.estimators.graph`).
+    model : MeasurementModel
+        With ``noise_cov`` (R) set.
+    process : ProcessModel
+    prior_mean : (n_state,), prior_cov : (n_state, n_state)
+    gate : float, False or None
+        NIS gate probability of the Kalman filters; None: the default (0.999), False:
+        no gating.
+    robust : float, optional
+        Huber threshold of the factor graphs (None: Gaussian).
+    lag : float, optional
+        Smoother lag, s (required by "fixed-lag").
+    **method_kwargs
+        Further options of the chosen tracker's constructor (e.g. ``alpha`` for the
+        UKF, ``iterations`` for the IEKF, ``reinitialise`` for the Kalman filters).
+
+    Raises
+    ------
+    ValueError
+        An unknown method; an explicit ``gate``, ``robust`` or ``lag`` that does not
+        apply to the method; "fixed-lag" without ``lag``; an option the tracker does not
+        take.
+    """
+    method = _check_method(method)
+    opts = _method_options(method, gate, robust, lag, method_kwargs)
+    return _tracker_class(method)(model=model, process=process, prior_mean=prior_mean,
+                                  prior_cov=prior_cov, **opts)
+
+
+def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
+          loads: str | LoadModel = "point:1", method: str = "ukf",
+          process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
+          prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
+          gate: float | bool | None = None, robust: float | None = None,
+          lag: float | None = None, tune_frames: int | None = None, axial: bool = False,
+          **tracker_kwargs: Any) -> EstimateSeries:
+    """Track the loads on a rod over a recording — the one-call entry point.
+
+    ``series = fg.track(sensor, times, z, loads="point:1", method="ukf")``
+
+    Parameters
+    ----------
+    sensor : Sensor
+        The instrument: rod, stations or fiber (or calibration), noise (must be known),
+        temperature (a fiber sensor tracks a uniform temperature change "dT" by
+        default), solver options.
+    times : (T,) array_like
+        Strictly increasing time stamps, s (irregular steps allowed).
+    z : (T, M, 2) or (T, M, C) array_like
+        The recording in the sensor's units: curvature (u1, u2) in 1/m per frame and
+        station, or Bragg wavelengths in nm per frame, station and core (a fiber or
+        calibration sensor). NaN for a missing value; an all-NaN frame is dropped.
+    loads : str or LoadModel
+        Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1".
+    method : str
+        "ekf", "iekf" (iterated EKF), "ukf", "ekf-rts", "iekf-rts", "ukf-rts" (filter +
+        Rauch–Tung–Striebel smoother), or the factor graphs "smoother" (gtsam batch),
+        "isam2", "fixed-lag" (needs ``lag``, s).
+    process : {"auto", "random_walk", "constant_velocity"} or ProcessModel
+        Motion model of θ. "auto" (default): both kinds are fitted (see
+        ``process_noise``) and the one with the larger innovation log-likelihood on the
+        tuning frames is used (:func:`~fbgfilter.estimators.tuning.choose_process`) —
+        constant velocity for loads that move smoothly, random walk for loads that jump
+        or jitter. With constant velocity the state holds θ and its rates
+        ("<name>.rate"): ``mean`` is then (T, 2n), and ``series.theta`` is always θ
+        (T, n). A ProcessModel fixes the process noise too.
+    process_noise : "auto", "rod" or (n,) array_like
+        Spectral density of the process noise.
+
+        * "auto" (default): start from the rod-scale density of
+          :func:`~fbgfilter.estimators.tuning.default_process_noise` (every component
+          wanders by 10 % of its rod scale — L for locations and widths, EI/L² for
+          forces and resultants, 1 K for dT — over the recording's duration), then fit
+          one factor for the locations, one for the widths of distributed loads and one
+          for everything else to ``tune_frames`` frames (the whole recording if
+          shorter, else that many spread evenly over it) by maximising the EKF
+          innovation log-likelihood (R stays the sensor's). Costs about 30–60 EKF passes
+          over those frames per candidate kind.
+        * "rod": the rod-scale density, untuned.
+        * an array: q per θ component (θ²/s for a random walk, θ²/s³ for constant
+          velocity; with ``process="auto"`` an array is a random walk's density).
+    prior : Estimate or (mean, cov), optional
+        Prior of θ (or of the full state) at the first frame. Default: the snapshot
+        estimate of the first usable frame with its covariance × 100.
+    gate : float, False or None
+        NIS gate probability of the Kalman filters; None: the default 0.999; False: no
+        gating. Not for the factor graphs (ValueError).
+    robust : float, optional
+        Huber threshold of the factor graphs (default: Gaussian). Not for the Kalman
+        filters (ValueError).
+    lag : float, optional
+        Smoother lag, s; "fixed-lag" only, and required there.
+    tune_frames : int, optional
+        Frames scored by the "auto" tuning (default 300).
+    axial : bool
+        Track the axial force component of point loads too.
+    **tracker_kwargs
+        Passed to the tracker (e.g. ``alpha`` for the UKF, ``iterations`` for the IEKF);
+        an option the method's tracker does not take is a ValueError.
+
+    Returns
+    -------
+    EstimateSeries
+        ``times``, ``mean`` (T, n_state), ``cov`` (T, n_state, n_state), ``theta``
+        (T, n), ``names``, ``loads(k)``, ``magnitudes``/``magnitude_std``, ``nis``,
+        ``log_likelihood``, ``rejected``; typed fields ``method``, ``process`` (the
+        ProcessModel used), ``tuning`` (a NoiseTuning or None), and for smoothers
+        ``filtered_mean``/``filtered_cov`` (also as ``series.filtered``). Diagnostics
+        also hold "method", "process", "noise_cov", "initial" (how the prior was
+        obtained), "tuning", "process_log_likelihood" (kind -> log-likelihood of the
+        candidates of ``process="auto"``), "tuning_passes" (EKF passes the choice took)
+        and "model".
+
+    Raises
+    ------
+    TypeError
+        The first argument is not a Sensor (the old ``track(times, curvature, rod=...)``
+        form).
+    ValueError
+        Unknown sensor noise, bad shapes, an option that does not apply to the method.
+    """
+    sensor = require_sensor(sensor, "track", "fg.track(sensor, times, z, loads='point:1')")
+    method = _check_method(method)
+    options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
+    sensor.require_noise("track")
+    t = _check_times(times)
+    T = t.size
+    data = sensor.check_measurements(z, frames=True)
+    if data.shape[0] != T:
+        raise ValueError(f"z has {data.shape[0]} frames but times has {T}: one frame per "
+                         f"time stamp")
+    Z = sensor.model_measurements(data)
+    model = sensor.model(loads, axial)
+    if tune_frames is None:
+        tune_frames = DEFAULT_TUNE_FRAMES
+    gate_kf = _kalman_gate(gate)
+    choice = choose_process(model, t, Z, process=process, process_noise=process_noise,
+                            prior=prior, gate=gate_kf, tune_frames=tune_frames)
+    proc, x0, P0 = choice.process, choice.prior_mean, choice.prior_cov
+
+    if method in KALMAN_METHODS and "reinitialise" not in options:
+        options["reinitialise"] = snapshot_reinitialiser(model, gate=gate_kf)
+    tracker = _tracker_class(method)(model=model, process=proc, prior_mean=x0,
+                                     prior_cov=P0, **options)
+    series = tracker.run(t, Z)
+    diag = dict(series.diagnostics)
+    n_reacq = int(np.sum(diag.get("reacquired", 0)))
+    if n_reacq > max(5, REACQUIRE_WARN_FRACTION * T):
+        warnings.warn(f"the track was re-acquired from a snapshot in {n_reacq} of {T} frames: "
+                      f"the frames keep disagreeing with the prediction (a load model with "
+                      f"too few loads, too little process noise, or a sensor noise too "
+                      f"small); the estimates are then close to per-frame snapshots",
+                      RuntimeWarning, stacklevel=2)
+    diag.update({"method": method, "process": proc, "noise_cov": model.noise_cov,
+                 "initial": choice.initial, "tuning": choice.tuning,
+                 "process_log_likelihood": dict(choice.log_likelihood),
+                 "tuning_passes": choice.n_evaluations, "model": model})
+    return EstimateSeries(series.times, series.mean, series.cov, series.names,
+                          series.load_model, nis=series.nis,
+                          log_likelihood=series.log_likelihood, rejected=series.rejected,
+                          diagnostics=diag, method=method, process=proc,
+                          tuning=choice.tuning, filtered_mean=series.filtered_mean,
+                          filtered_cov=series.filtered_cov)

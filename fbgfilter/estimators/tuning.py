@@ -1,0 +1,392 @@
+"""Process noise and process choice of the trackers.
+
+:func:`default_process_noise` sets the process noise from the rod's scales;
+:func:`tune_noise` fits scale factors of the process (and measurement) noise to a
+recording by maximising the innovation log-likelihood of an EKF pass;
+:func:`choose_process` picks the motion model ("auto": random walk or constant velocity,
+whichever has the larger likelihood on :func:`tuning_frames`) and the prior of
+:func:`fbgfilter.track`. The EKF is imported inside the functions that run it, so that
+``import fbgfilter`` does not load filterpy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..estimate import Estimate
+from ..process import ProcessModel
+from ..rod import ConvergenceError
+from .._validate import check_times as _check_times
+from .initialisation import initial_state
+from .sequential import DEFAULT_GATE, model_noise_cov, rod_scales, with_noise_cov
+
+__all__ = [
+    "AUTO_MAX_EVALUATIONS",
+    "AUTO_PROCESSES",
+    "DEFAULT_TUNE_FRAMES",
+    "NoiseTuning",
+    "ProcessChoice",
+    "WANDER_FRACTION",
+    "choose_process",
+    "default_process_noise",
+    "rod_scales",
+    "tune_noise",
+    "tuning_frames",
+]
+
+#: frames of a recording used by the automatic process-noise tuning of :func:`track`
+DEFAULT_TUNE_FRAMES = 300
+#: filter passes at most per candidate of the automatic tuning (a candidate that fits
+#: the recording badly, e.g. constant velocity for a jittering load, converges slowly
+#: and is not chosen anyway)
+AUTO_MAX_EVALUATIONS = 60
+
+
+# --------------------------------------------------------------------------- defaults
+#: default process noise: each θ component wanders by this fraction of its rod scale
+#: over the recording
+WANDER_FRACTION = 0.1
+
+
+def default_process_noise(model: Any, kind: str = "random_walk", duration: float = 1.0,
+                          fraction: float = WANDER_FRACTION) -> ProcessModel:
+    """Process model whose components wander by ``fraction`` of their rod scale over
+    ``duration`` seconds.
+
+    Spectral densities q_i = (fraction · scale_i)² / duration (random walk, θ²/s) or
+    (fraction · scale_i)² / duration³ (constant velocity, θ²/s³), with the scales of
+    :func:`rod_scales`. :func:`track` multiplies these by factors tuned on the recording.
+    """
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be positive, got {duration}")
+    if not (np.isfinite(fraction) and fraction > 0):
+        raise ValueError(f"fraction must be positive, got {fraction}")
+    sc = fraction * rod_scales(model)
+    power = 1.0 if kind == "random_walk" else 3.0
+    return ProcessModel(kind, sc ** 2 / duration ** power)
+
+
+def _default_groups(model: Any) -> list[NDArray[np.int64]]:
+    """Tuning groups of θ: load locations (s, c), distributed-load widths (w), and
+    everything else (forces, dT).
+
+    A width is only weakly observable (its curvature signature is of second order) and
+    changes at its own pace, so it gets its own factor rather than sharing the
+    locations' (which the data fix much more tightly)."""
+    lm = getattr(model, "load_model", None)
+    n = int(model.n_params)
+    if lm is None:
+        return [np.arange(n)]
+    loc = np.sort(np.asarray([b.location for b in lm.blocks], dtype=int))
+    width = np.sort(np.asarray([b.width for b in lm.blocks if b.width is not None],
+                               dtype=int))
+    rest = np.setdiff1d(np.arange(n), np.concatenate([loc, width]))
+    return [g for g in (loc, width, rest) if g.size]
+
+
+# --------------------------------------------------------------------------- tuning
+@dataclass(frozen=True, eq=False)
+class NoiseTuning:
+    """Result of :func:`tune_noise`.
+
+    Attributes
+    ----------
+    process_scale : (G,) factors applied to the spectral density of each group
+    measurement_scale : float, factor applied to R
+    groups : tuple of (k,) int arrays, θ indices of each process-noise group
+    process : ProcessModel, the tuned process model
+    noise_cov : (m, m), the tuned R
+    log_likelihood : float, (robust) innovation log-likelihood at the optimum
+    n_evaluations : int, filter passes used
+    """
+
+    process_scale: NDArray[np.float64]
+    measurement_scale: float
+    groups: tuple[NDArray[np.int64], ...]
+    process: ProcessModel
+    noise_cov: NDArray[np.float64]
+    log_likelihood: float
+    n_evaluations: int
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+
+
+def tune_noise(model: Any, process: ProcessModel, times: ArrayLike, measurements: ArrayLike,
+               prior_mean: ArrayLike, prior_cov: ArrayLike, *,
+               tune_process: bool = True, tune_measurement: bool = True,
+               groups: Sequence[ArrayLike] | None = None, gate: float | None = DEFAULT_GATE,
+               bounds: tuple[float, float] = (1e-6, 1e6), max_evaluations: int = 150,
+               xtol: float = 0.01, ftol: float = 1e-3,
+               segments: Sequence[tuple[int, int, ArrayLike, ArrayLike]] | None = None
+               ) -> NoiseTuning:
+    """Fit scale factors of the process and measurement noise to a recording.
+
+    Maximises the innovation log-likelihood of an extended Kalman filter pass over the
+    recording with respect to log scale factors: one factor per group of θ components
+    for the process noise (Q of the group's components, and of their rates, multiplied
+    by it), one factor for R. Frames beyond the NIS gate are rejected in the pass and
+    scored with the Huber-type tail of :func:`robust_log_likelihood`, so outliers
+    do not drive the fit. One factor: ``scipy.optimize.minimize_scalar`` (bounded);
+    several: Nelder–Mead on the log factors.
+
+    Parameters
+    ----------
+    model, process, prior_mean, prior_cov
+        As for the trackers (the starting point of the fit); R is ``model.noise_cov``.
+    times : (T,), measurements : (T, m)
+    tune_process, tune_measurement : bool
+        Which noise to fit (at least one).
+    groups : sequence of index arrays, optional
+        θ indices sharing one process factor (default: all θ in one group).
+    gate : float or None
+        NIS gate of the filter pass.
+    bounds : (lo, hi)
+        Range of every factor.
+    max_evaluations : int
+        Filter passes at most.
+    xtol : float
+        Tolerance on the log factors (0.01 ≈ 1 %).
+    ftol : float
+        Tolerance on the log-likelihood (Nelder–Mead).
+    segments : sequence of (start, stop, prior_mean, prior_cov), optional
+        Score only these frame ranges ``[start, stop)`` of the recording, each filtered
+        independently from its own prior (e.g. a few stretches spread over a long
+        recording); ``prior_mean``/``prior_cov`` of the call are then unused. Default:
+        the whole recording from (``prior_mean``, ``prior_cov``).
+
+    Returns
+    -------
+    NoiseTuning
+    """
+    from .kalman import EKFTracker
+
+    if not (tune_process or tune_measurement):
+        raise ValueError("tune_process and tune_measurement are both False: nothing to tune")
+    lo, hi = float(bounds[0]), float(bounds[1])
+    if not (0 < lo < 1 < hi < np.inf):
+        raise ValueError(f"bounds must satisfy 0 < lo < 1 < hi, got {bounds}")
+    n = int(model.n_params)
+    if groups is None:
+        grp = [np.arange(n)]
+    else:
+        grp = [np.atleast_1d(np.asarray(g, dtype=int)) for g in groups]
+        allidx = np.concatenate(grp) if grp else np.zeros(0, int)
+        if allidx.size == 0 or np.any(allidx < 0) or np.any(allidx >= n) or \
+                np.unique(allidx).size != allidx.size:
+            raise ValueError(f"groups must be disjoint, non-empty index arrays into θ (n={n})")
+    R0 = model_noise_cov(model)
+    t = _check_times(times)
+    Z = np.asarray(measurements, dtype=float)
+    if segments is None:
+        segs = [(0, t.size, prior_mean, prior_cov)]
+    else:
+        segs = list(segments)
+        for a, b, *_ in segs:
+            if not (0 <= a < b <= t.size):
+                raise ValueError(f"segments must be frame ranges inside [0, {t.size}), got "
+                                 f"({a}, {b})")
+    q0 = process.spectral_density
+    n_q = len(grp) if tune_process else 0
+    dim = n_q + (1 if tune_measurement else 0)
+    box = (np.log(lo), np.log(hi))
+    evals = {"n": 0}
+
+    def unpack(u):
+        qs = np.ones(len(grp))
+        if tune_process:
+            qs = np.exp(u[:n_q])
+        rs = float(np.exp(u[n_q])) if tune_measurement else 1.0
+        return qs, rs
+
+    def scaled(qs):
+        q = q0.copy()
+        for g, s in zip(grp, qs):
+            q[g] = q0[g] * s
+        return process.with_density(q)
+
+    def objective(u):
+        u = np.clip(np.atleast_1d(u), *box)
+        qs, rs = unpack(u)
+        evals["n"] += 1
+        ll = 0.0
+        proc = scaled(qs)
+        try:
+            for a, b, m0, P0 in segs:
+                trk = EKFTracker(model=model if rs == 1.0 else with_noise_cov(model, R0 * rs),
+                                 process=proc, prior_mean=m0, prior_cov=P0, gate=gate)
+                ll += float(np.nansum(trk.forward(t[a:b], Z[a:b])["robust_log_likelihood"]))
+        except (ConvergenceError, np.linalg.LinAlgError, FloatingPointError):
+            return 1e300
+        return -ll if np.isfinite(ll) else 1e300
+
+    from scipy.optimize import minimize, minimize_scalar
+
+    if dim == 1:
+        res = minimize_scalar(objective, bounds=box, method="bounded",
+                              options={"xatol": xtol, "maxiter": max_evaluations})
+        u_opt = np.atleast_1d(res.x)
+        f_opt = float(res.fun)
+    else:
+        u0 = np.zeros(dim)
+        simplex = np.vstack([u0] + [u0 + np.log(10.0) * np.eye(dim)[i] for i in range(dim)])
+        res = minimize(objective, u0, method="Nelder-Mead",
+                       options={"initial_simplex": simplex, "xatol": xtol, "fatol": ftol,
+                                "maxfev": max_evaluations})
+        u_opt = np.clip(res.x, *box)
+        f_opt = float(res.fun)
+    qs, rs = unpack(u_opt)
+    return NoiseTuning(process_scale=qs, measurement_scale=rs, groups=tuple(grp),
+                       process=scaled(qs), noise_cov=R0 * rs, log_likelihood=-f_opt,
+                       n_evaluations=evals["n"],
+                       diagnostics={"at_bound": bool(np.any(np.isclose(u_opt, box[0]) |
+                                                            np.isclose(u_opt, box[1])))})
+
+
+def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[np.int64]:
+    """Frames the automatic tuning scores: all of a recording with at most ``frames``
+    frames, else ``frames`` frames spread evenly over it (every k-th).
+
+    Spreading the frames (rather than scoring the first ones, or a few short stretches)
+    lets the fit see how the loads move over the whole recording: a slow motion looks
+    linear over a short stretch, where the likelihood of a constant-velocity model then
+    prefers (wrongly) no process noise at all. The process noise is a spectral density,
+    so it is estimated at the coarser frame interval and applies at the full rate."""
+    if n_frames <= frames:
+        return np.arange(n_frames)
+    return np.unique(np.linspace(0, n_frames - 1, int(frames)).round().astype(int))
+
+
+#: filter passes at most per candidate of the automatic tuning (a candidate that fits
+#: the recording badly, e.g. constant velocity for a jittering load, converges slowly
+#: and is not chosen anyway)
+AUTO_MAX_EVALUATIONS = 60
+#: process kinds that ``process="auto"`` chooses between
+AUTO_PROCESSES = ("random_walk", "constant_velocity")
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessChoice:
+    """Result of :func:`choose_process`: the process model a tracker should use.
+
+    Attributes
+    ----------
+    process : ProcessModel
+    prior_mean : (n_state,), prior_cov : (n_state, n_state)
+        The tracker's prior for that process model.
+    initial : dict
+        How the prior was obtained ("source", "frame").
+    tuning : NoiseTuning or None
+        The fit of the chosen model (None when the noise was not tuned).
+    log_likelihood : dict
+        Innovation log-likelihood on the tuning frames of each candidate kind.
+    n_evaluations : int
+        Filter passes over the tuning frames, all candidates together.
+    """
+
+    process: ProcessModel
+    prior_mean: NDArray[np.float64]
+    prior_cov: NDArray[np.float64]
+    initial: dict
+    tuning: NoiseTuning | None
+    log_likelihood: Mapping[str, float]
+    n_evaluations: int = 0
+
+
+def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
+                   *, process: str | ProcessModel = "auto",
+                   process_noise: str | ArrayLike = "auto",
+                   prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
+                   gate: float | None = DEFAULT_GATE,
+                   tune_frames: int = DEFAULT_TUNE_FRAMES) -> ProcessChoice:
+    """The process model (motion model and noise) and prior of :func:`track`.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+    times : (T,) s, measurements : (T, m)
+    process : {"auto", "random_walk", "constant_velocity"} or ProcessModel
+        "auto": fit both kinds and keep the one with the larger innovation
+        log-likelihood on the tuning frames (both have one noise factor per group, so
+        this is also the AIC choice). A ProcessModel is used as it is.
+    process_noise : "auto", "rod" or (n,) array_like
+        "auto": rod-scale density tuned on the frames of :func:`tuning_frames`; "rod":
+        the rod-scale density untuned ("auto" kinds then compared by the likelihood of
+        one pass each); an array: q per θ component of the named kind (of a random
+        walk with ``process="auto"``).
+    prior : as for :func:`track`
+    gate : NIS gate of the tuning passes
+    tune_frames : int, frames scored (spread over the recording)
+
+    Returns
+    -------
+    ProcessChoice
+    """
+    t = _check_times(times)
+    Z = np.asarray(measurements, dtype=float)
+    T, n = t.size, int(model.n_params)
+    if int(tune_frames) != tune_frames or tune_frames < 3:
+        raise ValueError(f"tune_frames must be an integer >= 3, got {tune_frames}")
+    duration = float(t[-1] - t[0]) if T > 1 else 1.0
+    if isinstance(process, ProcessModel):
+        if process.n_params != n:
+            raise ValueError(f"process has {process.n_params} parameters, the model {n}")
+        x0, P0, info = initial_state(model, Z, process, prior=prior)
+        return ProcessChoice(process, x0, P0, info, None, {}, 0)
+    kind = str(process)
+    if kind not in ("auto",) + AUTO_PROCESSES:
+        raise ValueError(f"process must be 'auto', 'random_walk', 'constant_velocity' or a "
+                         f"ProcessModel, got {process!r}")
+    kinds = AUTO_PROCESSES if kind == "auto" else (kind,)
+    if isinstance(process_noise, str):
+        if process_noise not in ("auto", "rod"):
+            raise ValueError(f"process_noise must be 'auto', 'rod' or an array, got "
+                             f"{process_noise!r}")
+        candidates = [default_process_noise(model, k, duration) for k in kinds]
+    else:
+        q = np.broadcast_to(np.asarray(process_noise, dtype=float), (n,))
+        # densities of one kind: with "auto" they are a random walk's (θ²/s)
+        candidates = [ProcessModel("random_walk" if kind == "auto" else kind, q)]
+    tune = isinstance(process_noise, str) and process_noise == "auto" and T > 2
+    idx = tuning_frames(T, int(tune_frames))
+    model_noise_cov(model)  # R is needed: fail before the snapshot fit
+    x0, P0, info = initial_state(model, Z, candidates[0], prior=prior)
+    results = []
+    passes = 0
+    for proc in candidates:
+        if proc.n_state == x0.size:
+            m0, C0 = x0, P0
+        else:   # the same θ prior, with (or without) rates
+            m0, C0, _ = initial_state(model, Z, proc, prior=(x0[:n], P0[:n, :n]))
+        tuning = None
+        if tune:
+            tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0, R,
+                                tune_measurement=False, groups=_default_groups(model),
+                                gate=gate, xtol=0.1, ftol=0.5,
+                                max_evaluations=AUTO_MAX_EVALUATIONS)
+            proc, ll = tuning.process, tuning.log_likelihood
+            passes += tuning.n_evaluations
+        elif len(candidates) > 1:
+            from .kalman import EKFTracker
+
+            fw = EKFTracker(model=model, process=proc, prior_mean=m0, prior_cov=C0,
+                            gate=gate).forward(t[idx], Z[idx])
+            ll = float(np.nansum(fw["robust_log_likelihood"]))
+            passes += 1
+        else:
+            ll = float("nan")
+        results.append((proc, m0, C0, tuning, ll))
+    best = max(range(len(results)),
+               key=lambda i: results[i][4] if np.isfinite(results[i][4]) else -np.inf)
+    proc, m0, C0, tuning, _ = results[best]
+    if tuning is not None and tuning.diagnostics["at_bound"]:
+        warnings.warn(f"the tuned process-noise factors {tuning.process_scale} "
+                      f"({proc.kind}) reached their bounds: the tuning frames hardly "
+                      f"constrain the noise (e.g. a load that does not move within them); "
+                      f"check the result or pass process_noise explicitly",
+                      RuntimeWarning, stacklevel=3)
+    lls = {r[0].kind: r[4] for r in results} if len(results) > 1 else {}
+    return ProcessChoice(proc, m0, C0, info, tuning, lls, passes)
