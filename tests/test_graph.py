@@ -1,7 +1,7 @@
 """Tests of the gtsam factor-graph estimators (fbgfilter/estimators/graph.py).
 
-References are independent of gtsam: a textbook Kalman filter + Rauch–Tung–Striebel
-smoother written here in numpy (reductions on a linear-Gaussian stand-in model),
+References are independent of gtsam: the textbook Kalman filter + Rauch–Tung–Striebel
+smoother of tests/reference.py (reductions on its linear-Gaussian stand-in model),
 scipy's nonlinear least squares (static problems with the rod model), and seeded
 Monte Carlo runs with chi-square bounds (consistency with the rod model).
 """
@@ -16,80 +16,27 @@ import fbgfilter as fg
 from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
 from fbgfilter.process import ProcessModel
 
+try:  # tests/ importable as a (namespace) package
+    from tests.reference import LinearModel, kalman_rts
+except ImportError:  # prepend import mode puts tests/ itself on sys.path
+    from reference import LinearModel, kalman_rts
+
 L = 0.2
 STATIONS = np.linspace(0.005, 0.195, 20)
 SIGMA = 0.02  # 1/m per curvature component
-
-
-# --------------------------------------------------------------------------- stand-in model
-class LinearModel:
-    """z = H θ: the duck-typed interface of MeasurementModel, linear and Gaussian."""
-
-    def __init__(self, H: np.ndarray) -> None:
-        self.H = np.asarray(H, dtype=float)
-        self.n_meas, self.n_params = self.H.shape
-        self.names = tuple(f"a{i}" for i in range(self.n_params))
-        # no load parameters: nothing is clipped, all of θ is "nuisance"
-        self.load_model = fg.LoadModel(length=1.0, n_point=0)
-
-    def evaluate(self, theta, *, jacobian=False, initial_moment=None):
-        th = np.atleast_2d(np.asarray(theta, dtype=float))
-        b = th.shape[0]
-        jac = np.broadcast_to(self.H, (b,) + self.H.shape).copy() if jacobian else None
-        return fg.ModelEvaluation(th @ self.H.T, jac, np.zeros((b, 3)))
-
-
-def kalman_rts(process, x0, P0, R, H, times, Z):
-    """Textbook KF + RTS (numpy). NaN rows are skipped; all-NaN rows are dropped frames.
-
-    Returns filtered means/covs, NIS (NaN for dropped), log-likelihood, smoothed means/covs.
-    """
-    T, ns = len(times), x0.size
-    n = H.shape[1]
-    Hs = np.zeros((H.shape[0], ns))
-    Hs[:, :n] = H
-    xf, Pf = np.zeros((T, ns)), np.zeros((T, ns, ns))
-    xp, Pp = np.zeros((T, ns)), np.zeros((T, ns, ns))
-    Fs = np.zeros((T, ns, ns))
-    nis = np.full(T, np.nan)
-    ll = 0.0
-    x, P = x0.copy(), P0.copy()
-    for k in range(T):
-        if k:
-            dt = times[k] - times[k - 1]
-            Fs[k] = process.transition(dt)
-            x = Fs[k] @ x
-            P = Fs[k] @ P @ Fs[k].T + process.noise(dt)
-        xp[k], Pp[k] = x, P
-        rows = np.flatnonzero(np.isfinite(Z[k]))
-        if rows.size:
-            Hk = Hs[rows]
-            S = Hk @ P @ Hk.T + R[np.ix_(rows, rows)]
-            nu = Z[k, rows] - Hk @ x
-            K = P @ Hk.T @ np.linalg.inv(S)
-            x = x + K @ nu
-            P = (np.eye(ns) - K @ Hk) @ P
-            nis[k] = nu @ np.linalg.solve(S, nu)
-            ll += -0.5 * (nis[k] + np.linalg.slogdet(2 * np.pi * S)[1])
-        xf[k], Pf[k] = x, P
-    xs, Ps = xf.copy(), Pf.copy()
-    for k in range(T - 2, -1, -1):
-        G = Pf[k] @ Fs[k + 1].T @ np.linalg.inv(Pp[k + 1])
-        xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
-        Ps[k] = Pf[k] + G @ (Ps[k + 1] - Pp[k + 1]) @ G.T
-    return xf, Pf, nis, ll, xs, Ps
 
 
 def linear_problem(kind: str, seed: int = 0, T: int = 25):
     """A linear-Gaussian recording with irregular steps, NaN rows and a dropped frame."""
     rng = np.random.default_rng(seed)
     n, m = 3, 6
-    model = LinearModel(rng.normal(size=(m, n)))
+    H = rng.normal(size=(m, n))
     process = ProcessModel(kind, [0.5, 0.2, 1.0])
     ns = process.n_state
     times = np.cumsum(rng.uniform(0.05, 0.15, T))
     A = rng.normal(size=(m, m))
     R = 0.05 * (A @ A.T / m + np.eye(m))  # correlated noise
+    model = LinearModel(H, noise_cov=R)
     x0 = rng.normal(size=ns)
     P0 = np.diag(rng.uniform(0.5, 2.0, ns))
     x = rng.multivariate_normal(x0, P0)
@@ -114,9 +61,9 @@ KINDS = ["random_walk", "constant_velocity"]
 @pytest.mark.parametrize("from_zero", [False, True])
 def test_batch_equals_rts_on_linear_model(kind, from_zero):
     model, process, x0, P0, R, times, Z = linear_problem(kind)
-    *_, xs, Ps = kalman_rts(process, x0, P0, R, model.H, times, Z)
+    *_, xs, Ps = kalman_rts(model, process, x0, P0, times, Z)
     initial = np.zeros((len(times), process.n_state)) if from_zero else None
-    series = GraphSmoother(model, process, x0, P0, R).run(times, Z, initial=initial)
+    series = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0).run(times, Z, initial=initial)
     np.testing.assert_allclose(series.mean, xs, atol=1e-7 * np.abs(xs).max())
     np.testing.assert_allclose(series.cov, Ps, rtol=1e-6, atol=1e-9 * np.abs(Ps).max())
     assert series.names[:3] == model.names
@@ -127,8 +74,8 @@ def test_batch_equals_rts_on_linear_model(kind, from_zero):
 @pytest.mark.parametrize("kind", KINDS)
 def test_isam2_equals_kalman_filter_on_linear_model(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=1)
-    xf, Pf, nis, ll, xs, Ps = kalman_rts(process, x0, P0, R, model.H, times, Z)
-    tracker = ISAM2Tracker(model, process, x0, P0, R)
+    xf, Pf, nis, ll, xs, Ps = kalman_rts(model, process, x0, P0, times, Z)
+    tracker = ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0)
     series = tracker.run(times, Z)
     np.testing.assert_allclose(series.mean, xf, atol=1e-7 * np.abs(xf).max())
     np.testing.assert_allclose(series.cov, Pf, rtol=1e-6, atol=1e-9 * np.abs(Pf).max())
@@ -145,18 +92,18 @@ def test_isam2_equals_kalman_filter_on_linear_model(kind):
 def test_fixed_lag_equals_truncated_rts_on_linear_model(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=2)
     lag = 0.35
-    series = FixedLagTracker(model, process, x0, P0, R, lag=lag).run(times, Z)
+    series = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0, lag=lag).run(times, Z)
     for j in range(len(times)):
         # frame j leaves the window at the first frame later than t_j + lag, so its
         # estimate uses the frames up to the last one within t_j + lag
         last = np.flatnonzero(times <= times[j] + lag)[-1]
-        *_, xs, Ps = kalman_rts(process, x0, P0, R, model.H, times[: last + 1],
+        *_, xs, Ps = kalman_rts(model, process, x0, P0, times[: last + 1],
                                 Z[: last + 1])
         np.testing.assert_allclose(series.mean[j], xs[j], atol=1e-7 * np.abs(xs).max())
         np.testing.assert_allclose(series.cov[j], Ps[j], rtol=1e-6,
                                    atol=1e-9 * np.abs(Ps).max())
     # the per-step (filtered) estimates are those of the Kalman filter
-    xf, Pf, nis, *_ = kalman_rts(process, x0, P0, R, model.H, times, Z)
+    xf, Pf, nis, *_ = kalman_rts(model, process, x0, P0, times, Z)
     np.testing.assert_allclose(series.diagnostics["filtered_mean"], xf,
                                atol=1e-7 * np.abs(xf).max())
     np.testing.assert_allclose(series.nis, nis, rtol=1e-7)
@@ -165,8 +112,8 @@ def test_fixed_lag_equals_truncated_rts_on_linear_model(kind):
 @pytest.mark.parametrize("kind", KINDS)
 def test_fixed_lag_longer_than_recording_equals_batch(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=3)
-    batch = GraphSmoother(model, process, x0, P0, R).run(times, Z)
-    lagged = FixedLagTracker(model, process, x0, P0, R,
+    batch = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0).run(times, Z)
+    lagged = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
                              lag=2 * (times[-1] - times[0])).run(times, Z)
     np.testing.assert_allclose(lagged.mean, batch.mean, atol=1e-7 * np.abs(batch.mean).max())
     np.testing.assert_allclose(lagged.cov, batch.cov, rtol=1e-6,
@@ -177,7 +124,7 @@ def test_fixed_lag_longer_than_recording_equals_batch(kind):
 @pytest.fixture(scope="module")
 def rod_model():
     rod = fg.Rod(length=L, diameter=1e-3, youngs_modulus=60e9)
-    return fg.MeasurementModel(rod, STATIONS, fg.LoadModel.from_spec("point:1", L))
+    return fg.Sensor(rod, STATIONS, noise_std=SIGMA).model("point:1")  # R = SIGMA² I
 
 
 def _static_lsq(model, Z, prior_mean, prior_cov):
@@ -212,8 +159,7 @@ def test_static_problem_equals_nonlinear_least_squares(rod_model, n_frames):
     # (much smaller would make the chain numerically indeterminate)
     dt = 0.01
     process = ProcessModel("random_walk", (1e-3 * std) ** 2 / dt)
-    R = rod_model.noise_covariance(SIGMA)
-    series = GraphSmoother(rod_model, process, prior_mean, prior_cov, R,
+    series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov,
                            step_tolerance=1e-6).run(dt * np.arange(n_frames), Z)
     for k in range(n_frames):
         assert np.all(np.abs(series.mean[k] - ref) < 1e-2 * std), (series.mean[k] - ref) / std
@@ -238,13 +184,15 @@ def _rod_recording(model, process, prior_mean, prior_cov, T, dt, rng):
 METHODS = ["smoother", "isam2", "fixed-lag"]
 
 
-def make(method, *args, robust=None):
-    """The estimator of a method name (as fg.track will name them)."""
+def make(method, model, process, prior_mean, prior_cov, robust=None):
+    """The estimator of a method name (as fg.track names them)."""
+    kw = dict(model=model, process=process, prior_mean=prior_mean, prior_cov=prior_cov,
+              robust=robust)
     if method == "smoother":
-        return GraphSmoother(*args, robust=robust)
+        return GraphSmoother(**kw)
     if method == "isam2":
-        return ISAM2Tracker(*args, robust=robust)
-    return FixedLagTracker(*args, robust=robust, lag=0.1)
+        return ISAM2Tracker(**kw)
+    return FixedLagTracker(**kw, lag=0.1)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -261,11 +209,10 @@ def test_monte_carlo_consistency_with_rod(rod_model, method):
     process = ProcessModel("random_walk", np.array([2e-3, 1e-2, 1e-2]) ** 2 / dt)
     prior_mean = np.array([0.12, 0.3, -0.25])
     prior_cov = np.diag([0.01, 0.05, 0.05]) ** 2
-    R = rod_model.noise_covariance(SIGMA)
     nees, inside = [], []
     for _ in range(runs):
         times, truth, Z = _rod_recording(rod_model, process, prior_mean, prior_cov, T, dt, rng)
-        series = make(method, rod_model, process, prior_mean, prior_cov, R).run(times, Z)
+        series = make(method, rod_model, process, prior_mean, prior_cov).run(times, Z)
         e = series.mean[:, :n] - truth[:, :n]
         nees.append(np.einsum("ti,tij,tj->t", e, np.linalg.inv(series.cov[:, :n, :n]), e))
         inside.append(np.abs(e) <= 1.96 * series.std[:, :n])
@@ -287,11 +234,10 @@ def test_monte_carlo_smoothing_consistency_with_rod(rod_model):
     process = ProcessModel("random_walk", np.array([1e-4, 5e-4, 5e-4]) ** 2 / dt)
     prior_mean = np.array([0.12, 0.3, -0.25])
     prior_cov = np.diag([0.01, 0.05, 0.05]) ** 2
-    R = rod_model.noise_covariance(SIGMA)
     nees, coverage = np.zeros(runs), np.zeros(runs)
     for r in range(runs):
         times, truth, Z = _rod_recording(rod_model, process, prior_mean, prior_cov, T, dt, rng)
-        series = GraphSmoother(rod_model, process, prior_mean, prior_cov, R).run(times, Z)
+        series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov).run(times, Z)
         e = series.mean - truth
         nees[r] = np.einsum("ti,tij,tj->t", e, np.linalg.inv(series.cov), e).mean()
         coverage[r] = np.mean(np.abs(e) <= 1.96 * series.std)
@@ -321,7 +267,7 @@ def test_faults_do_not_lose_track(rod_model, method):
     t, truth, Z = _faulty_recording(rod_model, rng)
     process = ProcessModel("random_walk", np.array([2e-3, 2e-2, 2e-2]) ** 2 / 0.02)
     prior_mean, prior_cov = np.array([0.1, 0.0, 0.0]), np.diag([0.05, 1.0, 1.0]) ** 2
-    args = (rod_model, process, prior_mean, prior_cov, rod_model.noise_covariance(SIGMA))
+    args = (rod_model, process, prior_mean, prior_cov)
     series = make(method, *args, robust=1.345).run(t, Z)
     err = np.abs(series.mean - truth)
     assert np.all((series.locations >= 0) & (series.locations <= L))
@@ -347,9 +293,8 @@ def test_locations_stay_on_and_return_to_the_rod(rod_model):
     Z = rod_model.evaluate(truth).z + rng.normal(scale=SIGMA, size=(T, rod_model.n_meas))
     t = dt * np.arange(T)
     process = ProcessModel("random_walk", np.array([1e-3, 2e-2, 2e-2]) ** 2 / dt)
-    R = rod_model.noise_covariance(SIGMA)
     prior_mean, prior_cov = np.array([0.1, 0.0, 0.0]), np.diag([0.05, 1.0, 1.0]) ** 2
-    smoother = GraphSmoother(rod_model, process, prior_mean, prior_cov, R)
+    smoother = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)
     # start Levenberg–Marquardt off the rod: the linear extension pulls it back
     initial = np.tile([0.35, 0.1, 0.1], (T, 1))
     series = smoother.run(t, Z, initial=initial)
@@ -358,7 +303,7 @@ def test_locations_stay_on_and_return_to_the_rod(rod_model):
     # a prior far beyond the tip: the trackers come back onto the rod and converge
     far = np.array([0.3, 0.0, 0.0])
     for cls in (ISAM2Tracker, GraphSmoother):
-        s = cls(rod_model, process, far, prior_cov, R).run(t, Z)
+        s = cls(model=rod_model, process=process, prior_mean=far, prior_cov=prior_cov).run(t, Z)
         assert np.all(s.locations <= L)
         assert np.all(np.abs(s.mean[3:, 0] - L) < 2e-3)
 
@@ -370,11 +315,10 @@ def test_constant_velocity_tracks_a_ramp(rod_model):
     truth = np.column_stack([np.full(T, 0.15), 0.1 + 2.0 * t, -0.3 + 1.0 * t])  # N/s ramps
     Z = rod_model.evaluate(truth).z + rng.normal(scale=SIGMA, size=(T, rod_model.n_meas))
     process = ProcessModel("constant_velocity", [1e-4, 1e-1, 1e-1])
-    R = rod_model.noise_covariance(SIGMA)
     prior_mean = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
     prior_cov = np.diag([0.05, 1.0, 1.0, 0.1, 5.0, 5.0]) ** 2
-    for est in (GraphSmoother(rod_model, process, prior_mean, prior_cov, R),
-                ISAM2Tracker(rod_model, process, prior_mean, prior_cov, R)):
+    for est in (GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov),
+                ISAM2Tracker(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)):
         series = est.run(t, Z)
         assert series.names[3:] == ("p0.s.rate", "p0.fx.rate", "p0.fy.rate")
         assert np.all(np.abs(series.mean[5:, :3] - truth[5:]) < [1e-3, 2e-3, 2e-3])
@@ -384,7 +328,7 @@ def test_constant_velocity_tracks_a_ramp(rod_model):
 # --------------------------------------------------------------------------- interface
 def test_step_returns_estimates_with_diagnostics():
     model, process, x0, P0, R, times, Z = linear_problem("random_walk", seed=4)
-    tracker = FixedLagTracker(model, process, x0, P0, R, lag=0.3)
+    tracker = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0, lag=0.3)
     e0 = tracker.step(times[0], Z[0])
     assert isinstance(e0, fg.Estimate) and e0.time == times[0]
     e1 = tracker.step(times[1], None)  # dropped frame: predict only
@@ -396,18 +340,19 @@ def test_step_returns_estimates_with_diagnostics():
 def test_invalid_input_raises_naming_the_argument():
     model, process, x0, P0, R, times, Z = linear_problem("random_walk")
     with pytest.raises(ValueError, match="prior_mean"):
-        GraphSmoother(model, process, x0[:2], P0, R)
+        GraphSmoother(model=model, process=process, prior_mean=x0[:2], prior_cov=P0)
     with pytest.raises(ValueError, match="prior_cov"):
-        GraphSmoother(model, process, x0, -P0, R)
+        GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=-P0)
     with pytest.raises(ValueError, match="noise_cov"):
-        GraphSmoother(model, process, x0, P0, R[:3, :3])
+        GraphSmoother(model=LinearModel(model.H, noise_cov=R[:3, :3]), process=process,
+                      prior_mean=x0, prior_cov=P0)
     with pytest.raises(ValueError, match="process"):
-        GraphSmoother(model, ProcessModel("random_walk", [1.0, 1.0]), x0[:2], P0[:2, :2], R)
+        GraphSmoother(model=model, process=ProcessModel("random_walk", [1.0, 1.0]), prior_mean=x0[:2], prior_cov=P0[:2, :2])
     with pytest.raises(ValueError, match="robust"):
-        ISAM2Tracker(model, process, x0, P0, R, robust=-1.0)
+        ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0, robust=-1.0)
     with pytest.raises(ValueError, match="lag"):
-        FixedLagTracker(model, process, x0, P0, R, lag=0.0)
-    smoother = GraphSmoother(model, process, x0, P0, R)
+        FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0, lag=0.0)
+    smoother = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0)
     with pytest.raises(ValueError, match="times"):
         smoother.run(times[::-1], Z)
     with pytest.raises(ValueError, match="measurements"):
@@ -418,7 +363,11 @@ def test_invalid_input_raises_naming_the_argument():
         smoother.run(times, bad)
     with pytest.raises(ValueError, match="initial"):
         smoother.run(times, Z, initial=np.zeros((3, 3)))
-    tracker = ISAM2Tracker(model, process, x0, P0, R)
+    with pytest.raises(ValueError, match="noise_cov"):  # a model without R
+        GraphSmoother(model=LinearModel(model.H), process=process, prior_mean=x0, prior_cov=P0)
+    with pytest.raises(TypeError):  # one keyword-only signature: no positional arguments
+        ISAM2Tracker(model, process, x0, P0)
+    tracker = ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0)
     tracker.step(1.0, Z[0])
     with pytest.raises(ValueError, match="t must increase"):
         tracker.step(1.0, Z[1])

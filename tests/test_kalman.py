@@ -1,7 +1,7 @@
 """Kalman trackers (fbgfilter.estimators.kalman) against independent references.
 
-* Reductions on a linear-Gaussian model: EKF = iterated EKF = UKF = a textbook Kalman
-  filter written here, and their RTS versions = a textbook RTS smoother (random walk and
+* Reductions on a linear-Gaussian model: EKF = iterated EKF = UKF = the textbook Kalman
+  filter of tests/reference.py, and their RTS versions = its textbook RTS smoother (random walk and
   constant velocity, irregular time steps, missing rows, dropped frames).
 * The batched UKF equals filterpy's own UnscentedKalmanFilter (hx called per sigma
   point) on a nonlinear model.
@@ -11,112 +11,30 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
-from scipy.stats import chi2, multivariate_normal
+from scipy.stats import chi2
 
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker, rts_smooth
 from fbgfilter.process import ProcessModel
 
-
-# --------------------------------------------------------------------------- stand-in models
-@dataclass
-class _Evaluation:
-    z: np.ndarray
-    jacobian: np.ndarray | None
-    base_moment: np.ndarray
-
-
-class LinearModel:
-    """z = A θ + b, with the MeasurementModel's evaluate() interface."""
-
-    def __init__(self, A, b, load_model=None):
-        self.A = np.asarray(A, float)
-        self.b = np.asarray(b, float)
-        self.load_model = load_model
-        self.n_meas, self.n_params = self.A.shape
-        self.names = tuple(f"t{i}" for i in range(self.n_params)) if load_model is None \
-            else load_model.names
-
-    def evaluate(self, theta, *, jacobian=False, initial_moment=None):
-        th = np.atleast_2d(np.asarray(theta, float))
-        z = th @ self.A.T + self.b
-        jac = np.broadcast_to(self.A, (th.shape[0],) + self.A.shape).copy() if jacobian else None
-        return _Evaluation(z, jac, np.zeros((th.shape[0], 3)))
-
-
-class SineModel(LinearModel):
-    """z = sin(A θ) + b: a smooth nonlinear stand-in."""
-
-    def evaluate(self, theta, *, jacobian=False, initial_moment=None):
-        th = np.atleast_2d(np.asarray(theta, float))
-        u = th @ self.A.T
-        jac = None
-        if jacobian:
-            jac = np.cos(u)[:, :, None] * self.A[None]
-        return _Evaluation(np.sin(u) + self.b, jac, np.zeros((th.shape[0], 3)))
-
-
-# --------------------------------------------------------------------------- references
-def textbook_kf(model, process, x0, P0, R, times, Z, skip=()):
-    """Kalman filter written from the textbook equations (no gating); frames in ``skip``
-    are treated as dropped. Returns filtered and predicted moments, NIS, log-likelihood."""
-    n, p = process.n_state, model.n_params
-    H_full = np.zeros((model.n_meas, n))
-    H_full[:, :p] = model.A
-    x, P = np.array(x0, float), np.array(P0, float)
-    out = {k: [] for k in ("x", "P", "xp", "Pp", "F", "nis")}
-    ll = 0.0
-    for k, t in enumerate(times):
-        dt = 0.0 if k == 0 else t - times[k - 1]
-        F = process.transition(dt)
-        x = F @ x
-        P = F @ P @ F.T + process.noise(dt)
-        out["xp"].append(x.copy())
-        out["Pp"].append(P.copy())
-        out["F"].append(F)
-        ok = np.isfinite(Z[k])
-        if ok.any() and k not in skip:
-            H = H_full[ok]
-            y = Z[k][ok] - (H @ x + model.b[ok])
-            S = H @ P @ H.T + R[np.ix_(ok, ok)]
-            K = P @ H.T @ np.linalg.inv(S)
-            x = x + K @ y
-            P = (np.eye(n) - K @ H) @ P
-            out["nis"].append(y @ np.linalg.solve(S, y))
-            ll += multivariate_normal(np.zeros(y.size), S).logpdf(y)
-        else:
-            out["nis"].append(np.nan)
-        out["x"].append(x.copy())
-        out["P"].append(P.copy())
-    res = {k: np.array(v) for k, v in out.items()}
-    res["log_likelihood"] = ll
-    return res
-
-
-def textbook_rts(xf, Pf, xp, Pp, F):
-    """Rauch–Tung–Striebel smoother from the textbook equations."""
-    xs, Ps = xf.copy(), Pf.copy()
-    for k in range(len(xf) - 2, -1, -1):
-        G = Pf[k] @ F[k + 1].T @ np.linalg.inv(Pp[k + 1])
-        xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
-        Ps[k] = Pf[k] + G @ (Ps[k + 1] - Pp[k + 1]) @ G.T
-    return xs, Ps
+try:  # tests/ importable as a (namespace) package
+    from tests.reference import LinearModel, SineModel, textbook_kf, textbook_rts
+except ImportError:  # prepend import mode puts tests/ itself on sys.path
+    from reference import LinearModel, SineModel, textbook_kf, textbook_rts
 
 
 def _linear_problem(kind, rng, T=40, m=6, n=3):
     A = rng.standard_normal((m, n))
     b = rng.standard_normal(m)
-    model = LinearModel(A, b)
+    R = np.diag(rng.uniform(0.05, 0.2, m))
+    model = LinearModel(A, b, noise_cov=R)
     q = np.array([0.3, 0.1, 0.05])[:n]
     proc = ProcessModel(kind, q)
     ns = proc.n_state
     times = np.cumsum(rng.uniform(0.05, 0.3, T))  # irregular steps
     x_true = rng.standard_normal(ns)
-    R = np.diag(rng.uniform(0.05, 0.2, m))
     Z = np.empty((T, m))
     for k in range(T):
         if k:
@@ -146,9 +64,9 @@ TRACKERS = {
 def test_filters_equal_textbook_kalman_filter_on_linear_model(kind, name):
     rng = np.random.default_rng(1)
     model, proc, x0, P0, R, times, Z = _linear_problem(kind, rng)
-    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    ref = textbook_kf(model, proc, x0, P0, times, Z)
     trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
-                         noise_cov=R, gate=None)
+                         gate=None)
     s = trk.run(times, Z)
     np.testing.assert_allclose(s.mean, ref["x"], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(s.cov, ref["P"], rtol=1e-8, atol=1e-10)
@@ -165,10 +83,10 @@ def test_filters_equal_textbook_kalman_filter_on_linear_model(kind, name):
 def test_rts_equals_textbook_smoother_on_linear_model(kind, name):
     rng = np.random.default_rng(2)
     model, proc, x0, P0, R, times, Z = _linear_problem(kind, rng)
-    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    ref = textbook_kf(model, proc, x0, P0, times, Z)
     xs, Ps = textbook_rts(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
     trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
-                         noise_cov=R, gate=None, smooth=True)
+                         gate=None, smooth=True)
     s = trk.run(times, Z)
     np.testing.assert_allclose(s.mean, xs, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(s.cov, Ps, rtol=1e-8, atol=1e-10)
@@ -187,7 +105,7 @@ def test_rts_smooth_function_uses_each_steps_transition():
     model, proc, x0, P0, R, times, Z = _linear_problem("constant_velocity", rng, T=20)
     Z = Z[:12]
     times = np.array([0.0, 0.01, 0.02, 1.0, 1.01, 3.0, 3.5, 3.51, 5.0, 5.2, 9.0, 9.1])
-    ref = textbook_kf(model, proc, x0, P0, R, times, Z)
+    ref = textbook_kf(model, proc, x0, P0, times, Z)
     xs, Ps = rts_smooth(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
     xs_ref, Ps_ref = textbook_rts(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
     np.testing.assert_allclose(xs, xs_ref, rtol=1e-9, atol=1e-12)
@@ -199,15 +117,15 @@ def test_batched_ukf_equals_filterpy_ukf_on_nonlinear_model():
 
     rng = np.random.default_rng(4)
     A = 0.5 * rng.standard_normal((5, 3))
-    model = SineModel(A, rng.standard_normal(5))
+    R = 0.01 * np.eye(5)
+    model = SineModel(A, rng.standard_normal(5), noise_cov=R)
     proc = ProcessModel("constant_velocity", [0.2, 0.1, 0.3])
     times = np.cumsum(rng.uniform(0.05, 0.2, 25))
     Z = np.sin(rng.standard_normal((25, 3)) @ A.T) + 0.1 * rng.standard_normal((25, 5))
-    R = 0.01 * np.eye(5)
     x0, P0 = np.zeros(6), np.eye(6)
     for alpha, beta, kappa in [(1.0, 2.0, 0.0), (0.5, 2.0, 1.0)]:
         ours = UKFTracker(model=model, process=proc, prior_mean=x0, prior_cov=P0,
-                          noise_cov=R, gate=None, alpha=alpha, beta=beta, kappa=kappa)
+                          gate=None, alpha=alpha, beta=beta, kappa=kappa)
         pts = MerweScaledSigmaPoints(6, alpha=alpha, beta=beta, kappa=kappa)
         ref = UnscentedKalmanFilter(dim_x=6, dim_z=5, dt=0.1,
                                     hx=lambda x: model.evaluate(x[None, :3]).z[0],
@@ -227,13 +145,13 @@ def test_iterated_ekf_beats_ekf_on_strongly_nonlinear_update():
     """One very informative measurement from a vague prior: the iterated update converges
     to the MAP (checked by its optimality condition), the single EKF update does not."""
     A = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, -0.4]])
-    model = SineModel(A, np.zeros(3))
+    R = 1e-6 * np.eye(3)
+    model = SineModel(A, np.zeros(3), noise_cov=R)
     proc = ProcessModel("random_walk", [1e-3, 1e-3])
     theta = np.array([0.6, -0.3])
     z = model.evaluate(theta).z[0]
-    R = 1e-6 * np.eye(3)
     x0, P0 = np.zeros(2), 0.5 * np.eye(2)
-    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, noise_cov=R, gate=None)
+    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, gate=None)
     ekf = EKFTracker(**kw).step(0.0, z)
     iekf = EKFTracker(iterations=30, step_tol=1e-9, **kw).step(0.0, z)
     err_ekf = np.linalg.norm(ekf.mean - theta)
@@ -253,9 +171,8 @@ def test_outlier_frame_is_gated_and_equals_skipping_it(name):
     model, proc, x0, P0, R, times, Z = _linear_problem("random_walk", rng)
     Z = Z.copy()
     Z[20] += 40.0 * np.sqrt(np.diag(R))  # gross error
-    ref = textbook_kf(model, proc, x0, P0, R, times, Z, skip=(20,))
-    trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0,
-                         noise_cov=R)
+    ref = textbook_kf(model, proc, x0, P0, times, Z, skip=(20,))
+    trk = TRACKERS[name](model=model, process=proc, prior_mean=x0, prior_cov=P0)
     s = trk.run(times, Z)
     assert s.rejected[20] and s.diagnostics["gated"][20]
     assert s.diagnostics["gated"].sum() == 1
@@ -267,14 +184,12 @@ def test_outlier_frame_is_gated_and_equals_skipping_it(name):
 def test_gate_none_accepts_everything_and_jump_is_reacquired():
     rng = np.random.default_rng(6)
     A = rng.standard_normal((6, 2))
-    model = LinearModel(A, np.zeros(6))
+    model = LinearModel(A, np.zeros(6), noise_cov=0.01 * np.eye(6))
     proc = ProcessModel("random_walk", [1e-4, 1e-4])
     times = np.arange(60) * 0.1
     theta = np.where(times[:, None] < 3.0, [0.0, 0.0], [5.0, -5.0])  # a real jump
-    R = 0.01 * np.eye(6)
     Z = theta @ A.T + 0.1 * rng.standard_normal((60, 6))
-    kw = dict(model=model, process=proc, prior_mean=np.zeros(2), prior_cov=np.eye(2),
-              noise_cov=R)
+    kw = dict(model=model, process=proc, prior_mean=np.zeros(2), prior_cov=np.eye(2))
     s = EKFTracker(max_rejections=5, **kw).run(times, Z)
     gated = s.diagnostics["gated"]
     assert gated[30:35].all() and not gated[35:].any()  # 5 rejections, then re-acquired
@@ -295,13 +210,13 @@ def test_unobservable_location_is_clipped_and_its_variance_bounded(cls):
     rng = np.random.default_rng(7)
     A = np.zeros((6, 3))
     A[:, 1:] = rng.standard_normal((6, 2))
-    model = LinearModel(A, np.zeros(6), load_model=lm)
+    model = LinearModel(A, np.zeros(6), noise_cov=1e-4 * np.eye(6), load_model=lm)
     proc = ProcessModel("random_walk", [1.0, 1e-4, 1e-4])  # s would wander far
     times = np.arange(400) * 0.05
     f = np.array([0.3, -0.2])
     Z = (A[:, 1:] @ f)[None] + 0.01 * rng.standard_normal((400, 6))
     trk = cls(model=model, process=proc, prior_mean=[0.1, 0.0, 0.0],
-              prior_cov=np.diag([1e-4, 1.0, 1.0]), noise_cov=1e-4 * np.eye(6))
+              prior_cov=np.diag([1e-4, 1.0, 1.0]))
     s = trk.run(times, Z)
     assert np.all((s.mean[:, 0] >= 0) & (s.mean[:, 0] <= L))
     assert s.cov[:, 0, 0].max() <= L ** 2 / 12 * (1 + 1e-12)
@@ -331,17 +246,16 @@ def test_covariance_stays_spd_over_many_steps_with_faults(cls):
     scale = np.array([1e-4, 1.0, 1e2])
     A = rng.standard_normal((8, 3)) / scale
     A[:, 2] *= 1e-6  # nearly unobservable component
-    model = LinearModel(A, np.zeros(8))
+    model = LinearModel(A, np.zeros(8), noise_cov=1e-8 * np.eye(8))
     proc = ProcessModel("constant_velocity", (1e-3 * scale) ** 2)
     times = np.cumsum(rng.uniform(1e-4, 1e-2, T))
-    R = 1e-8 * np.eye(8)
     Z = 1e-4 * rng.standard_normal((T, 8))
     Z[rng.random((T, 8)) < 0.1] = np.nan
     Z[rng.random(T) < 0.05] = np.nan
     bad = rng.random(T) < 0.02
     Z[bad] += 1e3
     trk = cls(model=model, process=proc, prior_mean=np.zeros(6),
-              prior_cov=np.diag(np.r_[scale, scale] ** 2), noise_cov=R)
+              prior_cov=np.diag(np.r_[scale, scale] ** 2))
     ok = True
     for k in range(T):
         est = trk.step(times[k], Z[k])
@@ -355,7 +269,7 @@ def test_covariance_stays_spd_over_many_steps_with_faults(cls):
 def test_step_and_run_agree_and_step_diagnostics():
     rng = np.random.default_rng(9)
     model, proc, x0, P0, R, times, Z = _linear_problem("random_walk", rng, T=20)
-    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, noise_cov=R)
+    kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0)
     s = UKFTracker(**kw).run(times, Z)
     trk = UKFTracker(**kw)
     ests = [trk.step(t, z if np.isfinite(z).any() else None) for t, z in zip(times, Z)]
@@ -369,13 +283,13 @@ def test_step_and_run_agree_and_step_diagnostics():
 
 
 def test_bad_arguments_raise_value_errors():
-    model = LinearModel(np.eye(3), np.zeros(3))
+    model = LinearModel(np.eye(3), np.zeros(3), noise_cov=np.eye(3))
     proc = ProcessModel("random_walk", [1.0, 1.0, 1.0])
-    good = dict(model=model, process=proc, prior_mean=np.zeros(3), prior_cov=np.eye(3),
-                noise_cov=np.eye(3))
+    good = dict(model=model, process=proc, prior_mean=np.zeros(3), prior_cov=np.eye(3))
     for key, value, word in [("prior_mean", np.zeros(2), "prior_mean"),
                              ("prior_cov", -np.eye(3), "prior_cov"),
-                             ("noise_cov", np.eye(2), "noise_cov"),
+                             ("model", LinearModel(np.eye(3), noise_cov=np.eye(2)), "noise_cov"),
+                             ("model", LinearModel(np.eye(3)), "noise_cov"),  # R unknown
                              ("prior_mean", [np.nan, 0, 0], "prior_mean"),
                              ("gate", 1.5, "gate"),
                              ("process", ProcessModel("random_walk", [1.0]), "process")]:
@@ -385,6 +299,10 @@ def test_bad_arguments_raise_value_errors():
         EKFTracker(**good, iterations=0)
     with pytest.raises(ValueError, match="alpha"):
         UKFTracker(**good, alpha=-1.0)
+    with pytest.raises(ValueError, match="noise_cov"):
+        UKFTracker(**{**good, "model": LinearModel(np.eye(3))})
+    with pytest.raises(TypeError):  # one keyword-only signature: no positional arguments
+        EKFTracker(model, proc, np.zeros(3), np.eye(3))
     trk = EKFTracker(**good)
     trk.step(1.0, np.zeros(3))
     with pytest.raises(ValueError, match="t must increase"):
@@ -400,7 +318,7 @@ def test_bad_arguments_raise_value_errors():
 
 
 def test_guard_covariance_floors_eigenvalues_and_stays_exactly_symmetric():
-    from fbgfilter.estimators.tracking import guard_covariance
+    from fbgfilter.estimators.sequential import guard_covariance
 
     rng = np.random.default_rng(12)
     V = np.linalg.qr(rng.standard_normal((6, 6)))[0]
@@ -415,36 +333,10 @@ def test_guard_covariance_floors_eigenvalues_and_stays_exactly_symmetric():
     np.testing.assert_allclose(guard_covariance(S), 0.5 * (S + S.T), rtol=0, atol=0)
 
 
-def test_cholesky_ekf_update_equals_filterpys():
-    """The EKF's update (gain and NIS/log|S| from one solve) reproduces filterpy's own
-    ExtendedKalmanFilter.update, with or without a subset of rows."""
-    from filterpy.kalman import ExtendedKalmanFilter
+def test_ekf_update_is_the_gaussian_core():
+    """One EKF in the code: the tracker's update is gaussian.condition (checked against
+    filterpy's ExtendedKalmanFilter.update in tests/test_gaussian.py)."""
+    from fbgfilter.estimators import gaussian, kalman
 
-    from fbgfilter.estimators.kalman import _CholeskyEKF
-
-    rng = np.random.default_rng(21)
-    n, m = 5, 12
-    A = rng.standard_normal((n, n))
-    P = A @ A.T + 0.1 * np.eye(n)
-    x = rng.standard_normal(n)
-    for rows in (np.arange(m), np.array([0, 3, 4, 9])):
-        H = rng.standard_normal((rows.size, n))
-        h = rng.standard_normal(rows.size)
-        B = rng.standard_normal((rows.size, rows.size))
-        R = B @ B.T + 0.5 * np.eye(rows.size)
-        z = rng.standard_normal(rows.size)
-        ref, got = ExtendedKalmanFilter(n, m), _CholeskyEKF(n, m)
-        for kf in (ref, got):
-            kf.x, kf.P = x.copy(), P.copy()
-            kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: h, R=R)
-        for name in ("x", "P", "K", "S", "y"):
-            np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=1e-10,
-                                       atol=1e-12, err_msg=name)
-        assert got.nis == pytest.approx(float(ref.y @ np.linalg.solve(ref.S, ref.y)),
-                                        rel=1e-12)
-        assert got.logdet == pytest.approx(np.linalg.slogdet(ref.S)[1], rel=1e-12)
-    with pytest.raises(np.linalg.LinAlgError):
-        bad = _CholeskyEKF(n, m)
-        bad.x, bad.P = x.copy(), -np.eye(n)
-        bad.update(np.zeros(2), HJacobian=lambda _x: np.ones((2, n)), Hx=lambda _x: np.zeros(2),
-                   R=1e-3 * np.eye(2))
+    assert kalman.condition is gaussian.condition
+    assert kalman.rts_smooth is gaussian.rts_smooth

@@ -13,20 +13,24 @@ import numpy as np
 import pytest
 from scipy.stats import binom, chi2
 
+import dataclasses
+
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
 from fbgfilter.process import ProcessModel
-from fbgfilter.estimators.snapshot import estimate_snapshot
-from fbgfilter.estimators.tracking import default_process_noise, track, tune_noise, tuning_frames
+from fbgfilter.estimators.snapshot import estimate_frame
+from fbgfilter.estimators.tracking import make_tracker, track
+from fbgfilter.estimators.tuning import default_process_noise, tune_noise, tuning_frames
 from fbgfilter.simulate import (Recording, moving_point_load, sample_process,
                                 simulate_recording)
 
 ROD = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 STATIONS = np.linspace(0.005, 0.195, 20)
-LM = fg.LoadModel.from_spec("point:1", 0.2)
-MODEL = fg.MeasurementModel(ROD, STATIONS, LM)
 SIGMA = 0.02
-R = MODEL.noise_covariance(SIGMA)
+SENSOR = fg.Sensor(ROD, STATIONS, noise_std=SIGMA)
+LM = fg.LoadModel.from_spec("point:1", 0.2)
+MODEL = SENSOR.model(LM)  # with R = SIGMA² I
+R = MODEL.noise_cov
 # per-step (10 ms) random-walk std: location 0.2 mm, forces 2 mN
 Q_RW = np.array([4e-6, 4e-4, 4e-4])
 
@@ -136,11 +140,10 @@ def _mc_runs(kind, make, n_runs, T, seed):
         x0 = m0 + np.linalg.cholesky(P0) @ rng.standard_normal(m0.size)
         X = sample_process(proc, x0, times, rng)
         rec = simulate_recording(ROD, STATIONS, LM, X[:, :3], times, SIGMA, rng)
-        trk = make(model=MODEL, process=proc, prior_mean=m0, prior_cov=P0, noise_cov=R,
-                   smooth=True)
+        trk = make(model=MODEL, process=proc, prior_mean=m0, prior_cov=P0, smooth=True)
         s = trk.run(times, rec.measurements)
-        out["filtered"][0].append(s.diagnostics["filtered_mean"] - X)
-        out["filtered"][1].append(s.diagnostics["filtered_cov"])
+        out["filtered"][0].append(s.filtered_mean - X)
+        out["filtered"][1].append(s.filtered_cov)
         out["smoothed"][0].append(s.mean - X)
         out["smoothed"][1].append(s.cov)
     return {k: (np.array(e), np.array(c)) for k, (e, c) in out.items()}
@@ -178,7 +181,7 @@ def test_filters_and_smoothers_are_consistent_on_the_rod(kind, name):
 
 
 LM_DIST = fg.LoadModel.from_spec("dist:1", 0.2)
-MODEL_DIST = fg.MeasurementModel(ROD, STATIONS, LM_DIST)
+MODEL_DIST = SENSOR.model(LM_DIST)
 
 
 @pytest.mark.parametrize("name", ["ekf", "ukf"])
@@ -193,16 +196,15 @@ def test_distributed_load_filters_are_consistent(name):
     proc = ProcessModel("random_walk", np.array([2e-3, 2e-3, 0.05, 0.05]) ** 2)
     m0 = np.array([0.12, 0.05, 0.25, -0.15])
     P0 = np.diag([2e-3, 4e-3, 1e-2, 1e-2]) ** 2
-    R_dist = MODEL_DIST.noise_covariance(SIGMA)
     res = {"filtered": ([], []), "smoothed": ([], [])}
     for _ in range(n_runs):
         X = sample_process(proc, m0 + np.linalg.cholesky(P0) @ rng.standard_normal(4),
                            times, rng)
         rec = simulate_recording(ROD, STATIONS, LM_DIST, X, times, SIGMA, rng)
         s = MAKERS[name](model=MODEL_DIST, process=proc, prior_mean=m0, prior_cov=P0,
-                         noise_cov=R_dist, smooth=True).run(times, rec.measurements)
-        res["filtered"][0].append(s.diagnostics["filtered_mean"] - X)
-        res["filtered"][1].append(s.diagnostics["filtered_cov"])
+                         smooth=True).run(times, rec.measurements)
+        res["filtered"][0].append(s.filtered.mean - X)
+        res["filtered"][1].append(s.filtered.cov)
         res["smoothed"][0].append(s.mean - X)
         res["smoothed"][1].append(s.cov)
     for label, (err, cov) in res.items():
@@ -236,9 +238,9 @@ Q_MOVING = default_process_noise(MODEL, "random_walk", 3.0).spectral_density * [
 def test_faults_are_handled_without_loss_of_track(method):
     clean = _moving_recording(5)
     faulty = _moving_recording(5, dropout=0.05, missing=0.1, outliers=0.04)
-    kw = dict(rod=ROD, stations=STATIONS, method=method, process_noise=Q_MOVING)
-    s0 = track(clean.times, clean.curvature, **kw)
-    s1 = track(faulty.times, faulty.curvature, **kw)
+    kw = dict(method=method, process_noise=Q_MOVING)
+    s0 = track(SENSOR, clean.times, clean.curvature, **kw)
+    s1 = track(SENSOR, faulty.times, faulty.curvature, **kw)
     truth = faulty.truth
     # every outlier frame is rejected, dropped frames are reported, few false alarms
     assert np.all(s1.rejected[faulty.outlier])
@@ -271,8 +273,7 @@ def _zero_force_recording():
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
 def test_zero_force_does_not_make_the_filter_diverge(method):
     rec, u = _zero_force_recording()
-    s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, method=method,
-              process_noise=Q_MOVING)
+    s = track(SENSOR, rec.times, rec.curvature, method=method, process_noise=Q_MOVING)
     loc = s.mean[:, 0]
     assert np.all((loc >= 0) & (loc <= ROD.length))
     assert np.all(s.cov[:, 0, 0] <= ROD.length ** 2 / 12 * (1 + 1e-9))
@@ -299,8 +300,8 @@ def test_tune_noise_recovers_simulated_noise_levels():
     rec = simulate_recording(ROD, STATIONS, LM, X, times, SIGMA, rng)
     m0, P0 = X[0], np.diag([1e-3, 1e-2, 1e-2]) ** 2
     wrong = proc.with_density(4.0 * Q_RW)  # start 4x too large in Q, 4x too small in R
-    res = tune_noise(MODEL, wrong, times, rec.measurements, m0, P0, R / 4.0, xtol=0.03,
-                     ftol=0.01)
+    model = dataclasses.replace(MODEL, noise_cov=R / 4.0)  # R 4x too small
+    res = tune_noise(model, wrong, times, rec.measurements, m0, P0, xtol=0.03, ftol=0.01)
     q_ratio = res.process_scale[0] * 4.0
     r_ratio = res.measurement_scale / 4.0
     assert abs(q_ratio - 1) < 0.2 and abs(r_ratio - 1) < 0.2, (q_ratio, r_ratio)
@@ -311,29 +312,29 @@ def test_tune_noise_recovers_simulated_noise_levels():
 
 # --------------------------------------------------------------------------- façade
 def test_track_default_is_accurate_and_consistent():
-    """A newcomer's first call: only noise_std. On a slowly moving load the default
+    """A newcomer's first call: only the sensor (with its noise). On a slowly moving load the default
     chooses the constant-velocity process, the filtered force RMSE is at most half the
     per-frame snapshot RMSE (issue 4's target), smoothed is below filtered, and the
     intervals are roughly calibrated (the truth is neither process exactly)."""
     T = 1000
     rec = _moving_recording(21, T=T, period=20.0)
     truth = rec.truth
-    s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA)
+    s = track(SENSOR, rec.times, rec.curvature)
     ll = s.diagnostics["process_log_likelihood"]
-    assert s.diagnostics["process"].kind == "constant_velocity"
+    assert s.process.kind == "constant_velocity" and s.diagnostics["process"] is s.process
     assert ll["constant_velocity"] > ll["random_walk"]
     passes = s.diagnostics["tuning_passes"]
-    assert s.diagnostics["tuning"].n_evaluations < passes <= 2 * 60
+    assert s.tuning.n_evaluations < passes <= 2 * 60 and s.diagnostics["tuning"] is s.tuning
     assert s.names == LM.names + tuple(f"{n}.rate" for n in LM.names)
     assert s.theta.shape == (T, 3) and s.mean.shape == (T, 6)
     np.testing.assert_array_equal(s.theta, s.mean[:, :3])
     assert s.diagnostics["initial"]["source"] == "snapshot"
-    assert s.diagnostics["tuning"] is not None and s.diagnostics["method"] == "ukf"
+    assert s.tuning is not None and s.method == "ukf" and s.diagnostics["method"] == "ukf"
+    assert s.filtered is None  # a filter, not a smoother
     snap = []
     prev = None
     for k in range(0, T, 5):
-        prev = estimate_snapshot(ROD, STATIONS, rec.curvature[k], SIGMA, "point:1",
-                                 initial=prev)
+        prev = estimate_frame(MODEL, rec.curvature[k].reshape(-1), "point:1", initial=prev)
         snap.append(prev.mean)
     snap = np.array(snap)
     rmse_snap = np.sqrt(np.mean((snap[:, 1:] - truth[::5, 1:]) ** 2))
@@ -342,10 +343,12 @@ def test_track_default_is_accurate_and_consistent():
     z = (s.theta - truth) / s.std[:, :3]
     coverage = np.mean(np.abs(z) < 1.96)
     assert 0.88 < coverage < 0.995
-    sm = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, method="ukf-rts",
-               process=s.diagnostics["process"])
+    sm = track(SENSOR, rec.times, rec.curvature, method="ukf-rts", process=s.process)
     rmse_smooth = np.sqrt(np.mean((sm.theta[:, 1:] - truth[:, 1:]) ** 2))
     assert rmse_smooth < rmse_filt
+    # the smoother's filtered values are typed fields (and still in the diagnostics)
+    assert sm.method == "ukf-rts" and sm.filtered.mean.shape == sm.mean.shape
+    np.testing.assert_array_equal(sm.filtered_mean, sm.diagnostics["filtered_mean"])
     # series API
     loads = s.loads(150)
     assert len(loads) == 1 and isinstance(loads[0], fg.PointLoad)
@@ -368,23 +371,23 @@ def test_track_wavelength_level_with_temperature():
     wl = wl + 1e-3 * noise_pm * rng.standard_normal(wl.shape)
     wl[40, 3] = np.nan  # a missing core
     q = np.r_[Q_MOVING, 1e-2]
-    s = track(times, wavelengths=wl, fiber=fiber, rod=ROD, noise_pm=noise_pm,
-              temperature=True, method="ekf", process_noise=q)
+    sensor = fg.Sensor(ROD, fiber=fiber, noise_pm=noise_pm, temperature=True)
+    s = track(sensor, times, wl, method="ekf", process_noise=q)
     assert s.names == LM.names + ("dT",)
     err = s.mean - np.c_[truth, np.full(T, dT)]
     assert np.all(np.abs(err[20:] / s.std[20:]) < 4.5)
     assert np.abs(err[-1, 3]) < 0.1
     # without the temperature parameter the wavelength level tracks the loads too
-    s2 = track(times, wavelengths=fiber.wavelengths(clean) + 1e-3 * noise_pm *
-               rng.standard_normal(wl.shape), fiber=fiber, rod=ROD, noise_pm=noise_pm,
-               method="ukf", process_noise=Q_MOVING)
+    sensor2 = fg.Sensor(ROD, fiber=fiber, noise_pm=noise_pm, temperature=False)
+    s2 = track(sensor2, times, fiber.wavelengths(clean) + 1e-3 * noise_pm *
+               rng.standard_normal(wl.shape), method="ukf", process_noise=Q_MOVING)
     assert np.all(np.abs((s2.mean[20:] - truth[20:]) / s2.std[20:]) < 4.5)
 
 
 def test_track_constant_velocity_prior_and_methods():
     rec = _moving_recording(41, T=60)
-    est0 = estimate_snapshot(ROD, STATIONS, rec.curvature[0], SIGMA, "point:1")
-    s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, method="ekf-rts",
+    est0 = estimate_frame(MODEL, rec.curvature[0].reshape(-1), "point:1")
+    s = track(SENSOR, rec.times, rec.curvature, method="ekf-rts",
               process="constant_velocity", prior=(est0.mean, 4 * est0.cov))
     assert s.names == LM.names + tuple(f"{n}.rate" for n in LM.names)
     assert s.diagnostics["initial"]["source"] == "prior" and s.diagnostics["smoothed"]
@@ -399,35 +402,84 @@ def test_track_graph_methods_agree_with_rts():
     except ImportError:
         pytest.skip("graph module not available")
     rec = _moving_recording(51, T=25)
-    kw = dict(rod=ROD, stations=STATIONS, process_noise=Q_MOVING)
-    ref = track(rec.times, rec.curvature, method="ekf-rts", **kw)
+    kw = dict(process_noise=Q_MOVING)
+    ref = track(SENSOR, rec.times, rec.curvature, method="ekf-rts", **kw)
     for method, extra in [("smoother", {}), ("isam2", {}), ("fixed-lag", {"lag": 0.05})]:
-        s = track(rec.times, rec.curvature, method=method, **kw, **extra)
+        s = track(SENSOR, rec.times, rec.curvature, method=method, **kw, **extra)
         assert s.mean.shape == ref.mean.shape and s.names == ref.names
+        assert s.method == method and s.process is not None
+        assert (s.filtered is not None) == (method == "fixed-lag")
         if method == "smoother":
             assert np.all(np.abs(s.mean - ref.mean) < 0.5 * ref.std)
 
 
 def test_track_bad_arguments():
     rec = _moving_recording(61, T=5)
-    kw = dict(rod=ROD, stations=STATIONS, process_noise=Q_MOVING)
+    kw = dict(process_noise=Q_MOVING)
     with pytest.raises(ValueError, match="method"):
-        track(rec.times, rec.curvature, method="particle", **kw)
+        track(SENSOR, rec.times, rec.curvature, method="particle", **kw)
     with pytest.raises(ValueError, match="curvature"):
-        track(rec.times, rec.curvature[:, :, :1], **kw)
+        track(SENSOR, rec.times, rec.curvature[:, :, :1], **kw)
     with pytest.raises(ValueError, match="times"):
-        track(rec.times[::-1], rec.curvature, **kw)
-    with pytest.raises(ValueError, match="not both"):
-        track(rec.times, rec.curvature, wavelengths=rec.curvature,
-              fiber=fg.MulticoreFiber(STATIONS), **kw)
+        track(SENSOR, rec.times[::-1], rec.curvature, **kw)
+    with pytest.raises(ValueError, match="frames"):  # one frame per time stamp
+        track(SENSOR, rec.times[:4], rec.curvature, **kw)
+    with pytest.raises(ValueError, match="wavelengths"):  # the sensor fixes the level
+        track(fg.Sensor(ROD, fiber=fg.MulticoreFiber(STATIONS), noise_pm=1.0), rec.times,
+              rec.curvature, **kw)
     with pytest.raises(ValueError, match="stations"):
-        track(rec.times, rec.curvature, rod=ROD, process_noise=Q_MOVING)
+        fg.Sensor(ROD, noise_std=SIGMA)
     with pytest.raises(ValueError, match="process"):
-        track(rec.times, rec.curvature, process="jerk", **kw)
+        track(SENSOR, rec.times, rec.curvature, process="jerk", **kw)
     with pytest.raises(ValueError, match="prior"):
-        track(rec.times, rec.curvature, prior=(np.zeros(2), np.eye(2)), **kw)
+        track(SENSOR, rec.times, rec.curvature, prior=(np.zeros(2), np.eye(2)), **kw)
     with pytest.raises(ValueError, match="lag"):
-        track(rec.times, rec.curvature, method="fixed-lag", **kw)
+        track(SENSOR, rec.times, rec.curvature, method="fixed-lag", **kw)
+    with pytest.raises(ValueError, match="noise"):  # a sensor whose noise is unknown
+        track(fg.Sensor(ROD, STATIONS), rec.times, rec.curvature, **kw)
+
+
+def test_track_old_call_form_raises_type_error_showing_the_sensor_form():
+    rec = _moving_recording(62, T=5)
+    with pytest.raises(TypeError, match=r"Sensor.*fg\.track\(sensor, times, z"):
+        track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA)
+    with pytest.raises(TypeError, match="Sensor"):
+        fg.track(rec.times, rec.curvature, rod=ROD, stations=STATIONS)
+
+
+def test_options_that_do_not_apply_to_the_method_are_errors():
+    """None means the method's default; an explicit gate for a factor graph, robust or
+    lag for a Kalman filter, lag for anything but fixed-lag, or an option the tracker
+    does not take, is a ValueError that says so — also through fg.track, before any
+    tuning."""
+    kw = dict(model=MODEL, process=ProcessModel("random_walk", Q_RW),
+              prior_mean=[0.1, 0.2, 0.0], prior_cov=np.diag([1e-3, 1e-2, 1e-2]))
+    for method, bad, word in [("smoother", {"gate": 0.99}, "gate"),
+                              ("isam2", {"gate": 0.99}, "gate"),
+                              ("ekf", {"robust": 1.345}, "robust"),
+                              ("ukf-rts", {"robust": 1.345}, "robust"),
+                              ("ukf", {"lag": 0.1}, "lag"),
+                              ("isam2", {"lag": 0.1}, "lag"),
+                              ("ekf", {"alpha": 0.5}, "alpha"),          # a UKF option
+                              ("ukf", {"iterations": 3}, "iterations"),  # an EKF option
+                              ("ekf", {"smooth": True}, "smooth"),       # from the name
+                              ("smoother", {"reinitialise": None}, "reinitialise"),
+                              ("fixed-lag", {}, "lag")]:
+        with pytest.raises(ValueError, match=word):
+            make_tracker(method, **kw, **bad)
+    with pytest.raises(ValueError, match="gate applies to the Kalman filters"):
+        make_tracker("smoother", **kw, gate=0.99)
+    rec = _moving_recording(63, T=5)
+    with pytest.raises(ValueError, match="robust"):
+        track(SENSOR, rec.times, rec.curvature, method="ukf", robust=1.345)
+    # None is each method's default
+    ekf = make_tracker("ekf", **kw, gate=None)
+    assert ekf.gate == 0.999 and ekf.iterations == 1 and not ekf.smooth
+    assert make_tracker("iekf-rts", **kw).iterations == 5
+    assert make_tracker("ukf", **kw, gate=False).gate is None  # False: no gating
+    assert make_tracker("ukf", **kw, alpha=0.5).__class__ is UKFTracker
+    lagged = make_tracker("fixed-lag", **kw, lag=0.2, robust=None)
+    assert lagged.lag == 0.2
 
 
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
@@ -439,8 +491,7 @@ def test_load_jump_is_reacquired_at_once_and_outliers_are_not(method):
     truth = np.where(times[:, None] < 1.0, [0.08, 0.2, 0.0], [0.14, 0.3, 0.15])
     rng = np.random.default_rng(71)
     rec = simulate_recording(ROD, STATIONS, LM, truth, times, SIGMA, rng, outliers=0.05)
-    s = track(times, rec.curvature, rod=ROD, stations=STATIONS, method=method,
-              process_noise=Q_MOVING)
+    s = track(SENSOR, times, rec.curvature, method=method, process_noise=Q_MOVING)
     assert s.diagnostics["reacquired"][100] and not s.rejected[100]
     assert s.diagnostics["reacquired"].sum() == 1
     assert np.array_equal(s.rejected, rec.outlier)
@@ -456,8 +507,8 @@ def test_track_warns_when_the_tuning_reaches_its_bounds():
     truth = np.tile([0.12, 0.25, -0.1], (T, 1))
     rec = simulate_recording(ROD, STATIONS, LM, truth, times, SIGMA, np.random.default_rng(81))
     with pytest.warns(RuntimeWarning, match="bounds"):
-        s = track(times, rec.curvature, rod=ROD, stations=STATIONS, method="ekf")
-    assert s.diagnostics["tuning"].diagnostics["at_bound"]
+        s = track(SENSOR, times, rec.curvature, method="ekf")
+    assert s.tuning.diagnostics["at_bound"]
     assert np.all(np.abs((s.mean[-1] - truth[-1]) / s.std[-1]) < 4)
 
 
@@ -477,13 +528,12 @@ def test_auto_process_chooses_random_walk_for_a_random_walk_truth():
     truth = sample_process(true_proc, [0.12, 0.25, -0.1], times, np.random.default_rng(4))
     rec = simulate_recording(ROD, STATIONS, LM, truth, times, SIGMA,
                              np.random.default_rng(5))
-    s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
-              method="ekf")
+    s = track(SENSOR, rec.times, rec.curvature, method="ekf")
     ll = s.diagnostics["process_log_likelihood"]
-    assert s.diagnostics["process"].kind == "random_walk", ll
+    assert s.process.kind == "random_walk", ll
     assert ll["random_walk"] > ll["constant_velocity"]
     assert s.mean.shape == (T, 3)
-    ratio = s.diagnostics["process"].spectral_density / Q_MOVING
+    ratio = s.process.spectral_density / Q_MOVING
     assert np.all((ratio > 0.4) & (ratio < 2.5)), ratio
     z = (s.theta - truth) / s.std
     assert 0.90 < np.mean(np.abs(z) < 1.96) < 0.99
@@ -500,10 +550,9 @@ def test_auto_process_on_a_very_slow_load_is_calibrated():
                              np.random.default_rng(7))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)   # no "reached their bounds"
-        s = track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
-                  method="ekf")
-    assert s.diagnostics["process"].kind == "constant_velocity"
-    assert not s.diagnostics["tuning"].diagnostics["at_bound"]
+        s = track(SENSOR, rec.times, rec.curvature, method="ekf")
+    assert s.process.kind == "constant_velocity"
+    assert not s.tuning.diagnostics["at_bound"]
     z = (s.theta - truth) / s.std[:, :3]
     assert 0.93 < np.mean(np.abs(z[50:]) < 1.96) < 0.995
 
@@ -518,8 +567,8 @@ def test_distributed_contact_default_is_calibrated():
 
     sim = scenarios.simulate_scenario("distributed-contact", rng=np.random.default_rng(0),
                                       frames=250)
-    s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations, loads="dist:1",
-              method="ukf", noise_std=sim.noise)
+    sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
+    s = track(sensor, sim.times, sim.data, loads="dist:1", method="ukf")
     z = np.abs(s.theta - sim.truth) / s.std[:, :4]
     coverage = np.mean(z < 1.959964, axis=0)
     assert np.all(coverage > 0.85) and np.mean(coverage) < 0.99, coverage
@@ -537,8 +586,8 @@ def test_track_warns_when_it_keeps_reacquiring():
 
     sim = scenarios.simulate_scenario("two-point", rng=np.random.default_rng(3), frames=120)
     with pytest.warns(RuntimeWarning, match="re-acquired from a snapshot"):
-        s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations, loads="point:1",
-                  method="ekf", noise_std=sim.noise, process="random_walk")
+        s = track(fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise), sim.times,
+                  sim.data, loads="point:1", method="ekf", process="random_walk")
     assert np.sum(s.diagnostics["reacquired"]) > 12 and s.rejected.sum() > 50
 
 
@@ -547,8 +596,8 @@ def test_track_and_simulation_reject_bad_noise_std():
     for bad, msg in (([0.02, 0.02, 0.02], r"noise_std must be a scalar, \(2,\) per"),
                      (-0.02, "noise_std must be positive and finite"),
                      (np.nan, "noise_std must be positive and finite")):
-        with pytest.raises(ValueError, match=msg):
-            track(rec.times, rec.curvature, rod=ROD, stations=STATIONS, noise_std=bad)
+        with pytest.raises(ValueError, match=msg):  # the sensor checks its noise
+            track(fg.Sensor(ROD, STATIONS, noise_std=bad), rec.times, rec.curvature)
         with pytest.raises(ValueError, match=msg):
             simulate_recording(ROD, STATIONS, LM, rec.truth, rec.times, bad,
                                np.random.default_rng(0))

@@ -169,7 +169,7 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
                                   prior_cov=prior_cov, **opts)
 
 
-def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
+def track(sensor: Sensor, times: ArrayLike = None, z: ArrayLike = None, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
           process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
@@ -261,7 +261,12 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     ValueError
         Unknown sensor noise, bad shapes, an option that does not apply to the method.
     """
+    # times and z are required; their None default only lets a call in the old form
+    # (track(times, curvature, rod=...)) reach the TypeError that shows the Sensor form
     sensor = require_sensor(sensor, "track", "fg.track(sensor, times, z, loads='point:1')")
+    if times is None or z is None:
+        raise TypeError("track() needs times (T,) and z (T, M, ch): "
+                        "fg.track(sensor, times, z, loads='point:1')")
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
     sensor.require_noise("track")
