@@ -73,12 +73,12 @@ def main() -> None:
         args.frames, args.online_frames, args.repeats, args.long_frames = 500, 200, 1, 0
 
     rod = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
-    model = fg.MeasurementModel(rod, np.linspace(0.005, 0.195, 20),
-                                fg.LoadModel.from_spec("point:1", 0.2))
-    R = model.noise_covariance(SIGMA)
+    sensor = fg.Sensor(rod, np.linspace(0.005, 0.195, 20), noise_std=SIGMA)
+    model = sensor.model("point:1")  # with R = SIGMA² I
     process = ProcessModel("random_walk", [1e-5, 1e-3, 1e-3])
     prior_mean = np.array([0.1, 0.0, 0.0])
     prior_cov = np.diag([0.05, 1.0, 1.0]) ** 2
+    problem = dict(model=model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)
     rng = np.random.default_rng(0)
 
     # baseline: one warm-started rod solve with Jacobian
@@ -94,9 +94,8 @@ def main() -> None:
     rows = []  # (name, time text, ratio to baseline, accuracy dict, notes)
     t_on, truth_on, Z_on = scenario(model, args.online_frames, rng)
     for name, tracker in (
-            ("iSAM2 step", ISAM2Tracker(model, process, prior_mean, prior_cov, R)),
-            (f"fixed-lag {LAG:g} s step",
-             FixedLagTracker(model, process, prior_mean, prior_cov, R, lag=LAG))):
+            ("iSAM2 step", ISAM2Tracker(**problem)),
+            (f"fixed-lag {LAG:g} s step", FixedLagTracker(**problem, lag=LAG))):
         med, p95, late = [], [], []
         for _ in range(args.repeats):
             dt = time_online(tracker, t_on, Z_on)
@@ -113,7 +112,7 @@ def main() -> None:
                      f"target 5 ms: {'met' if ms <= 5 else 'NOT met'}"))
 
     # the batch smoother on the same frames as the trackers, for accuracy side by side
-    series = GraphSmoother(model, process, prior_mean, prior_cov, R).run(t_on, Z_on)
+    series = GraphSmoother(**problem).run(t_on, Z_on)
     sec = series.diagnostics["seconds"]
     rows.append((f"batch, same {args.online_frames}", f"{sec:.2f} s", 1e3 * sec /
                  args.online_frames / base_ms, accuracy(series, truth_on),
@@ -121,7 +120,7 @@ def main() -> None:
 
     if args.long_frames:
         t_l, truth_l, Z_l = scenario(model, args.long_frames, rng)
-        tracker = ISAM2Tracker(model, process, prior_mean, prior_cov, R)
+        tracker = ISAM2Tracker(**problem)
         dt = time_online(tracker, t_l, Z_l)
         ms = 1e3 * float(np.median(dt[-200:]))
         rows.append((f"iSAM2 step @{args.long_frames}", f"{ms:.2f} ms (median of last 200 steps, "
@@ -129,7 +128,7 @@ def main() -> None:
                      f"one run; target 5 ms: {'met' if ms <= 5 else 'NOT met'}"))
 
     t_b, truth_b, Z_b = scenario(model, args.frames, rng)
-    smoother = GraphSmoother(model, process, prior_mean, prior_cov, R)
+    smoother = GraphSmoother(**problem)
     runs = []
     for _ in range(args.batch_repeats):
         series = smoother.run(t_b, Z_b)

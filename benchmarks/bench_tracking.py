@@ -9,7 +9,7 @@ Sections:
 
 1. Accuracy table: force RMSE (fx, fy pooled), location RMSE, 95 % interval coverage (all
    components) and frames per second of every estimator, against the per-frame snapshot
-   estimate (``estimate_snapshot`` warm-started from the previous frame). All estimators
+   estimate (``estimate_frame`` warm-started from the previous frame). All estimators
    share the process model chosen and tuned by ``fg.track``'s default (``process="auto"``);
    the table also shows ``fg.track`` with its defaults end to end and the random-walk
    alternative; then the default against the speed of the load, and a changing
@@ -37,13 +37,15 @@ import numpy as np
 import fbgfilter as fg
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
 from fbgfilter.process import ProcessModel
-from fbgfilter.estimators.snapshot import estimate_snapshot
-from fbgfilter.estimators.tracking import initial_state, make_tracker, track
+from fbgfilter.estimators.initialisation import initial_state
+from fbgfilter.estimators.snapshot import estimate_frame
+from fbgfilter.estimators.tracking import make_tracker, track
 from fbgfilter.simulate import moving_point_load, simulate_recording
 
 ROD = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
 STATIONS = np.linspace(0.005, 0.195, 20)
 SIGMA = 0.02
+SENSOR = fg.Sensor(ROD, STATIONS, noise_std=SIGMA)
 RATE = 100.0  # Hz
 
 TARGET_FILTER_VS_SNAPSHOT = 0.5
@@ -78,12 +80,13 @@ def accuracy(frames: int) -> None:
     rec = simulate_recording(ROD, STATIONS, lm, truth, times, SIGMA, np.random.default_rng(2024))
     C = rec.curvature
 
+    model1 = SENSOR.model(lm)
     rows = []
     t0 = time.perf_counter()
     prev = None
     snap_m, snap_c = [], []
     for k in range(frames):
-        prev = estimate_snapshot(ROD, STATIONS, C[k], SIGMA, "point:1", initial=prev)
+        prev = estimate_frame(model1, C[k].reshape(-1), initial=prev)
         snap_m.append(prev.mean)
         snap_c.append(prev.cov)
     el = time.perf_counter() - t0
@@ -91,17 +94,16 @@ def accuracy(frames: int) -> None:
     rows.append(("snapshot (per frame)", snap, frames / el, ""))
 
     t0 = time.perf_counter()
-    default = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA)
+    default = track(SENSOR, times, C)
     el = time.perf_counter() - t0
-    tun = default.diagnostics["tuning"]
+    tun = default.tuning
     rows.append(("fg.track defaults (ukf)", metrics(default.mean, default.cov, truth, lm),
                  frames / el, f"incl. choice + tuning ({default.diagnostics['tuning_passes']} "
                               f"EKF passes over 300 frames)"))
-    proc = default.diagnostics["process"]
+    proc = default.process
     model = default.diagnostics["model"]
     # every estimator from the same prior and process model as the default call
-    x0, P0, _ = initial_state(model, rec.measurements, proc, noise_std=SIGMA)
-    R = model.noise_covariance(SIGMA)
+    x0, P0, _ = initial_state(model, rec.measurements, proc)
     methods = ["ekf", "iekf", "ukf", "ekf-rts", "iekf-rts", "ukf-rts"]
     try:
         from fbgfilter.estimators import graph  # noqa: F401
@@ -111,19 +113,16 @@ def accuracy(frames: int) -> None:
     results = {}
     for m in methods:
         kw = {"lag": 0.2} if m == "fixed-lag" else {}
-        trk = make_tracker(m, model=model, process=proc, prior_mean=x0, prior_cov=P0,
-                           noise_cov=R, **kw)
+        trk = make_tracker(m, model=model, process=proc, prior_mean=x0, prior_cov=P0, **kw)
         t0 = time.perf_counter()
         s = trk.run(times, rec.measurements)
         el = time.perf_counter() - t0
         results[m] = metrics(s.mean, s.cov, truth, lm)
         rows.append((m, results[m], frames / el, "lag 0.2 s" if m == "fixed-lag" else ""))
-    rw = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf",
-               process="random_walk")
+    rw = track(SENSOR, times, C, method="ukf", process="random_walk")
     rows.append(("fg.track ukf, random walk", metrics(rw.mean, rw.cov, truth, lm),
                  float("nan"), "tuned RW process"))
-    rws = track(times, C, rod=ROD, stations=STATIONS, noise_std=SIGMA, method="ukf-rts",
-                process=rw.diagnostics["process"])
+    rws = track(SENSOR, times, C, method="ukf-rts", process=rw.process)
     rows.append(("ukf-rts, random walk", metrics(rws.mean, rws.cov, truth, lm),
                  float("nan"), ""))
 
@@ -149,22 +148,18 @@ def accuracy(frames: int) -> None:
         rc = simulate_recording(ROD, STATIONS, lm, tr, times, SIGMA, np.random.default_rng(7))
         prev, sm = None, []
         for k in range(0, frames, 5):
-            prev = estimate_snapshot(ROD, STATIONS, rc.curvature[k], SIGMA, "point:1",
-                                     initial=prev)
+            prev = estimate_frame(model1, rc.curvature[k].reshape(-1), initial=prev)
             sm.append(prev.mean[1:])
         rs = np.sqrt(np.mean((np.array(sm) - tr[::5, 1:]) ** 2))
         for kind in ("auto", "random_walk", "constant_velocity"):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                f = track(times, rc.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
-                          process=kind)
-            sm_ = track(times, rc.curvature, rod=ROD, stations=STATIONS, noise_std=SIGMA,
-                        method="ukf-rts", process=f.diagnostics["process"])
+                f = track(SENSOR, times, rc.curvature, process=kind)
+            sm_ = track(SENSOR, times, rc.curvature, method="ukf-rts", process=f.process)
             a, b = metrics(f.mean, f.cov, tr, lm), metrics(sm_.mean, sm_.cov, tr, lm)
-            bound = " (tuning at bound)" if f.diagnostics["tuning"].diagnostics["at_bound"] \
-                else ""
+            bound = " (tuning at bound)" if f.tuning.diagnostics["at_bound"] else ""
             if kind == "auto":
-                bound += f" -> {f.diagnostics['process'].kind}"
+                bound += f" -> {f.process.kind}"
             print(f"{period:>9.0f} {kind:<18} {a['force_rmse'] / rs:>14.2f} "
                   f"{b['force_rmse'] / rs:>14.2f} {a['coverage']:>9.3f} "
                   f"{b['coverage']:>13.3f}{bound}")
@@ -190,12 +185,12 @@ def distributed_contact() -> None:
                                           rng=np.random.default_rng(seed), frames=250)
         res = np.hypot(sim.truth[:, 2], sim.truth[:, 3])
         for method in ("ukf", "ukf-rts"):
-            s = track(sim.times, sim.data, rod=sim.rod, stations=sim.stations,
-                      loads="dist:1", method=method, noise_std=sim.noise)
+            sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
+            s = track(sensor, sim.times, sim.data, loads="dist:1", method=method)
             cov = np.mean(np.abs(s.theta - sim.truth) / s.std[:, :4] < 1.959964, axis=0)
             cm = np.mean(np.abs(s.magnitudes[:, 0] - res) / s.magnitude_std[:, 0] < 1.959964)
             rm = 1e3 * np.sqrt(np.mean((s.magnitudes[:, 0] - res) ** 2))
-            print(f"{seed:>5} {method:<9} {s.diagnostics['process'].kind:<18} "
+            print(f"{seed:>5} {method:<9} {s.process.kind:<18} "
                   + " ".join(f"{v:>6.3f}" for v in cov) + f" {cm:>6.3f} {rm:>12.3f}")
 
 
@@ -226,7 +221,7 @@ def speed(runs: int, steps: int = 400) -> None:
              ("ukf-dist2", "dist:2", UKFTracker)]
     for name, spec, cls in cases:
         lm = fg.LoadModel.from_spec(spec, ROD.length)
-        model = fg.MeasurementModel(ROD, STATIONS, lm)
+        model = SENSOR.model(lm)
         if spec == "point:1":
             truth = moving_point_load(times, period=20.0)
             q = np.array([1e-6, 1e-4, 1e-4])
@@ -236,13 +231,11 @@ def speed(runs: int, steps: int = 400) -> None:
         rec = simulate_recording(ROD, STATIONS, lm, truth, times, SIGMA,
                                  np.random.default_rng(7))
         Z = rec.measurements
-        R = model.noise_covariance(SIGMA)
         proc = ProcessModel("random_walk", q)
         P0 = np.diag(np.maximum(1e-3 * np.abs(truth[0]), 1e-4) ** 2)
         per_step = []
         for _ in range(runs):
-            trk = cls(model=model, process=proc, prior_mean=truth[0], prior_cov=P0,
-                      noise_cov=R)
+            trk = cls(model=model, process=proc, prior_mean=truth[0], prior_cov=P0)
             w = steps // 4
             for k in range(w):
                 trk.step(times[k], Z[k])
@@ -268,11 +261,12 @@ def speed(runs: int, steps: int = 400) -> None:
 
 # --------------------------------------------------------------------------- 3. health
 class _Linear:
-    def __init__(self, A):
+    def __init__(self, A, noise_cov):
         self.A = A
         self.n_meas, self.n_params = A.shape
         self.names = tuple(f"t{i}" for i in range(self.n_params))
         self.load_model = None
+        self.noise_cov = noise_cov
 
     def evaluate(self, theta, jacobian=False, initial_moment=None):
         th = np.atleast_2d(theta)
@@ -295,7 +289,7 @@ def health(T: int) -> None:
     scale = np.array([1e-4, 1.0, 1e2])
     A = rng.standard_normal((8, 3)) / scale
     A[:, 2] *= 1e-6
-    model = _Linear(A)
+    model = _Linear(A, 1e-8 * np.eye(8))
     proc = ProcessModel("constant_velocity", (1e-3 * scale) ** 2)
     times = np.cumsum(rng.uniform(1e-4, 1e-2, T))
     Z = 1e-4 * rng.standard_normal((T, 8))
@@ -304,7 +298,7 @@ def health(T: int) -> None:
     Z[rng.random(T) < 0.02] += 1e3
     for cls in (EKFTracker, UKFTracker):
         trk = cls(model=model, process=proc, prior_mean=np.zeros(6),
-                  prior_cov=np.diag(np.r_[scale, scale] ** 2), noise_cov=1e-8 * np.eye(8))
+                  prior_cov=np.diag(np.r_[scale, scale] ** 2))
         bad = 0
         worst = np.inf
         gated = 0

@@ -27,22 +27,24 @@ from typing import Sequence
 
 import numpy as np
 
+import fbgfilter as fg
 from fbgfilter import plot
 from fbgfilter.estimate import EstimateSeries
-from fbgfilter.estimators.snapshot import estimate_snapshot
-from fbgfilter.estimators.tracking import track, tuning_frames
+from fbgfilter.estimators.snapshot import estimate_frame
+from fbgfilter.estimators.tuning import tuning_frames
 from fbgfilter.scenarios import SCENARIOS, score, simulate_scenario
 
 METHODS = ("snapshot", "ekf", "ukf", "smoother", "isam2")
 
 
-def snapshot_series(sim) -> EstimateSeries:
+def snapshot_series(sensor: fg.Sensor, sim) -> EstimateSeries:
     """Per-frame snapshot estimates, each warm-started from the previous frame."""
     lm = sim.load_model
+    model = sensor.model(lm)  # h, its Jacobian and the sensor's noise R
+    frames = sensor.model_measurements(sim.data)
     mean, cov, prev = [], [], None
     for k in range(sim.n_frames):
-        prev = estimate_snapshot(sim.rod, sim.stations, sim.data[k], sim.noise, lm.spec,
-                                 initial=prev, time=float(sim.times[k]))
+        prev = estimate_frame(model, frames[k], lm, initial=prev, time=float(sim.times[k]))
         mean.append(prev.mean)
         cov.append(prev.cov)
     return EstimateSeries(sim.times, np.array(mean), np.array(cov), lm.names, lm)
@@ -59,8 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     sim = simulate_scenario(args.scenario, rng=np.random.default_rng(args.seed),
                             frames=args.frames, rate=100.0)
-    common = dict(rod=sim.rod, stations=sim.stations, loads=sim.load_model,
-                  noise_std=sim.noise)
+    sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
     print(f"{args.scenario}: {SCENARIOS[args.scenario].description}")
     print(f"{sim.n_frames} frames at 100 Hz, {sim.stations.size} gratings, "
           f"noise {sim.noise} 1/m, loads {sim.load_model.spec}")
@@ -69,8 +70,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # explains 100 frames spread over the recording better, with its noise tuned there
     t0 = time.perf_counter()
     idx = tuning_frames(sim.n_frames, 100)
-    tuned = track(sim.times[idx], sim.data[idx], method="ekf", tune_frames=idx.size, **common)
-    process = tuned.diagnostics["process"]
+    tuned = fg.track(sensor, sim.times[idx], sim.data[idx], loads=sim.load_model,
+                     method="ekf", tune_frames=idx.size)
+    process = tuned.process
     print(f"process {process.kind} chosen and tuned on {idx.size} frames in "
           f"{time.perf_counter() - t0:.1f} s")
 
@@ -79,10 +81,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for method in METHODS:
         t0 = time.perf_counter()
         if method == "snapshot":
-            runs[method] = snapshot_series(sim)
+            runs[method] = snapshot_series(sensor, sim)
         else:
-            runs[method] = track(sim.times, sim.data, method=method, process=process,
-                                 **common)
+            runs[method] = fg.track(sensor, sim.times, sim.data, loads=sim.load_model,
+                                    method=method, process=process)
         rates.append(sim.n_frames / (time.perf_counter() - t0))
 
     print(f"\n{'method':<10} {'force RMSE [mN]':>16} {'location RMSE [mm]':>19} "

@@ -27,10 +27,10 @@ from typing import Sequence
 
 import numpy as np
 
+import fbgfilter as fg
 from fbgfilter import plot
 from fbgfilter.estimate import EstimateSeries
 from fbgfilter.live import FrameFormat, LiveEstimator
-from fbgfilter.model import MeasurementModel
 from fbgfilter.scenarios import score, simulate_scenario
 
 RATE = 500.0  # Hz
@@ -56,7 +56,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     sim = simulate_scenario("moving-contact", rng=np.random.default_rng(args.seed),
                             frames=args.frames, rate=RATE)
-    model = MeasurementModel(sim.rod, sim.stations, sim.load_model)
+    sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
+    model = sensor.model(sim.load_model)  # h, its Jacobian and the sensor's noise R
     live = LiveEstimator(model, "isam2", noise=sim.noise, warmup=WARMUP)
     lines = csv_lines(sim)
     fmt = FrameFormat.from_header(lines[0], n_stations=sim.stations.size)

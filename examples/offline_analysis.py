@@ -25,8 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
+import fbgfilter as fg
 from fbgfilter import io, plot
-from fbgfilter.estimators.tracking import track
 from fbgfilter.fiber import MulticoreFiber
 from fbgfilter.scenarios import score, simulate_scenario
 
@@ -61,10 +61,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for w in data.warnings:
         print(f"note: {w}")
 
-    # 3. smooth, with intervals
-    series = track(data.times, data.data, rod=config.rod, stations=config.stations,
-                   loads=config.loads, method=config.method, noise_std=config.noise_std,
-                   tune_frames=100)
+    # 3. smooth, with intervals: the instrument is a curvature-level sensor
+    sensor = fg.Sensor(config.rod, config.stations, noise_std=config.noise_std)
+    series = fg.track(sensor, data.times, data.data, loads=config.loads,
+                      method=config.method, tune_frames=100)
     mag, mag_sd = series.magnitudes[:, 0], series.magnitude_std[:, 0]
     loc, loc_sd = series.locations[:, 0], series.std[:, 0]
     true_mag = series.load_model.magnitudes(data.truth)[0][:, 0]

@@ -129,7 +129,8 @@ def condition(mean: NDArray[np.float64], cov: NDArray[np.float64], z: NDArray[np
     if not np.isfinite(nis):
         raise np.linalg.LinAlgError("innovation is not finite")
     logdet = float(2.0 * np.sum(np.log(np.diag(L))))
-    I_KH = np.eye(mean.size) - K @ H
+    I_KH = -(K @ H)
+    I_KH.flat[:: mean.size + 1] += 1.0  # I − K H without building I (bitwise the same)
     P = I_KH @ cov @ I_KH.T + K @ R @ K.T
     return Update(mean + K @ y, P, K, S, y, nis, logdet)
 

@@ -363,7 +363,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
             m0, C0, _ = initial_state(model, Z, proc, prior=(x0[:n], P0[:n, :n]))
         tuning = None
         if tune:
-            tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0, R,
+            tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0,
                                 tune_measurement=False, groups=_default_groups(model),
                                 gate=gate, xtol=0.1, ftol=0.5,
                                 max_evaluations=AUTO_MAX_EVALUATIONS)
