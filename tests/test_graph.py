@@ -63,7 +63,8 @@ def test_batch_equals_rts_on_linear_model(kind, from_zero):
     model, process, x0, P0, R, times, Z = linear_problem(kind)
     *_, xs, Ps = kalman_rts(model, process, x0, P0, times, Z)
     initial = np.zeros((len(times), process.n_state)) if from_zero else None
-    series = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0).run(times, Z, initial=initial)
+    series = GraphSmoother(model=model, process=process, prior_mean=x0,
+                           prior_cov=P0).run(times, Z, initial=initial)
     np.testing.assert_allclose(series.mean, xs, atol=1e-7 * np.abs(xs).max())
     np.testing.assert_allclose(series.cov, Ps, rtol=1e-6, atol=1e-9 * np.abs(Ps).max())
     assert series.names[:3] == model.names
@@ -92,7 +93,8 @@ def test_isam2_equals_kalman_filter_on_linear_model(kind):
 def test_fixed_lag_equals_truncated_rts_on_linear_model(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=2)
     lag = 0.35
-    series = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0, lag=lag).run(times, Z)
+    series = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
+                             lag=lag).run(times, Z)
     for j in range(len(times)):
         # frame j leaves the window at the first frame later than t_j + lag, so its
         # estimate uses the frames up to the last one within t_j + lag
@@ -159,7 +161,8 @@ def test_static_problem_equals_nonlinear_least_squares(rod_model, n_frames):
     # (much smaller would make the chain numerically indeterminate)
     dt = 0.01
     process = ProcessModel("random_walk", (1e-3 * std) ** 2 / dt)
-    series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov,
+    series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean,
+                           prior_cov=prior_cov,
                            step_tolerance=1e-6).run(dt * np.arange(n_frames), Z)
     for k in range(n_frames):
         assert np.all(np.abs(series.mean[k] - ref) < 1e-2 * std), (series.mean[k] - ref) / std
@@ -237,7 +240,8 @@ def test_monte_carlo_smoothing_consistency_with_rod(rod_model):
     nees, coverage = np.zeros(runs), np.zeros(runs)
     for r in range(runs):
         times, truth, Z = _rod_recording(rod_model, process, prior_mean, prior_cov, T, dt, rng)
-        series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov).run(times, Z)
+        series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean,
+                               prior_cov=prior_cov).run(times, Z)
         e = series.mean - truth
         nees[r] = np.einsum("ti,tij,tj->t", e, np.linalg.inv(series.cov), e).mean()
         coverage[r] = np.mean(np.abs(e) <= 1.96 * series.std)
@@ -294,7 +298,8 @@ def test_locations_stay_on_and_return_to_the_rod(rod_model):
     t = dt * np.arange(T)
     process = ProcessModel("random_walk", np.array([1e-3, 2e-2, 2e-2]) ** 2 / dt)
     prior_mean, prior_cov = np.array([0.1, 0.0, 0.0]), np.diag([0.05, 1.0, 1.0]) ** 2
-    smoother = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)
+    smoother = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean,
+                             prior_cov=prior_cov)
     # start Levenberg–Marquardt off the rod: the linear extension pulls it back
     initial = np.tile([0.35, 0.1, 0.1], (T, 1))
     series = smoother.run(t, Z, initial=initial)
@@ -317,8 +322,8 @@ def test_constant_velocity_tracks_a_ramp(rod_model):
     process = ProcessModel("constant_velocity", [1e-4, 1e-1, 1e-1])
     prior_mean = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
     prior_cov = np.diag([0.05, 1.0, 1.0, 0.1, 5.0, 5.0]) ** 2
-    for est in (GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov),
-                ISAM2Tracker(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)):
+    kw = dict(model=rod_model, process=process, prior_mean=prior_mean, prior_cov=prior_cov)
+    for est in (GraphSmoother(**kw), ISAM2Tracker(**kw)):
         series = est.run(t, Z)
         assert series.names[3:] == ("p0.s.rate", "p0.fx.rate", "p0.fy.rate")
         assert np.all(np.abs(series.mean[5:, :3] - truth[5:]) < [1e-3, 2e-3, 2e-3])
@@ -347,7 +352,8 @@ def test_invalid_input_raises_naming_the_argument():
         GraphSmoother(model=LinearModel(model.H, noise_cov=R[:3, :3]), process=process,
                       prior_mean=x0, prior_cov=P0)
     with pytest.raises(ValueError, match="process"):
-        GraphSmoother(model=model, process=ProcessModel("random_walk", [1.0, 1.0]), prior_mean=x0[:2], prior_cov=P0[:2, :2])
+        GraphSmoother(model=model, process=ProcessModel("random_walk", [1.0, 1.0]),
+                      prior_mean=x0[:2], prior_cov=P0[:2, :2])
     with pytest.raises(ValueError, match="robust"):
         ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0, robust=-1.0)
     with pytest.raises(ValueError, match="lag"):

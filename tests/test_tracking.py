@@ -312,10 +312,10 @@ def test_tune_noise_recovers_simulated_noise_levels():
 
 # --------------------------------------------------------------------------- façade
 def test_track_default_is_accurate_and_consistent():
-    """A newcomer's first call: only the sensor (with its noise). On a slowly moving load the default
-    chooses the constant-velocity process, the filtered force RMSE is at most half the
-    per-frame snapshot RMSE (issue 4's target), smoothed is below filtered, and the
-    intervals are roughly calibrated (the truth is neither process exactly)."""
+    """A newcomer's first call: only the sensor (with its noise). On a slowly moving load
+    the default chooses the constant-velocity process, the filtered force RMSE is at most
+    half the per-frame snapshot RMSE (issue 4's target), smoothed is below filtered, and
+    the intervals are roughly calibrated (the truth is neither process exactly)."""
     T = 1000
     rec = _moving_recording(21, T=T, period=20.0)
     truth = rec.truth

@@ -355,8 +355,8 @@ class _GraphProblem:
     def iterated_update(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                         x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
                         tol: NDArray[np.float64], max_iter: int):
-        """Iterated EKF update of frame k (:func:`~fbgfilter.estimators.gaussian.iterated_condition`:
-        Gauss–Newton on prediction + measurement, with Huber IRLS weights when robust).
+        """Iterated EKF update of frame k (the core's ``iterated_condition``: Gauss–Newton
+        on prediction + measurement, with Huber IRLS weights when robust).
 
         Returns
         -------
@@ -878,7 +878,8 @@ class FixedLagTracker(_IncrementalTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, lag: float, robust: float | None = None, relinearize_threshold: ArrayLike | None = None,
+                 prior_cov: ArrayLike, lag: float, robust: float | None = None,
+                 relinearize_threshold: ArrayLike | None = None,
                  max_relinearizations: int = 10, wildfire_threshold: float = 0.0) -> None:
         lag = float(lag)
         if not (np.isfinite(lag) and lag > 0):
