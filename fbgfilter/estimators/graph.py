@@ -831,7 +831,7 @@ class ISAM2Tracker(_IncrementalTracker):
         mean = np.array([est.atVector(_key(k)) for k in range(self._k)])
         cov = np.array([self._isam.marginalCovariance(_key(k)) for k in range(self._k)])
         return EstimateSeries(np.asarray(self._times), p.clip_mean(mean), _symmetrise(cov),
-                              p.names, p.load_model)
+                              p.names, p.load_model, process=p.process)
 
     def reset(self) -> None:
         super().reset()

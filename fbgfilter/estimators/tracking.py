@@ -38,8 +38,9 @@ from .tuning import (DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice, choose_pro
 
 __all__ = ["METHODS", "make_tracker", "track"]
 
-# re-exported for the old import paths (fbgfilter.estimators.tracking.<name>)
-_REEXPORTS = (DEFAULT_FREEZE_SNR, DEFAULT_MAX_REJECTIONS, DEFAULT_TUNE_FRAMES, Innovation,
+# names that moved to the modules below, still importable from here (old import paths
+# such as ``from fbgfilter.estimators.tracking import choose_process`` keep working)
+_MOVED = (DEFAULT_FREEZE_SNR, DEFAULT_MAX_REJECTIONS, DEFAULT_TUNE_FRAMES, Innovation,
               SequentialTracker, StateConstraints, guard_covariance, nis_threshold,
               state_names, NoiseTuning, ProcessChoice, choose_process, default_process_noise,
               rod_scales, tune_noise, tuning_frames, initial_state, snapshot_frame,
