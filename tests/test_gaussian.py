@@ -169,6 +169,9 @@ def test_innovation_statistics_and_log_likelihood_equal_scipy():
         nis, logdet = gs.innovation_statistics(y, S)
         assert nis == pytest.approx(y @ np.linalg.solve(S, y), rel=1e-10)
         assert logdet == pytest.approx(np.linalg.slogdet(S)[1], rel=1e-10, abs=1e-12)
+        # with S⁻¹ given (filterpy's UKF has it) the statistics are the same
+        nis_i, logdet_i = gs.innovation_statistics(y, S, np.linalg.inv(S))
+        assert (nis_i, logdet_i) == pytest.approx((nis, logdet), rel=1e-9, abs=1e-12)
         ll = gs.log_likelihood(nis, logdet, m)
         assert ll == pytest.approx(multivariate_normal(np.zeros(m), S).logpdf(y), rel=1e-10)
         # the update's own NIS and log|S| are the same statistics
@@ -177,6 +180,8 @@ def test_innovation_statistics_and_log_likelihood_equal_scipy():
                                                     rel=1e-9)
     with pytest.raises(np.linalg.LinAlgError):
         gs.innovation_statistics(np.ones(2), -np.eye(2))
+    with pytest.raises(np.linalg.LinAlgError):
+        gs.innovation_statistics(np.ones(3), -np.eye(3), -np.eye(3))
 
 
 def test_robust_log_likelihood_has_a_huber_tail():

@@ -222,22 +222,34 @@ def iterated_condition(mean: NDArray[np.float64], cov: NDArray[np.float64],
     return first, last, x_lin, it
 
 
-def innovation_statistics(y: NDArray[np.float64], S: NDArray[np.float64]
-                          ) -> tuple[float, float]:
-    """NIS yᵀ S⁻¹ y and log|S| of an innovation y (m,) with covariance S (m, m), from
-    one Cholesky factor.
+def innovation_statistics(y: NDArray[np.float64], S: NDArray[np.float64],
+                          S_inv: NDArray[np.float64] | None = None) -> tuple[float, float]:
+    """NIS yᵀ S⁻¹ y and log|S| of an innovation y (m,) with covariance S (m, m).
+
+    From one Cholesky factor of S; or, when the caller already holds S⁻¹ (filterpy's UKF
+    computes it for its gain), from ``S_inv`` and one LU determinant of S, without a
+    further solve.
 
     Raises
     ------
     numpy.linalg.LinAlgError
-        S is not positive definite, or the NIS is not finite.
+        S is not positive definite (with ``S_inv``: its determinant is not positive), or
+        the NIS is not finite.
     """
-    L = np.linalg.cholesky(S)
-    w = np.linalg.solve(L, y)
-    nis = float(w @ w)
+    if S_inv is None:
+        L = np.linalg.cholesky(S)
+        w = np.linalg.solve(L, y)
+        nis = float(w @ w)
+        logdet = float(2.0 * np.sum(np.log(np.diag(L))))
+    else:
+        nis = float(y @ S_inv @ y)
+        sign, logdet = np.linalg.slogdet(S)
+        if sign <= 0:
+            raise np.linalg.LinAlgError("innovation covariance is not positive definite")
+        logdet = float(logdet)
     if not np.isfinite(nis):
         raise np.linalg.LinAlgError("innovation is not finite")
-    return nis, float(2.0 * np.sum(np.log(np.diag(L))))
+    return nis, logdet
 
 
 def log_likelihood(nis: float, logdet: float, dof: int) -> float:

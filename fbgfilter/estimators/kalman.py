@@ -350,5 +350,5 @@ class UKFTracker(_KalmanTracker):
         it = iter(Zs)
         kf.update(z, R=R, hx=lambda _s: next(it))
         self._stale = True
-        nis, logdet = innovation_statistics(kf.y, kf.S)
+        nis, logdet = innovation_statistics(kf.y, kf.S, kf.SI)
         return Innovation(nis, logdet, kf.K, kf.S, kf.y)

@@ -302,7 +302,8 @@ class SequentialTracker:
         base, where no force is seen). Default 3. None disables.
     reinitialise : callable, optional
         ``reinitialise(t, z, theta_pred, n_gated) -> (mean (n,), cov (n, n)) or None``:
-        θ from the frame alone (e.g. :func:`snapshot_reinitialiser`), called on a frame
+        θ from the frame alone (e.g.
+        :func:`fbgfilter.estimators.initialisation.snapshot_reinitialiser`), called on a frame
         beyond the gate (``n_gated``: consecutive gated frames including this one). A
         result means the frame fits the load model on its own — the load really changed
         — and the tracker re-initialises θ from it and accepts the frame; None keeps the

@@ -39,7 +39,7 @@ __all__ = [
     "tuning_frames",
 ]
 
-#: frames of a recording used by the automatic process-noise tuning of :func:`track`
+#: frames of a recording used by the automatic process-noise tuning of :func:`fbgfilter.track`
 DEFAULT_TUNE_FRAMES = 300
 #: filter passes at most per candidate of the automatic tuning (a candidate that fits
 #: the recording badly, e.g. constant velocity for a jittering load, converges slowly
@@ -60,7 +60,7 @@ def default_process_noise(model: Any, kind: str = "random_walk", duration: float
 
     Spectral densities q_i = (fraction · scale_i)² / duration (random walk, θ²/s) or
     (fraction · scale_i)² / duration³ (constant velocity, θ²/s³), with the scales of
-    :func:`rod_scales`. :func:`track` multiplies these by factors tuned on the recording.
+    :func:`rod_scales`. :func:`fbgfilter.track` multiplies these by factors tuned on the recording.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be positive, got {duration}")
@@ -302,7 +302,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
                    prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
                    gate: float | None = DEFAULT_GATE,
                    tune_frames: int = DEFAULT_TUNE_FRAMES) -> ProcessChoice:
-    """The process model (motion model and noise) and prior of :func:`track`.
+    """The process model (motion model and noise) and prior of :func:`fbgfilter.track`.
 
     Parameters
     ----------
@@ -317,7 +317,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
         the rod-scale density untuned ("auto" kinds then compared by the likelihood of
         one pass each); an array: q per θ component of the named kind (of a random
         walk with ``process="auto"``).
-    prior : as for :func:`track`
+    prior : as for :func:`fbgfilter.track`
     gate : NIS gate of the tuning passes
     tune_frames : int, frames scored (spread over the recording)
 
