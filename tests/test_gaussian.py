@@ -52,6 +52,11 @@ def test_condition_equals_textbook_kalman_update():
         np.testing.assert_allclose(up.y, yr, rtol=1e-12)
         assert up.nis == pytest.approx(yr @ np.linalg.solve(Sr, yr), rel=1e-10)
         assert up.logdet == pytest.approx(np.linalg.slogdet(Sr)[1], rel=1e-10, abs=1e-12)
+        # the optimal gain's covariance form, without log|S|: the same update
+        lite = gs.condition(x, P, z, h, H, R, joseph=False, statistics=False)
+        np.testing.assert_allclose(lite.cov, Pr, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(lite.mean, up.mean, rtol=1e-12, atol=1e-14)
+        assert lite.nis == pytest.approx(up.nis, rel=1e-12) and np.isnan(lite.logdet)
 
 
 def test_condition_equals_filterpys_ekf_update():

@@ -85,14 +85,14 @@ def predict(mean: NDArray[np.float64], cov: NDArray[np.float64], F: NDArray[np.f
 
 
 def condition(mean: NDArray[np.float64], cov: NDArray[np.float64], z: NDArray[np.float64],
-              h: NDArray[np.float64], H: NDArray[np.float64], R: NDArray[np.float64]
-              ) -> Update:
+              h: NDArray[np.float64], H: NDArray[np.float64], R: NDArray[np.float64], *,
+              joseph: bool = True, statistics: bool = True) -> Update:
     """Kalman (EKF) measurement update of N(mean, cov) by z = h + H (x − mean) + v,
     v ~ N(0, R).
 
     The gain and the NIS come from one linear solve with S, log|S| from its Cholesky
     factor (which also checks that S is positive definite); the covariance update is
-    the Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ.
+    the Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ (as filterpy's EKF).
 
     Parameters
     ----------
@@ -109,6 +109,13 @@ def condition(mean: NDArray[np.float64], cov: NDArray[np.float64], z: NDArray[np
         Measurement Jacobian.
     R : (m, m)
         Measurement noise covariance.
+    joseph : bool
+        True: Joseph-form covariance (valid for any gain, robust to rounding). False:
+        P − K S Kᵀ (the optimal gain's; a few µs cheaper).
+    statistics : bool
+        True: log|S| from a Cholesky factor of S, which also checks that S is positive
+        definite. False: skip the factorisation (``logdet`` NaN) when the caller does
+        not need it; the NIS comes with the gain's solve either way.
 
     Returns
     -------
@@ -117,21 +124,27 @@ def condition(mean: NDArray[np.float64], cov: NDArray[np.float64], z: NDArray[np
     Raises
     ------
     numpy.linalg.LinAlgError
-        S is not positive definite, or the innovation is not finite.
+        S is not positive definite (``statistics``) or singular, or the innovation is
+        not finite.
     """
     PHT = cov @ H.T
     S = H @ PHT + R
-    L = np.linalg.cholesky(S)  # LinAlgError when S is not positive definite
+    logdet = float("nan")
+    if statistics:
+        L = np.linalg.cholesky(S)  # LinAlgError when S is not positive definite
+        logdet = float(2.0 * np.sum(np.log(np.diag(L))))
     y = z - h
     sol = np.linalg.solve(S, np.column_stack([PHT.T, y]))
     K = sol[:, :-1].T
     nis = float(y @ sol[:, -1])
     if not np.isfinite(nis):
         raise np.linalg.LinAlgError("innovation is not finite")
-    logdet = float(2.0 * np.sum(np.log(np.diag(L))))
-    I_KH = -(K @ H)
-    I_KH.flat[:: mean.size + 1] += 1.0  # I − K H without building I (bitwise the same)
-    P = I_KH @ cov @ I_KH.T + K @ R @ K.T
+    if joseph:
+        I_KH = -(K @ H)
+        I_KH.flat[:: mean.size + 1] += 1.0  # I − K H without building I (bitwise the same)
+        P = I_KH @ cov @ I_KH.T + K @ R @ K.T
+    else:
+        P = cov - K @ S @ K.T
     return Update(mean + K @ y, P, K, S, y, nis, logdet)
 
 
@@ -159,7 +172,8 @@ def iterated_condition(mean: NDArray[np.float64], cov: NDArray[np.float64],
                        *, max_iter: int,
                        converged: Callable[[NDArray[np.float64], Update], bool],
                        project: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
-                       robust: float | None = None, first: Update | None = None
+                       robust: float | None = None, first: Update | None = None,
+                       joseph: bool = True, statistics: bool = True
                        ) -> tuple[Update, Update, NDArray[np.float64], int]:
     """Iterated EKF update: Gauss–Newton on the MAP of prior N(mean, cov) and
     measurement z = h(x) + v, v ~ N(0, R).
@@ -192,6 +206,8 @@ def iterated_condition(mean: NDArray[np.float64], cov: NDArray[np.float64],
     first : Update, optional
         The first iteration's update (linearised at ``mean``) when the caller already
         has it: it is not recomputed.
+    joseph, statistics : bool
+        Passed to :func:`condition`.
 
     Returns
     -------
@@ -213,7 +229,8 @@ def iterated_condition(mean: NDArray[np.float64], cov: NDArray[np.float64],
             h, H = linearise(x_lin)
             Rw = R if robust is None else huber_noise(R, z - h, robust)
             h_at_mean = h if x_lin is mean else h + H @ (mean - x_lin)
-            last = condition(mean, cov, z, h_at_mean, H, Rw)
+            last = condition(mean, cov, z, h_at_mean, H, Rw, joseph=joseph,
+                             statistics=statistics)
             if first is None:
                 first = last
         if it == max_iter or converged(x_lin, last):

@@ -374,13 +374,23 @@ class _GraphProblem:
             h, H = ev.at(k, x[: self.n])
             return h[rows], self.state_jacobian(H[rows])
 
-        def converged(x_lin, upd) -> bool:
-            return bool(np.all(np.abs(self.clip_mean(upd.mean) - x_lin) <= tol))
+        held: list = [None, None]  # the last mean projected and its projection
 
+        def project(x):
+            if x is not held[0]:
+                held[0], held[1] = x, self.clip_mean(x)
+            return held[1]
+
+        def converged(x_lin, upd) -> bool:
+            return bool(np.all(np.abs(project(upd.mean) - x_lin) <= tol))
+
+        # the innovation statistics are taken at the prediction (``innovation``): the
+        # updates here need neither log|S| nor the Joseph form
         _, last, x_lin, _ = iterated_condition(x_pred, P_pred, z[rows], linearise, R,
                                                max_iter=max_iter, converged=converged,
-                                               project=self.clip_mean, robust=self.robust)
-        return x_lin, self.clip_mean(last.mean), _symmetrise(last.cov)
+                                               project=project, robust=self.robust,
+                                               joseph=False, statistics=False)
+        return x_lin, project(last.mean), _symmetrise(last.cov)
 
 
 # --------------------------------------------------------------------------- batch
