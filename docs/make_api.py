@@ -10,28 +10,38 @@ from pathlib import Path
 
 import fbgfilter as fg
 import fbgfilter.io as io
+import fbgfilter.metrics as metrics
 import fbgfilter.plot as plot
-from fbgfilter.estimators import tracking
+from fbgfilter.estimators import gaussian, tracking, tuning
 
 TOP = {
     "Rod model": ["Rod", "PointLoad", "PointMoment", "DistributedLoad", "SolverOptions",
                   "solve_static", "solve_batch", "RodSolution", "BatchSolution",
                   "LoadStructure", "ConvergenceError"],
     "Fiber model": ["MulticoreFiber", "CurvatureMeasurement", "calibrate", "Calibration"],
+    "Sensor": ["Sensor", "estimate_noise", "NoiseLevel"],
     "Load parameterisation and measurement model": ["LoadModel", "parse_load_spec",
                                                     "MeasurementModel", "ModelEvaluation"],
-    "Results": ["Estimate", "EstimateSeries"],
-    "Snapshot estimation": ["estimate_snapshot", "estimate_snapshot_wavelengths", "crlb",
-                            "Hypothesis", "segment_curvature", "small_deflection_curvature"],
+    "Results": ["Estimate", "EstimateSeries", "shape", "Shape"],
+    "Snapshot estimation": ["estimate_snapshot", "crlb", "Hypothesis", "segment_curvature",
+                            "small_deflection_curvature"],
     "Tracking": ["track", "ProcessModel", "tune_noise", "NoiseTuning", "EKFTracker",
                  "UKFTracker", "GraphSmoother", "ISAM2Tracker", "FixedLagTracker"],
-    "Simulation": ["simulate_recording", "Recording", "moving_point_load", "sample_process"],
+    "Recordings and simulation": ["Recording", "simulate_recording", "moving_point_load",
+                                  "sample_process"],
 }
 
 
 def _own(mod) -> list[str]:
+    """Public functions and classes defined in the module (or, for a package such as
+    fbgfilter.io, in its submodules)."""
+    def defined_here(obj) -> bool:
+        where = getattr(obj, "__module__", None) or ""
+        return where == mod.__name__ or (hasattr(mod, "__path__")
+                                         and where.startswith(mod.__name__ + "."))
+
     return sorted(n for n in dir(mod) if not n.startswith("_")
-                  and getattr(getattr(mod, n), "__module__", None) == mod.__name__
+                  and defined_here(getattr(mod, n))
                   and (inspect.isfunction(getattr(mod, n)) or inspect.isclass(getattr(mod, n))))
 
 
@@ -56,7 +66,7 @@ def render() -> str:
         out += [f"## {title} (`import fbgfilter as fg`)", ""]
         out += [_entry(f"fg.{n}", getattr(fg, n)) for n in names]
         out.append("")
-    for mod in (tracking, io, plot):
+    for mod in (tracking, tuning, gaussian, io, metrics, plot):
         out += [f"## `{mod.__name__}`", ""]
         out += [_entry(n, getattr(mod, n)) for n in _own(mod)]
         out.append("")

@@ -27,7 +27,6 @@ from typing import Sequence
 
 import numpy as np
 
-import fbgfilter as fg
 from fbgfilter import plot
 from fbgfilter.estimate import EstimateSeries
 from fbgfilter.live import FrameFormat, LiveEstimator
@@ -56,9 +55,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     sim = simulate_scenario("moving-contact", rng=np.random.default_rng(args.seed),
                             frames=args.frames, rate=RATE)
-    sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
-    model = sensor.model(sim.load_model)  # h, its Jacobian and the sensor's noise R
-    live = LiveEstimator(model, "isam2", noise=sim.noise, warmup=WARMUP)
+    # the simulation's sensor: rod, stations and noise (the tracker's R comes from it)
+    live = LiveEstimator(sim.sensor, "isam2", loads=sim.load_model, warmup=WARMUP)
     lines = csv_lines(sim)
     fmt = FrameFormat.from_header(lines[0], n_stations=sim.stations.size)
 

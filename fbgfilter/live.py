@@ -354,13 +354,15 @@ class LiveEstimator:
         """
         t = np.asarray(times, dtype=float)
         Z = np.asarray(measurements, dtype=float)
-        if self.warmup:
-            proc = _tuned_process(self.sensor, self.model, t, Z, self.process_kind)
-        else:
-            from .estimators.tracking import default_process_noise
+        from .estimators.tuning import choose_process, default_process_noise
 
+        if self.warmup:
+            # tuned on the held-back frames as fg.track tunes on its tuning frames
+            proc = choose_process(self.model, t, Z, process=self.process_kind,
+                                  tune_frames=t.size).process
+        else:
             proc = default_process_noise(self.model, self.process_kind, self.timescale)
-        return _start_tracker(self.sensor, self.model, self.method, proc, Z,
+        return _start_tracker(self.model, self.method, proc, Z,
                               self.lag if self.method == "fixed-lag" else None,
                               self.tracker_kwargs)
 
@@ -400,43 +402,17 @@ class LiveEstimator:
 
 # The calls into the estimators, each in one place: the switch to the Sensor forms of
 # fg.track / initial_state / make_tracker is a change here only.
-def _noise_kwargs(sensor: Sensor) -> dict:
-    """The sensor's noise as the estimators' keyword (old form): noise_std or noise_pm."""
-    return {sensor.noise_name: sensor.noise}
-
-
-def _tuned_process(sensor: Sensor, model, times: NDArray[np.float64],
-                   Z: NDArray[np.float64], kind: str):
-    """The process model ``track`` tunes on the warm-up frames (k, m)."""
-    from .estimators.tracking import track
-
-    frames = Z.reshape((times.size,) + sensor.frame_shape)
-    if sensor.level == "curvature":
-        series = track(times, frames, rod=sensor.rod, stations=sensor.stations,
-                       loads=model.load_model, method="ekf", process=kind,
-                       tune_frames=times.size, options=sensor.options,
-                       **_noise_kwargs(sensor))
-    else:
-        series = track(times, wavelengths=frames, fiber=sensor.fiber, rod=sensor.rod,
-                       loads=model.load_model, method="ekf",
-                       temperature=sensor.temperature, process=kind,
-                       tune_frames=times.size, options=sensor.options,
-                       **_noise_kwargs(sensor))
-    return series.diagnostics["process"]
-
-
-def _start_tracker(sensor: Sensor, model, method: str, process, Z: NDArray[np.float64],
-                   lag: float | None, tracker_kwargs: dict):
+def _start_tracker(model, method: str, process, Z: NDArray[np.float64], lag: float | None,
+                   tracker_kwargs: dict):
     """A tracker started from the snapshot estimate of the first usable frame of Z."""
     from .estimators.tracking import initial_state, make_tracker, snapshot_reinitialiser
 
-    nk = _noise_kwargs(sensor)
-    x0, P0, _ = initial_state(model, Z, process, **nk)
+    x0, P0, _ = initial_state(model, Z, process)
     kwargs = dict(tracker_kwargs)
     if method in ("ekf", "iekf", "ukf") and "reinitialise" not in kwargs:
-        kwargs["reinitialise"] = snapshot_reinitialiser(model, **nk)
+        kwargs["reinitialise"] = snapshot_reinitialiser(model)
     return make_tracker(method, model=model, process=process, prior_mean=x0, prior_cov=P0,
-                        noise_cov=model.noise_cov, lag=lag, **kwargs)
+                        lag=lag, **kwargs)
 
 
 # =========================================================================== streams

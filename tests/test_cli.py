@@ -286,8 +286,8 @@ def test_estimate_equals_track_with_defaults(recording, ukf_estimates):
 
     rec, cfg = recording
     data, config = io.read_recording(rec), io.load_config(cfg)
-    ref = track(data.times, data.data, rod=config.rod, stations=config.stations,
-                loads="point:1", method="ukf", noise_std=config.noise_std)
+    ref = track(config.sensor("curvature"), data.times, data.data, loads="point:1",
+                method="ukf")
     got = io.read_estimates(ukf_estimates)
     np.testing.assert_allclose(got.mean, ref.mean, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(got.cov, ref.cov, rtol=1e-9, atol=1e-20)
@@ -306,8 +306,7 @@ def test_estimate_snapshot_auto_chooses_point_load(recording, tmp_path, capsys):
     got = io.read_estimates(out)
     assert got.names == ("p0.s", "p0.fx", "p0.fy")
     data, config = io.read_recording(rec), io.load_config(cfg)
-    first = estimate_snapshot(config.rod, config.stations, data.data[0], config.noise_std,
-                              "point:1")
+    first = estimate_snapshot(config.sensor("curvature"), data.data[0], "point:1")
     np.testing.assert_allclose(got.mean[0], first.mean, rtol=1e-9)
     np.testing.assert_allclose(got.cov[0], first.cov, rtol=1e-9)
 
