@@ -329,11 +329,6 @@ def recording_sensor(config, data, no_temperature: bool = False):
     return config.sensor(data.level, temperature=False if no_temperature else None)
 
 
-def _noise_unit(sensor) -> str:
-    """The unit of the sensor's noise: "1/m" (curvature) or "pm" (wavelength)."""
-    return {"noise_std": "1/m", "noise_pm": "pm"}[sensor.noise_name]
-
-
 def _tuning_span(tune_frames: int, n_frames: int) -> str:
     """Which frames the process tuning scores, in words."""
     if n_frames <= tune_frames:
@@ -755,7 +750,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     cfg.parent.mkdir(parents=True, exist_ok=True)
     _write_simulation(sim, out, cfg)
-    noise = f"{sim.noise:g} {_noise_unit(sim.sensor)}"
+    noise = f"{sim.noise:g} {sim.sensor.noise_unit}"
     if sim.level == "wavelength":
         noise += f", drift up to {args.drift:g} K"
     print(f"{args.scenario}: {sim.n_frames} frames at {args.rate:g} Hz, {sim.level} level, "

@@ -23,8 +23,9 @@ refuses such a sensor.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,7 +35,7 @@ from .loads import LoadModel
 from .model import MeasurementModel
 from .rod import Rod, SolverOptions, check_stations
 
-__all__ = ["Sensor", "require_sensor"]
+__all__ = ["Sensor", "require_sensor", "sensor_first"]
 
 _PM_TO_NM = 1e-3
 
@@ -198,13 +199,17 @@ class Sensor:
         """"noise_std" or "noise_pm"."""
         return "noise_std" if self.level == "curvature" else "noise_pm"
 
+    @property
+    def noise_unit(self) -> str:
+        """The unit of the sensor's noise: "1/m" (curvature) or "pm" (wavelength)."""
+        return "1/m" if self.level == "curvature" else "pm"
+
     def require_noise(self, what: str) -> None:
         """Raise a ValueError saying that ``what`` needs a known noise."""
         if not self.noise_known:
-            unit = "1/m" if self.level == "curvature" else "pm"
             raise ValueError(f"{what} needs the sensor's measurement noise, which is "
                              f"unknown ({self.noise_name}=None); build the sensor with "
-                             f"{self.noise_name}=<σ in {unit}>, e.g. "
+                             f"{self.noise_name}=<σ in {self.noise_unit}>, e.g. "
                              f"sensor.with_noise(...)")
 
     def with_noise(self, noise: ArrayLike | None) -> "Sensor":
@@ -304,8 +309,6 @@ class Sensor:
         if np.any(np.isinf(a)):
             raise ValueError("measurements must not contain inf (use NaN for missing "
                              "values)")
-        if self.level == "curvature" and a.shape[-1] == 3:
-            a = a[..., :2]
         return a
 
     def model_measurements(self, z: ArrayLike) -> NDArray[np.float64]:
@@ -384,3 +387,21 @@ def require_sensor(value: Any, function: str, example: str) -> Sensor:
         f"{function}() takes a fbgfilter.Sensor as its first argument, got "
         f"{type(value).__name__}. The sensor holds the rod, the stations (or fiber) and "
         f"the noise: sensor = fg.Sensor(rod, stations, noise_std=0.02); {example}")
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def sensor_first(function: str, example: str) -> Callable[[_F], _F]:
+    """Decorate a public estimator whose first parameter is a Sensor: any other first
+    argument raises :func:`require_sensor`'s TypeError, whatever else was passed (the old
+    forms had more positional arguments and other keywords, which Python would reject
+    first with a less helpful message). ``inspect`` sees the estimator's own
+    signature."""
+    def decorate(f: _F) -> _F:
+        @functools.wraps(f)
+        def checked(sensor: Any = None, *args: Any, **kwargs: Any) -> Any:
+            require_sensor(sensor, function, example)
+            return f(sensor, *args, **kwargs)
+        return checked  # type: ignore[return-value]
+    return decorate

@@ -1,38 +1,13 @@
-"""What the per-frame estimators take from a :class:`~fbgfilter.Sensor`: the call form
-(a Sensor first) and one frame as curvature with its per-station covariance.
-
-(:func:`sensor_first` belongs next to :func:`fbgfilter.sensor.require_sensor`, and the
-(M, 3) curvature case in :meth:`fbgfilter.Sensor.check_measurements`.)
-"""
+"""What the per-frame estimators take from a :class:`~fbgfilter.Sensor`: one frame as
+curvature with its per-station covariance."""
 
 from __future__ import annotations
-
-import functools
-from typing import Any, Callable, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..fiber import CurvatureMeasurement
-from ..sensor import Sensor, require_sensor
-
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def sensor_first(function: str, example: str) -> Callable[[F], F]:
-    """Decorate an estimator whose first parameter is a Sensor: any other first
-    argument raises ``require_sensor``'s TypeError, whatever else was passed (the old
-    forms had more positional arguments and other keywords, which Python would reject
-    first with a less helpful message). ``inspect`` sees the estimator's own
-    signature."""
-    def decorate(f: F) -> F:
-        @functools.wraps(f)
-        def checked(sensor: Any = None, *args: Any, **kwargs: Any) -> Any:
-            require_sensor(sensor, function, example)
-            return f(sensor, *args, **kwargs)
-        return checked  # type: ignore[return-value]
-    return decorate
-
+from ..sensor import Sensor
 
 def curvature_frame(sensor: Sensor, z: ArrayLike, what: str
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64],

@@ -41,8 +41,8 @@ from scipy.optimize import least_squares
 from ..loads import LoadModel, LoadParams
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions, check_stations
-from ..sensor import Sensor
-from ._frames import curvature_frame, sensor_first
+from ..sensor import Sensor, sensor_first
+from ._frames import curvature_frame
 
 __all__ = [
     "Segmentation",

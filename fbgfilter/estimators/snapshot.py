@@ -47,8 +47,8 @@ from ..fiber import CurvatureMeasurement
 from ..loads import LoadModel
 from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
-from ..sensor import Sensor
-from ._frames import converted_cov, curvature_frame, sensor_first
+from ..sensor import Sensor, sensor_first
+from ._frames import converted_cov, curvature_frame
 from .hypotheses import Hypothesis, estimate_auto
 from .snapshot_posterior import make_estimate, log_evidence, robust_inverse
 from .snapshot_problem import FORCE_SCALE, prepare_frame

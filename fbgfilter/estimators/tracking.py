@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 from ..estimate import Estimate, EstimateSeries
 from ..loads import LoadModel
 from ..process import ProcessModel
-from ..sensor import Sensor, require_sensor
+from ..sensor import Sensor, sensor_first
 from .._validate import check_times as _check_times
 from .initialisation import initial_state, snapshot_frame, snapshot_reinitialiser
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
@@ -170,7 +170,8 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
                                   prior_cov=prior_cov, **opts)
 
 
-def track(sensor: Sensor, times: ArrayLike = None, z: ArrayLike = None, *,
+@sensor_first("track", "fg.track(sensor, times, z, loads='point:1')")
+def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
           process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
@@ -262,12 +263,6 @@ def track(sensor: Sensor, times: ArrayLike = None, z: ArrayLike = None, *,
     ValueError
         Unknown sensor noise, bad shapes, an option that does not apply to the method.
     """
-    # times and z are required; their None default only lets a call in the old form
-    # (track(times, curvature, rod=...)) reach the TypeError that shows the Sensor form
-    sensor = require_sensor(sensor, "track", "fg.track(sensor, times, z, loads='point:1')")
-    if times is None or z is None:
-        raise TypeError("track() needs times (T,) and z (T, M, ch): "
-                        "fg.track(sensor, times, z, loads='point:1')")
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
     sensor.require_noise("track")
