@@ -61,7 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     sim = simulate_scenario(args.scenario, rng=np.random.default_rng(args.seed),
                             frames=args.frames, rate=100.0)
-    sensor = fg.Sensor(sim.rod, sim.stations, noise_std=sim.noise)
+    sensor = sim.sensor  # rod, stations and noise of the simulated instrument
     print(f"{args.scenario}: {SCENARIOS[args.scenario].description}")
     print(f"{sim.n_frames} frames at 100 Hz, {sim.stations.size} gratings, "
           f"noise {sim.noise} 1/m, loads {sim.load_model.spec}")

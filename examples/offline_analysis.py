@@ -61,8 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for w in data.warnings:
         print(f"note: {w}")
 
-    # 3. smooth, with intervals: the instrument is a curvature-level sensor
-    sensor = fg.Sensor(config.rod, config.stations, noise_std=config.noise_std)
+    # 3. smooth, with intervals: the configuration's instrument at the recording's level
+    sensor = config.sensor(data.level)
     series = fg.track(sensor, data.times, data.data, loads=config.loads,
                       method=config.method, tune_frames=100)
     mag, mag_sd = series.magnitudes[:, 0], series.magnitude_std[:, 0]
