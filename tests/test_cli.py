@@ -391,7 +391,8 @@ def test_estimate_wavelength_recording(tmp_path, capsys):
     assert cli.main(["estimate", str(rec), "--config", str(rec.with_suffix(".toml")),
                      "--method", "ekf", "--out", str(out), "--quiet"]) == 0
     est = io.read_estimates(out)
-    assert est.names == ("p0.s", "p0.fx", "p0.fy", "dT")
+    # θ and dT (then their rates if the tuning chose constant velocity on these 8 frames)
+    assert est.names[:4] == ("p0.s", "p0.fx", "p0.fy", "dT")
     # the contact of "ramp" sits at 0.6 L = 120 mm
     np.testing.assert_allclose(est.locations[:, 0], 0.12, atol=5e-3)
 

@@ -5,7 +5,9 @@
 recording by maximising the innovation log-likelihood of an EKF pass;
 :func:`choose_process` picks the motion model ("auto": random walk or constant velocity,
 whichever has the larger likelihood on :func:`tuning_frames`) and the prior of
-:func:`fbgfilter.track`. The EKF is imported inside the functions that run it, so that
+:func:`fbgfilter.track`; it fits the factors on the linearised recording
+(:mod:`fbgfilter.estimators.linearised`: one rod batch per round instead of a rod solve
+per frame and evaluation) and scores each candidate with one EKF pass. The EKF is imported inside the functions that run it, so that
 ``import fbgfilter`` does not load filterpy.
 """
 
@@ -23,10 +25,10 @@ from ..process import ProcessModel
 from ..rod import ConvergenceError
 from .._validate import check_times as _check_times
 from .initialisation import initial_state
-from .sequential import DEFAULT_GATE, model_noise_cov, rod_scales, with_noise_cov
+from .sequential import (DEFAULT_GATE, StateConstraints, model_noise_cov, rod_scales,
+                         with_noise_cov)
 
 __all__ = [
-    "AUTO_MAX_EVALUATIONS",
     "AUTO_PROCESSES",
     "DEFAULT_TUNE_FRAMES",
     "NoiseTuning",
@@ -41,10 +43,10 @@ __all__ = [
 
 #: frames of a recording used by the automatic process-noise tuning of :func:`fbgfilter.track`
 DEFAULT_TUNE_FRAMES = 300
-#: filter passes at most per candidate of the automatic tuning (a candidate that fits
-#: the recording badly, e.g. constant velocity for a jittering load, converges slowly
-#: and is not chosen anyway)
-AUTO_MAX_EVALUATIONS = 60
+#: tolerances of the automatic tuning on the linearised recording: the log factors to
+#: about 5 %, the log-likelihood to 0.05
+LINEARISED_XTOL = 0.05
+LINEARISED_FTOL = 0.05
 
 
 # --------------------------------------------------------------------------- defaults
@@ -246,6 +248,37 @@ def tune_noise(model: Any, process: ProcessModel, times: ArrayLike, measurements
                                                             np.isclose(u_opt, box[1])))})
 
 
+def _ekf_pass(model: Any, process: ProcessModel, times, Z, prior_mean, prior_cov,
+              gate: float | None) -> dict:
+    """One EKF pass (the trackers' own filter) over the frames: its forward record."""
+    from .kalman import EKFTracker
+
+    return EKFTracker(model=model, process=process, prior_mean=prior_mean,
+                      prior_cov=prior_cov, gate=gate).forward(times, Z)
+
+
+def _linearised_tuning(model: Any, process: ProcessModel, times, Z, prior_mean, prior_cov,
+                       trajectory, gate: float | None) -> NoiseTuning:
+    """The process factors of :func:`choose_process`: maximum innovation likelihood on
+    the linearised recording (:func:`fbgfilter.estimators.linearised.fit_scales`, no rod
+    solve per evaluation), scored at the result by one EKF pass."""
+    from .linearised import fit_scales
+
+    groups = _default_groups(model)
+    cons = StateConstraints.from_model(model)
+    fit = fit_scales(model, process, times, Z, prior_mean, prior_cov, groups, trajectory,
+                     gate=gate, xtol=LINEARISED_XTOL, ftol=LINEARISED_FTOL, clip=cons.clip)
+    fw = _ekf_pass(model, fit.process, times, Z, prior_mean, prior_cov, gate)
+    ll = float(np.nansum(fw["robust_log_likelihood"]))
+    return NoiseTuning(process_scale=fit.scales, measurement_scale=1.0,
+                       groups=tuple(groups), process=fit.process,
+                       noise_cov=model_noise_cov(model), log_likelihood=ll,
+                       n_evaluations=fit.evaluations,
+                       diagnostics={"at_bound": fit.at_bound, "method": "linearised",
+                                    "linearisations": fit.linearisations,
+                                    "linearised_log_likelihood": fit.log_likelihood})
+
+
 def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[np.int64]:
     """Frames the automatic tuning scores: all of a recording with at most ``frames``
     frames, else ``frames`` frames spread evenly over it (every k-th).
@@ -260,10 +293,6 @@ def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[n
     return np.unique(np.linspace(0, n_frames - 1, int(frames)).round().astype(int))
 
 
-#: filter passes at most per candidate of the automatic tuning (a candidate that fits
-#: the recording badly, e.g. constant velocity for a jittering load, converges slowly
-#: and is not chosen anyway)
-AUTO_MAX_EVALUATIONS = 60
 #: process kinds that ``process="auto"`` chooses between
 AUTO_PROCESSES = ("random_walk", "constant_velocity")
 
@@ -284,7 +313,8 @@ class ProcessChoice:
     log_likelihood : dict
         Innovation log-likelihood on the tuning frames of each candidate kind.
     n_evaluations : int
-        Filter passes over the tuning frames, all candidates together.
+        EKF passes over the tuning frames, all candidates together (the compiled
+        passes of the linearised fit are ``tuning.n_evaluations``).
     """
 
     process: ProcessModel
@@ -356,6 +386,7 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
     x0, P0, info = initial_state(model, Z, candidates[0], prior=prior)
     results = []
     passes = 0
+    trajectory = None
     for proc in candidates:
         if proc.n_state == x0.size:
             m0, C0 = x0, P0
@@ -363,17 +394,16 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
             m0, C0, _ = initial_state(model, Z, proc, prior=(x0[:n], P0[:n, :n]))
         tuning = None
         if tune:
-            tuning = tune_noise(model, proc, t[idx], Z[idx], m0, C0,
-                                tune_measurement=False, groups=_default_groups(model),
-                                gate=gate, xtol=0.1, ftol=0.5,
-                                max_evaluations=AUTO_MAX_EVALUATIONS)
+            if trajectory is None:
+                # linearisation points of the fast tuning: one EKF pass with the
+                # untuned rod-scale noise (shared by the candidates)
+                trajectory = _ekf_pass(model, proc, t[idx], Z[idx], m0, C0, gate)["x"][:, :n]
+                passes += 1
+            tuning = _linearised_tuning(model, proc, t[idx], Z[idx], m0, C0, trajectory, gate)
             proc, ll = tuning.process, tuning.log_likelihood
-            passes += tuning.n_evaluations
+            passes += 1
         elif len(candidates) > 1:
-            from .kalman import EKFTracker
-
-            fw = EKFTracker(model=model, process=proc, prior_mean=m0, prior_cov=C0,
-                            gate=gate).forward(t[idx], Z[idx])
+            fw = _ekf_pass(model, proc, t[idx], Z[idx], m0, C0, gate)
             ll = float(np.nansum(fw["robust_log_likelihood"]))
             passes += 1
         else:
