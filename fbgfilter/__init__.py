@@ -33,6 +33,7 @@ from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot
 from .estimators.tracking import track
 from .estimators.tuning import NoiseTuning, tune_noise
 from .recording import Recording
+from .io.estimates import read_process
 from .simulate import moving_point_load, sample_process, simulate_recording
 
 

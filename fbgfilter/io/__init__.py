@@ -29,7 +29,8 @@ from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, FileForm
 from .config import (Config, default_config, load_config, read_fiber_section,
                      read_noise_section, read_rod_section, write_config)
 from .estimates import (ESTIMATES_FORMAT_VERSION, estimate_columns, estimate_rows,
-                        format_estimate_row, read_estimates, write_estimates)
+                        format_estimate_row, read_estimates, read_process,
+                        write_estimates)
 from .recordings import RecordingColumns, classify_columns, read_recording, write_recording
 
 __all__ = [
@@ -51,6 +52,7 @@ __all__ = [
     "format_estimate_row",
     "write_estimates",
     "read_estimates",
+    "read_process",
     "ESTIMATES_FORMAT_VERSION",
     "CURVATURE_LIMIT",
     "WAVELENGTH_RANGE_NM",

@@ -19,10 +19,12 @@ from numpy.typing import ArrayLike, NDArray
 from ..estimate import EstimateSeries
 from ..loads import LoadModel
 from ..metrics import intervals95
+from ..process import ProcessModel
+from ..sensor import Sensor
 from ._common import FileFormatError, _fmt, _list
 
 __all__ = ["estimate_columns", "estimate_rows", "format_estimate_row", "write_estimates",
-           "read_estimates", "ESTIMATES_FORMAT_VERSION"]
+           "read_estimates", "read_process", "ESTIMATES_FORMAT_VERSION"]
 
 PathType = str | PathLike
 
@@ -122,7 +124,10 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
     The ``.npz`` next to it (same name, suffix ``.npz``) holds ``times`` (T,), ``mean``
     (T, n), ``cov`` (T, n, n), ``names`` (n,), ``load_spec``, ``rod_length`` (m),
     ``axial``, ``nis`` (T,), ``rejected`` (T,), ``log_likelihood`` and
-    ``format_version``. Diagnostics are not stored.
+    ``format_version``; when the series has a process model (the trackers' output), also
+    ``process_kind``, ``process_density`` (n,) and the measurement noise covariance
+    ``process_noise_cov`` (m, m) it was tuned with, which :func:`read_process` reads back
+    (so a live session can start tuned). Other diagnostics are not stored.
 
     Parameters
     ----------
@@ -156,15 +161,24 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
         fh.write(",".join(header) + "\n")
         for row in table:
             fh.write(format_estimate_row(row) + "\n")
+    extra = {}
+    if series.process is not None:
+        extra = {"process_kind": np.array(series.process.kind),
+                 "process_density": np.asarray(series.process.spectral_density, float)}
+        R = series.diagnostics.get("noise_cov")
+        if R is not None:
+            extra["process_noise_cov"] = np.asarray(R, dtype=float)
     np.savez(npz_path, format_version=np.int64(ESTIMATES_FORMAT_VERSION),
              times=series.times, mean=series.mean, cov=series.cov,
              names=np.array(names, dtype=str), load_spec=np.array(lm.spec),
              rod_length=np.float64(lm.length), axial=np.bool_(lm.axial),
              nis=series.nis, rejected=series.rejected,
-             log_likelihood=np.float64(series.log_likelihood))
+             log_likelihood=np.float64(series.log_likelihood), **extra)
     return out, npz_path
 
 
+#: keys every estimates .npz has (a tracker's adds process_kind, process_density,
+#: process_noise_cov)
 _NPZ_KEYS = ("format_version", "times", "mean", "cov", "names", "load_spec", "rod_length",
              "axial", "nis", "rejected", "log_likelihood")
 
@@ -195,20 +209,7 @@ def read_estimates(path: PathType) -> EstimateSeries:
         raise FileNotFoundError(f"{npz_path}: not found; read_estimates needs the .npz that "
                                 f"write_estimates writes next to the CSV (the CSV alone has no "
                                 f"covariances)")
-    try:
-        with np.load(npz_path, allow_pickle=False) as z:
-            missing = [k for k in _NPZ_KEYS if k not in z.files]
-            if missing:
-                raise FileFormatError(f"{npz_path}: not an fbgfilter estimates file (missing "
-                                      f"{_list(missing)})")
-            d = {k: z[k] for k in _NPZ_KEYS}
-    except (OSError, ValueError) as err:
-        if isinstance(err, FileFormatError):
-            raise
-        raise FileFormatError(f"{npz_path}: not a readable .npz file ({err})") from None
-    if int(d["format_version"]) != ESTIMATES_FORMAT_VERSION:
-        raise FileFormatError(f"{npz_path}: format_version {int(d['format_version'])} is not "
-                              f"supported (expected {ESTIMATES_FORMAT_VERSION})")
+    d = _load_npz(npz_path)
     try:
         lm = LoadModel.from_spec(str(d["load_spec"]), float(d["rod_length"]),
                                  axial=bool(d["axial"]))
@@ -216,8 +217,100 @@ def read_estimates(path: PathType) -> EstimateSeries:
         if names[: lm.n_params] != lm.names:
             raise ValueError(f"names {names[: lm.n_params]} do not start with the load "
                              f"model's {lm.names}")
+        process = _process_of(d)
         return EstimateSeries(times=d["times"], mean=d["mean"], cov=d["cov"], names=names,
                               load_model=lm, nis=d["nis"], rejected=d["rejected"],
-                              log_likelihood=float(d["log_likelihood"]))
+                              log_likelihood=float(d["log_likelihood"]), process=process)
     except ValueError as err:
         raise FileFormatError(f"{npz_path}: {err}") from None
+
+
+def _load_npz(npz_path: Path) -> dict:
+    """The arrays of an estimates .npz (required keys checked, optional ones kept)."""
+    try:
+        with np.load(npz_path, allow_pickle=False) as z:
+            missing = [k for k in _NPZ_KEYS if k not in z.files]
+            if missing:
+                raise FileFormatError(f"{npz_path}: not an fbgfilter estimates file (missing "
+                                      f"{_list(missing)})")
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as err:
+        if isinstance(err, FileFormatError):
+            raise
+        raise FileFormatError(f"{npz_path}: not a readable .npz file ({err})") from None
+    if int(d["format_version"]) != ESTIMATES_FORMAT_VERSION:
+        raise FileFormatError(f"{npz_path}: format_version {int(d['format_version'])} is not "
+                              f"supported (expected {ESTIMATES_FORMAT_VERSION})")
+    return d
+
+
+def _process_of(d: dict) -> ProcessModel | None:
+    if "process_kind" not in d:
+        return None
+    return ProcessModel(str(d["process_kind"]), d["process_density"])
+
+
+def read_process(path: PathType, *, sensor: Sensor | None = None,
+                 loads: str | LoadModel | None = None, axial: bool | None = None
+                 ) -> ProcessModel:
+    """The process model a tracker chose and tuned, read back from its estimates file.
+
+    ``fg.track(sensor, times, z, process=fg.read_process("run1.csv"))`` then starts tuned
+    (no tuning); the CLI's ``--process-from FILE`` does the same.
+
+    Parameters
+    ----------
+    path : str or path-like
+        An estimates CSV or ``.npz`` written by :func:`write_estimates` from a tracker's
+        series.
+    sensor : Sensor, optional
+        With it, the measurement noise the process was tuned for must equal the sensor's
+        (a process tuned against another noise level weighs the data differently).
+    loads : str or LoadModel, optional
+        With it, the load model (spec and axial setting) must equal the one tuned for.
+    axial : bool, optional
+        The axial setting to check (with a spec string in ``loads``).
+
+    Returns
+    -------
+    ProcessModel
+
+    Raises
+    ------
+    FileNotFoundError, FileFormatError
+        No readable estimates file, or one without a process model (snapshot estimates).
+    ValueError
+        The process was tuned for other loads, another axial setting or another noise.
+    """
+    npz_path = _npz_path(path)
+    if not npz_path.exists():
+        raise FileNotFoundError(f"{npz_path}: not found (read_process reads the .npz that "
+                                f"write_estimates writes next to the CSV)")
+    d = _load_npz(npz_path)
+    process = _process_of(d)
+    if process is None:
+        raise FileFormatError(f"{npz_path}: holds no process model (estimates of a tracker "
+                              f"have one; snapshot estimates do not)")
+    spec, tuned_axial = str(d["load_spec"]), bool(d["axial"])
+    if loads is not None:
+        if isinstance(loads, LoadModel):
+            want_spec, want_axial = loads.spec, loads.axial
+        else:
+            want = LoadModel.from_spec(loads, float(d["rod_length"]), axial=bool(axial))
+            want_spec, want_axial = want.spec, want.axial
+        if want_spec != spec or want_axial != tuned_axial:
+            raise ValueError(f"{npz_path}: the process was tuned for loads {spec} "
+                             f"(axial {tuned_axial}), this run uses {want_spec} (axial "
+                             f"{want_axial}); tune again or use matching loads")
+    if sensor is not None:
+        R = d.get("process_noise_cov")
+        if R is None:
+            raise ValueError(f"{npz_path}: the file does not record the noise the process "
+                             f"was tuned for; cannot check it against the sensor")
+        lm = LoadModel.from_spec(spec, float(d["rod_length"]), axial=tuned_axial)
+        mine = sensor.model(lm).noise_cov
+        if mine is None or mine.shape != R.shape or not np.allclose(mine, R, rtol=1e-9,
+                                                                    atol=0.0):
+            raise ValueError(f"{npz_path}: the process was tuned for another measurement "
+                             f"noise than this sensor's ({sensor.noise_name}); tune again")
+    return process
