@@ -653,4 +653,3 @@ def test_one_estimate_row_writer_for_files_and_live(tmp_path):
         e = fg.Estimate(e.mean, e.cov, e.names, e.load_model, e.time,
                         diagnostics={"nis": series.nis[k], "rejected": series.rejected[k]})
         assert live.format_estimate(e) == line
-
