@@ -17,7 +17,9 @@ recording **linearised around a trajectory**, which needs no rod solve at all:
    per frame (:func:`information_log_likelihood`); frames beyond the NIS gate are not
    used and score the Huber-type tail √(threshold·NIS) − threshold/2, as in the EKF
    passes;
-3. Nelder–Mead maximises that likelihood over the log factors (:func:`fit_scales`);
+3. a coarse decade grid swept per group, then Nelder–Mead, maximise that likelihood over
+   the log factors (:func:`fit_scales`; the robust likelihood with gating has poor local
+   optima at too little process noise, which the grid steps over);
 4. the recording is linearised again around the RTS-smoothed trajectory of the result,
    until the factors settle (two or three rounds).
 
@@ -315,6 +317,30 @@ def rts_trajectory(process: ProcessModel, times: ArrayLike, xs, Ps, xps, Pps
     return out
 
 
+#: log10 factors of the coarse coordinate search that starts the fit: gating makes the
+#: robust likelihood multimodal in the factors (with too little process noise the frames
+#: are rejected and the state stops following them, a poor local optimum), so the local
+#: search starts from the best point of a decade grid swept per group
+GRID_DECADES = np.arange(-4.0, 6.5, 1.0)
+
+
+def _grid_start(objective: Callable, u0: NDArray[np.float64], box: tuple[float, float]
+                ) -> NDArray[np.float64]:
+    """Two sweeps of a per-group decade grid (holding the other groups at their best)."""
+    grid = np.clip(GRID_DECADES * np.log(10.0), *box)
+    u = np.array(u0, dtype=float)
+    best = objective(u)
+    for _ in range(2):
+        for g in range(u.size):
+            for v in grid:
+                trial = u.copy()
+                trial[g] = v
+                f = objective(trial)
+                if f < best:
+                    best, u = f, trial
+    return u
+
+
 @dataclass(frozen=True, eq=False)
 class ScaleFit:
     """Result of :func:`fit_scales`.
@@ -388,6 +414,8 @@ def fit_scales(model: Any, process: ProcessModel, times: ArrayLike, measurements
             ll = information_log_likelihood(lin, scaled(v), t, prior_mean, prior_cov)
             return -ll if np.isfinite(ll) else 1e300
 
+        if rounds == 1:
+            u = _grid_start(objective, u, box)
         if len(grp) == 1:
             lo_b, hi_b = max(box[0], u[0] - 5.0), min(box[1], u[0] + 5.0)
             res = minimize_scalar(objective, bounds=(lo_b, hi_b), method="bounded",

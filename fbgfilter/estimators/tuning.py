@@ -47,6 +47,9 @@ DEFAULT_TUNE_FRAMES = 300
 #: about 5 %, the log-likelihood to 0.05
 LINEARISED_XTOL = 0.05
 LINEARISED_FTOL = 0.05
+#: process noise of the EKF pass whose filtered trajectory the tuning linearises around,
+#: relative to the rod-scale random walk (large: the pass follows the frames)
+TRAJECTORY_INFLATION = 100.0
 
 
 # --------------------------------------------------------------------------- defaults
@@ -395,9 +398,14 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
         tuning = None
         if tune:
             if trajectory is None:
-                # linearisation points of the fast tuning: one EKF pass with the
-                # untuned rod-scale noise (shared by the candidates)
-                trajectory = _ekf_pass(model, proc, t[idx], Z[idx], m0, C0, gate)["x"][:, :n]
+                # linearisation points of the fast tuning (shared by the candidates): one
+                # EKF pass that follows the data closely — a random walk with
+                # TRAJECTORY_INFLATION × the rod-scale noise — so that the points are
+                # near the truth whatever the load's speed
+                rw = default_process_noise(model, "random_walk", duration)
+                follow = rw.with_density(rw.spectral_density * TRAJECTORY_INFLATION)
+                trajectory = _ekf_pass(model, follow, t[idx], Z[idx], x0[:n], P0[:n, :n],
+                                       gate)["x"][:, :n]
                 passes += 1
             tuning = _linearised_tuning(model, proc, t[idx], Z[idx], m0, C0, trajectory, gate)
             proc, ll = tuning.process, tuning.log_likelihood
