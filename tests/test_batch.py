@@ -1,0 +1,129 @@
+"""Many recordings: in process, a local pool and a real Dask cluster on loopback give the
+serial run's estimates to the last digit; a failing recording is reported, the others
+finish."""
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fbgfilter import batch, cli, io
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    d = tmp_path_factory.mktemp("batch")
+    paths = []
+    for i in range(3):
+        rec = d / f"rec{i}.csv"
+        assert cli.main(["simulate", "moving-contact", "--frames", "60", "--seed", str(i),
+                         "--out", str(rec)]) == 0
+        paths.append(rec)
+    return paths, paths[0].with_suffix(".toml")
+
+
+@pytest.fixture(scope="module")
+def serial(recordings, tmp_path_factory):
+    recs, cfg = recordings
+    out = tmp_path_factory.mktemp("serial")
+    return batch.run_batch(recs, cfg, out, batch.BatchOptions(method="ekf"), workers=0)
+
+
+def _same(a, b):
+    for x, y in zip(a, b):
+        assert x.ok and y.ok, (x.error, y.error)
+        ea, eb = io.read_estimates(x.estimates), io.read_estimates(y.estimates)
+        np.testing.assert_array_equal(ea.mean, eb.mean)
+        np.testing.assert_array_equal(ea.cov, eb.cov)
+
+
+def test_serial_batch_equals_one_estimate_per_recording(recordings, serial, tmp_path):
+    recs, cfg = recordings
+    assert [it.recording for it in serial] == [str(r.resolve()) for r in recs]
+    out = tmp_path / "one.csv"
+    assert cli.main(["estimate", str(recs[1]), "--config", str(cfg), "--method", "ekf",
+                     "--out", str(out), "--quiet"]) == 0
+    one = io.read_estimates(out)
+    got = io.read_estimates(serial[1].estimates)
+    np.testing.assert_allclose(got.mean, one.mean, rtol=1e-12, atol=1e-15)
+    summary = (serial[0].estimates and
+               (os.path.dirname(serial[0].estimates) + os.sep + batch.SUMMARY_NAME))
+    rows = open(summary).read().splitlines()
+    assert rows[0].startswith("recording,estimates,method,frames") and len(rows) == 4
+    assert all(np.isfinite(it.force_rmse) and 0 < it.coverage <= 1 for it in serial)
+
+
+def test_local_pool_gives_the_serial_numbers(recordings, serial, tmp_path):
+    recs, cfg = recordings
+    pooled = batch.run_batch(recs, cfg, tmp_path, batch.BatchOptions(method="ekf"),
+                             workers=2)
+    _same(serial, pooled)
+
+
+def test_a_failing_recording_is_reported_and_the_others_finish(recordings, tmp_path):
+    recs, cfg = recordings
+    bad = tmp_path / "broken.csv"
+    bad.write_text("t,u1_0\n0.0,not-a-number\n")
+    items = batch.run_batch([recs[0], bad], cfg, tmp_path / "out",
+                            batch.BatchOptions(method="ekf"), workers=0)
+    assert items[0].ok and not items[1].ok
+    assert "broken.csv" in items[1].error and "\n" not in items[1].error
+    with pytest.raises(ValueError, match="same name"):
+        batch.run_batch([recs[0], recs[0]], cfg, tmp_path / "dup", workers=0)
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_dask_cluster_on_loopback_gives_the_serial_numbers(recordings, serial, tmp_path):
+    pytest.importorskip("distributed")
+    recs, cfg = recordings
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                                  "--host", "127.0.0.1", "--port", str(port),
+                                  "--no-dashboard"], **quiet)
+    workers = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                "--nworkers", "2", "--nthreads", "1", "--no-dashboard",
+                                "--host", "127.0.0.1"], **quiet)
+    try:
+        deadline = time.monotonic() + 60
+        items = None
+        while items is None:
+            try:
+                items = batch.run_batch(recs, cfg, tmp_path, batch.BatchOptions(method="ekf"),
+                                        scheduler=address)
+            except ConnectionError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(1.0)
+        _same(serial, items)
+    finally:
+        for proc in (workers, scheduler):
+            proc.terminate()
+        for proc in (workers, scheduler):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_bad_batch_arguments(recordings, tmp_path):
+    recs, cfg = recordings
+    with pytest.raises(ValueError, match="no recordings"):
+        batch.run_batch([], cfg, tmp_path)
+    with pytest.raises(ValueError, match="not both"):
+        batch.run_batch(recs, cfg, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1")
+    with pytest.raises(ConnectionError, match="cannot reach the Dask scheduler"):
+        batch.run_batch(recs, cfg, tmp_path, scheduler=f"tcp://127.0.0.1:{_free_port()}")
