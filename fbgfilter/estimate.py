@@ -122,6 +122,12 @@ class EstimateSeries:
         ``mean`` smooths; None otherwise.
     filtered_cov : (T, n_state, n_state) or None
         The filtered covariances, alongside ``filtered_mean``.
+    noise : (M, ch) or None
+        The measurement noise the estimates assume, in the sensor's units (curvature
+        1/m, wavelengths pm): the sensor's own, or the one measured from the recording
+        when the sensor's noise is "auto".
+    noise_level : NoiseLevel or None
+        That measurement (:func:`fbgfilter.estimate_noise`), when the noise was "auto".
     """
 
     times: NDArray[np.float64]
@@ -138,6 +144,8 @@ class EstimateSeries:
     tuning: Any = None
     filtered_mean: NDArray[np.float64] | None = None
     filtered_cov: NDArray[np.float64] | None = None
+    noise: NDArray[np.float64] | None = None
+    noise_level: Any = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)

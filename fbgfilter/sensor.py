@@ -46,8 +46,15 @@ def _readonly(a: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
+def _is_auto(value: Any) -> bool:
+    return isinstance(value, str) and value == "auto"
+
+
 def _positive_noise(value: ArrayLike, shape: tuple[int, int], name: str, unit: str,
                     layout: str) -> NDArray[np.float64]:
+    if isinstance(value, str):
+        raise ValueError(f"{name} must be a number in {unit}, an array, 'auto' or None; got "
+                         f"the text {value!r}")
     sd = np.asarray(value, dtype=float)
     try:
         sd = np.broadcast_to(sd, shape)
@@ -75,12 +82,13 @@ class Sensor:
     calibration : Calibration, optional
         Wavelength level: per-station gain matrices map wavelengths (nm) to curvature
         (1/m); mutually exclusive with ``fiber``.
-    noise_std : float or array_like broadcastable to (M, 2), optional
+    noise_std : float, array_like broadcastable to (M, 2), "auto" or None
         Curvature noise standard deviation per station and component, 1/m (curvature
-        level). ``None``: unknown.
-    noise_pm : float or array_like broadcastable to (M, C), optional
+        level). ``"auto"``: measured from the recording by :func:`fbgfilter.track`
+        (:func:`fbgfilter.estimate_noise`); ``None``: unknown.
+    noise_pm : float, array_like broadcastable to (M, C), "auto" or None
         Wavelength noise standard deviation per station and core, pm (wavelength
-        level). ``None``: unknown.
+        level); ``"auto"`` and ``None`` as for ``noise_std``.
     temperature : bool, optional
         With a fiber: estimate a uniform temperature change dT (K) as a nuisance
         parameter (default ``True``, the same for the API, the config file and the
@@ -137,14 +145,14 @@ class Sensor:
             if self.noise_pm is not None:
                 raise ValueError("noise_pm is a wavelength-level noise; a curvature-level "
                                  "sensor takes noise_std (1/m)")
-            if self.noise_std is not None:
+            if self.noise_std is not None and not _is_auto(self.noise_std):
                 object.__setattr__(self, "noise_std", _positive_noise(
                     self.noise_std, (M, 2), "noise_std", "1/m", "(2,) per component"))
         else:
             if self.noise_std is not None:
                 raise ValueError("noise_std is a curvature-level noise; a sensor with a "
                                  "fiber or calibration takes noise_pm (pm)")
-            if self.noise_pm is not None:
+            if self.noise_pm is not None and not _is_auto(self.noise_pm):
                 object.__setattr__(self, "noise_pm", _positive_noise(
                     self.noise_pm, (M, self.n_channels), "noise_pm", "pm",
                     "(C,) per core"))
@@ -187,8 +195,17 @@ class Sensor:
     @property
     def noise(self) -> NDArray[np.float64] | None:
         """The noise in the sensor's own units, (M, 2) 1/m or (M, C) pm; None if
-        unknown."""
-        return self.noise_std if self.level == "curvature" else self.noise_pm
+        unknown (also when it is to be estimated, ``noise_auto``)."""
+        value = self.noise_std if self.level == "curvature" else self.noise_pm
+        return None if _is_auto(value) else value
+
+    @property
+    def noise_auto(self) -> bool:
+        """The noise is to be measured from the recording (``noise_std="auto"`` or
+        ``noise_pm="auto"``): :func:`fbgfilter.track` does so with
+        :func:`fbgfilter.estimate_noise` and reports the value it used."""
+        value = self.noise_std if self.level == "curvature" else self.noise_pm
+        return _is_auto(value)
 
     @property
     def noise_known(self) -> bool:
@@ -206,6 +223,13 @@ class Sensor:
 
     def require_noise(self, what: str) -> None:
         """Raise a ValueError saying that ``what`` needs a known noise."""
+        if self.noise_auto:
+            raise ValueError(f"{what} needs the sensor's measurement noise, which is to "
+                             f"be measured from a recording ({self.noise_name}='auto'): "
+                             f"one frame cannot tell noise from signal. Measure it with "
+                             f"fg.estimate_noise(times, z) on a recording (fg.track does "
+                             f"this itself), take it from the instrument's file, or give "
+                             f"{self.noise_name}=<σ in {self.noise_unit}>")
         if not self.noise_known:
             raise ValueError(f"{what} needs the sensor's measurement noise, which is "
                              f"unknown ({self.noise_name}=None); build the sensor with "

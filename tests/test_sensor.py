@@ -141,3 +141,14 @@ def test_require_sensor_shows_the_sensor_form():
     with pytest.raises(TypeError, match=r"track\(\) takes a fbgfilter.Sensor.*"
                                         r"fg.track\(sensor, times, z\)"):
         require_sensor(ROD, "track", "fg.track(sensor, times, z)")
+
+
+def test_auto_noise_is_a_state_of_the_sensor():
+    s = fg.Sensor(ROD, STATIONS, noise_std="auto")
+    assert s.noise_auto and not s.noise_known and s.noise is None
+    assert s.model("point:1").noise_cov is None
+    assert s.with_noise(0.02).noise_known and not s.with_noise(0.02).noise_auto
+    w = fg.Sensor(ROD, fiber=fg.MulticoreFiber(stations=STATIONS), noise_pm="auto")
+    assert w.noise_auto and w.noise_name == "noise_pm"
+    with pytest.raises(ValueError, match="'auto' or None; got the text '0.02'"):
+        fg.Sensor(ROD, STATIONS, noise_std="0.02")

@@ -170,6 +170,17 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
                                   prior_cov=prior_cov, **opts)
 
 
+def measured_noise(sensor: Sensor, times: ArrayLike, frames: ArrayLike):
+    """The sensor with its noise measured from a recording (model-free,
+    :func:`fbgfilter.estimate_noise` on the frames in the sensor's units), and that
+    measurement (a NoiseLevel; wavelengths in nm, the sensor's noise in pm)."""
+    from ..noise import estimate_noise
+
+    level = estimate_noise(times, frames)
+    scale = 1.0 if sensor.level == "curvature" else 1e3     # nm -> pm
+    return sensor.with_noise(level.std * scale), level
+
+
 @sensor_first("track", "fg.track(sensor, times, z, loads='point:1')")
 def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
@@ -265,13 +276,17 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     """
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
-    sensor.require_noise("track")
+    if not sensor.noise_auto:
+        sensor.require_noise("track")
     t = _check_times(times)
     T = t.size
     data = sensor.check_measurements(z, frames=True)
     if data.shape[0] != T:
         raise ValueError(f"z has {data.shape[0]} frames but times has {T}: one frame per "
                          f"time stamp")
+    noise_level = None
+    if sensor.noise_auto:
+        sensor, noise_level = measured_noise(sensor, t, data)
     Z = sensor.model_measurements(data)
     model = sensor.model(loads, axial)
     if tune_frames is None:
@@ -303,4 +318,5 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                           log_likelihood=series.log_likelihood, rejected=series.rejected,
                           diagnostics=diag, method=method, process=proc,
                           tuning=choice.tuning, filtered_mean=series.filtered_mean,
-                          filtered_cov=series.filtered_cov)
+                          filtered_cov=series.filtered_cov, noise=sensor.noise,
+                          noise_level=noise_level)
