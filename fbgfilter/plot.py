@@ -201,8 +201,11 @@ def plot_rod_3d(solution_dense: RodSolution, loads: Sequence[Load] = (),
         ax.scatter([0.0], [0.0], [floor[0]], color="0.55", marker="+", s=30)
     from matplotlib.ticker import MaxNLocator
 
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(4))
+    # x's last and y's first tick label meet at the front corner of the default view:
+    # leave those two out so that they cannot collide
+    ax.xaxis.set_major_locator(MaxNLocator(4, prune="upper"))
+    ax.yaxis.set_major_locator(MaxNLocator(4, prune="lower"))
+    ax.zaxis.set_major_locator(MaxNLocator(4))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]", labelpad=8)
@@ -215,8 +218,12 @@ def plot_curvature_profile(stations: ArrayLike, curvature: ArrayLike,
                            predicted: ArrayLike | None = None, *,
                            measured_std: ArrayLike | None = None,
                            predicted_std: ArrayLike | None = None,
-                           gratings: ArrayLike | None = None) -> "Axes":
+                           gratings: ArrayLike | None = None, label: str | None = None,
+                           predicted_label: str = "predicted") -> "Axes":
     """Plot the bending curvatures u1 and u2 along the rod.
+
+    u1 is the bending about the body axis d1, u2 about d2 (``docs/conventions.md``);
+    the value axis says so.
 
     Parameters
     ----------
@@ -231,11 +238,16 @@ def plot_curvature_profile(stations: ArrayLike, curvature: ArrayLike,
         Measured curvature at ``stations``, 1/m, drawn as points.
     predicted : (M, 2) array_like, optional
         Model prediction at ``stations`` (e.g. from an estimate), 1/m, drawn dashed.
-    measured_std, predicted_std : (M, 2) array_like, optional
+    measured_std, predicted_std : (M, 2) array_like or float, optional
         One standard deviation of ``measured`` (error bars) and ``predicted``
         (shaded band), 1/m.
     gratings : (G,) array_like, optional
         Arc lengths of the gratings, m, marked as faint vertical lines.
+    label : str, optional
+        What ``curvature`` is (e.g. "truth"): its legend entries read "u1 truth";
+        default "u1", "u2".
+    predicted_label : str
+        What ``predicted`` is: legend entries "u1 <predicted_label>".
 
     Returns
     -------
@@ -261,21 +273,21 @@ def plot_curvature_profile(stations: ArrayLike, curvature: ArrayLike,
         ax = _new_axes()
     smm = 1e3 * s
     for c in range(2):
-        ax.plot(smm, u[:, c], color=_COMPONENT_COLORS[c], linewidth=1.8, label=f"u{c + 1}")
+        ax.plot(smm, u[:, c], color=_COMPONENT_COLORS[c], linewidth=1.8,
+                label=f"u{c + 1}" if label is None else f"u{c + 1} {label}")
     if predicted is not None:
         pred = _array(predicted, "predicted", (2,), length=m)
-        pstd = None if predicted_std is None else _array(predicted_std, "predicted_std",
-                                                         (2,), length=m)
+        pstd = None if predicted_std is None else _std(predicted_std, "predicted_std", m)
         for c in range(2):
             ax.plot(smm, pred[:, c], color=_COMPONENT_COLORS[c], linestyle="--",
-                    linewidth=1.2, label=f"u{c + 1} predicted")
+                    linewidth=1.2, label=f"u{c + 1} {predicted_label}")
             if pstd is not None:
                 ax.fill_between(smm, pred[:, c] - pstd[:, c], pred[:, c] + pstd[:, c],
-                                color=_COMPONENT_COLORS[c], alpha=0.2, linewidth=0)
+                                color=_COMPONENT_COLORS[c], alpha=0.2, linewidth=0,
+                                label=f"u{c + 1} {predicted_label} ±1σ")
     if measured is not None:
         meas = _array(measured, "measured", (2,), length=m)
-        mstd = None if measured_std is None else _array(measured_std, "measured_std",
-                                                        (2,), length=m)
+        mstd = None if measured_std is None else _std(measured_std, "measured_std", m)
         for c in range(2):
             ax.errorbar(smm, meas[:, c], yerr=None if mstd is None else mstd[:, c],
                         color=_COMPONENT_COLORS[c], marker="o", markersize=3.5,
@@ -289,9 +301,21 @@ def plot_curvature_profile(stations: ArrayLike, curvature: ArrayLike,
                   linewidth=0.8, linestyles="dotted", zorder=0, label="gratings")
     ax.axhline(0.0, color="0.8", linewidth=0.8, zorder=0)
     ax.set_xlabel("arc length s [mm]")
-    ax.set_ylabel("curvature [1/m]")
-    ax.legend(fontsize="small")
+    ax.set_ylabel(_CURVATURE_LABEL)
+    _legend(ax)
     return ax
+
+
+#: the value axis of every curvature plot (u1, u2 as in docs/conventions.md)
+_CURVATURE_LABEL = "bending curvature [1/m]\nu1: about body axis d1, u2: about d2"
+
+
+def _std(value: ArrayLike, name: str, m: int) -> NDArray[np.float64]:
+    """A standard deviation per station and component, (M, 2), from a scalar or (M, 2)."""
+    a = _array(value, name)
+    if a.ndim == 0:
+        return np.full((m, 2), float(a))
+    return _array(a, name, (2,), length=m)
 
 
 # ---------------------------------------------------------------------------
@@ -358,7 +382,15 @@ def save_figure(fig: "Figure", path: str | Path, dpi: int = 120) -> Path:
 # ---------------------------------------------------------------------------
 #: loads whose true force is below this (N) are absent: their true location is not drawn
 _MIN_FORCE = 0.01
-_TRUTH_STYLE = dict(color="k", linestyle="--", linewidth=1.0, zorder=3)
+#: the truth: a thin black line drawn over the (wider, coloured) estimates
+_TRUTH_STYLE = dict(color="k", linestyle="-", linewidth=0.9, zorder=4)
+#: an estimate: wider than the truth and translucent, so the truth stays visible on it
+_ESTIMATE_WIDTH = 2.4
+_ESTIMATE_ALPHA = 0.75
+#: opacity of the ±band·σ shading
+_BAND_ALPHA = 0.25
+#: legend label of an estimate drawn without a label
+_DEFAULT_LABEL = "estimate"
 #: line style of load k (the colour tells the method)
 _LOAD_STYLES = ("-", ":", "-.", (0, (5, 1, 1, 1, 1, 1)))
 
@@ -409,10 +441,24 @@ def _loads_to_draw(series: "EstimateSeries", load: int | None) -> list[int]:
     return [int(load)]
 
 
-def _band_label(label: str | None, k: int, n_drawn: int) -> str | None:
-    if label is None:
-        return None
+def _band_label(label: str | None, k: int, n_drawn: int) -> str:
+    """Legend label of load k's estimate (``label`` defaults to "estimate")."""
+    label = _DEFAULT_LABEL if label is None else label
     return label if n_drawn == 1 else f"{label}, load {k}"
+
+
+def _sigma_label(label: str | None, band: float) -> str:
+    """Legend label of a ±band·σ shading: "±2σ", or "ukf ±2σ" for a named estimate."""
+    text = f"±{band:g}σ"
+    return text if label is None else f"{label} {text}"
+
+
+def _legend(ax: "Axes") -> None:
+    """One legend with every labelled artist (lines, bands), the truth last."""
+    handles, labels = ax.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: labels[i] == "truth")
+    ax.legend([handles[i] for i in order], [labels[i] for i in order], fontsize="small",
+              framealpha=0.85)
 
 
 def plot_force_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
@@ -427,14 +473,16 @@ def plot_force_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
     ax : matplotlib Axes, optional
         Created when None.
     truth : (T, n) array_like, optional
-        True θ per frame (same load model), drawn dashed black.
+        True θ per frame (same load model), drawn as a thin black line over the wider,
+        coloured estimate; NaN rows (no truth for that frame) leave gaps.
     load : int, optional
         Draw only this load (default: every load).
     band : float
         Half-width of the shaded band in standard deviations (delta method,
-        ``LoadModel.magnitudes``), clipped at 0 N; 0 draws no band.
+        ``LoadModel.magnitudes``), clipped at 0 N; 0 draws no band. The band has its own
+        legend entry ("±2σ", or "<label> ±2σ").
     label, color : str, optional
-        Legend label and colour of the estimate.
+        Legend label (default "estimate") and colour of the estimate.
     error : bool
         Draw the error (estimate − truth) in mN with its ±``band``·σ band around zero
         instead of the values (needs ``truth``): errors are usually far smaller than
@@ -443,7 +491,9 @@ def plot_force_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
     Returns
     -------
     Axes
-        Time in s, force magnitude in N (point: |(fx, fy)|; distributed: the resultant |(fx, fy)|).
+        Time in s, force magnitude in N (point: |(fx, fy)|; distributed: the resultant
+        |(fx, fy)|), with a legend of every series drawn. Frames whose estimate is NaN
+        (e.g. dropped by a per-frame method) are gaps.
     """
     _check_series(series)
     tr = _truth(series, truth)
@@ -462,20 +512,11 @@ def plot_force_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
         _error_lines(ax, t, 1e3 * (mag - true_mag), 1e3 * sd, ks, band, label, color)
         ax.set_ylabel("force magnitude error [mN]")
         return ax
-    for i, k in enumerate(ks):
-        (line,) = ax.plot(t, mag[:, k], linewidth=1.4, label=_band_label(label, k, len(ks)),
-                          **_style(color, k))
-        if band > 0:
-            ax.fill_between(t, np.maximum(mag[:, k] - band * sd[:, k], 0.0),
-                            mag[:, k] + band * sd[:, k], color=line.get_color(), alpha=0.25,
-                            linewidth=0)
-        if true_mag is not None:
-            ax.plot(t, true_mag[:, k], label="truth" if i == 0 else None, **_TRUTH_STYLE)
+    _value_lines(ax, t, mag, band * sd, ks, band, label, color, true_mag,
+                 lower=0.0, upper=np.inf)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("force magnitude [N]")
     ax.set_ylim(bottom=0.0)
-    if label is not None or true_mag is not None:
-        ax.legend(fontsize="small")
     return ax
 
 
@@ -516,36 +557,43 @@ def plot_location_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
         _error_lines(ax, t, 1e3 * (loc - true_loc), 1e3 * sd, ks, band, label, color)
         ax.set_ylabel("location error [mm]")
         return ax
-    for i, k in enumerate(ks):
-        (line,) = ax.plot(t, 1e3 * loc[:, k], linewidth=1.4,
-                          label=_band_label(label, k, len(ks)), **_style(color, k))
-        if band > 0:
-            ax.fill_between(t, 1e3 * np.clip(loc[:, k] - band * sd[:, k], 0.0, L),
-                            1e3 * np.clip(loc[:, k] + band * sd[:, k], 0.0, L),
-                            color=line.get_color(), alpha=0.25, linewidth=0)
-        if true_loc is not None:
-            ax.plot(t, 1e3 * true_loc[:, k], label="truth" if i == 0 else None,
-                    **_TRUTH_STYLE)
+    _value_lines(ax, t, 1e3 * loc, 1e3 * band * sd, ks, band, label, color,
+                 None if true_loc is None else 1e3 * true_loc, lower=0.0, upper=1e3 * L)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("load location s [mm]")
     ax.set_ylim(0.0, 1e3 * L)
-    if label is not None or true_loc is not None:
-        ax.legend(fontsize="small")
     return ax
+
+
+def _value_lines(ax: "Axes", t, value, half, ks: list[int], band: float, label, color,
+                 truth, *, lower: float, upper: float) -> None:
+    """Values (T, K) with their ±half bands (clipped to [lower, upper]) and the truth
+    (T, K) or None, in display units; the legend names every series and band."""
+    for i, k in enumerate(ks):
+        (line,) = ax.plot(t, value[:, k], linewidth=_ESTIMATE_WIDTH, alpha=_ESTIMATE_ALPHA,
+                          label=_band_label(label, k, len(ks)), **_style(color, k))
+        if band > 0:
+            ax.fill_between(t, np.clip(value[:, k] - half[:, k], lower, upper),
+                            np.clip(value[:, k] + half[:, k], lower, upper),
+                            color=line.get_color(), alpha=_BAND_ALPHA, linewidth=0,
+                            label=_sigma_label(label, band) if i == 0 else None)
+        if truth is not None:
+            ax.plot(t, truth[:, k], label="truth" if i == 0 else None, **_TRUTH_STYLE)
+    _legend(ax)
 
 
 def _error_lines(ax: "Axes", t, err, sd, ks: list[int], band: float, label, color) -> None:
     """Errors (T, K) with ±band·sd bands around zero, in display units."""
-    for k in ks:
+    for i, k in enumerate(ks):
         (line,) = ax.plot(t, err[:, k], linewidth=1.0, label=_band_label(label, k, len(ks)),
                           **_style(color, k))
         if band > 0:
             ax.fill_between(t, -band * sd[:, k], band * sd[:, k], color=line.get_color(),
-                            alpha=0.2, linewidth=0)
-    ax.axhline(0.0, color="k", linewidth=0.8)
+                            alpha=_BAND_ALPHA, linewidth=0,
+                            label=_sigma_label(label, band) if i == 0 else None)
+    ax.axhline(0.0, color="0.35", linewidth=0.8, zorder=1)
     ax.set_xlabel("time t [s]")
-    if label is not None:
-        ax.legend(fontsize="small")
+    _legend(ax)
 
 
 def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
@@ -567,16 +615,22 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
     Returns
     -------
     matplotlib.figure.Figure
-        On an Agg canvas (save with :func:`save_figure`). With ``truth`` a second column
-        shows the errors (estimate − truth) with their bands.
+        On an Agg canvas (save with :func:`save_figure`). The left column shows the
+        values: each estimate as a wide coloured line with its shaded band, the truth
+        as a thin black line over it. The bands are usually far narrower than the
+        values, so the right column shows them at their own scale: with ``truth`` the
+        errors (estimate − truth) with the bands as ±``band``·σ around zero, without it
+        the bands alone around zero. A value panel whose bands would be thinner than a
+        line says so in its title. With ``band=0`` and no truth there is one column.
     """
     runs = series if isinstance(series, dict) else {None: series}
     if not runs:
         raise ValueError("series must not be empty")
     with_errors = truth is not None
-    fig = _figure((13.0, 6.0) if with_errors else (9.0, 6.0))
-    axes = np.atleast_2d(fig.subplots(2, 2 if with_errors else 1, sharex=True))
-    if not with_errors:
+    two = with_errors or band > 0
+    fig = _figure((13.0, 6.0) if two else (9.0, 6.0))
+    axes = np.atleast_2d(fig.subplots(2, 2 if two else 1, sharex=True))
+    if not two:
         axes = axes.T
     for i, (name, s) in enumerate(runs.items()):
         color = f"C{i}"
@@ -589,12 +643,34 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
                                color=color, error=True)
             plot_location_history(s, axes[1, 1], truth=truth, band=band, label=name,
                                   color=color, error=True)
-    shade = f"±{band:g}σ bands" if band > 0 else "no bands"
-    axes[0, 0].set_title(f"force magnitude ({shade})", fontsize="medium")
-    axes[1, 0].set_title("load location along the rod", fontsize="medium")
+        elif two:
+            ks = list(range(s.load_model.n_loads))
+            _spread(axes[0, 1], s.times, 1e3 * band * s.magnitude_std, ks, band, name, color)
+            _spread(axes[1, 1], s.times,
+                    1e3 * band * s.std[:, s.load_model.location_index()], ks, band, name,
+                    color)
+    shade = f"±{band:g}σ band" if band > 0 else "no band"
+    for ax, what, half in ((axes[0, 0], "force magnitude",
+                            [band * s.magnitude_std for s in runs.values()]),
+                           (axes[1, 0], "load location",
+                            [1e3 * band * s.std[:, s.load_model.location_index()]
+                             for s in runs.values()])):
+        if band > 0 and _too_narrow(ax, half):
+            note = f"{shade} thinner than the line: see the right panel"
+        else:
+            note = shade
+        ax.set_title(f"{what} ({note})", fontsize="medium")
     if with_errors:
-        axes[0, 1].set_title(f"force error ({shade})", fontsize="medium")
-        axes[1, 1].set_title(f"location error ({shade})", fontsize="medium")
+        axes[0, 1].set_title(f"force error = estimate − truth ({shade})", fontsize="medium")
+        axes[1, 1].set_title(f"location error = estimate − truth ({shade})",
+                             fontsize="medium")
+    elif two:
+        axes[0, 1].set_title(f"force uncertainty: {shade} around the estimate",
+                             fontsize="medium")
+        axes[1, 1].set_title(f"location uncertainty: {shade} around the estimate",
+                             fontsize="medium")
+        axes[0, 1].set_ylabel("force magnitude − estimate [mN]")
+        axes[1, 1].set_ylabel("location − estimate [mm]")
     for ax in axes[0]:
         ax.set_xlabel("")
     if title:
@@ -602,12 +678,38 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
     return fig
 
 
+def _spread(ax: "Axes", t, half, ks: list[int], band: float, label, color) -> None:
+    """Bands ±half (T, K) around zero (no truth to draw errors against), display units."""
+    for i, k in enumerate(ks):
+        ax.fill_between(t, -half[:, k], half[:, k], color=color, alpha=_BAND_ALPHA,
+                        linewidth=0, label=_sigma_label(label, band) if i == 0 else None)
+    ax.axhline(0.0, color="0.35", linewidth=0.8, zorder=1)
+    ax.set_xlabel("time t [s]")
+    _legend(ax)
+
+
+def _too_narrow(ax: "Axes", halves: list) -> bool:
+    """Whether bands of half-widths ``halves`` (display units) are too thin to see on
+    ``ax``: their typical full width is below 1 % of the axis span."""
+    finite = [np.asarray(h)[np.isfinite(h)] for h in halves]
+    finite = np.concatenate([h.ravel() for h in finite]) if finite else np.zeros(0)
+    if finite.size == 0:
+        return False
+    lo, hi = ax.get_ylim()
+    return bool(2.0 * np.median(finite) < 0.01 * (hi - lo))
+
+
 def frame_figure(rod: "Rod", stations: ArrayLike, measured: ArrayLike,
                  estimate: "Estimate", *, measured_std: ArrayLike | None = None,
                  true_loads: Sequence[Load] | None = None,
                  title: str | None = None) -> "Figure":
-    """One frame: the rod bent by the estimated loads (3D, with load arrows) and the
-    measured curvature against the curvature the estimate predicts.
+    """One frame: the rod bent by the estimated loads (3D, with load arrows), the
+    measured curvature against the curvature the estimate predicts, and the residuals.
+
+    The measurement noise is usually far smaller than the curvature, so a third panel
+    under the curvature shows the residuals (measured − estimate, with the ±1σ error
+    bars of the measurement, and truth − estimate when the truth is given) at a scale
+    where the error bars can be seen.
 
     Parameters
     ----------
@@ -618,38 +720,65 @@ def frame_figure(rod: "Rod", stations: ArrayLike, measured: ArrayLike,
         Measured curvature (u1, u2) at the gratings, 1/m (NaN for a missing grating).
     estimate : Estimate
         The frame's estimate; its loads are drawn and their curvature predicted.
-    measured_std : (M, 2) array_like, optional
+    measured_std : (M, 2) array_like or float, optional
         One standard deviation of the measurement, 1/m (error bars).
     true_loads : sequence of loads, optional
-        The true loads: their curvature is drawn as solid lines (else the estimate's
-        dense curvature is).
+        The true loads: their curvature is drawn as solid lines, the estimate's dashed
+        (without them the estimate's curvature is the solid line).
     title : str, optional
 
     Returns
     -------
     matplotlib.figure.Figure
+        Axes in order: the 3-D rod, the curvature, the residuals.
     """
     from .rod import solve_static
 
     st = _array(stations, "stations")
+    meas = _array(measured, "measured", (2,), length=st.size)
+    mstd = None if measured_std is None else _std(measured_std, "measured_std", st.size)
     loads = estimate.loads
     dense_s = np.linspace(0.0, rod.length, 101)
     dense = solve_static(rod, loads, dense_s)
     predicted = solve_static(rod, loads, st).curvature[:, :2]
-    fig = _figure((11.0, 5.0))
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    fig = _figure((12.0, 6.5))
+    grid = fig.add_gridspec(2, 2, height_ratios=(2.2, 1.0), width_ratios=(1.0, 1.15))
+    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
     plot_rod_3d(dense, loads, ax=ax3)
     ax3.set_title("rod under the estimated loads (arrows not to scale)", fontsize="medium")
-    ax2 = fig.add_subplot(1, 2, 2)
+    ax2 = fig.add_subplot(grid[0, 1])
     if true_loads is not None:
-        line = solve_static(rod, list(true_loads), st).curvature
-        ax2.set_title("curvature: truth (solid), estimate (dashed), measured (points)",
-                      fontsize="medium")
+        truth = solve_static(rod, list(true_loads), st).curvature[:, :2]
+        plot_curvature_profile(st, truth, ax=ax2, measured=meas, measured_std=mstd,
+                               predicted=predicted, label="truth",
+                               predicted_label="estimate")
+        ax2.set_title("curvature at the gratings: truth (solid), estimate (dashed), "
+                      "measured (points)", fontsize="medium")
     else:
-        line = predicted
-        ax2.set_title("curvature: estimate (lines), measured (points)", fontsize="medium")
-    plot_curvature_profile(st, line, ax=ax2, measured=measured, measured_std=measured_std,
-                           predicted=predicted if true_loads is not None else None)
+        truth = None
+        plot_curvature_profile(st, predicted, ax=ax2, measured=meas, measured_std=mstd,
+                               label="estimate")
+        ax2.set_title("curvature at the gratings: estimate (lines), measured (points)",
+                      fontsize="medium")
+    ax2.set_xlabel("")
+    ax2.tick_params(labelbottom=False)
+    ax_r = fig.add_subplot(grid[1, 1], sharex=ax2)
+    smm = 1e3 * st
+    for c in range(2):
+        ax_r.errorbar(smm, meas[:, c] - predicted[:, c],
+                      yerr=None if mstd is None else mstd[:, c],
+                      color=_COMPONENT_COLORS[c], marker="o", markersize=3.5,
+                      linestyle="none", capsize=2.5, elinewidth=1.0,
+                      label=f"u{c + 1} measured − estimate"
+                            + ("" if mstd is None else " ±1σ"))
+        if truth is not None:
+            ax_r.plot(smm, truth[:, c] - predicted[:, c], color=_COMPONENT_COLORS[c],
+                      linewidth=1.5, label=f"u{c + 1} truth − estimate")
+    ax_r.axhline(0.0, color="0.6", linewidth=0.8, zorder=0)
+    ax_r.set_xlabel("arc length s [mm]")
+    ax_r.set_ylabel("residual [1/m]")
+    ax_r.set_title("residuals at a scale where the ±1σ error bars show", fontsize="medium")
+    ax_r.legend(fontsize="x-small", ncol=2, framealpha=0.85)
     if title:
         fig.suptitle(title)
     return fig
@@ -663,19 +792,24 @@ def plot_method_comparison(methods: Sequence[str], values: ArrayLike,
                            log: bool = False, fmt: str = "{:.3g}") -> "Axes":
     """A bar chart of one figure of merit per method (e.g. force RMSE, frames/s).
 
+    The value axis is linear and starts at 0 (bar heights compare as ratios) unless
+    ``log`` is set; every bar carries its value as text.
+
     Parameters
     ----------
     methods : sequence of str
         Bar labels.
     values : (len(methods),) array_like
-        One value per method; NaN draws no bar (e.g. no truth to score against).
+        One value per method; NaN draws no bar but the text "n/a" (e.g. no truth to
+        score against, or the method failed).
     ax : matplotlib Axes, optional
     ylabel : str
         Axis label, with the unit (e.g. "force RMSE [mN]").
     log : bool
-        Logarithmic value axis (for rates spanning decades).
+        Logarithmic value axis (for values spanning decades; bar lengths then no
+        longer compare as ratios).
     fmt : str
-        Format of the value printed above each bar.
+        Format of the value printed on each bar.
 
     Returns
     -------
@@ -693,18 +827,20 @@ def plot_method_comparison(methods: Sequence[str], values: ArrayLike,
     x = np.arange(len(names))
     shown = np.where(np.isfinite(v), v, 0.0)
     bars = ax.bar(x, shown, color=[f"C{i}" for i in range(len(names))])
+    ax.bar_label(bars, labels=[fmt.format(value) if np.isfinite(value) else "n/a"
+                               for value in v], padding=2, fontsize="small")
     for b, value in zip(bars, v):
-        if np.isfinite(value):
-            ax.annotate(fmt.format(value), (b.get_x() + 0.5 * b.get_width(), b.get_height()),
-                        ha="center", va="bottom", fontsize="small", xytext=(0, 2),
-                        textcoords="offset points")
-        else:
+        if not np.isfinite(value):
             b.set_visible(False)
-    ax.set_xticks(x, names, rotation=30 if len(names) > 4 else 0)
+    ax.set_xticks(x, names, rotation=30 if len(names) > 4 else 0,
+                  ha="right" if len(names) > 4 else "center")
     if log:
         ax.set_yscale("log")
+        ax.margins(y=0.15)
+    else:
+        top = float(np.max(v[np.isfinite(v)], initial=0.0))
+        ax.set_ylim(0.0, 1.15 * top if top > 0 else 1.0)  # room for the labels
     ax.set_ylabel(ylabel)
-    ax.margins(y=0.15)
     return ax
 
 
@@ -712,13 +848,13 @@ def comparison_figure(methods: Sequence[str], force_rmse: ArrayLike,
                       location_rmse: ArrayLike, rate: ArrayLike, *,
                       title: str | None = None) -> "Figure":
     """Three bar charts side by side: force RMSE (mN), location RMSE (mm) and speed
-    (frames/s, log scale) per method.
+    (frames/s) per method, each on a linear axis from 0 with the values on the bars.
 
     Parameters
     ----------
     methods : sequence of str
     force_rmse : (K,) N, location_rmse : (K,) m, rate : (K,) frames/s
-        NaN where a method was not scored.
+        NaN where a method was not scored (the bar reads "n/a").
     title : str, optional
 
     Returns
@@ -731,11 +867,10 @@ def comparison_figure(methods: Sequence[str], force_rmse: ArrayLike,
                            ylabel="force RMSE [mN]")
     plot_method_comparison(methods, 1e3 * _array(location_rmse, "location_rmse"), axes[1],
                            ylabel="location RMSE [mm]")
-    plot_method_comparison(methods, rate, axes[2], ylabel="speed [frames/s]", log=True,
-                           fmt="{:.0f}")
-    axes[0].set_title("force error", fontsize="medium")
-    axes[1].set_title("location error", fontsize="medium")
-    axes[2].set_title("speed", fontsize="medium")
+    plot_method_comparison(methods, rate, axes[2], ylabel="speed [frames/s]", fmt="{:.0f}")
+    axes[0].set_title("force error (lower is better)", fontsize="medium")
+    axes[1].set_title("location error (lower is better)", fontsize="medium")
+    axes[2].set_title("speed (higher is better)", fontsize="medium")
     if title:
         fig.suptitle(title)
     return fig
