@@ -87,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # 4. files and figures
     csv_path, npz_path = io.write_estimates(args.out / "estimates.csv", series)
     print(f"\nestimates: {csv_path} (+ {npz_path.name})")
-    fig = plot.tracking_figure(series, truth=data.truth,
+    fig = plot.tracking_figure({config.method: series}, truth=data.truth,
                                title="appear-disappear: smoothed estimates (UKF + RTS)")
     print(f"figure: {plot.save_figure(fig, args.out / 'offline_tracks.png')}")
     k = int(np.argmax(true_mag))

@@ -99,6 +99,34 @@ def _arrows(ax: "Axes", heads: NDArray[np.float64], vectors: NDArray[np.float64]
               linestyle=linestyle, label=label)
 
 
+#: tick labels within this fraction of the axis span of the 3-D box's front corner are left out
+_CORNER = 0.15
+
+
+def _hide_tick_labels(axis, hide) -> None:
+    """Blank the major tick labels of ``axis`` at the values where ``hide(value)`` holds
+    (the ticks stay); the other labels are formatted as before."""
+    from matplotlib.ticker import Formatter
+
+    base = axis.get_major_formatter()
+
+    class _Blanked(Formatter):
+        def __call__(self, x, pos=None):
+            return "" if hide(x) else base(x, pos)
+
+        def set_axis(self, ax_):
+            super().set_axis(ax_)
+            base.set_axis(ax_)
+
+        def set_locs(self, locs):
+            base.set_locs(locs)
+
+        def format_data_short(self, value):
+            return base.format_data_short(value)
+
+    axis.set_major_formatter(_Blanked())
+
+
 def _scaled(vectors: NDArray[np.float64], length: float) -> NDArray[np.float64]:
     """Scale (K, 3) vectors so that the longest has the given length."""
     big = float(np.max(np.linalg.norm(vectors, axis=1), initial=0.0))
@@ -201,11 +229,13 @@ def plot_rod_3d(solution_dense: RodSolution, loads: Sequence[Load] = (),
         ax.scatter([0.0], [0.0], [floor[0]], color="0.55", marker="+", s=30)
     from matplotlib.ticker import MaxNLocator
 
-    # x's last and y's first tick label meet at the front corner of the default view:
-    # leave those two out so that they cannot collide
-    ax.xaxis.set_major_locator(MaxNLocator(4, prune="upper"))
-    ax.yaxis.set_major_locator(MaxNLocator(4, prune="lower"))
-    ax.zaxis.set_major_locator(MaxNLocator(4))
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
+    # the x axis ends and the y axis starts at the front corner of the default view,
+    # where their tick labels would collide: leave those out
+    span = 2.0 * half
+    _hide_tick_labels(ax.xaxis, lambda v: v > centre[0] + half - _CORNER * span)
+    _hide_tick_labels(ax.yaxis, lambda v: v < centre[1] - half + _CORNER * span)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]", labelpad=8)
@@ -557,12 +587,29 @@ def plot_location_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
         _error_lines(ax, t, 1e3 * (loc - true_loc), 1e3 * sd, ks, band, label, color)
         ax.set_ylabel("location error [mm]")
         return ax
+    if tr is not None:
+        # where no true load acts its location is undefined (and the estimate's arbitrary)
+        _shade_runs(ax, t, np.all(lm.magnitudes(tr)[0][:, ks] < _MIN_FORCE, axis=1),
+                    "true load absent")
     _value_lines(ax, t, 1e3 * loc, 1e3 * band * sd, ks, band, label, color,
                  None if true_loc is None else 1e3 * true_loc, lower=0.0, upper=1e3 * L)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("load location s [mm]")
     ax.set_ylim(0.0, 1e3 * L)
     return ax
+
+
+def _shade_runs(ax: "Axes", t, mask, label: str) -> None:
+    """Grey spans over the runs of frames where ``mask`` holds (one legend entry)."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    step = 0.5 * float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    for i, (a, b) in enumerate(zip(starts, ends)):
+        ax.axvspan(t[a] - step, t[b] + step, color="0.9", zorder=0, linewidth=0,
+                   label=label if i == 0 else None)
 
 
 def _value_lines(ax: "Axes", t, value, half, ks: list[int], band: float, label, color,
@@ -656,7 +703,7 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
                             [1e3 * band * s.std[:, s.load_model.location_index()]
                              for s in runs.values()])):
         if band > 0 and _too_narrow(ax, half):
-            note = f"{shade} thinner than the line: see the right panel"
+            note = f"{shade} mostly thinner than the line: see the right panel"
         else:
             note = shade
         ax.set_title(f"{what} ({note})", fontsize="medium")
@@ -741,8 +788,10 @@ def frame_figure(rod: "Rod", stations: ArrayLike, measured: ArrayLike,
     dense_s = np.linspace(0.0, rod.length, 101)
     dense = solve_static(rod, loads, dense_s)
     predicted = solve_static(rod, loads, st).curvature[:, :2]
-    fig = _figure((12.0, 6.5))
-    grid = fig.add_gridspec(2, 2, height_ratios=(2.2, 1.0), width_ratios=(1.0, 1.15))
+    fig = _figure((12.5, 6.5))
+    # constrained layout does not see the 3-D axis labels: keep the columns apart by hand
+    fig.get_layout_engine().set(wspace=0.12)
+    grid = fig.add_gridspec(2, 2, height_ratios=(2.2, 1.0), width_ratios=(1.0, 1.1))
     ax3 = fig.add_subplot(grid[:, 0], projection="3d")
     plot_rod_3d(dense, loads, ax=ax3)
     ax3.set_title("rod under the estimated loads (arrows not to scale)", fontsize="medium")
@@ -775,10 +824,16 @@ def frame_figure(rod: "Rod", stations: ArrayLike, measured: ArrayLike,
             ax_r.plot(smm, truth[:, c] - predicted[:, c], color=_COMPONENT_COLORS[c],
                       linewidth=1.5, label=f"u{c + 1} truth − estimate")
     ax_r.axhline(0.0, color="0.6", linewidth=0.8, zorder=0)
+    spread = np.abs(meas - predicted) + (0.0 if mstd is None else mstd)
+    if truth is not None:
+        spread = np.vstack([spread, np.abs(truth - predicted)])
+    top = float(np.nanmax(spread, initial=0.0))
+    if top > 0:  # room above the points for the legend
+        ax_r.set_ylim(-1.1 * top, 2.1 * top)
     ax_r.set_xlabel("arc length s [mm]")
     ax_r.set_ylabel("residual [1/m]")
-    ax_r.set_title("residuals at a scale where the ±1σ error bars show", fontsize="medium")
-    ax_r.legend(fontsize="x-small", ncol=2, framealpha=0.85)
+    ax_r.set_title("residuals, at a scale where the ±1σ error bars show", fontsize="medium")
+    ax_r.legend(fontsize="x-small", ncol=2, loc="upper center", framealpha=0.85)
     if title:
         fig.suptitle(title)
     return fig

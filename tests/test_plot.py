@@ -58,8 +58,11 @@ def test_force_history_draws_magnitude_band_and_truth():
     lines = ax.get_lines()
     # load 0, truth, load 1, truth (drawn once per load, labelled once)
     est = [ln for ln in lines if ln.get_label().startswith("ukf")]
-    tru = [ln for ln in lines if ln.get_linestyle() == "--"]
+    tru = [ln for ln in lines if ln.get_color() == "k"]
     assert len(est) == 2 and len(tru) == 2
+    # the truth is a thin black line drawn over the wider, coloured estimate
+    assert tru[0].get_linewidth() < est[0].get_linewidth()
+    assert tru[0].get_zorder() > est[0].get_zorder()
     np.testing.assert_allclose(est[0].get_ydata(), s.magnitudes[:, 0])
     np.testing.assert_allclose(est[1].get_ydata(), s.magnitudes[:, 1])
     np.testing.assert_allclose(tru[0].get_ydata(), s.load_model.magnitudes(truth)[0][:, 0])
@@ -72,6 +75,67 @@ def test_force_history_draws_magnitude_band_and_truth():
     assert verts[:, 1].min() == pytest.approx(lo.min())
     assert verts[:, 1].max() == pytest.approx(hi.max())
     assert ax.get_ylabel() == "force magnitude [N]" and ax.get_ylim()[0] == 0.0
+
+
+def _legend_labels(ax):
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def _drawn_labels(ax):
+    """Labels of every line and band drawn with a label (matplotlib's '_' = no label)."""
+    return [a.get_label() for a in [*ax.get_lines(), *ax.collections]
+            if not a.get_label().startswith("_")]
+
+
+@pytest.mark.parametrize("error", [False, True])
+def test_band_has_its_own_legend_entry_and_the_legend_lists_every_series(error):
+    s, truth = _series("point:2")
+    ax = _axes()
+    for name, color in (("ukf", "C0"), ("smoother", "C1")):
+        plot.plot_force_history(s, ax, truth=truth, label=name, color=color, error=error)
+    bands = [c for c in ax.collections if "±2σ" in c.get_label()]
+    # one labelled band per method (the second load's band is unlabelled)
+    assert [b.get_label() for b in bands] == ["ukf ±2σ", "smoother ±2σ"]
+    labels = _legend_labels(ax)
+    assert sorted(labels) == sorted(_drawn_labels(ax))
+    assert {"ukf, load 0", "ukf, load 1", "ukf ±2σ", "smoother ±2σ"} <= set(labels)
+    assert ("truth" in labels) is (not error)
+    if not error:
+        assert labels[-1] == "truth"
+
+
+def test_unnamed_estimate_is_in_the_legend():
+    """The offline example drew a single unnamed series: its legend listed only the truth."""
+    s, truth = _series()
+    ax = plot.plot_location_history(s, _axes(), truth=truth)
+    assert _legend_labels(ax) == ["estimate", "±2σ", "truth"]
+    ax = plot.plot_force_history(s, _axes())  # no truth: still a legend
+    assert _legend_labels(ax) == ["estimate", "±2σ"]
+
+
+def test_nan_frames_and_nan_truth_leave_gaps():
+    s, truth = _series(T=8)
+    mean, cov = np.array(s.mean), np.array(s.cov)
+    mean[3] = np.nan  # a dropped frame of a per-frame method
+    cov[3] = np.nan
+    gappy = fg.EstimateSeries(s.times, mean, cov, s.names, s.load_model)
+    truth = truth.copy()
+    truth[5] = np.nan  # a frame without truth
+    fig = plot.tracking_figure({"snapshot": gappy}, truth=truth)
+    force = fig.axes[0]
+    est = [ln for ln in force.get_lines() if ln.get_label() == "snapshot"][0]
+    assert np.isnan(est.get_ydata()[3]) and np.isfinite(np.delete(est.get_ydata(), 3)).all()
+    err = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "snapshot"][0]
+    assert np.isnan(err.get_ydata()[[3, 5]]).all()
+    assert np.isfinite(np.delete(err.get_ydata(), [3, 5])).all()
+    # the band splits at the gap: two polygons, both finite
+    band = [c for c in force.collections if c.get_label() == "snapshot ±2σ"][0]
+    assert len(band.get_paths()) == 2
+    assert all(np.isfinite(p.vertices).all() for p in band.get_paths())
+    fig.canvas.draw()  # renders without error
+    all_nan = fg.EstimateSeries(s.times, np.full_like(mean, np.nan), np.full_like(cov, np.nan),
+                                s.names, s.load_model)
+    plot.tracking_figure(all_nan).canvas.draw()
 
 
 def test_force_error_in_mN_with_band_around_zero():
@@ -97,6 +161,11 @@ def test_location_history_in_mm_and_truth_hidden_while_absent():
     np.testing.assert_allclose(tru.get_ydata(), expected)
     assert not ax.collections  # band=0: no band
     assert ax.get_ylim() == pytest.approx((0.0, 1e3 * L))
+    # the frame without a true load is shaded and says why, over frame 2 ± half a step
+    (span,) = [p for p in ax.patches if p.get_label() == "true load absent"]
+    x = span.get_x()
+    assert (x, x + span.get_width()) == pytest.approx((0.015, 0.025))
+    assert "true load absent" in [t.get_text() for t in ax.get_legend().get_texts()]
     ax = plot.plot_location_history(s, _axes(), truth=truth, error=True)
     err = ax.get_lines()[0].get_ydata()
     assert np.isnan(err[2])
@@ -151,8 +220,24 @@ def test_tracking_figure_panels(tmp_path):
     s, truth = _series("point:2")
     fig = plot.tracking_figure({"a": s, "b": s}, truth=truth, title="t")
     assert len(fig.axes) == 4  # values and errors, force and location
+    for ax in fig.axes:
+        assert {"a ±2σ", "b ±2σ"} <= set(_legend_labels(ax))
+    # σ ≈ 2 mN on forces of ~0.22 N: a ±2σ band 3 % of the axis high, visible
+    assert fig.axes[0].get_title() == "force magnitude (±2σ band)"
+    # σ ≈ 0.2 mN: a band 0.3 % of the axis high; the value panel says it cannot be seen
+    thin = fg.EstimateSeries(s.times, s.mean, 1e-2 * np.asarray(s.cov), s.names,
+                             s.load_model)
+    title = plot.tracking_figure(thin, truth=truth).axes[0].get_title()
+    assert "thinner than the line" in title
+    assert "estimate − truth" in fig.axes[1].get_title()
+    # without a truth the right column shows the bands alone, ±2σ around zero, in mN
     fig2 = plot.tracking_figure(s)
-    assert len(fig2.axes) == 2
+    assert len(fig2.axes) == 4
+    verts = fig2.axes[1].collections[0].get_paths()[0].vertices
+    assert verts[:, 1].max() == pytest.approx(2e3 * s.magnitude_std[:, 0].max())
+    assert verts[:, 1].min() == pytest.approx(-2e3 * s.magnitude_std[:, 0].max())
+    assert _legend_labels(fig2.axes[1]) == ["±2σ"]
+    assert len(plot.tracking_figure(s, band=0.0).axes) == 2  # nothing for a second column
     path = plot.save_figure(fig, tmp_path / "sub" / "track.png")
     assert path.read_bytes()[:8] == PNG_MAGIC
     with pytest.raises(ValueError, match="must not be empty"):
@@ -168,9 +253,57 @@ def test_frame_figure_predicts_the_estimated_curvature():
     fig = plot.frame_figure(ROD, stations, measured, est, true_loads=lm.loads(theta))
     ax3, ax2 = fig.axes[:2]
     assert ax3.name == "3d"
-    predicted = [ln for ln in ax2.get_lines() if "predicted" in ln.get_label()]
+    predicted = [ln for ln in ax2.get_lines() if ln.get_label().endswith("estimate")]
     np.testing.assert_allclose(predicted[0].get_ydata(), measured[:, 0], atol=1e-9)
     np.testing.assert_allclose(predicted[1].get_ydata(), measured[:, 1], atol=1e-9)
+
+
+def test_frame_figure_wording_error_bars_and_labels():
+    stations = np.linspace(0.005, 0.195, 20)
+    lm = fg.LoadModel.from_spec("point:1", L)
+    theta = np.array([0.12, 0.2, -0.1])
+    est = fg.Estimate(theta + [0.002, 0.0, 0.0], np.eye(3) * 1e-8, lm.names, lm)
+    measured = fg.solve_static(ROD, lm.loads(theta), stations).curvature[:, :2]
+    measured[4] = np.nan  # a missing grating
+    fig = plot.frame_figure(ROD, stations, measured, est, measured_std=0.02,
+                            true_loads=lm.loads(theta))
+    ax3, ax2, res = fig.axes
+    title = ax2.get_title()
+    labels = _legend_labels(ax2)
+    # the title's words are the legend's words
+    assert "truth" in title and "estimate" in title and "measured" in title
+    assert {"u1 truth", "u1 estimate", "u1 measured ±1σ"} <= set(labels)
+    assert not any("predicted" in t for t in labels)
+    assert "d1" in ax2.get_ylabel() and "d2" in ax2.get_ylabel()
+    # the residual panel shows measured − estimate with ±1σ = 0.02 1/m error bars, at a
+    # scale where they are visible (each bar ≥ 2 % of the axis span)
+    predicted = fg.solve_static(ROD, est.loads, stations).curvature[:, :2]
+    bars = [c for c in res.containers if c.get_label() == "u1 measured − estimate ±1σ"][0]
+    points, _, (ybars,) = bars.lines
+    np.testing.assert_allclose(points.get_ydata(), measured[:, 0] - predicted[:, 0])
+    lengths = [seg[1][1] - seg[0][1] for seg in ybars.get_segments() if len(seg) == 2]
+    assert len(lengths) == 19 and np.allclose(lengths, 0.04)  # the NaN grating has none
+    lo, hi = res.get_ylim()
+    assert 0.04 >= 0.02 * (hi - lo)
+    assert {"u1 truth − estimate", "u2 measured − estimate ±1σ"} <= set(_legend_labels(res))
+
+
+def test_3d_tick_labels_leave_the_front_corner_free():
+    """x's last and y's first tick labels met at the front corner of the 3-D box."""
+    loads = [fg.PointLoad(0.12, (0.3, 0.2, 0.0))]
+    dense = fg.solve_static(ROD, loads, np.linspace(0.0, L, 51))
+    fig = plot.rod_figure(dense, loads)
+    fig.canvas.draw()
+    ax3 = fig.axes[0]
+    for axis, (lo, hi), corner_high in ((ax3.xaxis, ax3.get_xlim(), True),
+                                        (ax3.yaxis, ax3.get_ylim(), False)):
+        locs = axis.get_majorticklocs()
+        texts = [t.get_text() for t in axis.get_ticklabels()]
+        shown = [v for v, t in zip(locs, texts) if t and lo <= v <= hi]
+        assert len(shown) >= 2
+        near = [abs((hi if corner_high else lo) - v) < 0.15 * (hi - lo) for v in shown]
+        assert not any(near)
+        assert all(t in ("", f"{v:.2f}".replace("-", "−")) for v, t in zip(locs, texts))
 
 
 # =========================================================================== comparison
@@ -180,7 +313,8 @@ def test_method_comparison_bars():
     bars = ax.patches
     assert [b.get_height() for b in bars] == [1.0, 0.0, 3.0]
     assert [b.get_visible() for b in bars] == [True, False, True]
-    assert [t.get_text() for t in ax.texts] == ["1", "3"]
+    assert [t.get_text() for t in ax.texts] == ["1", "n/a", "3"]  # the numbers on the bars
+    assert ax.get_yscale() == "linear" and ax.get_ylim()[0] == 0.0
     assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b", "c"]
     ax = plot.plot_method_comparison(["a", "b"], [10.0, 1000.0], _axes(), log=True)
     assert ax.get_yscale() == "log"
@@ -197,7 +331,13 @@ def test_comparison_figure_units():
     assert [b.get_height() for b in force.patches] == pytest.approx([1.0, 0.5])  # mN
     assert [b.get_height() for b in loc.patches] == pytest.approx([0.2, 0.1])    # mm
     assert [b.get_height() for b in rate.patches] == pytest.approx([1000.0, 400.0])
-    assert rate.get_yscale() == "log"
+    # speed bars compare as ratios: a linear axis from 0, the rates written on the bars
+    assert rate.get_yscale() == "linear" and rate.get_ylim()[0] == 0.0
+    assert rate.get_ylim()[1] >= 1000.0
+    assert [t.get_text() for t in rate.texts] == ["1000", "400"]
+    for ax in (force, loc):
+        assert ax.get_yscale() == "linear" and ax.get_ylim()[0] == 0.0
+        assert len(ax.texts) == 2
 
 
 # =========================================================================== static rod
