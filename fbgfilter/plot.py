@@ -559,7 +559,8 @@ def plot_location_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
 
     The true location is not drawn while the true load is absent (resultant force below
     0.01 N). Parameters as :func:`plot_force_history`; ``error=True`` draws the
-    location error in mm (absent loads left out).
+    location error in mm (absent loads left out). Frames where no true load acts are
+    shaded grey ("true load absent").
 
     Returns
     -------
@@ -580,17 +581,22 @@ def plot_location_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
     ks = _loads_to_draw(series, load)
     true_loc = None
     if tr is not None:
-        true_loc = np.where(lm.magnitudes(tr)[0] >= _MIN_FORCE, tr[:, idx], np.nan)
+        true_mag = lm.magnitudes(tr)[0]
+        true_loc = np.where(true_mag >= _MIN_FORCE, tr[:, idx], np.nan)
+        # frames where no drawn true load acts: the location is undefined there (and the
+        # estimate's arbitrary); a NaN truth row is unknown, not absent
+        absent = np.all(true_mag[:, ks] < _MIN_FORCE, axis=1)
     if error:
         if true_loc is None:
             raise ValueError("error=True needs truth")
-        _error_lines(ax, t, 1e3 * (loc - true_loc), 1e3 * sd, ks, band, label, color)
+        _shade_runs(ax, t, absent, "true load absent")
+        # no error, and no band, where the location is undefined
+        _error_lines(ax, t, 1e3 * (loc - true_loc),
+                     np.where(np.isnan(true_loc), np.nan, 1e3 * sd), ks, band, label, color)
         ax.set_ylabel("location error [mm]")
         return ax
     if tr is not None:
-        # where no true load acts its location is undefined (and the estimate's arbitrary)
-        _shade_runs(ax, t, np.all(lm.magnitudes(tr)[0][:, ks] < _MIN_FORCE, axis=1),
-                    "true load absent")
+        _shade_runs(ax, t, absent, "true load absent")
     _value_lines(ax, t, 1e3 * loc, 1e3 * band * sd, ks, band, label, color,
                  None if true_loc is None else 1e3 * true_loc, lower=0.0, upper=1e3 * L)
     ax.set_xlabel("time t [s]")
@@ -602,8 +608,8 @@ def plot_location_history(series: "EstimateSeries", ax: "Axes | None" = None, *,
 def _shade_runs(ax: "Axes", t, mask, label: str) -> None:
     """Grey spans over the runs of frames where ``mask`` holds (one legend entry)."""
     mask = np.asarray(mask, dtype=bool)
-    if not mask.any():
-        return
+    if not mask.any() or any(a.get_label() == label for a in ax.patches):
+        return  # nothing to shade, or shaded already (several series on one axes)
     edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     step = 0.5 * float(np.median(np.diff(t))) if len(t) > 1 else 0.0
@@ -668,15 +674,18 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
         values, so the right column shows them at their own scale: with ``truth`` the
         errors (estimate − truth) with the bands as ±``band``·σ around zero, without it
         the bands alone around zero. A value panel whose bands would be thinner than a
-        line says so in its title. With ``band=0`` and no truth there is one column.
+        line says so in its title. With ``band=0`` and no truth there is one column. One
+        legend under the panels names every series, band and the truth.
     """
     runs = series if isinstance(series, dict) else {None: series}
     if not runs:
         raise ValueError("series must not be empty")
     with_errors = truth is not None
     two = with_errors or band > 0
-    fig = _figure((13.0, 6.0) if two else (9.0, 6.0))
-    axes = np.atleast_2d(fig.subplots(2, 2 if two else 1, sharex=True))
+    fig = _figure((13.0, 6.5) if two else (9.0, 6.5))
+    # the right column (errors or bands at their own scale) is the one to read: wider
+    axes = np.atleast_2d(fig.subplots(2, 2 if two else 1, sharex=True,
+                                      width_ratios=(1.0, 1.3) if two else None))
     if not two:
         axes = axes.T
     for i, (name, s) in enumerate(runs.items()):
@@ -720,9 +729,26 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
         axes[1, 1].set_ylabel("location − estimate [mm]")
     for ax in axes[0]:
         ax.set_xlabel("")
+    _figure_legend(fig)
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _figure_legend(fig: "Figure") -> None:
+    """Replace the panels' legends by one under the figure: every series, band and marker
+    of every panel once, the truth last (the panels share their series and colours)."""
+    handles, labels = [], []
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    order = sorted(range(len(labels)), key=lambda i: labels[i] == "truth")
+    fig.legend([handles[i] for i in order], [labels[i] for i in order],
+               loc="outside lower center", ncol=min(len(labels), 8), fontsize="small")
 
 
 def _spread(ax: "Axes", t, half, ks: list[int], band: float, label, color) -> None:

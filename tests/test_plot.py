@@ -166,9 +166,15 @@ def test_location_history_in_mm_and_truth_hidden_while_absent():
     x = span.get_x()
     assert (x, x + span.get_width()) == pytest.approx((0.015, 0.025))
     assert "true load absent" in [t.get_text() for t in ax.get_legend().get_texts()]
-    ax = plot.plot_location_history(s, _axes(), truth=truth, error=True)
+    ax = _axes()
+    for name in ("a", "b"):
+        plot.plot_location_history(s, ax, truth=truth, error=True, label=name)
     err = ax.get_lines()[0].get_ydata()
     assert np.isnan(err[2])
+    # no band where the error is undefined; the absent frame shaded once for both series
+    band = [c for c in ax.collections if c.get_label() == "a ±2σ"][0]
+    assert len(band.get_paths()) == 2  # split at frame 2
+    assert [p.get_label() for p in ax.patches].count("true load absent") == 1
     np.testing.assert_allclose(np.delete(err, 2), np.delete(1e3 * (s.locations[:, 0]
                                                                   - truth[:, 0]), 2))
 
@@ -220,8 +226,14 @@ def test_tracking_figure_panels(tmp_path):
     s, truth = _series("point:2")
     fig = plot.tracking_figure({"a": s, "b": s}, truth=truth, title="t")
     assert len(fig.axes) == 4  # values and errors, force and location
-    for ax in fig.axes:
-        assert {"a ±2σ", "b ±2σ"} <= set(_legend_labels(ax))
+    # one legend for the figure: every series, band and the truth drawn in any panel, once
+    (legend,) = fig.legends
+    labels = [t.get_text() for t in legend.get_texts()]
+    drawn = {lab for ax in fig.axes for lab in _drawn_labels(ax)}
+    assert sorted(labels) == sorted(drawn)
+    assert labels == ["a, load 0", "a ±2σ", "a, load 1", "b, load 0", "b ±2σ", "b, load 1",
+                      "truth"]
+    assert all(ax.get_legend() is None for ax in fig.axes)
     # σ ≈ 2 mN on forces of ~0.22 N: a ±2σ band 3 % of the axis high, visible
     assert fig.axes[0].get_title() == "force magnitude (±2σ band)"
     # σ ≈ 0.2 mN: a band 0.3 % of the axis high; the value panel says it cannot be seen
@@ -236,7 +248,8 @@ def test_tracking_figure_panels(tmp_path):
     verts = fig2.axes[1].collections[0].get_paths()[0].vertices
     assert verts[:, 1].max() == pytest.approx(2e3 * s.magnitude_std[:, 0].max())
     assert verts[:, 1].min() == pytest.approx(-2e3 * s.magnitude_std[:, 0].max())
-    assert _legend_labels(fig2.axes[1]) == ["±2σ"]
+    assert [t.get_text() for t in fig2.legends[0].get_texts()] == ["estimate, load 0", "±2σ",
+                                                                  "estimate, load 1"]
     assert len(plot.tracking_figure(s, band=0.0).axes) == 2  # nothing for a second column
     path = plot.save_figure(fig, tmp_path / "sub" / "track.png")
     assert path.read_bytes()[:8] == PNG_MAGIC
