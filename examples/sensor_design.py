@@ -110,13 +110,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ax_f.set_ylabel("σ_F, force [mN]")
     ax_s.set_title("location precision limit", fontsize="medium")
     ax_f.set_title("force precision limit", fontsize="medium")
-    from matplotlib.ticker import LogFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
     for ax in (ax_s, ax_f):  # plain numbers (0.2, 0.3, 2, 3) instead of 2×10⁻¹ on log axes
-        ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
-        ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False,
-                                                  minor_thresholds=(2, 0.5)))
-        ax.legend(fontsize="small")
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 3.0, 5.0)))
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
+    ax_f.legend(fontsize="small", title="gratings (same in both panels)",
+                title_fontsize="small")
     fig.suptitle(f"Cramér–Rao bounds for a {FORCE} N contact, noise {NOISE} 1/m per "
                  f"component (gaps: fewer than two gratings below the contact)")
     print(f"\nfigure: {plot.save_figure(fig, args.out / 'sensor_design.png')}")

@@ -236,8 +236,8 @@ def plot_rod_3d(solution_dense: RodSolution, loads: Sequence[Load] = (),
     span = 2.0 * half
     _hide_tick_labels(ax.xaxis, lambda v: v > centre[0] + half - _CORNER * span)
     _hide_tick_labels(ax.yaxis, lambda v: v < centre[1] - half + _CORNER * span)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel("x [m]", labelpad=10)  # clear of the tick labels
+    ax.set_ylabel("y [m]", labelpad=10)
     ax.set_zlabel("z [m]", labelpad=8)
     ax.legend(loc="upper left", fontsize="small")
     return ax
@@ -712,7 +712,7 @@ def tracking_figure(series: "EstimateSeries | dict[str, EstimateSeries]", *,
                             [1e3 * band * s.std[:, s.load_model.location_index()]
                              for s in runs.values()])):
         if band > 0 and _too_narrow(ax, half):
-            note = f"{shade} mostly thinner than the line: see the right panel"
+            note = f"{shade} too thin to see: right panel"
         else:
             note = shade
         ax.set_title(f"{what} ({note})", fontsize="medium")

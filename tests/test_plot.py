@@ -240,7 +240,7 @@ def test_tracking_figure_panels(tmp_path):
     thin = fg.EstimateSeries(s.times, s.mean, 1e-2 * np.asarray(s.cov), s.names,
                              s.load_model)
     title = plot.tracking_figure(thin, truth=truth).axes[0].get_title()
-    assert "thinner than the line" in title
+    assert "too thin to see" in title
     assert "estimate − truth" in fig.axes[1].get_title()
     # without a truth the right column shows the bands alone, ±2σ around zero, in mN
     fig2 = plot.tracking_figure(s)
