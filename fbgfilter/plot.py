@@ -804,12 +804,20 @@ def frame_figure(rod: "Rod", stations: ArrayLike, measured: ArrayLike,
     -------
     matplotlib.figure.Figure
         Axes in order: the 3-D rod, the curvature, the residuals.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes, or an estimate with NaN parameters.
     """
     from .rod import solve_static
 
     st = _array(stations, "stations")
     meas = _array(measured, "measured", (2,), length=st.size)
     mstd = None if measured_std is None else _std(measured_std, "measured_std", st.size)
+    if not np.all(np.isfinite(estimate.mean)):
+        raise ValueError("estimate has NaN parameters (a dropped or failed frame): "
+                         "draw another frame")
     loads = estimate.loads
     dense_s = np.linspace(0.0, rod.length, 101)
     dense = solve_static(rod, loads, dense_s)

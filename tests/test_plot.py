@@ -299,6 +299,12 @@ def test_frame_figure_wording_error_bars_and_labels():
     lo, hi = res.get_ylim()
     assert 0.04 >= 0.02 * (hi - lo)
     assert {"u1 truth − estimate", "u2 measured − estimate ±1σ"} <= set(_legend_labels(res))
+    # without a truth the estimate is the solid line; a NaN (dropped) frame is an error
+    fig = plot.frame_figure(ROD, stations, measured, est)
+    assert {"u1 estimate", "u1 measured"} <= set(_legend_labels(fig.axes[1]))
+    dropped = fg.Estimate(np.full(3, np.nan), np.full((3, 3), np.nan), lm.names, lm)
+    with pytest.raises(ValueError, match="NaN parameters"):
+        plot.frame_figure(ROD, stations, measured, dropped)
 
 
 def test_3d_tick_labels_leave_the_front_corner_free():
