@@ -86,50 +86,56 @@ class Command:
 # progress
 # ---------------------------------------------------------------------------
 class Progress:
-    """Simple progress on stderr: stages (``with progress.stage("tuning"):``) and a
-    per-item counter (``progress.count(k, total)``). Silent when disabled — by
-    ``--quiet`` or when the stream is not a terminal."""
+    """Progress of the steps that can take more than a second, on stderr.
+
+    On a terminal a progress bar (tqdm) per counted stage (``progress.count(k, total)``)
+    and one "<stage>: done in X s" line per stage (``with progress.stage("tuning"):``); in
+    a pipe (a log file) only those summary lines; nothing with ``quiet`` or
+    ``enabled=False``. A stage that fails prints nothing (the error line follows).
+    """
 
     def __init__(self, enabled: bool | None = None, stream: TextIO | None = None,
                  quiet: bool = False) -> None:
         self.stream = sys.stderr if stream is None else stream
-        if enabled is None:
-            enabled = not quiet and bool(getattr(self.stream, "isatty", lambda: False)())
-        self.enabled = bool(enabled)
+        terminal = bool(getattr(self.stream, "isatty", lambda: False)())
+        #: progress bars (a terminal, or asked for)
+        self.enabled = (not quiet) and (terminal if enabled is None else bool(enabled))
+        #: summary lines only (a pipe)
+        self.summary = (not quiet) and enabled is None and not terminal
         self._label = ""
-        self._last = 0.0
+        self._bar: Any = None
 
     @contextlib.contextmanager
     def stage(self, label: str) -> Iterator[None]:
-        """Announce a step; on exit print how long it took."""
+        """A step: a bar while it counts (terminal), one line when it is done."""
         self._label = label
-        self._last = 0.0
+        self._bar = None
         start = time.perf_counter()
         if self.enabled:
-            self.stream.write(f"{label} ...")
+            self.stream.write(f"{label} ...\n")
             self.stream.flush()
+        ok = False
         try:
             yield
+            ok = True
         finally:
-            if self.enabled:
-                # \033[K clears the rest of the line (the counter was longer)
-                self.stream.write(f"\r{label}: done in {time.perf_counter() - start:.1f} s"
-                                  f"\033[K\n")
+            if self._bar is not None:
+                self._bar.close()
+                self._bar = None
+            if ok and (self.enabled or self.summary):
+                self.stream.write(f"{label}: done in {time.perf_counter() - start:.1f} s\n")
                 self.stream.flush()
 
     def count(self, k: int, total: int) -> None:
-        """Show ``k`` of ``total`` items done (at most 10 updates per second)."""
+        """``k`` of ``total`` items done: the stage's progress bar (terminal only)."""
         if not self.enabled:
             return
-        now = time.perf_counter()
-        if k < total and now - self._last < 0.1:
-            return
-        self._last = now
-        width = 30
-        done = int(width * k / max(total, 1))
-        self.stream.write(f"\r{self._label} [{'#' * done}{'.' * (width - done)}] "
-                          f"{k}/{total}")
-        self.stream.flush()
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc=self._label, file=self.stream, leave=False,
+                             unit="frame", mininterval=0.1, dynamic_ncols=True)
+        self._bar.update(k - self._bar.n)
 
 
 # ---------------------------------------------------------------------------

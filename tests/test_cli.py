@@ -459,17 +459,29 @@ def test_progress_reports_only_when_enabled():
     import io as stdio
 
     on = stdio.StringIO()
-    p = cli.Progress(enabled=True, stream=on)
+    p = cli.Progress(enabled=True, stream=on)       # a bar (tqdm) as on a terminal
     with p.stage("work"):
         p.count(5, 10)
     text = on.getvalue()
-    assert text.startswith("work ...") and "5/10" in text and "work: done in" in text
-    off = stdio.StringIO()
-    q = cli.Progress(stream=off)  # a StringIO is not a terminal
+    assert text.startswith("work ...") and "/10 [" in text and "work: done in" in text
+    pipe = stdio.StringIO()
+    q = cli.Progress(stream=pipe)  # a StringIO is not a terminal: one summary line
     with q.stage("work"):
         q.count(1, 2)
-    assert not q.enabled and off.getvalue() == ""
-    assert not cli.Progress(enabled=None, stream=on, quiet=True).enabled
+    assert not q.enabled and q.summary
+    assert pipe.getvalue().count("\n") == 1 and pipe.getvalue().startswith("work: done in")
+    failing = stdio.StringIO()
+    f = cli.Progress(stream=failing)
+    with pytest.raises(RuntimeError):
+        with f.stage("work"):
+            raise RuntimeError("boom")
+    assert failing.getvalue() == ""  # the error line follows, not "done"
+    quiet = cli.Progress(enabled=None, stream=on, quiet=True)
+    assert not quiet.enabled and not quiet.summary
+    silent = stdio.StringIO()
+    with cli.Progress(enabled=False, stream=silent).stage("work"):
+        pass
+    assert silent.getvalue() == ""
 
 
 def test_warnings_are_one_line(monkeypatch, capsys):
