@@ -76,6 +76,7 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                       n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
                       tol: float = 1e-6, warm_check: float | None = 1e-6,
                       force_scale: float = FORCE_SCALE,
+                      robust: float | None = None,
                       time: float | None = None) -> Estimate:
     """Estimate the loads on the rod from one frame of a sensor.
 
@@ -133,6 +134,17 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
     force_scale : float
         Prior standard deviation of each force component (point force, or resultant of
         a distributed load) in the evidence, N.
+    robust : float, optional
+        Huber threshold c in whitened units (standard deviations), e.g. 1.345: the fit
+        is repeated by iteratively reweighted least squares. Each station's residual
+        (u1, u2) is whitened by the Cholesky factor L of its covariance (for a diagonal
+        covariance: each component divided by its σ); a whitened component e with
+        |e| > c gets the Huber weight c / |e| (its variance × |e| / c), until the
+        weights settle (at most ``ROBUST_ITERATIONS`` refits). The covariance is that
+        of the final weighted fit: a down-weighted component carries less
+        information, so σ grows rather than being claimed from an outlier. Without
+        outliers about 18 % of the components exceed c = 1.345 (P(|e| > c)) and the estimate is
+        nearly the Gaussian one. None (default): Gaussian, no reweighting.
     time : float, optional
         Time stamp stored in the estimate, s.
 
@@ -149,7 +161,10 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         "auto" also "hypotheses" (tuple of :class:`Hypothesis`, in the order
         compared), "probabilities" ({spec: probability}) and "criterion". At
         wavelength level also "common_mode" (M,) (NaN with a calibration) and
-        "curvature" (M, 2), the converted frame.
+        "curvature" (M, 2), the converted frame. With ``robust``: "robust" (c),
+        "robust_weight" (M, 2) (weight of each whitened
+        component: 1 = full, NaN at missing stations), "downweighted" (how many
+        components have a weight < 1) and "robust_iterations" (refits).
 
     Raises
     ------
@@ -164,7 +179,7 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
     opts = dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
                 hypotheses=hypotheses, criterion=criterion, axial=axial,
                 n_starts=n_starts, solver=solver, max_iter=max_iter, tol=tol,
-                warm_check=warm_check, force_scale=force_scale, time=time)
+                warm_check=warm_check, force_scale=force_scale, robust=robust, time=time)
     if meas is None:
         return _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
                           loads, **opts)
@@ -250,6 +265,7 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
                tol: float = 1e-6, warm_check: float | None = 1e-6,
                force_scale: float = FORCE_SCALE,
+               robust: float | None = None,
                time: float | None = None) -> Estimate:
     """The snapshot fit of one curvature frame: the implementation behind
     :func:`estimate_snapshot` and :func:`estimate_frame`.
@@ -265,6 +281,13 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
         Per-station covariance of (u1, u2), (1/m)² (used at the valid rows only).
     loads, prior, ... : as :func:`estimate_snapshot`
     """
+    if robust is not None:
+        return _fit_huber(rod, stations, options, curvature, cov, loads, float(robust),
+                          dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
+                               hypotheses=hypotheses, criterion=criterion, axial=axial,
+                               n_starts=n_starts, solver=solver, max_iter=max_iter,
+                               tol=tol, warm_check=warm_check, force_scale=force_scale,
+                               time=time))
     if criterion not in ("evidence", "bic"):
         raise ValueError(f"criterion must be 'evidence' or 'bic', got {criterion!r}")
     if solver not in ("lm", "scipy"):
@@ -308,6 +331,62 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                          axial=axial, initial=initial, tol=tol, warm_check=warm_check,
                          criterion=criterion, force_scale=force_scale, solver=solver,
                          time=time)
+
+
+#: refits of the robust snapshot fit at most (IRLS)
+ROBUST_ITERATIONS = 8
+#: the robust weights have settled when none changes by more than this (relative)
+ROBUST_WEIGHT_TOL = 1e-3
+
+
+def _whitened_residuals(residuals: NDArray[np.float64], chol: NDArray[np.float64]
+                        ) -> NDArray[np.float64]:
+    """Each station's residual in its whitened basis, L_j⁻¹ r_j (M, 2) with
+    C_j = L_j L_jᵀ; NaN at missing stations."""
+    e = np.full(residuals.shape, np.nan)
+    for j, (r, L) in enumerate(zip(residuals, chol)):
+        if np.all(np.isfinite(r)):
+            e[j] = np.linalg.solve(L, r)
+    return e
+
+
+def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
+               curvature: NDArray[np.float64], cov: NDArray[np.float64], loads: str,
+               c: float, kwargs: dict[str, Any]) -> Estimate:
+    """The Huber M-estimate of one frame by iteratively reweighted least squares.
+
+    Each station's residual is whitened by the Cholesky factor of its covariance,
+    C_j = L_j L_jᵀ (for a diagonal C_j: u1 and u2 divided by their σ); a whitened
+    component e with |e| > c gets the Huber weight w = c / |e|, i.e. the covariance
+    L_j diag(1 / w) L_jᵀ, and the frame is refitted from the previous estimate until the
+    weights settle.
+    """
+    if isinstance(c, bool) or not (np.isfinite(c) and c > 0):
+        raise ValueError(f"robust must be a positive Huber threshold (whitened units, "
+                         f"e.g. 1.345) or None, got {c}")
+    cov = np.asarray(cov, dtype=float)
+    chol = np.linalg.cholesky(cov)
+    weight = np.ones(curvature.shape)
+    est = _fit_frame(rod, stations, options, curvature, cov, loads, **kwargs)
+    refits = 0
+    for _ in range(ROBUST_ITERATIONS):
+        e = np.abs(_whitened_residuals(np.asarray(est.diagnostics["residuals"]), chol))
+        new = np.where(np.isfinite(e) & (e > c), c / np.where(e > 0, e, 1.0), 1.0)
+        if np.allclose(new, weight, rtol=ROBUST_WEIGHT_TOL, atol=0.0):
+            break
+        weight = new
+        inflated = np.einsum("jab,jb,jcb->jac", chol, 1.0 / weight, chol)
+        est = _fit_frame(rod, stations, options, curvature, inflated, loads,
+                         **dict(kwargs, initial=est))
+        refits += 1
+    missing = ~np.all(np.isfinite(curvature), axis=1)
+    shown = np.where(missing[:, None], np.nan, weight)
+    diag = dict(est.diagnostics)
+    diag.update({"robust": float(c), "robust_weight": shown,
+                 "downweighted": int(np.sum(~missing[:, None] & (weight < 1.0))),
+                 "robust_iterations": refits})
+    return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
+                    diagnostics=diag)
 
 
 # ============================================================================ public API
