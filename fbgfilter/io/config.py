@@ -30,7 +30,7 @@ from ..rod import Rod
 from ..sensor import Sensor
 from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt
 
-__all__ = ["Config", "default_config", "load_config", "write_config", "read_rod_section",
+__all__ = ["Config", "ESTIMATION_OPTIONS", "check_estimation_option", "default_config", "load_config", "write_config", "read_rod_section",
            "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
            "DEFAULT_NOISE_PM"]
 
@@ -64,6 +64,23 @@ class Config:
         Wavelength level: estimate a uniform temperature change dT (K) as a nuisance
         parameter. None (the default, no key in the file): the :class:`~fbgfilter.Sensor`
         default, True with a fiber.
+    process : str, optional
+        Motion model of the trackers: "auto", "random_walk" or "constant_velocity".
+    process_noise : "auto", "rod" or tuple of float, optional
+        Process-noise spectral density per θ component (θ²/s for a random walk, θ²/s³
+        for constant velocity), or "auto" (tuned) / "rod" (the rod-scale density).
+    robust : float or False, optional
+        Huber threshold of the factor graphs and the snapshot estimator, in whitened
+        units (σ); False: off (Gaussian).
+    gate : float or False, optional
+        NIS gate probability of the Kalman filters, in (0, 1); False: no gating.
+    lag : float, optional
+        Smoother lag of "fixed-lag", s (key ``lag_s``).
+    tune_frames : int, optional
+        Frames the process tuning scores (>= 3).
+
+    The estimation options are None when the file does not set them: the method's
+    default applies (and a command-line option overrides the file).
     """
 
     rod: Rod
@@ -73,6 +90,12 @@ class Config:
     loads: str = "point:1"
     method: str = "ukf"
     temperature: bool | None = None
+    process: str | None = None
+    process_noise: str | tuple[float, ...] | None = None
+    robust: float | bool | None = None
+    gate: float | bool | None = None
+    lag: float | None = None
+    tune_frames: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rod, Rod):
@@ -98,6 +121,13 @@ class Config:
                 raise ValueError(f"temperature must be True, False or None, got "
                                  f"{self.temperature!r}")
             object.__setattr__(self, "temperature", bool(self.temperature))
+        for name in ESTIMATION_OPTIONS:
+            value = getattr(self, name)
+            if value is not None:
+                try:
+                    object.__setattr__(self, name, check_estimation_option(name, value))
+                except ValueError as err:
+                    raise ValueError(f"{name}: {err}") from None
 
     @property
     def stations(self) -> NDArray[np.float64]:
@@ -164,8 +194,74 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
               "angular_offset_deg", "axis_offset_m", "bragg_wavelength_nm", "gauge_factor",
               "temperature_sensitivity_1_k"),
     "noise": ("curvature_std_1_m", "wavelength_std_pm"),
-    "estimation": ("loads", "method", "temperature"),
+    "estimation": ("loads", "method", "temperature", "process", "process_noise",
+                   "robust", "gate", "lag_s", "tune_frames"),
 }
+#: the estimation options of a Config (field names; the key of ``lag`` is ``lag_s``)
+ESTIMATION_OPTIONS = ("process", "process_noise", "robust", "gate", "lag", "tune_frames")
+_OPTION_KEY = {"lag": "lag_s"}
+PROCESS_KINDS = ("auto", "random_walk", "constant_velocity")
+
+
+def check_estimation_option(name: str, value: Any) -> Any:
+    """A checked estimation option (a :class:`Config` field of ``ESTIMATION_OPTIONS``).
+
+    ``process``: one of PROCESS_KINDS; ``process_noise``: "auto", "rod" or a non-empty
+    sequence of non-negative finite numbers (a tuple); ``robust``: a positive finite
+    threshold or False; ``gate``: a probability in (0, 1) or False; ``lag``: a
+    positive finite time, s; ``tune_frames``: an integer >= 3.
+
+    Raises
+    ------
+    ValueError
+        A one-line message without the file or option name (the caller adds it).
+    """
+    def number(v: Any) -> float | None:
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            return None
+        return float(v) if math.isfinite(float(v)) else None
+
+    if name == "process":
+        if not isinstance(value, str) or value.strip().lower() not in PROCESS_KINDS:
+            raise ValueError(f"must be one of {', '.join(PROCESS_KINDS)}, got "
+                             f"{_describe(value)}")
+        return value.strip().lower()
+    if name == "process_noise":
+        if isinstance(value, str):
+            if value.strip().lower() not in ("auto", "rod"):
+                raise ValueError(f"must be \"auto\", \"rod\" or a list of densities "
+                                 f"(one per θ component), got {_describe(value)}")
+            return value.strip().lower()
+        if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
+            raise ValueError(f"must be \"auto\", \"rod\" or a list of densities (one per "
+                             f"θ component), got {_describe(value)}")
+        q = [number(v) for v in value]
+        if any(v is None or v < 0 for v in q):
+            raise ValueError(f"densities must be non-negative finite numbers (θ²/s for a "
+                             f"random walk, θ²/s³ for constant velocity), got {list(value)}")
+        return tuple(q)
+    if name in ("robust", "gate"):
+        if value is False:
+            return False
+        v = number(value)
+        if name == "robust" and (v is None or v <= 0):
+            raise ValueError(f"must be a positive Huber threshold in σ (e.g. 1.345) or "
+                             f"false (off), got {_describe(value)}")
+        if name == "gate" and (v is None or not 0 < v < 1):
+            raise ValueError(f"must be a gate probability in (0, 1) (e.g. 0.999) or false "
+                             f"(no gating), got {_describe(value)}")
+        return v
+    if name == "lag":
+        v = number(value)
+        if v is None or v <= 0:
+            raise ValueError(f"must be a positive time in s, got {_describe(value)}")
+        return v
+    if name == "tune_frames":
+        v = number(value)
+        if v is None or v != int(v) or v < 3:
+            raise ValueError(f"must be an integer >= 3, got {_describe(value)}")
+        return int(v)
+    raise ValueError(f"unknown estimation option {name!r}")
 _STATION_TABLE_KEYS = ("n_gratings", "first_m", "last_m")
 
 # plausible ranges (lo, hi) and the unit mistakes to suggest: (factor to SI, unit name)
@@ -387,8 +483,16 @@ def _config_from_dict(doc: dict, p: str) -> Config:
     temperature = est.table.get("temperature")
     if temperature is not None and not isinstance(temperature, bool):
         raise est.error("temperature", f"must be true or false, got {_describe(temperature)}")
+    options = {}
+    for name in ESTIMATION_OPTIONS:
+        key = _OPTION_KEY.get(name, name)
+        if key in est.table:
+            try:
+                options[name] = check_estimation_option(name, est.table[key])
+            except ValueError as err:
+                raise est.error(key, str(err)) from None
     return Config(rod=rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
-                  loads=loads.strip(), method=method, temperature=temperature)
+                  loads=loads.strip(), method=method, temperature=temperature, **options)
 
 
 def read_rod_section(table: Mapping[str, Any], source: str) -> Rod:
@@ -664,6 +768,15 @@ def write_config(config: Config, path: PathType) -> Path:
     put("method", config.method)
     if config.temperature is not None:
         put("temperature", config.temperature, "wavelength level: estimate dT")
+    comments = {"process_noise": "per θ component: θ²/s (random walk), θ²/s³ (constant "
+                                 "velocity)",
+                "robust": "Huber threshold, σ (false: off)",
+                "gate": "NIS gate probability (false: off)"}
+    for name in ESTIMATION_OPTIONS:
+        value = getattr(config, name)
+        if value is not None:
+            put(_OPTION_KEY.get(name, name),
+                list(value) if isinstance(value, tuple) else value, comments.get(name, ""))
     out = Path(path)
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return out
