@@ -47,10 +47,35 @@ __all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
            "accuracy_table"]
 
 PROG = "fbgfilter"
-UNITS = ("Units are SI: lengths and arc lengths in m, forces in N (a distributed load's "
-         "estimate is its resultant; the bend command takes its force per length in N/m), "
-         "curvature in 1/m, time in s; Bragg wavelengths in nm and wavelength noise in pm "
-         "(printed tables show arc length s in mm).")
+UNITS = ("Units are SI: lengths and arc lengths in m, forces in N, curvature in 1/m, "
+         "time in s; Bragg wavelengths in nm and wavelength noise in pm.")
+#: the units paragraph of each command's help (only what applies to that command)
+COMMAND_UNITS = {
+    "demo": ("Units: forces in N, locations in m (the table shows the force RMSE in mN and "
+             "the location RMSE in mm), curvature in 1/m, time in s, frame rate in Hz."),
+    "bend": ("Units: arc lengths in m, point forces in N, distributed forces per length "
+             "in N/m, curvature in 1/m; the table shows the arc length s in mm and the tip "
+             "position in mm."),
+    "simulate": ("Units: curvature in 1/m, Bragg wavelengths in nm, curvature noise in "
+                 "1/m, wavelength noise in pm, temperature drift in K, frame rate in Hz; "
+                 "the truth columns in m and N."),
+    "estimate": ("Units: the recording's t in s, curvature in 1/m or Bragg wavelengths in "
+                 "nm; the estimates' forces in N (a distributed load's estimate is its "
+                 "resultant) and locations in m; --lag in s; --robust in standard "
+                 "deviations of the whitened residual; --process-noise per θ component in "
+                 "θ²/s (random walk) or θ²/s³ (constant velocity), e.g. m²/s for a "
+                 "location and N²/s for a force."),
+    "compare": ("Units: the table shows the force RMSE in mN and the location RMSE in mm; "
+                "the recording's t in s, curvature in 1/m or wavelengths in nm; --lag in "
+                "s; --robust in standard deviations of the whitened residual; "
+                "--process-noise per θ component in θ²/s (random walk) or θ²/s³ (constant "
+                "velocity)."),
+    "plot": "Units: force magnitude in N, location in mm, time in s.",
+    "live": ("Units: t in s, curvature in 1/m or Bragg wavelengths in nm; the estimates' "
+             "forces in N and locations in m; --timeout, --timescale and --lag in s."),
+}
+#: seed of the simulated noise of demo and simulate
+DEFAULT_SEED = 1
 
 #: every estimation method: the per-frame snapshot estimator and the trackers
 METHODS = ("snapshot",) + tuple(TRACK_METHODS)
@@ -208,6 +233,8 @@ def curvature_table(stations: np.ndarray, curvature: np.ndarray) -> str:
 
 def _run_bend(args: argparse.Namespace) -> int:
     rod = DEMO_ROD
+    if not args.no_figure:
+        check_folder(args.out)
     loads = _bend_loads(args)
     gratings = grating_stations(rod, args.gratings)
     at_gratings = solve_static(rod, loads, gratings)
@@ -227,11 +254,11 @@ def _run_bend(args: argparse.Namespace) -> int:
         from . import plot  # matplotlib only when drawing
 
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        created = ensure_folder(out)
         fig = plot.rod_figure(dense, loads, gratings=gratings,
                               title="fbgfilter bend: bent rod and curvature")
         path = plot.save_figure(fig, out / FIGURE_NAME)
-        print(f"figure: {path}")
+        print(f"figure: {path}{created}")
     return 0
 
 
@@ -251,16 +278,26 @@ class MethodRun:
         included).
     note : str
         Extra information (e.g. the hypothesis chosen by ``--loads auto``, the tuning).
+    error : str
+        Why the method failed (one line); ``series`` is then None.
     """
 
     method: str
     series: Any
     seconds: float
     note: str = ""
+    error: str = ""
+
+    @property
+    def failed(self) -> bool:
+        """The method raised (``error`` says why; ``series`` is None)."""
+        return self.series is None
 
     @property
     def rate(self) -> float:
-        """Frames per second."""
+        """Frames per second (NaN for a failed run)."""
+        if self.series is None:
+            return float("nan")
         return len(self.series) / self.seconds if self.seconds > 0 else float("inf")
 
 
@@ -336,11 +373,200 @@ def _tuning_span(tune_frames: int, n_frames: int) -> str:
     return f"{tune_frames} frames spread over the recording's {n_frames}"
 
 
+def _plural(n: int, word: str) -> str:
+    """``"1 frame"``, ``"3 frames"``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+# ---------------------------------------------------------------------------
+# the estimation options (command line over configuration over defaults)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EstimationOptions:
+    """The knobs of the estimators, resolved: a command-line option overrides the
+    configuration's ``[estimation]`` key, which overrides the default.
+
+    Attributes
+    ----------
+    process : str
+        "auto", "random_walk" or "constant_velocity" (trackers).
+    process_noise : "auto", "rod" or (n,) array
+        Spectral density per θ component: θ²/s (random walk), θ²/s³ (constant velocity).
+    robust : float, False or None
+        Huber threshold, σ, of the factor graphs and the snapshot estimator; False: off;
+        None: the method's default.
+    gate : float, False or None
+        NIS gate probability of the Kalman filters; False: off; None: the default.
+    lag : float
+        Smoother lag of "fixed-lag", s.
+    tune_frames : int
+        Frames the process tuning scores.
+    explicit : frozenset of str
+        The options given on the command line: one that applies to none of the methods
+        run is an error (a configuration key that does not apply is not used).
+    """
+
+    process: str = "auto"
+    process_noise: Any = "auto"
+    robust: float | bool | None = None
+    gate: float | bool | None = None
+    lag: float = DEFAULT_LAG
+    tune_frames: int = DEFAULT_TUNE_FRAMES
+    explicit: frozenset = frozenset()
+
+    def for_method(self, method: str) -> dict[str, Any]:
+        """The options that apply to ``method`` (as keyword arguments of
+        :func:`estimate_recording`)."""
+        kw: dict[str, Any] = {}
+        if method in TRACK_METHODS:
+            kw.update(process=self.process, process_noise=self.process_noise,
+                      tune_frames=self.tune_frames)
+        if _applies("robust", method):
+            kw["robust"] = self.robust
+        if _applies("gate", method):
+            kw["gate"] = self.gate
+        if _applies("lag", method):
+            kw["lag"] = self.lag
+        return kw
+
+
+#: the command-line option of each estimation option
+OPTION_FLAGS = {"process": "--process", "process_noise": "--process-noise",
+                "robust": "--robust", "gate": "--gate", "lag": "--lag",
+                "tune_frames": "--tune-frames"}
+#: the methods each option applies to, in words (for the messages)
+_APPLIES_TO = {
+    "process": "the trackers (every method but snapshot)",
+    "process_noise": "the trackers (every method but snapshot)",
+    "tune_frames": "the trackers (every method but snapshot)",
+    "robust": "the factor graphs (smoother, isam2, fixed-lag) and snapshot; the Kalman "
+              "filters gate outliers instead (--gate)",
+    "gate": "the Kalman filters (ekf, iekf, ukf and their -rts smoothers); the factor "
+            "graphs and snapshot use --robust instead",
+    "lag": "fixed-lag",
+}
+
+
+def _applies(option: str, method: str) -> bool:
+    from .estimators.tracking import GRAPH_METHODS, KALMAN_METHODS
+
+    if option in ("process", "process_noise", "tune_frames"):
+        return method in TRACK_METHODS
+    if option == "robust":
+        return method in GRAPH_METHODS or method == "snapshot"
+    if option == "gate":
+        return method in KALMAN_METHODS
+    return method == "fixed-lag"
+
+
+def check_applicable(options: EstimationOptions, methods: Sequence[str]) -> None:
+    """Refuse a command-line option that applies to none of ``methods``."""
+    for name in sorted(options.explicit):
+        if not any(_applies(name, m) for m in methods):
+            which = ", ".join(methods)
+            raise ValueError(f"{OPTION_FLAGS[name]} does not apply to {which}: it is for "
+                             f"{_APPLIES_TO[name]}")
+
+
+def _parse_off_or_number(text: str, flag: str, what: str, check) -> float | bool:
+    t = str(text).strip().lower()
+    if t in ("off", "false", "none", "no"):
+        return False
+    try:
+        value = float(t)
+    except ValueError:
+        raise ValueError(f"{flag} must be {what} or 'off', got {text!r}") from None
+    if not (np.isfinite(value) and check(value)):
+        raise ValueError(f"{flag} must be {what} or 'off', got {text!r}")
+    return value
+
+
+def parse_robust(text: str) -> float | bool:
+    """``--robust T`` (a Huber threshold in σ) or ``off``."""
+    return _parse_off_or_number(text, "--robust", "a positive Huber threshold in σ "
+                                "(e.g. 1.345)", lambda v: v > 0)
+
+
+def parse_gate(text: str) -> float | bool:
+    """``--gate P`` (a probability in (0, 1)) or ``off``."""
+    return _parse_off_or_number(text, "--gate", "a gate probability in (0, 1) (e.g. "
+                                "0.999)", lambda v: 0 < v < 1)
+
+
+def parse_process_noise(text: str) -> str | tuple[float, ...]:
+    """``--process-noise auto|rod|q1,q2,...`` (densities per θ component)."""
+    t = str(text).strip().lower()
+    if t in ("auto", "rod"):
+        return t
+    try:
+        q = tuple(float(v) for v in t.split(","))
+    except ValueError:
+        raise ValueError(f"--process-noise must be auto, rod or comma-separated densities "
+                         f"(one per θ component: θ²/s for a random walk, θ²/s³ for "
+                         f"constant velocity), got {text!r}") from None
+    if not all(np.isfinite(v) and v >= 0 for v in q):
+        raise ValueError(f"--process-noise densities must be non-negative and finite, got "
+                         f"{text!r}")
+    return q
+
+
+def estimation_options(args: argparse.Namespace, config) -> EstimationOptions:
+    """The options of a run: each command-line option given (not None) over the
+    configuration's key (not None) over the default."""
+    from .io.config import check_estimation_option
+
+    parsers = {"robust": parse_robust, "gate": parse_gate,
+               "process_noise": parse_process_noise}
+    values: dict[str, Any] = {}
+    explicit = set()
+    for name, flag in OPTION_FLAGS.items():
+        given = getattr(args, name, None)
+        if given is not None:
+            value = parsers[name](given) if name in parsers else given
+            try:
+                value = check_estimation_option(name, value)
+            except ValueError as err:
+                raise ValueError(f"{flag}: {err}") from None
+            values[name] = value
+            explicit.add(name)
+        elif config is not None and getattr(config, name) is not None:
+            values[name] = getattr(config, name)
+    return EstimationOptions(explicit=frozenset(explicit), **values)
+
+
+def _check_process_noise(q, sensor, loads: str) -> Any:
+    """Densities of the right length (one per θ component of the model, dT included)."""
+    if isinstance(q, str):
+        return q
+    names = list(sensor.model(loads).names)
+    if len(q) != len(names):
+        raise ValueError(f"--process-noise / process_noise: {len(q)} values for "
+                         f"{len(names)} θ components ({', '.join(names)}); give one density "
+                         f"per component (θ²/s for a random walk, θ²/s³ for constant "
+                         f"velocity)")
+    return np.asarray(q, dtype=float)
+
+
+def _graph_robust(robust: float | bool | None) -> float | bool | None:
+    """The ``robust`` argument :func:`track` gets for a factor graph: a threshold, None
+    (the graph's default) or False (``--robust off``: no robust loss).
+
+    MERGE NOTE: on this branch the graphs take only a threshold or None, and None is
+    Gaussian there, so False is passed as None. Once ``track(robust=False)`` switches
+    the graphs' robust default off, return ``robust`` unchanged
+    (tests/test_cli.py::test_robust_off_and_on_reach_the_smoother checks it).
+    """
+    return None if robust is False else robust
+
+
 def tune_process(sensor, data, loads: str, *, process: str = "auto",
+                 process_noise: Any = "auto", gate: float | bool | None = None,
                  tune_frames: int = DEFAULT_TUNE_FRAMES):
     """The process model :func:`~fbgfilter.estimators.tracking.track` chooses and tunes on
     ``tune_frames`` frames spread over the recording (shared by every tracker in a
-    comparison); ``process`` is "auto", "random_walk" or "constant_velocity".
+    comparison); ``process`` is "auto", "random_walk" or "constant_velocity",
+    ``process_noise`` "auto", "rod" or the densities per θ component, ``gate`` the
+    gate of the tuning's EKF passes.
 
     Returns
     -------
@@ -354,11 +580,13 @@ def tune_process(sensor, data, loads: str, *, process: str = "auto",
     if k < 3:
         raise ValueError(f"the recording has {data.n_frames} frames; tuning the process "
                          f"noise needs at least 3")
+    process_noise = _check_process_noise(process_noise, sensor, loads)
     start = time.perf_counter()
     # the frames track() itself would tune on; one EKF pass over them afterwards
     idx = tuning_frames(data.n_frames, k)
     series = track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
-                    method="ekf", process=process, tune_frames=idx.size)
+                   method="ekf", process=process, process_noise=process_noise, gate=gate,
+                   tune_frames=idx.size)
     return series.diagnostics["process"], time.perf_counter() - start
 
 
@@ -381,9 +609,12 @@ def _choose_hypothesis(sensor, data) -> tuple[str, str]:
     return spec, f"loads auto: {spec} (most probable in {n} of {len(frames)} sampled frames)"
 
 
-def _snapshot_series(sensor, data, spec: str, progress: Progress):
+def _snapshot_series(sensor, data, spec: str, progress: Progress,
+                     robust: float | None = None):
     """Per-frame snapshot estimates, each warm-started from the previous one; frames that
-    cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected."""
+    cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected.
+    With ``robust`` (Huber threshold, σ) the diagnostics hold "downweighted" (T,), the
+    whitened components down-weighted per frame."""
     from .estimate import EstimateSeries
 
     lm = sensor.load_model(spec)
@@ -391,6 +622,8 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress):
     mean = np.full((T, n), np.nan)
     cov = np.full((T, n, n), np.nan)
     rejected = np.ones(T, bool)
+    downweighted = np.zeros(T, int)
+    components = np.zeros(T, int)
     prev = None
     for k in range(T):
         frame = data.data[k]
@@ -398,20 +631,27 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress):
             progress.count(k + 1, T)
             continue
         try:
-            est = estimate_snapshot(sensor, frame, spec, initial=prev,
+            est = estimate_snapshot(sensor, frame, spec, initial=prev, robust=robust,
                                     time=float(data.times[k]))
         except (ValueError, ConvergenceError):
             prev = None
         else:
             mean[k], cov[k], rejected[k] = est.mean, est.cov, False
+            downweighted[k] = est.diagnostics.get("downweighted", 0)
+            components[k] = est.diagnostics["n_valid"]
             prev = est
         progress.count(k + 1, T)
+    diag: dict[str, Any] = {"method": "snapshot"}
+    if robust is not None:
+        diag.update(robust=robust, downweighted=downweighted, components=components)
     return EstimateSeries(data.times, mean, cov, lm.names, lm, rejected=rejected,
-                          diagnostics={"method": "snapshot"})
+                          diagnostics=diag)
 
 
 def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
-                       lag: float = DEFAULT_LAG, tune_frames: int = DEFAULT_TUNE_FRAMES,
+                       process_noise: Any = "auto", robust: float | bool | None = None,
+                       gate: float | bool | None = None, lag: float = DEFAULT_LAG,
+                       tune_frames: int = DEFAULT_TUNE_FRAMES,
                        progress: Progress | None = None) -> MethodRun:
     """Run one estimation method over a recording.
 
@@ -430,6 +670,15 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
         Trackers: a tuned process model (e.g. from :func:`tune_process`), or the kind
         ("auto", "random_walk", "constant_velocity") to tune here. Default: "auto" (as
         :func:`~fbgfilter.estimators.tracking.track`).
+    process_noise : "auto", "rod" or (n,) array
+        Trackers, when the process is tuned here: the densities per θ component (θ²/s
+        random walk, θ²/s³ constant velocity) or how to find them.
+    robust : float, False or None
+        Huber threshold (σ) of the factor graphs and snapshot; False: off; None: the
+        method's default (robust for the graphs as their tracker defines it, Gaussian
+        for snapshot).
+    gate : float, False or None
+        NIS gate probability of the Kalman filters (and the tuning passes); False: off.
     lag : float
         Smoother lag of "fixed-lag", s.
     tune_frames : int
@@ -440,6 +689,8 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     -------
     MethodRun
     """
+    from .estimators.tracking import GRAPH_METHODS, KALMAN_METHODS
+
     method = _check_method(method)
     loads = _check_loads(loads, method)
     progress = progress or Progress(enabled=False)
@@ -451,19 +702,30 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
             loads, note = _choose_hypothesis(sensor, data)
         start = time.perf_counter()
         with progress.stage("snapshot"):
-            series = _snapshot_series(sensor, data, loads, progress)
+            series = _snapshot_series(sensor, data, loads, progress,
+                                      robust=robust if robust else None)
         return MethodRun(method, series, time.perf_counter() - start, note)
     if process is None or isinstance(process, str):
         with progress.stage("tuning the process noise"):
             process, tune_s = tune_process(sensor, data, loads, process=process or "auto",
+                                           process_noise=process_noise,
+                                           gate=gate if method in KALMAN_METHODS else None,
                                            tune_frames=tune_frames)
-        note = (f"process {process.kind} tuned on {_tuning_span(tune_frames, data.n_frames)} "
+        how = ("tuned" if isinstance(process_noise, str) and process_noise == "auto"
+               else "chosen")
+        note = (f"process {process.kind} {how} on {_tuning_span(tune_frames, data.n_frames)} "
                 f"in {tune_s:.1f} s")
+    options: dict[str, Any] = {}
+    if method in KALMAN_METHODS:
+        options["gate"] = gate
+    if method in GRAPH_METHODS:
+        options["robust"] = _graph_robust(robust)
+    if method == "fixed-lag":
+        options["lag"] = lag
     start = time.perf_counter()
     with progress.stage(method):
         series = track(sensor, data.times, np.asarray(data.data), loads=loads,
-                        method=method, process=process,
-                        lag=lag if method == "fixed-lag" else None)
+                       method=method, process=process, **options)
     return MethodRun(method, series, time.perf_counter() - start, note)
 
 
@@ -477,23 +739,34 @@ def _truth_for(data, series):
 
 def accuracy_table(runs: Sequence[MethodRun], truth_of: Callable[[Any], Any] | None = None
                    ) -> str:
-    """A text table: force RMSE (mN), location RMSE (mm), 95 % coverage and speed
-    (frames/s) per method; accuracy columns show "-" without a matching truth."""
+    """A text table: force RMSE (mN), location RMSE (mm), 95 % coverage, the frames
+    scored and speed (frames/s) per method; accuracy columns show "-" without a matching
+    truth, and a failed method shows its reason. RMSE and coverage are over the frames
+    that have an estimate (and a finite truth): "frames scored"."""
     from .metrics import score
 
     head = (f"{'method':<10} {'force RMSE [mN]':>16} {'location RMSE [mm]':>19} "
-            f"{'95% coverage':>13} {'speed [frames/s]':>17}")
+            f"{'95% coverage':>13} {'frames scored':>14} {'speed [frames/s]':>17}")
     lines = [head, "-" * len(head)]
     for r in runs:
+        if r.failed:
+            lines.append(f"{r.method:<10} failed: {r.error}")
+            continue
         truth = truth_of(r.series) if truth_of is not None else None
         if truth is not None:
             acc = score(r.series, truth)
-            cells = (f"{1e3 * acc.force_rmse:16.3f}", f"{1e3 * acc.location_rmse:19.3f}",
-                     f"{100 * acc.coverage:11.1f} %")
+            cells = (_fixed(1e3 * acc.force_rmse, 16, 3), _fixed(1e3 * acc.location_rmse, 19, 3),
+                     _fixed(100 * acc.coverage, 11, 1) + " %",
+                     f"{f'{acc.n_frames}/{len(r.series)}':>14}")
         else:
-            cells = (f"{'-':>16}", f"{'-':>19}", f"{'-':>13}")
-        lines.append(f"{r.method:<10} {cells[0]} {cells[1]} {cells[2]} {r.rate:17.0f}")
+            cells = (f"{'-':>16}", f"{'-':>19}", f"{'-':>13}", f"{'-':>14}")
+        lines.append(f"{r.method:<10} {' '.join(cells)} {r.rate:17.0f}")
     return "\n".join(lines)
+
+
+def _fixed(x: float, width: int, digits: int) -> str:
+    """A number, or "-" when it could not be computed (e.g. no present load)."""
+    return f"{x:{width}.{digits}f}" if np.isfinite(x) else f"{'-':>{width}}"
 
 
 def _scores(runs: Sequence[MethodRun], truth_of) -> tuple[np.ndarray, np.ndarray]:
@@ -523,39 +796,176 @@ def _method_list(text: str) -> list[str]:
     return methods
 
 
-def _run_methods(sensor, data, methods: Sequence[str], loads: str, *, process: str,
-                 lag: float, tune_frames: int,
-                 progress: Progress) -> tuple[list[MethodRun], float]:
-    """Run several methods; the trackers share one tuned process model."""
+#: what a method may raise on a recording (reported per method by compare)
+ESTIMATION_ERRORS = (ValueError, ConvergenceError, RuntimeError, ArithmeticError,
+                     np.linalg.LinAlgError)
+
+
+def _run_methods(sensor, data, methods: Sequence[str], loads: str,
+                 options: EstimationOptions, *, progress: Progress
+                 ) -> tuple[list[MethodRun], float]:
+    """Run several methods; the trackers share one tuned process model. A method that
+    fails (or a tuning that fails, for the trackers) gives a run with its one-line
+    ``error``; the others still run."""
     for m in methods:
         _check_loads(loads, m)
-    proc, tune_s = None, 0.0
-    if any(m != "snapshot" for m in methods):
-        with progress.stage("tuning the process noise"):
-            proc, tune_s = tune_process(sensor, data, loads, process=process,
-                                        tune_frames=tune_frames)
-    runs = [estimate_recording(sensor, data, m, loads, process=proc, lag=lag,
-                               progress=progress) for m in methods]
+    check_applicable(options, methods)
+    proc, tune_s, tune_error = None, 0.0, ""
+    trackers = [m for m in methods if m != "snapshot"]
+    if trackers:
+        gate = options.gate if any(_applies("gate", m) for m in trackers) else None
+        try:
+            with progress.stage("tuning the process noise"):
+                proc, tune_s = tune_process(sensor, data, loads, process=options.process,
+                                            process_noise=options.process_noise,
+                                            gate=gate, tune_frames=options.tune_frames)
+        except ESTIMATION_ERRORS as err:
+            tune_error = f"process tuning failed: {_one_line(err)}"
+    runs = []
+    for m in methods:
+        if m != "snapshot" and tune_error:
+            runs.append(MethodRun(m, None, 0.0, error=tune_error))
+            continue
+        kw = options.for_method(m)
+        kw.pop("process", None)
+        try:
+            runs.append(estimate_recording(sensor, data, m, loads, process=proc,
+                                           progress=progress, **kw))
+        except ESTIMATION_ERRORS as err:
+            runs.append(MethodRun(m, None, 0.0, error=_one_line(err)))
     return runs, tune_s
+
+
+def _recording_report(data) -> list[str]:
+    """What the reader found, said once: the missing data (NaN cells, frames with a
+    missing value, dropped frames: every value NaN) in one line, then the reader's other
+    warnings (its own count of NaN cells is this line)."""
+    z = np.asarray(data.data, dtype=float)
+    nan = np.isnan(z)
+    cells = int(nan.sum())
+    dropped = int(np.all(nan, axis=tuple(range(1, z.ndim))).sum())
+    partial = int(np.any(nan, axis=tuple(range(1, z.ndim))).sum()) - dropped
+    lines = []
+    if cells:
+        kept = z[~np.all(nan, axis=tuple(range(1, z.ndim)))]
+        n_cells = int(np.isnan(kept).sum())
+        lines.append(f"missing data: {_plural(dropped, 'dropped frame')} (every value NaN) "
+                     f"and {_plural(n_cells, 'NaN cell')} in {_plural(partial, 'other frame')} "
+                     f"(missing gratings), of {_plural(data.n_frames, 'frame')}")
+    lines += [w for w in data.warnings if "kept as NaN" not in w]
+    return lines
+
+
+def _expected_huber_fraction(c: float) -> float:
+    """P(|e| > c) for a standard normal e: the share of clean components a Huber
+    threshold c down-weights."""
+    from math import erfc, sqrt
+
+    return erfc(c / sqrt(2.0))
+
+
+def _dropped_frames(data) -> np.ndarray:
+    z = np.asarray(data.data, dtype=float)
+    return np.all(np.isnan(z), axis=tuple(range(1, z.ndim)))
+
+
+def _run_summary(run: MethodRun, data) -> str:
+    """``<method>: T frames, loads …, seconds (rate); R rejected frames (D dropped
+    frames have no data)`` and what a robust method down-weighted."""
+    dropped = _dropped_frames(data)
+    rejected = int(np.sum(np.asarray(run.series.rejected, bool) & ~dropped))
+    text = (f"{run.method}: {data.n_frames} frames, loads {run.series.load_model.spec}, "
+            f"{run.seconds:.2f} s ({run.rate:.0f} frames/s); "
+            f"{_plural(rejected, 'frame')} rejected as outliers")
+    if dropped.any():
+        text += f", {_plural(int(dropped.sum()), 'dropped frame')} (no data)"
+    diag = run.series.diagnostics
+    if "downweighted" in diag:   # snapshot with --robust
+        dw = np.asarray(diag["downweighted"])
+        text += (f"; robust (Huber, {diag['robust']:g} σ): {int(dw.sum())} of "
+                 f"{_plural(int(np.sum(diag['components'])), 'component')} down-weighted "
+                 f"({100 * _expected_huber_fraction(diag['robust']):.0f} % expected "
+                 f"without outliers)")
+    elif "robust_weight" in diag:   # a factor graph
+        w = np.asarray(diag["robust_weight"], dtype=float)
+        n = int(np.sum(np.isfinite(w) & (w < 1.0 - 1e-9)))
+        if n:
+            text += f"; robust: {_plural(n, 'frame')} down-weighted"
+    return text
 
 
 # ---------------------------------------------------------------------------
 # shared arguments
 # ---------------------------------------------------------------------------
 def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--lag", metavar="S", type=float, default=DEFAULT_LAG,
-                   help="smoother lag of fixed-lag, s (default: %(default)s)")
-    p.add_argument("--process", choices=("auto", "random_walk", "constant_velocity"),
-                   default="auto",
-                   help="motion model of the loads for the trackers; auto: the one with "
-                        "the larger innovation likelihood (default: %(default)s)")
-    p.add_argument("--tune-frames", metavar="N", type=int, default=DEFAULT_TUNE_FRAMES,
-                   help="frames, spread over the recording, used to choose and tune the "
-                        "process noise (default: %(default)s)")
+    """The estimation options; each overrides the configuration's [estimation] key,
+    which overrides the default (docs/file-formats.md)."""
+    g = p.add_argument_group(
+        "estimation options", "each overrides the configuration's [estimation] key of the "
+        "same name, which overrides the default; an option given here that applies to "
+        "none of the methods run is an error")
+    g.add_argument("--process", choices=("auto", "random_walk", "constant_velocity"),
+                   default=None,
+                   help="trackers: motion model of the loads; auto: the one with the "
+                        "larger innovation likelihood (default: auto)")
+    g.add_argument("--process-noise", metavar="auto|rod|Q1,Q2,...", default=None,
+                   help="trackers: process-noise spectral density, one value per θ "
+                        "component in the order of the estimates' columns (e.g. p0.s, "
+                        "p0.fx, p0.fy[, dT]): θ²/s for a random walk, θ²/s³ for constant "
+                        "velocity (m²/s, N²/s, K²/s, ...; with --process auto values are a "
+                        "random walk's); auto: rod-scale density tuned on --tune-frames "
+                        "frames; rod: the rod-scale density untuned (default: auto)")
+    g.add_argument("--tune-frames", metavar="N", type=int, default=None,
+                   help=f"trackers: frames, spread over the recording, used to choose and "
+                        f"tune the process noise (default: {DEFAULT_TUNE_FRAMES})")
+    g.add_argument("--robust", metavar="T|off", default=None,
+                   help="factor graphs (smoother, isam2, fixed-lag) and snapshot: Huber "
+                        "threshold in standard deviations of the whitened residual, e.g. "
+                        "1.345; off: Gaussian (default: the method's own — snapshot: off)")
+    g.add_argument("--gate", metavar="P|off", default=None,
+                   help="Kalman filters (ekf, iekf, ukf, *-rts): NIS gate probability, a "
+                        "frame beyond it is rejected as an outlier; off: no gating "
+                        "(default: 0.999)")
+    g.add_argument("--lag", metavar="S", type=float, default=None,
+                   help=f"fixed-lag: smoother lag, s (default: {DEFAULT_LAG})")
     p.add_argument("--no-temperature", action="store_true",
                    help="wavelength recordings: do not track a uniform temperature "
                         "change dT (K)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def ensure_folder(folder: Path) -> str:
+    """Create a missing output folder (the one rule of every command that writes).
+
+    Returns
+    -------
+    str
+        " (created folder <folder>)" when it was created, else "" — appended to the
+        summary line that names the file written.
+
+    Raises
+    ------
+    ValueError
+        ``folder`` exists and is not a folder.
+    """
+    folder = Path(folder)
+    if folder.exists():
+        if not folder.is_dir():
+            raise ValueError(f"{folder}: exists and is not a folder")
+        return ""
+    folder.mkdir(parents=True)
+    return f" (created folder {folder})"
+
+
+def check_folder(folder: Path, flag: str = "--out") -> None:
+    """Fail early (before any work) when an output folder cannot be one: the path, or
+    its nearest existing parent, is a file."""
+    folder = Path(folder)
+    for f in (folder, *folder.parents):
+        if f.exists():
+            if not f.is_dir():
+                raise ValueError(f"{flag} {folder}: {f} exists and is not a folder")
+            return
 
 
 def _recording_arguments(p: argparse.ArgumentParser) -> None:
@@ -590,8 +1000,8 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames to simulate (default: %(default)s)")
     p.add_argument("--rate", metavar="HZ", type=float, default=DEMO_RATE,
                    help="frame rate, Hz (default: %(default)s)")
-    p.add_argument("--seed", metavar="N", type=int, default=1,
-                   help="seed of the simulated noise (default: %(default)s)")
+    p.add_argument("--seed", metavar="N", type=int, default=DEFAULT_SEED,
+                   help="seed of the simulated noise (default: %(default)s, as simulate)")
     p.add_argument("--methods", metavar="LIST", default=DEMO_METHODS,
                    help=f"comma-separated methods ({', '.join(METHODS)}; default: "
                         f"%(default)s)")
@@ -624,12 +1034,11 @@ def _run_demo(args: argparse.Namespace) -> int:
     methods = _method_list(args.methods)
     progress = Progress(quiet=args.quiet)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a folder")
+    check_folder(out)
     with progress.stage(f"simulating {DEMO_SCENARIO}"):
         sim = simulate_scenario(DEMO_SCENARIO, rng=np.random.default_rng(args.seed),
                                 frames=args.frames, rate=args.rate)
-    out.mkdir(parents=True, exist_ok=True)
+    created = ensure_folder(out)
     rec_path, cfg_path = out / "demo_recording.csv", out / "demo_config.toml"
     config = _write_simulation(sim, rec_path, cfg_path)
     data = io.read_recording(rec_path)
@@ -640,23 +1049,27 @@ def _run_demo(args: argparse.Namespace) -> int:
           f"E = {config.rod.youngs_modulus / 1e9:g} GPa; {config.fiber.n_stations} gratings; "
           f"curvature noise {config.noise_std:g} 1/m")
     print(f"recording: {sim.n_frames} frames at {args.rate:g} Hz -> {rec_path} "
-          f"(config {cfg_path})")
+          f"(config {cfg_path}){created}")
     runs, tune_s = _run_methods(recording_sensor(config, data), data, methods, spec,
-                                process="auto", lag=DEFAULT_LAG,
-                                tune_frames=DEMO_TUNE_FRAMES, progress=progress)
-    kind = next((r.series.diagnostics["process"].kind for r in runs
+                                EstimationOptions(tune_frames=DEMO_TUNE_FRAMES),
+                                progress=progress)
+    failed = [r for r in runs if r.failed]
+    runs_ok = [r for r in runs if not r.failed]
+    kind = next((r.series.diagnostics["process"].kind for r in runs_ok
                  if "process" in r.series.diagnostics), "")
-    print(f"process {kind} chosen and tuned on {_tuning_span(DEMO_TUNE_FRAMES, sim.n_frames)} "
-          f"in {tune_s:.1f} s (shared by the trackers)")
+    if kind:
+        print(f"process {kind} chosen and tuned on "
+              f"{_tuning_span(DEMO_TUNE_FRAMES, sim.n_frames)} in {tune_s:.1f} s (shared by "
+              f"the trackers)")
     print(accuracy_table(runs, lambda s: _truth_for(data, s)))
-    for r in runs:
+    for r in runs_ok:
         csv_path, _ = io.write_estimates(out / f"demo_{r.method}.csv", r.series)
         print(f"estimates ({r.method}): {csv_path}")
-    if not args.no_figure:
-        for path in _demo_figures(sim, data, runs, out):
+    if not args.no_figure and runs_ok:
+        for path in _demo_figures(sim, data, runs_ok, out):
             print(f"figure: {path}")
     print(f"total time {time.perf_counter() - wall:.1f} s")
-    return 0
+    return _report_failures(failed, len(runs))
 
 
 def _demo_figures(sim, data, runs: Sequence[MethodRun], out: Path) -> list[Path]:
@@ -700,8 +1113,8 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames (default: %(default)s)")
     p.add_argument("--rate", metavar="HZ", type=float, default=DEMO_RATE,
                    help="frame rate, Hz (default: %(default)s)")
-    p.add_argument("--seed", metavar="N", type=int, default=0,
-                   help="seed of every random draw (default: %(default)s)")
+    p.add_argument("--seed", metavar="N", type=int, default=DEFAULT_SEED,
+                   help="seed of every random draw (default: %(default)s, as demo)")
     p.add_argument("--level", choices=("curvature", "wavelength"), default="curvature",
                    help="record curvature (1/m) or Bragg wavelengths (nm) "
                         "(default: %(default)s)")
@@ -740,6 +1153,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     cfg = Path(args.config) if args.config is not None else out.with_suffix(".toml")
     if cfg.resolve() == out.resolve():
         raise ValueError(f"--config {cfg} would overwrite the recording")
+    check_folder(out.parent)
+    check_folder(cfg.parent, "--config")
     stations = grating_stations(DEMO_ROD, args.gratings)
     sim = simulate_scenario(args.scenario, rng=np.random.default_rng(args.seed),
                             stations=stations, frames=args.frames, rate=args.rate,
@@ -747,16 +1162,16 @@ def _run_simulate(args: argparse.Namespace) -> int:
                             noise_pm=args.noise_pm, drift=args.drift, dropout=args.dropout,
                             missing=args.missing, outliers=args.outliers,
                             force_scale=args.force_scale)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cfg.parent.mkdir(parents=True, exist_ok=True)
+    created_out = ensure_folder(out.parent)
+    created_cfg = ensure_folder(cfg.parent)
     _write_simulation(sim, out, cfg)
     noise = f"{sim.noise:g} {sim.sensor.noise_unit}"
     if sim.level == "wavelength":
         noise += f", drift up to {args.drift:g} K"
     print(f"{args.scenario}: {sim.n_frames} frames at {args.rate:g} Hz, {sim.level} level, "
           f"{sim.stations.size} gratings, noise {noise}; loads {sim.load_model.spec}")
-    print(f"recording: {out}")
-    print(f"config: {cfg}")
+    print(f"recording: {out}{created_out}")
+    print(f"config: {cfg}{created_cfg}")
     return 0
 
 
@@ -783,25 +1198,43 @@ def _run_estimate(args: argparse.Namespace) -> int:
     if Path(args.out).suffix.lower() == ".npz":
         raise ValueError(f"--out must be the CSV file (the .npz is written next to it), "
                          f"got {args.out}")
+    check_folder(Path(args.out).parent)
+    options = estimation_options(args, None)   # the command line's, checked early
+    if method is not None:
+        check_applicable(options, [method])
     data, config = read_inputs(args.recording, args.config)
     method = method or _check_method(config.method)
+    options = estimation_options(args, config)
+    check_applicable(options, [method])
     loads = args.loads or config.loads
     progress = Progress(quiet=args.quiet)
     sensor = recording_sensor(config, data, args.no_temperature)
-    run = estimate_recording(sensor, data, method, loads, process=args.process,
-                             lag=args.lag,
-                             tune_frames=args.tune_frames, progress=progress)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    if method != "snapshot":
+        _check_process_noise(options.process_noise, sensor, loads)
+    for line in _recording_report(data):
+        print(line)
+    run = estimate_recording(sensor, data, method, loads, progress=progress,
+                             **options.for_method(method))
+    created = ensure_folder(Path(args.out).parent)
     csv_path, npz_path = io.write_estimates(args.out, run.series)
     if run.note:
         print(run.note)
-    print(f"{method}: {data.n_frames} frames, loads {run.series.load_model.spec}, "
-          f"{run.seconds:.2f} s ({run.rate:.0f} frames/s); rejected "
-          f"{int(np.sum(run.series.rejected))} frames")
+    print(_run_summary(run, data))
     if _truth_for(data, run.series) is not None:
         print(accuracy_table([run], lambda s: _truth_for(data, s)))
-    print(f"estimates: {csv_path} (covariances: {npz_path})")
+    print(f"estimates: {csv_path} (covariances: {npz_path}){created}")
     return 0
+
+
+def _report_failures(failed: Sequence[MethodRun], n_runs: int) -> int:
+    """Exit status of a command that ran several methods: 0, or 1 with one line on
+    stderr when some failed (their reasons are in the table)."""
+    if not failed:
+        return 0
+    names = ", ".join(r.method for r in failed)
+    print(f"{PROG}: error: {len(failed)} of {n_runs} methods failed ({names}); the others "
+          f"were written", file=sys.stderr)
+    return 1
 
 
 # ---------------------------------------------------------------------------
@@ -816,7 +1249,9 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated methods ({', '.join(METHODS)}; default: "
                         f"%(default)s)")
     p.add_argument("--out", metavar="DIR", type=Path, default=None,
-                   help="also write each method's estimates and a comparison figure here")
+                   help="also write each method's estimates (<recording>_<method>.csv) and "
+                        "a comparison figure (<recording>_compare.png) to this folder "
+                        "(created if missing)")
     _add_estimation_arguments(p)
 
 
@@ -828,45 +1263,55 @@ def _run_compare(args: argparse.Namespace) -> int:
         for m in methods:
             _check_loads(args.loads, m)
     out = Path(args.out) if args.out is not None else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a folder")
+    if out is not None:
+        check_folder(out)
+    check_applicable(estimation_options(args, None), methods)
     data, config = read_inputs(args.recording, args.config)
+    options = estimation_options(args, config)
     loads = args.loads or config.loads
     progress = Progress(quiet=args.quiet)
     sensor = recording_sensor(config, data, args.no_temperature)
-    runs, tune_s = _run_methods(sensor, data, methods, loads, process=args.process,
-                                lag=args.lag,
-                                tune_frames=args.tune_frames, progress=progress)
-    truth_of = lambda s: _truth_for(data, s)  # noqa: E731
+    if any(m != "snapshot" for m in methods):
+        _check_process_noise(options.process_noise, sensor, loads)
     print(f"{args.recording}: {data.n_frames} frames, {data.level} level, loads {loads}")
-    for r in runs:
+    for line in _recording_report(data):
+        print(line)
+    runs, tune_s = _run_methods(sensor, data, methods, loads, options, progress=progress)
+    ok = [r for r in runs if not r.failed]
+    truth_of = lambda s: _truth_for(data, s)  # noqa: E731
+    for r in ok:
         if r.note:
             print(r.note)
     if tune_s:
-        kind = next((r.series.diagnostics["process"].kind for r in runs
+        kind = next((r.series.diagnostics["process"].kind for r in ok
                      if "process" in r.series.diagnostics), "")
-        print(f"process {kind} chosen and tuned on "
-              f"{_tuning_span(args.tune_frames, data.n_frames)} in {tune_s:.1f} s (shared by "
-              f"the trackers)")
+        print(f"process {kind} chosen on {_tuning_span(options.tune_frames, data.n_frames)} "
+              f"in {tune_s:.1f} s (shared by the trackers)")
+    for r in ok:
+        print(_run_summary(r, data))
     if data.truth is None:
         print("no truth columns in the recording: accuracy not scored")
-    elif any(truth_of(r.series) is None for r in runs):
+    elif any(truth_of(r.series) is None for r in ok):
         print(f"the truth ({', '.join(data.truth_names)}) is not of the estimated load "
               f"model: accuracy not scored for those methods")
     print(accuracy_table(runs, truth_of))
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    if out is not None and ok:
+        created = ensure_folder(out)
         stem = Path(args.recording).stem
-        for r in runs:
+        for r in ok:
             io.write_estimates(out / f"{stem}_{r.method}.csv", r.series)
-        from . import plot
+        path = _compare_figure(ok, truth_of, out, stem)
+        print(f"estimates and figure: {out} ({len(ok)} methods, {path.name}){created}")
+    return _report_failures([r for r in runs if r.failed], len(runs))
 
-        f_rmse, s_rmse = _scores(runs, truth_of)
-        fig = plot.comparison_figure([r.method for r in runs], f_rmse, s_rmse,
-                                     [r.rate for r in runs], title=f"{stem}: methods")
-        path = plot.save_figure(fig, out / f"{stem}_compare.png")
-        print(f"estimates and figure: {out} ({path.name})")
-    return 0
+
+def _compare_figure(runs: Sequence[MethodRun], truth_of, out: Path, stem: str) -> Path:
+    from . import plot
+
+    f_rmse, s_rmse = _scores(runs, truth_of)
+    fig = plot.comparison_figure([r.method for r in runs], f_rmse, s_rmse,
+                                 [r.rate for r in runs], title=f"{stem}: methods")
+    return plot.save_figure(fig, out / f"{stem}_compare.png")
 
 
 # ---------------------------------------------------------------------------
@@ -878,7 +1323,9 @@ def _plot_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recording", metavar="RECORDING.csv", type=Path, default=None,
                    help="the recording, to draw its truth columns (simulated recordings)")
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("."),
-                   help="folder for the figures <name>.png (default: the current folder)")
+                   help="folder for the figures (created if missing; default: the current "
+                        "folder): <name>.png per estimates file, and for several files of "
+                        "one load model an overlay <name1>_vs_<name2>[...].png")
     p.add_argument("--band", metavar="K", type=float, default=2.0,
                    help="half-width of the uncertainty bands in standard deviations "
                         "(default: %(default)s)")
@@ -887,11 +1334,15 @@ def _plot_arguments(p: argparse.ArgumentParser) -> None:
 def _run_plot(args: argparse.Namespace) -> int:
     from . import io
 
+    stems = [Path(p).stem for p in args.estimates]
+    if len(set(stems)) != len(stems):
+        raise ValueError(f"two estimates files have the same name "
+                         f"({', '.join(sorted(n for n in set(stems) if stems.count(n) > 1))}): "
+                         f"their figures would overwrite each other; rename one")
+    out = Path(args.out)
+    check_folder(out)
     all_series = {Path(p).stem: io.read_estimates(p) for p in args.estimates}
     data = io.read_recording(args.recording) if args.recording is not None else None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a folder")
     from . import plot
 
     written = []
@@ -901,7 +1352,7 @@ def _run_plot(args: argparse.Namespace) -> int:
         same = all(s.load_model.spec == first.load_model.spec and len(s) == len(first)
                    for s in all_series.values())
         if same:
-            groups.append(("overlay", all_series))
+            groups.append((overlay_name(list(all_series)), all_series))
     for name, group in groups:
         first = next(iter(group.values()))
         truth = None
@@ -910,11 +1361,28 @@ def _run_plot(args: argparse.Namespace) -> int:
                 raise ValueError(f"{args.recording}: {data.n_frames} frames but the "
                                  f"estimates have {len(first)}")
             truth = _truth_for(data, first)
+        if not written:
+            created = ensure_folder(out)
         fig = plot.tracking_figure(group, truth=truth, band=args.band, title=name)
         written.append(plot.save_figure(fig, out / f"{name}.png"))
     for path in written:
         print(f"figure: {path}")
+    if created:
+        print(created.strip(" ()"))
     return 0
+
+
+#: longest overlay file name made from the inputs' names (without .png)
+OVERLAY_NAME_MAX = 80
+
+
+def overlay_name(stems: Sequence[str]) -> str:
+    """The overlay figure's name from its inputs: ``a_vs_b_vs_c``, or ``a_vs_b_and_3_more``
+    when that would be longer than OVERLAY_NAME_MAX characters."""
+    name = "_vs_".join(stems)
+    if len(name) <= OVERLAY_NAME_MAX:
+        return name
+    return f"{stems[0]}_vs_{stems[1]}_and_{len(stems) - 2}_more"
 
 
 # ---------------------------------------------------------------------------
@@ -1038,7 +1506,7 @@ COMMANDS: tuple[Command, ...] = (
                      "factor-graph smoother, write the recording, its configuration, the "
                      "estimates (CSV + NPZ) and figures to --out, and print per method the "
                      "force RMSE (mN), location RMSE (mm), coverage of the 95 % intervals "
-                     "and speed (frames/s). " + UNITS),
+                     "and speed (frames/s). " + COMMAND_UNITS["demo"]),
         add_arguments=_demo_arguments,
         run=_run_demo,
     ),
@@ -1049,7 +1517,7 @@ COMMANDS: tuple[Command, ...] = (
                      "clamped at the origin, straight along +z) under dead loads, print the "
                      "body-frame curvature (u1, u2, u3) at the gratings and the tip "
                      "position, and write a PNG of the bent rod and its curvature profile. "
-                     + UNITS),
+                     + COMMAND_UNITS["bend"]),
         add_arguments=_bend_arguments,
         run=_run_bend,
     ),
@@ -1058,7 +1526,7 @@ COMMANDS: tuple[Command, ...] = (
         help="simulate a scenario: write a recording CSV and its configuration TOML",
         description=("Simulate a named load scenario on the default rod and write a "
                      "recording (curvature in 1/m or Bragg wavelengths in nm, with truth "
-                     "columns) and the configuration that describes it. " + UNITS),
+                     "columns) and the configuration that describes it. " + COMMAND_UNITS["simulate"]),
         add_arguments=_simulate_arguments,
         run=_run_simulate,
     ),
@@ -1070,7 +1538,7 @@ COMMANDS: tuple[Command, ...] = (
                      "in N and location in m) plus an NPZ with the covariances. Methods: "
                      "snapshot (per frame), ekf, iekf, ukf (filters), ekf-rts, iekf-rts, "
                      "ukf-rts (filter + smoother), smoother (factor graph, batch), isam2, "
-                     "fixed-lag (incremental). " + UNITS),
+                     "fixed-lag (incremental). " + COMMAND_UNITS["estimate"]),
         add_arguments=_estimate_arguments,
         run=_run_estimate,
     ),
@@ -1081,7 +1549,7 @@ COMMANDS: tuple[Command, ...] = (
                      "the force RMSE (mN), location RMSE (mm) and 95 % interval coverage "
                      "(when the recording has truth columns) and the speed (frames/s). The "
                      "trackers share one process model, chosen and tuned on frames spread "
-                     "over the recording. " + UNITS),
+                     "over the recording. " + COMMAND_UNITS["compare"]),
         add_arguments=_compare_arguments,
         run=_run_compare,
     ),
@@ -1090,7 +1558,7 @@ COMMANDS: tuple[Command, ...] = (
         help="draw force magnitude and location over time from estimates",
         description=("Draw the force magnitude (N) and location (mm) of each load against "
                      "time (s) with uncertainty bands, one PNG per estimates file (and an "
-                     "overlay of several), with the truth when --recording has it. " + UNITS),
+                     "overlay of several), with the truth when --recording has it. " + COMMAND_UNITS["plot"]),
         add_arguments=_plot_arguments,
         run=_run_plot,
     ),
@@ -1104,7 +1572,7 @@ COMMANDS: tuple[Command, ...] = (
                      "line per frame to stdout as it arrives "
                      "(the columns of the estimates CSV: forces in N, locations in m). A "
                      "malformed line is reported on stderr and skipped; a silent or dropped "
-                     "connection ends the run with a message. " + UNITS),
+                     "connection ends the run with a message. " + COMMAND_UNITS["live"]),
         add_arguments=_live_arguments,
         run=_run_live,
     ),

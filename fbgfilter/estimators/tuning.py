@@ -416,7 +416,9 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
         warnings.warn(f"the tuned process-noise factors {tuning.process_scale} "
                       f"({proc.kind}) reached their bounds: the tuning frames hardly "
                       f"constrain the noise (e.g. a load that does not move within them); "
-                      f"check the result or pass process_noise explicitly",
+                      f"check the result or give the process noise explicitly "
+                      f"(--process-noise / [estimation] process_noise in the CLI, "
+                      f"process_noise= in fg.track)",
                       RuntimeWarning, stacklevel=3)
     lls = {r[0].kind: r[4] for r in results} if len(results) > 1 else {}
     return ProcessChoice(proc, m0, C0, info, tuning, lls, passes)
