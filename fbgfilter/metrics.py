@@ -47,7 +47,9 @@ class Accuracy:
         Fraction of the θ components (absent loads' locations and widths excluded) whose
         true value lies in the estimate's 95 % Gaussian interval, mean ± 1.96 σ.
     n_frames : int
-        Frames scored (frames with a non-finite estimate are left out).
+        Frames scored: frames without an estimate (a NaN mean or σ, e.g. a dropped frame
+        of the snapshot estimator) or without a finite truth are left out, so no RMSE or
+        coverage is NaN because of them.
     """
 
     force_rmse: float
@@ -169,7 +171,8 @@ def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FO
                          f"got {tr.shape}")
     mean = np.asarray(series.mean[:, :n])
     std = np.asarray(series.std[:, :n])
-    ok = np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
+    ok = (np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
+          & np.all(np.isfinite(tr), axis=1))
     mean, std, tr = mean[ok], std[ok], tr[ok]
     T = int(ok.sum())
     if T == 0 or lm.n_loads == 0:

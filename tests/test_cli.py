@@ -109,11 +109,21 @@ def test_bend_small_loads_match_euler_bernoulli(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("argv", [["--help"]] + [[c.name, "--help"] for c in cli.COMMANDS])
 def test_help_states_units(argv, capsys):
+    """Each command's help has its own units paragraph (the bend command's N/m is not in
+    the others), the top-level help the general one."""
     assert cli.main(argv) == 0
-    text = capsys.readouterr().out
+    text = " ".join(capsys.readouterr().out.split())
     assert "usage: fbgfilter" in text
-    for unit in ("in m", "in N", "N/m", "1/m"):
-        assert unit in text
+    paragraph = cli.COMMAND_UNITS.get(argv[0], cli.UNITS) if len(argv) > 1 else cli.UNITS
+    assert "".join(paragraph.split()) in "".join(text.split())   # argparse wraps at "-"
+    if argv[0] != "bend":
+        assert "N/m" not in text and "bend command" not in text
+
+
+def test_demo_and_simulate_share_the_default_seed():
+    parser = cli.build_parser()
+    assert parser.parse_args(["demo"]).seed == parser.parse_args(["simulate"]).seed \
+        == cli.DEFAULT_SEED
 
 
 def test_version(capsys):
@@ -340,7 +350,8 @@ def test_compare_scores_each_method(recording, tmp_path, capsys):
         assert float(cells[0]) == pytest.approx(1e3 * acc.force_rmse, abs=6e-4)
         assert float(cells[1]) == pytest.approx(1e3 * acc.location_rmse, abs=6e-4)
         assert float(cells[2]) == pytest.approx(100 * acc.coverage, abs=0.06)
-        assert float(cells[4]) > 0
+        assert cells[4] == f"{acc.n_frames}/{FRAMES}"   # frames scored
+        assert float(cells[5]) > 0
         # sanity against the noise scale: the Cramér–Rao force std is ~0.7 mN here
         assert 0.1 < float(cells[0]) < 5.0
     assert (out / "rec_compare.png").read_bytes()[:8] == PNG_MAGIC
@@ -355,7 +366,7 @@ def test_plot_writes_figures(recording, ukf_estimates, tmp_path, capsys):
     assert cli.main(["plot", str(ukf_estimates), str(second), "--recording", str(rec),
                      "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    for name in ("ukf.png", "copy.png", "overlay.png"):
+    for name in ("ukf.png", "copy.png", "ukf_vs_copy.png"):   # overlay named from inputs
         png = out / name
         assert png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 20_000
         assert f"figure: {png}" in printed
@@ -422,8 +433,24 @@ def _bad_cases(rec: Path, cfg: Path, est: Path, tmp: Path):
         (e + ["--method", "ukf", "--loads", "auto"], "only available with --method snapshot"),
         (["estimate", str(rec), "--config", str(tmp / "ten.toml"), "--out",
           str(tmp / "e.csv")], "has 20 stations but the configuration"),
-        (e + ["--method", "fixed-lag", "--lag", "0"], "--lag must be positive"),
-        (e + ["--method", "ukf", "--tune-frames", "2"], "--tune-frames must be"),
+        (e + ["--method", "fixed-lag", "--lag", "0"], "--lag: must be a positive time in s"),
+        (e + ["--method", "ukf", "--tune-frames", "2"], "--tune-frames: must be an integer"),
+        (e + ["--method", "ukf", "--gate", "1.5"], "--gate must be a gate probability"),
+        (e + ["--method", "ukf", "--gate", "often"], "--gate must be a gate probability"),
+        (e + ["--method", "smoother", "--gate", "0.99"], "--gate does not apply to smoother"),
+        (e + ["--method", "ukf", "--robust", "1.345"], "--robust does not apply to ukf"),
+        (e + ["--method", "smoother", "--robust", "-1"], "--robust must be a positive"),
+        (e + ["--method", "ukf", "--process-noise", "1e-6,1e-3"],
+         "2 values for 3 θ components (p0.s, p0.fx, p0.fy)"),
+        (e + ["--method", "ukf", "--process-noise", "lots"], "--process-noise must be auto"),
+        (e + ["--method", "ukf", "--process-noise", "1,-1,1"], "non-negative"),
+        (e + ["--method", "ukf", "--lag", "0.2"], "--lag does not apply to ukf"),
+        (e + ["--method", "snapshot", "--process", "random_walk"],
+         "--process does not apply to snapshot"),
+        (["estimate", str(rec), "--config", str(cfg), "--out", str(tmp / "garbage.csv" / "e.csv")],
+         "exists and is not a folder"),
+        (["compare", str(rec), "--config", str(cfg), "--methods", "ekf,ukf", "--robust", "2"],
+         "--robust does not apply to ekf, ukf"),
         (["estimate", str(rec), "--config", str(cfg), "--out", str(tmp / "e.npz")],
          "--out must be the CSV"),
         (["estimate", str(tmp / "garbage.csv"), "--config", str(cfg), "--out",
@@ -485,3 +512,116 @@ def test_warnings_are_one_line(monkeypatch, capsys):
     assert cli.main(["bend", "--no-figure"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err and all(line == "fbgfilter: warning: something odd happened" for line in err)
+
+
+# ---------------------------------------------------------------------------
+# issue 12: options, partial failures, missing data, output folders
+# ---------------------------------------------------------------------------
+def test_options_from_the_command_line_override_the_configuration(tmp_path):
+    """Precedence: command line > [estimation] key > default; every knob resolved."""
+    from fbgfilter import io
+
+    cfg = io.Config(rod=cli.DEMO_ROD, fiber=fg.MulticoreFiber(np.linspace(0.01, 0.19, 10)),
+                    process="random_walk", process_noise=(1e-6, 1e-3, 1e-3), robust=2.0,
+                    gate=0.99, lag=0.3, tune_frames=50)
+    path = io.write_config(cfg, tmp_path / "c.toml")
+    cfg = io.load_config(path)
+    parser = cli.build_parser()
+    args = parser.parse_args(["estimate", "r.csv", "--config", "c.toml", "--out", "e.csv"])
+    opts = cli.estimation_options(args, cfg)
+    assert (opts.process, opts.process_noise, opts.robust, opts.gate, opts.lag,
+            opts.tune_frames) == ("random_walk", (1e-6, 1e-3, 1e-3), 2.0, 0.99, 0.3, 50)
+    assert opts.explicit == frozenset()
+    args = parser.parse_args(["estimate", "r.csv", "--config", "c.toml", "--out", "e.csv",
+                              "--robust", "off", "--gate", "off", "--lag", "0.05",
+                              "--process", "auto", "--process-noise", "rod",
+                              "--tune-frames", "9"])
+    opts = cli.estimation_options(args, cfg)
+    assert (opts.process, opts.process_noise, opts.robust, opts.gate, opts.lag,
+            opts.tune_frames) == ("auto", "rod", False, False, 0.05, 9)
+    default = cli.estimation_options(parser.parse_args(
+        ["estimate", "r.csv", "--config", "c.toml", "--out", "e.csv"]), None)
+    assert default == cli.EstimationOptions()
+    # the applicable ones per method (a config key that does not apply is not used)
+    assert set(opts.for_method("ukf")) == {"process", "process_noise", "tune_frames", "gate"}
+    assert set(opts.for_method("fixed-lag")) == {"process", "process_noise", "tune_frames",
+                                                 "robust", "lag"}
+    assert set(opts.for_method("snapshot")) == {"robust"}
+
+
+def test_compare_reports_a_failing_method_and_writes_the_others(recording, tmp_path,
+                                                               capsys, monkeypatch):
+    rec, cfg = recording
+    real = cli.track
+
+    def failing(*args, **kwargs):
+        if kwargs.get("method") == "smoother":
+            raise RuntimeError("Indeterminate linear system detected while working near "
+                               "variable 8646911284551352320 (Symbol: x0).")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "track", failing)
+    out = tmp_path / "cmp"
+    status = cli.main(["compare", str(rec), "--config", str(cfg), "--methods",
+                       "ekf,smoother,snapshot", "--tune-frames", "20", "--out", str(out),
+                       "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 1
+    err = captured.err.splitlines()
+    assert len(err) == 1 and "1 of 3 methods failed (smoother)" in err[0]
+    line = next(ln for ln in captured.out.splitlines() if ln.startswith("smoother"))
+    assert "failed: Indeterminate linear system" in line
+    assert set(_table_rows(captured.out)) == {"ekf", "smoother", "snapshot"}
+    assert (out / "rec_ekf.csv").exists() and (out / "rec_snapshot.csv").exists()
+    assert not (out / "rec_smoother.csv").exists()
+    assert (out / "rec_compare.png").read_bytes()[:8] == PNG_MAGIC
+    assert f"(created folder {out})" in captured.out
+
+
+def test_missing_data_is_counted_once_and_dropped_frames_are_not_rejections(
+        recording, tmp_path, capsys):
+    """One dropped frame and 3 NaN cells in 2 other frames: one line says so (singular
+    where it is one), the summary tells the dropped frame from rejections, and the
+    snapshot estimates are scored over the 59 frames that have one (no NaN RMSE)."""
+    from fbgfilter import io
+
+    rec, cfg = recording
+    data = io.read_recording(rec)
+    z = np.array(data.data)
+    z[10] = np.nan
+    z[20, 3, 0] = z[20, 4, 1] = z[30, 0, 0] = np.nan
+    holey = tmp_path / "holey.csv"
+    io.write_recording(holey, data.times, curvature=z, truth=data.truth,
+                       truth_names=data.truth_names)
+    out = tmp_path / "new" / "e.csv"
+    assert cli.main(["estimate", str(holey), "--config", str(cfg), "--method", "snapshot",
+                     "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    lines = [ln for ln in text.splitlines() if "NaN" in ln]
+    assert lines == [f"missing data: 1 dropped frame (every value NaN) and 3 NaN cells in "
+                     f"2 other frames (missing gratings), of {FRAMES} frames"]
+    assert "0 frames rejected as outliers, 1 dropped frame (no data)" in text
+    row = _table_rows(text)["snapshot"]
+    assert row[4] == f"{FRAMES - 1}/{FRAMES}" and np.isfinite(float(row[0]))
+    assert f"(created folder {out.parent})" in text
+
+
+def test_robust_off_and_on_reach_the_smoother(tmp_path):
+    """--robust off is a Gaussian smoother (no frame down-weighted), --robust 1.345 a
+    Huber one that down-weights the outlier frames of the recording."""
+    from fbgfilter import io
+
+    rec = tmp_path / "out.csv"
+    assert cli.main(["simulate", "moving-contact", "--out", str(rec), "--frames", "40",
+                     "--outliers", "0.15", "--seed", "2"]) == 0
+    data, config = cli.read_inputs(rec, rec.with_suffix(".toml"))
+    sensor = cli.recording_sensor(config, data)
+    proc, _ = cli.tune_process(sensor, data, "point:1", tune_frames=40)
+    weights = {}
+    for robust in (False, 1.345):
+        run = cli.estimate_recording(sensor, data, "smoother", "point:1", process=proc,
+                                     robust=robust)
+        weights[robust] = np.asarray(run.series.diagnostics["robust_weight"], float)
+    assert np.all(weights[False][np.isfinite(weights[False])] == 1.0)
+    assert np.sum(weights[1.345] < 0.9) >= 1
+    assert io.read_recording(rec).n_frames == 40

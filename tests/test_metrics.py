@@ -115,3 +115,19 @@ def test_coverage_counts_the_chosen_entries():
     assert metrics.coverage(mean, [1.0, 1.0, 1.0], [1.0, 3.0, -1.9],
                             [False, True, False]) == 0.0
     assert np.isnan(metrics.coverage(mean, mean, mean, [False] * 3))
+
+
+def test_frames_without_an_estimate_or_a_truth_are_left_out_not_nan():
+    """Dropped frames (NaN estimate) and NaN truth rows are not scored: the RMSEs are
+    those of the remaining frames (known offsets) and n_frames counts them."""
+    lm = fg.LoadModel.from_spec("point:1", L)
+    T = 10
+    truth = np.column_stack([np.full(T, 0.1), np.full(T, 0.2), np.zeros(T)])
+    mean = truth + [1e-3, 3e-3, -4e-3]
+    mean[[2, 5]] = np.nan            # dropped: no estimate
+    truth[7] = np.nan                # a truth row a file left empty
+    acc = metrics.score(_series(lm, mean, np.array([1e-3, 1e-3, 10e-3])), truth)
+    assert acc.n_frames == T - 3
+    assert acc.force_rmse == pytest.approx(5e-3, rel=1e-12)
+    assert acc.location_rmse == pytest.approx(1e-3, rel=1e-12)
+    assert acc.coverage == pytest.approx(2 / 3)

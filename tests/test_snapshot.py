@@ -579,3 +579,42 @@ def test_calibration_sensor_gives_the_fiber_sensor_estimate():
                                atol=3 * SIGMA)
     # and by "auto" the same hypothesis
     assert estimate_snapshot(by_cal, wl, "auto").load_model.spec == "point:1+dist:1"
+
+
+# ----------------------------------------------------------------------------- robust
+def test_robust_snapshot_is_not_pulled_by_outlier_components():
+    """Two components at 50 σ: the Gaussian fit is pulled several σ off, the Huber fit
+    (c = 1.345) stays within 2 reported σ of the truth in every component (3 components
+    of one seeded frame) and reports the outliers as down-weighted; on the clean frame
+    robust and Gaussian agree within 0.5 σ and their σ within 10 %."""
+    loads = [fg.PointLoad(0.12, (0.05, 0.03, 0.0))]
+    theta = theta_of("point:1", loads)
+    rng = np.random.default_rng(4)
+    clean = curvature(loads) + SIGMA * rng.standard_normal((STATIONS.size, 2))
+    bad = clean.copy()
+    bad[5, 0] += 50 * SIGMA
+    bad[13, 1] -= 50 * SIGMA
+
+    gauss = estimate_snapshot(SENSOR, bad, "point:1")
+    robust = estimate_snapshot(SENSOR, bad, "point:1", robust=1.345)
+    z_gauss = (gauss.mean - theta) / np.sqrt(np.diag(gauss.cov))
+    z_robust = (robust.mean - theta) / np.sqrt(np.diag(robust.cov))
+    assert np.max(np.abs(z_gauss)) > 5          # measurably pulled without robust
+    assert np.all(np.abs(z_robust) < 2)
+    w = robust.diagnostics["robust_weight"]
+    assert w.shape == (STATIONS.size, 2)
+    assert w[5, 0] < 0.05 and w[13, 1] < 0.05  # c / 50 σ ≈ 0.027
+    assert robust.diagnostics["downweighted"] >= 2
+
+    g0 = estimate_snapshot(SENSOR, clean, "point:1")
+    r0 = estimate_snapshot(SENSOR, clean, "point:1", robust=1.345)
+    sd = np.sqrt(np.diag(g0.cov))
+    assert np.all(np.abs(r0.mean - g0.mean) < 0.5 * sd)
+    np.testing.assert_allclose(np.sqrt(np.diag(r0.cov)), sd, rtol=0.1)
+
+
+def test_robust_snapshot_threshold_is_checked():
+    z = curvature(CASES["point:1"])
+    for bad in (0.0, -1.0, np.nan, True):
+        with pytest.raises(ValueError, match="robust must be a positive Huber threshold"):
+            estimate_snapshot(SENSOR, z, "point:1", robust=bad)

@@ -282,7 +282,7 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     loads, prior, ... : as :func:`estimate_snapshot`
     """
     if robust is not None:
-        return _fit_huber(rod, stations, options, curvature, cov, loads, float(robust),
+        return _fit_huber(rod, stations, options, curvature, cov, loads, robust,
                           dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
                                hypotheses=hypotheses, criterion=criterion, axial=axial,
                                n_starts=n_starts, solver=solver, max_iter=max_iter,
@@ -352,7 +352,7 @@ def _whitened_residuals(residuals: NDArray[np.float64], chol: NDArray[np.float64
 
 def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                curvature: NDArray[np.float64], cov: NDArray[np.float64], loads: str,
-               c: float, kwargs: dict[str, Any]) -> Estimate:
+               c: Any, kwargs: dict[str, Any]) -> Estimate:
     """The Huber M-estimate of one frame by iteratively reweighted least squares.
 
     Each station's residual is whitened by the Cholesky factor of its covariance,
@@ -361,9 +361,14 @@ def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     L_j diag(1 / w) L_jᵀ, and the frame is refitted from the previous estimate until the
     weights settle.
     """
-    if isinstance(c, bool) or not (np.isfinite(c) and c > 0):
+    try:
+        ok = not isinstance(c, bool) and np.isfinite(float(c)) and float(c) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         raise ValueError(f"robust must be a positive Huber threshold (whitened units, "
-                         f"e.g. 1.345) or None, got {c}")
+                         f"e.g. 1.345) or None, got {c!r}")
+    c = float(c)
     cov = np.asarray(cov, dtype=float)
     chol = np.linalg.cholesky(cov)
     weight = np.ones(curvature.shape)
