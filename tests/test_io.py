@@ -172,6 +172,23 @@ def test_station_table_and_integers(tmp_path):
      "unknown load kind 'pont'"),
     (("[rod]", "[noise]\ncurvature_std_1_m = [0.02]\n[rod]"), "[noise] curvature_std_1_m",
      "must be a number"),
+    # the estimation options
+    (("[rod]", "[estimation]\nprocess = \"brownian\"\n[rod]"), "[estimation] process",
+     "must be one of auto, random_walk, constant_velocity"),
+    (("[rod]", "[estimation]\nprocess_noise = \"lots\"\n[rod]"), "[estimation] process_noise",
+     "list of densities"),
+    (("[rod]", "[estimation]\nprocess_noise = [1e-6, -1]\n[rod]"),
+     "[estimation] process_noise", "non-negative finite"),
+    (("[rod]", "[estimation]\nrobust = 0\n[rod]"), "[estimation] robust",
+     "positive Huber threshold"),
+    (("[rod]", "[estimation]\nrobust = true\n[rod]"), "[estimation] robust",
+     "or false (off)"),
+    (("[rod]", "[estimation]\ngate = 99.9\n[rod]"), "[estimation] gate", "in (0, 1)"),
+    (("[rod]", "[estimation]\nlag_s = -0.1\n[rod]"), "[estimation] lag_s", "positive time in s"),
+    (("[rod]", "[estimation]\nlag = 0.1\n[rod]"), "[estimation] lag",
+     "did you mean 'lag_s'?"),
+    (("[rod]", "[estimation]\ntune_frames = 2.5\n[rod]"), "[estimation] tune_frames",
+     "integer >= 3"),
     # unphysical values
     (("diameter_m = 0.001", "diameter_m = -0.001"), "[rod] diameter_m", "positive"),
     (("[rod]", "[rod]\npoisson_ratio = 0.6"), "[rod] poisson_ratio", "(-1, 0.5)"),
@@ -269,6 +286,24 @@ def test_config_temperature_key(tmp_path):
     with pytest.raises(io.ConfigError, match=r"\[estimation\] temperature: must be true or "
                                              r"false, got the string 'no'"):
         io.load_config(_write(tmp_path, text, "bad.toml"))
+
+
+def test_config_estimation_options_round_trip(tmp_path):
+    """The estimation options: absent (None) by default and not written; set, they are
+    written and read back as given (False switches robust and gate off)."""
+    c = io.default_config()
+    text = io.write_config(c, tmp_path / "d.toml").read_text()
+    assert all(getattr(c, name) is None for name in io.config.ESTIMATION_OPTIONS)
+    for key in ("process", "process_noise", "robust", "gate", "lag_s", "tune_frames"):
+        assert f"\n{key} =" not in text
+    for opts in (dict(process="constant_velocity", process_noise=(1e-6, 2e-3, 2e-3),
+                      robust=1.345, gate=0.99, lag=0.25, tune_frames=120),
+                 dict(process="auto", process_noise="rod", robust=False, gate=False)):
+        given = io.Config(rod=c.rod, fiber=c.fiber, **opts)
+        back = io.load_config(io.write_config(given, tmp_path / "o.toml"))
+        assert {k: getattr(back, k) for k in opts} == opts
+    with pytest.raises(ValueError, match="gate: must be a gate probability"):
+        io.Config(rod=c.rod, fiber=c.fiber, gate=2.0)
 
 
 def test_section_readers_serve_a_second_reader(tmp_path):
