@@ -902,8 +902,9 @@ def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     which overrides the default (docs/file-formats.md)."""
     g = p.add_argument_group(
         "estimation options", "each overrides the configuration's [estimation] key of the "
-        "same name, which overrides the default; an option given here that applies to "
-        "none of the methods run is an error")
+        "same name (lag: lag_s), which overrides the default. An option is used by the "
+        "methods it applies to; given here for none of the methods run, it is an error "
+        "(a configuration key is then not used)")
     g.add_argument("--process", choices=("auto", "random_walk", "constant_velocity"),
                    default=None,
                    help="trackers: motion model of the loads; auto: the one with the "
@@ -1365,10 +1366,8 @@ def _run_plot(args: argparse.Namespace) -> int:
             created = ensure_folder(out)
         fig = plot.tracking_figure(group, truth=truth, band=args.band, title=name)
         written.append(plot.save_figure(fig, out / f"{name}.png"))
-    for path in written:
-        print(f"figure: {path}")
-    if created:
-        print(created.strip(" ()"))
+    for i, path in enumerate(written):
+        print(f"figure: {path}{created if i == 0 else ''}")
     return 0
 
 
@@ -1549,7 +1548,9 @@ COMMANDS: tuple[Command, ...] = (
                      "the force RMSE (mN), location RMSE (mm) and 95 % interval coverage "
                      "(when the recording has truth columns) and the speed (frames/s). The "
                      "trackers share one process model, chosen and tuned on frames spread "
-                     "over the recording. " + COMMAND_UNITS["compare"]),
+                     "over the recording. A method that fails is listed in the table with "
+                     "its reason and the others are still written; the exit status is then "
+                     "1. " + COMMAND_UNITS["compare"]),
         add_arguments=_compare_arguments,
         run=_run_compare,
     ),
