@@ -590,13 +590,14 @@ def tune_process(sensor, data, loads: str, *, process: str = "auto",
     return series.diagnostics["process"], time.perf_counter() - start
 
 
-def _choose_hypothesis(sensor, data) -> tuple[str, str]:
-    """The most frequent "auto" hypothesis over up to AUTO_SAMPLES evenly spaced frames."""
+def _choose_hypothesis(sensor, data, robust: float | None = None) -> tuple[str, str]:
+    """The most frequent "auto" hypothesis over up to AUTO_SAMPLES evenly spaced frames
+    (each fitted with the Huber threshold ``robust``, if given)."""
     frames = np.unique(np.linspace(0, data.n_frames - 1, AUTO_SAMPLES).round().astype(int))
     votes: Counter[str] = Counter()
     for k in frames:
         try:
-            est = estimate_snapshot(sensor, data.data[k], "auto")
+            est = estimate_snapshot(sensor, data.data[k], "auto", robust=robust)
         except (ValueError, ConvergenceError):
             continue
         spec = est.load_model.spec
@@ -698,12 +699,12 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     if method == "fixed-lag" and not (np.isfinite(lag) and lag > 0):
         raise ValueError(f"--lag must be positive (s), got {lag}")
     if method == "snapshot":
+        robust = robust if robust else None   # False (off) and None (default): Gaussian
         if loads == "auto":
-            loads, note = _choose_hypothesis(sensor, data)
+            loads, note = _choose_hypothesis(sensor, data, robust)
         start = time.perf_counter()
         with progress.stage("snapshot"):
-            series = _snapshot_series(sensor, data, loads, progress,
-                                      robust=robust if robust else None)
+            series = _snapshot_series(sensor, data, loads, progress, robust=robust)
         return MethodRun(method, series, time.perf_counter() - start, note)
     if process is None or isinstance(process, str):
         with progress.stage("tuning the process noise"):
@@ -1642,7 +1643,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: {text}", file=sys.stderr)
     except OSError as err:
         print(f"{PROG}: error: {_one_line(err)}", file=sys.stderr)
-    except RuntimeError as err:  # e.g. gtsam: an indeterminate system
+    except (RuntimeError, ArithmeticError) as err:  # e.g. gtsam: an indeterminate system
         print(f"{PROG}: estimation failed: {_one_line(err)}", file=sys.stderr)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
