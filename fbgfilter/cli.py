@@ -551,12 +551,16 @@ def _graph_robust(robust: float | bool | None) -> float | bool | None:
     """The ``robust`` argument :func:`track` gets for a factor graph: a threshold, None
     (the graph's default) or False (``--robust off``: no robust loss).
 
-    MERGE NOTE: on this branch the graphs take only a threshold or None, and None is
-    Gaussian there, so False is passed as None. Once ``track(robust=False)`` switches
-    the graphs' robust default off, return ``robust`` unchanged
-    (tests/test_cli.py::test_robust_off_and_on_reach_the_smoother checks it).
+    Graphs with a robust default (``graph.DEFAULT_ROBUST``) take False for "off". Graphs
+    without one take only a threshold or None — None is Gaussian there — so False is
+    passed as None (tests/test_cli.py::test_robust_off_and_on_reach_the_smoother checks
+    that "off" is Gaussian either way).
     """
-    return None if robust is False else robust
+    from .estimators import graph
+
+    if robust is False and not hasattr(graph, "DEFAULT_ROBUST"):
+        return None
+    return robust
 
 
 def tune_process(sensor, data, loads: str, *, process: str = "auto",
@@ -881,12 +885,18 @@ def _run_summary(run: MethodRun, data) -> str:
     if dropped.any():
         text += f", {_plural(int(dropped.sum()), 'dropped frame')} (no data)"
     diag = run.series.diagnostics
-    if "downweighted" in diag:   # snapshot with --robust
+    if run.method == "snapshot" and "components" in diag:   # snapshot with --robust
         dw = np.asarray(diag["downweighted"])
         text += (f"; robust (Huber, {diag['robust']:g} σ): {int(dw.sum())} of "
                  f"{_plural(int(np.sum(diag['components'])), 'component')} down-weighted "
                  f"({100 * _expected_huber_fraction(diag['robust']):.0f} % expected "
                  f"without outliers)")
+    elif "downweighted_rows" in diag:   # a factor graph that counts its rows
+        rows = np.asarray(diag["downweighted_rows"])
+        if diag.get("robust"):
+            text += (f"; robust (Huber, {diag['robust']:g} σ): "
+                     f"{_plural(int(rows.sum()), 'measurement row')} down-weighted in "
+                     f"{_plural(int(np.sum(rows > 0)), 'frame')}")
     elif "robust_weight" in diag:   # a factor graph
         w = np.asarray(diag["robust_weight"], dtype=float)
         n = int(np.sum(np.isfinite(w) & (w < 1.0 - 1e-9)))
@@ -1137,8 +1147,32 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
                         "(wavelength) per frame (default: %(default)s)")
     p.add_argument("--outliers", metavar="P", type=float, default=0.0,
                    help="probability of a frame with gross errors (default: %(default)s)")
+    p.add_argument("--component-outliers", metavar="P", type=float, default=None,
+                   help="probability of a gross error on each measured value (a curvature "
+                        "component or a core's wavelength), independently (default: 0)")
+    p.add_argument("--outlier-scale", metavar=("LO", "HI"), type=float, nargs=2,
+                   default=None,
+                   help="size range of the gross errors, in noise standard deviations, "
+                        "drawn uniformly with a random sign (default: the simulator's)")
     p.add_argument("--force-scale", metavar="X", type=float, default=1.0,
                    help="factor on every force of the scenario (default: %(default)s)")
+
+
+def _outlier_options(args: argparse.Namespace, simulate) -> dict[str, Any]:
+    """``component_outliers`` / ``outlier_scale`` for the simulator, when given."""
+    import inspect
+
+    given = {name: value for name, value in
+             (("component_outliers", args.component_outliers),
+              ("outlier_scale", None if args.outlier_scale is None
+               else tuple(args.outlier_scale)))
+             if value is not None}
+    params = inspect.signature(simulate).parameters
+    for name in given:
+        if name not in params:
+            raise ValueError(f"--{name.replace('_', '-')}: this version's simulator has no "
+                             f"{name} option")
+    return given
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
@@ -1158,12 +1192,13 @@ def _run_simulate(args: argparse.Namespace) -> int:
     check_folder(out.parent)
     check_folder(cfg.parent, "--config")
     stations = grating_stations(DEMO_ROD, args.gratings)
+    faults = _outlier_options(args, simulate_scenario)
     sim = simulate_scenario(args.scenario, rng=np.random.default_rng(args.seed),
                             stations=stations, frames=args.frames, rate=args.rate,
                             level=args.level, noise_std=args.noise_std,
                             noise_pm=args.noise_pm, drift=args.drift, dropout=args.dropout,
                             missing=args.missing, outliers=args.outliers,
-                            force_scale=args.force_scale)
+                            force_scale=args.force_scale, **faults)
     created_out = ensure_folder(out.parent)
     created_cfg = ensure_folder(cfg.parent)
     _write_simulation(sim, out, cfg)
