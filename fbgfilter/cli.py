@@ -1640,9 +1640,19 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr)
 
 
+#: a message longer than this is cut after its first sentence (gtsam's run to ~600)
+LONG_MESSAGE = 200
+
+
 def _one_line(err: BaseException) -> str:
-    text = str(err) or type(err).__name__
-    return " ".join(text.split())
+    """The message on one line; a very long one (a library's essay) cut to its first
+    sentence."""
+    text = " ".join((str(err) or type(err).__name__).split())
+    if len(text) > LONG_MESSAGE:
+        end = text.find(". ", 40)
+        if 0 < end < LONG_MESSAGE:
+            text = text[:end + 1]
+    return text
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -625,3 +625,45 @@ def test_robust_off_and_on_reach_the_smoother(tmp_path):
     assert np.all(weights[False][np.isfinite(weights[False])] == 1.0)
     assert np.sum(weights[1.345] < 0.9) >= 1
     assert io.read_recording(rec).n_frames == 40
+
+
+def test_long_library_messages_are_cut_to_their_first_sentence():
+    err = RuntimeError("Indeterminate linear system detected while working near variable "
+                       "8646911284551352320 (Symbol: x0). Thrown when a linear system is "
+                       "ill-posed. " + "More text. " * 60)
+    assert cli._one_line(err) == ("Indeterminate linear system detected while working near "
+                                  "variable 8646911284551352320 (Symbol: x0).")
+    short = ValueError("a short message. With two sentences.")
+    assert cli._one_line(short) == "a short message. With two sentences."
+
+
+def _graphs_are_conditioned() -> bool:
+    """The factor graphs of issue 12 (robust by default, QR elimination)."""
+    from fbgfilter.estimators import graph
+
+    return hasattr(graph, "DEFAULT_ROBUST")
+
+
+@pytest.mark.skipif(not _graphs_are_conditioned(),
+                    reason="needs the issue-12 factor graphs (branch i12-graph)")
+@pytest.mark.parametrize("scenario, frames", [("ramp", 1000), ("appear-disappear", 300)])
+def test_graph_methods_do_not_fail_on_a_load_that_stops_or_vanishes(scenario, frames,
+                                                                   tmp_path, capsys):
+    """Issue 12: ramp (1000 frames, constant velocity on a load that stops) made isam2 and
+    fixed-lag fail with gtsam's 'Indeterminate linear system'; a load whose magnitude
+    reaches zero (appear-disappear) is the other case. Through the CLI every graph method
+    runs and gives finite estimates."""
+    from fbgfilter import io
+
+    rec = tmp_path / "r.csv"
+    assert cli.main(["simulate", scenario, "--frames", str(frames), "--out", str(rec)]) == 0
+    out = tmp_path / "cmp"
+    status = cli.main(["compare", str(rec), "--config", str(rec.with_suffix(".toml")),
+                       "--methods", "smoother,isam2,fixed-lag", "--out", str(out),
+                       "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "failed" not in captured.out
+    for m in ("smoother", "isam2", "fixed-lag"):
+        series = io.read_estimates(out / f"r_{m}.csv")
+        assert np.all(np.isfinite(series.mean)) and np.all(np.isfinite(series.cov))
