@@ -9,9 +9,15 @@ an entry:
 * ``bend`` — solve the static rod under given loads, print its curvature, draw it;
 * ``simulate`` — a named scenario -> a recording CSV and its configuration TOML;
 * ``estimate`` — a recording -> estimates (CSV + NPZ) with one method;
-* ``compare`` — several methods on one recording: accuracy (with truth) and speed;
+* ``compare`` — several methods on one recording: accuracy (with truth) and speed; a
+  method that fails is listed with its reason, the others are written (exit status 1);
 * ``plot`` — estimates -> figures of force and location over time;
 * ``live`` — frames from stdin or TCP -> one estimate line per frame on stdout.
+
+The estimation knobs (``--process``, ``--process-noise``, ``--tune-frames``,
+``--robust``, ``--gate``, ``--lag``) override the configuration's ``[estimation]`` keys
+(:class:`EstimationOptions`). Every command that writes creates a missing output folder
+and says so on the line that names the file (:func:`ensure_folder`).
 
 Errors from bad input (``ValueError``), failed rod solves
 (:class:`fbgfilter.ConvergenceError`) and file or stream problems (``OSError``) end the
@@ -43,8 +49,8 @@ from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSo
 from .scenarios import DEFAULT_ROD as DEMO_ROD
 
 __all__ = ["main", "Command", "COMMANDS", "METHODS", "MethodRun", "Progress",
-           "estimate_recording", "tune_process", "read_inputs", "recording_sensor",
-           "accuracy_table"]
+           "EstimationOptions", "estimation_options", "estimate_recording", "tune_process",
+           "read_inputs", "recording_sensor", "accuracy_table", "ensure_folder"]
 
 PROG = "fbgfilter"
 UNITS = ("Units are SI: lengths and arc lengths in m, forces in N, curvature in 1/m, "

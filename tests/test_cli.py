@@ -668,3 +668,32 @@ def test_graph_methods_do_not_fail_on_a_load_that_stops_or_vanishes(scenario, fr
     for m in methods.split(","):
         series = io.read_estimates(out / f"r_{m}.csv")
         assert np.all(np.isfinite(series.mean)) and np.all(np.isfinite(series.cov))
+
+
+def test_estimate_snapshot_robust_is_not_pulled_by_outliers(recording, tmp_path, capsys):
+    """Two components of frame 30 at 50 σ: the Gaussian snapshot is pulled at that frame,
+    --robust 1.345 is not (force error < half the Gaussian one, and within 3 σ), and the
+    summary says how many components were down-weighted."""
+    from fbgfilter import io
+
+    rec, cfg = recording
+    data = io.read_recording(rec)
+    z = np.array(data.data)
+    z[30, 6, 0] += 50 * 0.02
+    z[30, 14, 1] -= 50 * 0.02
+    bad = tmp_path / "bad.csv"
+    io.write_recording(bad, data.times, curvature=z, truth=data.truth,
+                       truth_names=data.truth_names)
+    err, sigma = {}, {}
+    for robust in ("off", "1.345"):
+        out = tmp_path / f"e_{robust}.csv"
+        assert cli.main(["estimate", str(bad), "--config", str(cfg), "--method", "snapshot",
+                         "--robust", robust, "--out", str(out), "--quiet"]) == 0
+        text = capsys.readouterr().out
+        assert ("robust (Huber, 1.345 σ)" in text) == (robust != "off")
+        series = io.read_estimates(out)
+        e = series.theta[30] - data.truth[30]
+        err[robust] = np.linalg.norm(e[1:3])
+        sigma[robust] = np.abs(e) / np.sqrt(np.diag(series.cov[30]))
+    assert err["1.345"] < 0.5 * err["off"]
+    assert np.all(sigma["1.345"] < 3) and np.max(sigma["off"]) > 3
