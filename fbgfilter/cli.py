@@ -861,8 +861,9 @@ def _recording_report(data) -> list[str]:
         kept = z[~np.all(nan, axis=tuple(range(1, z.ndim)))]
         n_cells = int(np.isnan(kept).sum())
         lines.append(f"missing data: {_plural(dropped, 'dropped frame')} (every value NaN) "
-                     f"and {_plural(n_cells, 'NaN cell')} in {_plural(partial, 'other frame')} "
-                     f"(missing gratings), of {_plural(data.n_frames, 'frame')}")
+                     f"and {_plural(n_cells, 'NaN cell')} in "
+                     f"{_plural(partial, 'other frame')} (missing gratings), of "
+                     f"{_plural(data.n_frames, 'frame')}")
     lines += [w for w in data.warnings if "kept as NaN" not in w]
     return lines
 
@@ -1567,7 +1568,8 @@ COMMANDS: tuple[Command, ...] = (
         help="simulate a scenario: write a recording CSV and its configuration TOML",
         description=("Simulate a named load scenario on the default rod and write a "
                      "recording (curvature in 1/m or Bragg wavelengths in nm, with truth "
-                     "columns) and the configuration that describes it. " + COMMAND_UNITS["simulate"]),
+                     "columns) and the configuration that describes it. "
+                     + COMMAND_UNITS["simulate"]),
         add_arguments=_simulate_arguments,
         run=_run_simulate,
     ),
@@ -1601,7 +1603,8 @@ COMMANDS: tuple[Command, ...] = (
         help="draw force magnitude and location over time from estimates",
         description=("Draw the force magnitude (N) and location (mm) of each load against "
                      "time (s) with uncertainty bands, one PNG per estimates file (and an "
-                     "overlay of several), with the truth when --recording has it. " + COMMAND_UNITS["plot"]),
+                     "overlay of several), with the truth when --recording has it. "
+                     + COMMAND_UNITS["plot"]),
         add_arguments=_plot_arguments,
         run=_run_plot,
     ),

@@ -30,8 +30,8 @@ from ..rod import Rod
 from ..sensor import Sensor
 from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt
 
-__all__ = ["Config", "ESTIMATION_OPTIONS", "check_estimation_option", "default_config", "load_config", "write_config", "read_rod_section",
-           "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
+__all__ = ["Config", "ESTIMATION_OPTIONS", "check_estimation_option", "default_config",
+           "load_config", "write_config", "read_rod_section", "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
            "DEFAULT_NOISE_PM"]
 
 PathType = str | PathLike
