@@ -379,6 +379,20 @@ def _tuning_span(tune_frames: int, n_frames: int) -> str:
     return f"{tune_frames} frames spread over the recording's {n_frames}"
 
 
+def process_note(kind: str, *, kind_given: str, process_noise: Any, span: str,
+                 seconds: float) -> str:
+    """What the process step did, in words: tuned, chosen between the kinds, or taken as
+    given."""
+    if isinstance(process_noise, str) and process_noise == "auto":
+        how = "chosen and tuned" if kind_given == "auto" else "tuned"
+        return f"process {kind} {how} on {span} in {seconds:.1f} s"
+    noise = ("the rod-scale process noise (untuned)" if isinstance(process_noise, str)
+             else "the given process noise")
+    if kind_given == "auto" and isinstance(process_noise, str):
+        return f"process {kind} with {noise}, chosen on {span} in {seconds:.1f} s"
+    return f"process {kind} with {noise}"
+
+
 def _plural(n: int, word: str) -> str:
     """``"1 frame"``, ``"3 frames"``."""
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
@@ -717,15 +731,14 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
             series = _snapshot_series(sensor, data, loads, progress, robust=robust)
         return MethodRun(method, series, time.perf_counter() - start, note)
     if process is None or isinstance(process, str):
+        process_kind = process or "auto"
         with progress.stage("tuning the process noise"):
             process, tune_s = tune_process(sensor, data, loads, process=process or "auto",
                                            process_noise=process_noise,
                                            gate=gate if method in KALMAN_METHODS else None,
                                            tune_frames=tune_frames)
-        how = ("tuned" if isinstance(process_noise, str) and process_noise == "auto"
-               else "chosen")
-        note = (f"process {process.kind} {how} on {_tuning_span(tune_frames, data.n_frames)} "
-                f"in {tune_s:.1f} s")
+        note = process_note(process.kind, kind_given=process_kind, process_noise=process_noise,
+                            span=_tuning_span(tune_frames, data.n_frames), seconds=tune_s)
     options: dict[str, Any] = {}
     if method in KALMAN_METHODS:
         options["gate"] = gate
@@ -1329,8 +1342,10 @@ def _run_compare(args: argparse.Namespace) -> int:
     if tune_s:
         kind = next((r.series.diagnostics["process"].kind for r in ok
                      if "process" in r.series.diagnostics), "")
-        print(f"process {kind} chosen on {_tuning_span(options.tune_frames, data.n_frames)} "
-              f"in {tune_s:.1f} s (shared by the trackers)")
+        print(process_note(kind, kind_given=options.process,
+                           process_noise=options.process_noise,
+                           span=_tuning_span(options.tune_frames, data.n_frames),
+                           seconds=tune_s) + " (shared by the trackers)")
     for r in ok:
         print(_run_summary(r, data))
     if data.truth is None:
