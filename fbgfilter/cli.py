@@ -953,7 +953,8 @@ def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--robust", metavar="T|off", default=None,
                    help="factor graphs (smoother, isam2, fixed-lag) and snapshot: Huber "
                         "threshold in standard deviations of the whitened residual, e.g. "
-                        "1.345; off: Gaussian (default: the method's own — snapshot: off)")
+                        "1.345; off: Gaussian (default: the method's own — the factor "
+                        "graphs' robust default, snapshot: off)")
     g.add_argument("--gate", metavar="P|off", default=None,
                    help="Kalman filters (ekf, iekf, ukf, *-rts): NIS gate probability, a "
                         "frame beyond it is rejected as an outlier; off: no gating "
