@@ -42,7 +42,7 @@ import numpy as np
 
 from . import __version__
 # the trackers' method names and tuning default (no filterpy or gtsam behind them)
-from .estimators.snapshot import estimate_snapshot
+from .estimators.snapshot import ROBUST_REJECT, estimate_snapshot
 from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS, track
 from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSolution,
                   solve_static)
@@ -648,6 +648,7 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
     cov = np.full((T, n, n), np.nan)
     rejected = np.ones(T, bool)
     downweighted = np.zeros(T, int)
+    dropped = np.zeros(T, int)
     components = np.zeros(T, int)
     prev = None
     for k in range(T):
@@ -664,11 +665,13 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
             mean[k], cov[k], rejected[k] = est.mean, est.cov, False
             downweighted[k] = est.diagnostics.get("downweighted", 0)
             components[k] = est.diagnostics["n_valid"]
+            dropped[k] = est.diagnostics.get("rejected_components", 0)
             prev = est
         progress.count(k + 1, T)
     diag: dict[str, Any] = {"method": "snapshot"}
     if robust is not None:
-        diag.update(robust=robust, downweighted=downweighted, components=components)
+        diag.update(robust=robust, downweighted=downweighted, components=components,
+                    rejected_components=dropped)
     return EstimateSeries(data.times, mean, cov, lm.names, lm, rejected=rejected,
                           diagnostics=diag)
 
@@ -910,7 +913,8 @@ def _run_summary(run: MethodRun, data) -> str:
         text += (f"; robust (Huber, {diag['robust']:g} σ): {int(dw.sum())} of "
                  f"{_plural(int(np.sum(diag['components'])), 'component')} down-weighted "
                  f"({100 * _expected_huber_fraction(diag['robust']):.0f} % expected "
-                 f"without outliers)")
+                 f"without outliers), {int(np.sum(diag['rejected_components']))} of them "
+                 f"beyond {ROBUST_REJECT:g} σ dropped")
     elif "downweighted_rows" in diag:   # a factor graph that counts its rows
         rows = np.asarray(diag["downweighted_rows"])
         if diag.get("robust"):

@@ -605,6 +605,7 @@ def test_robust_snapshot_is_not_pulled_by_outlier_components():
     assert w.shape == (STATIONS.size, 2)
     assert w[5, 0] < 0.05 and w[13, 1] < 0.05  # c / 50 σ ≈ 0.027
     assert robust.diagnostics["downweighted"] >= 2
+    assert robust.diagnostics["rejected_components"] == 2   # beyond 6 σ: dropped
 
     g0 = estimate_snapshot(SENSOR, clean, "point:1")
     r0 = estimate_snapshot(SENSOR, clean, "point:1", robust=1.345)

@@ -140,7 +140,9 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         (u1, u2) is whitened by the Cholesky factor L of its covariance (for a diagonal
         covariance: each component divided by its σ); a whitened component e with
         |e| > c gets the Huber weight c / |e| (its variance × |e| / c), until the
-        weights settle (at most ``ROBUST_ITERATIONS`` refits). The covariance is that
+        weights settle; then a component beyond ``ROBUST_REJECT`` = 6 σ (a gross
+        error: 2e-9 probable under Gaussian noise) is dropped and the frame refitted
+        (at most ``ROBUST_ITERATIONS`` refits in all). The covariance is that
         of the final weighted fit: a down-weighted component carries less
         information, so σ grows rather than being claimed from an outlier. Without
         outliers about 18 % of the components exceed c = 1.345 (P(|e| > c)) and the estimate is
@@ -164,7 +166,8 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         "curvature" (M, 2), the converted frame. With ``robust``: "robust" (c),
         "robust_weight" (M, 2) (weight of each whitened
         component: 1 = full, NaN at missing stations), "downweighted" (how many
-        components have a weight < 1) and "robust_iterations" (refits).
+        components have a weight < 1), "rejected_components" (how many were dropped
+        as gross errors) and "robust_iterations" (refits).
 
     Raises
     ------
@@ -334,7 +337,13 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
 
 
 #: refits of the robust snapshot fit at most (IRLS)
-ROBUST_ITERATIONS = 8
+ROBUST_ITERATIONS = 12
+#: whitened residual (σ) beyond which the robust fit, once its Huber weights have
+#: settled, drops a component (P(|e| > 6) = 2e-9 for Gaussian noise): a gross error then
+#: neither biases the estimate by its bounded Huber influence nor its covariance
+ROBUST_REJECT = 6.0
+#: weight of a dropped component (its variance × 1e12: no information, still PD)
+REJECTED_WEIGHT = 1e-12
 #: the robust weights have settled when none changes by more than this (relative)
 ROBUST_WEIGHT_TOL = 1e-3
 
@@ -359,7 +368,10 @@ def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     C_j = L_j L_jᵀ (for a diagonal C_j: u1 and u2 divided by their σ); a whitened
     component e with |e| > c gets the Huber weight w = c / |e|, i.e. the covariance
     L_j diag(1 / w) L_jᵀ, and the frame is refitted from the previous estimate until the
-    weights settle.
+    weights settle. Then the components beyond ROBUST_REJECT are dropped (weight
+    REJECTED_WEIGHT) and the reweighting continues: Huber's bounded influence of a gross
+    error would otherwise still bias the estimate by about c σ per outlier, which the
+    covariance does not contain.
     """
     try:
         ok = not isinstance(c, bool) and np.isfinite(float(c)) and float(c) > 0
@@ -374,11 +386,20 @@ def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     weight = np.ones(curvature.shape)
     est = _fit_frame(rod, stations, options, curvature, cov, loads, **kwargs)
     refits = 0
+    reject = False
     for _ in range(ROBUST_ITERATIONS):
         e = np.abs(_whitened_residuals(np.asarray(est.diagnostics["residuals"]), chol))
-        new = np.where(np.isfinite(e) & (e > c), c / np.where(e > 0, e, 1.0), 1.0)
+        e = np.where(np.isfinite(e), e, 0.0)
+        gross = e > max(ROBUST_REJECT, c)
+        new = np.where(e > c, c / np.where(e > 0, e, 1.0), 1.0)
+        if reject:
+            new = np.where(gross, REJECTED_WEIGHT, new)
         if np.allclose(new, weight, rtol=ROBUST_WEIGHT_TOL, atol=0.0):
-            break
+            if reject or not gross.any():
+                break
+            # the Huber fit has settled: drop the gross errors it found, refit
+            reject = True
+            new = np.where(gross, REJECTED_WEIGHT, new)
         weight = new
         inflated = np.einsum("jab,jb,jcb->jac", chol, 1.0 / weight, chol)
         est = _fit_frame(rod, stations, options, curvature, inflated, loads,
@@ -387,8 +408,10 @@ def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     missing = ~np.all(np.isfinite(curvature), axis=1)
     shown = np.where(missing[:, None], np.nan, weight)
     diag = dict(est.diagnostics)
+    valid = ~missing[:, None]
     diag.update({"robust": float(c), "robust_weight": shown,
-                 "downweighted": int(np.sum(~missing[:, None] & (weight < 1.0))),
+                 "downweighted": int(np.sum(valid & (weight < 1.0))),
+                 "rejected_components": int(np.sum(valid & (weight <= REJECTED_WEIGHT))),
                  "robust_iterations": refits})
     return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
                     diagnostics=diag)
