@@ -902,9 +902,11 @@ def _run_summary(run: MethodRun, data) -> str:
     frames have no data)`` and what a robust method down-weighted."""
     dropped = _dropped_frames(data)
     rejected = int(np.sum(np.asarray(run.series.rejected, bool) & ~dropped))
+    what = ("without an estimate (the fit failed or too few gratings)"
+            if run.method == "snapshot" else "rejected as outliers")
     text = (f"{run.method}: {data.n_frames} frames, loads {run.series.load_model.spec}, "
             f"{run.seconds:.2f} s ({run.rate:.0f} frames/s); "
-            f"{_plural(rejected, 'frame')} rejected as outliers")
+            f"{_plural(rejected, 'frame')} {what}")
     if dropped.any():
         text += f", {_plural(int(dropped.sum()), 'dropped frame')} (no data)"
     diag = run.series.diagnostics

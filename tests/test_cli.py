@@ -600,7 +600,8 @@ def test_missing_data_is_counted_once_and_dropped_frames_are_not_rejections(
     lines = [ln for ln in text.splitlines() if "NaN" in ln]
     assert lines == [f"missing data: 1 dropped frame (every value NaN) and 3 NaN cells in "
                      f"2 other frames (missing gratings), of {FRAMES} frames"]
-    assert "0 frames rejected as outliers, 1 dropped frame (no data)" in text
+    assert ("0 frames without an estimate (the fit failed or too few gratings), 1 dropped "
+            "frame (no data)") in text
     row = _table_rows(text)["snapshot"]
     assert row[4] == f"{FRAMES - 1}/{FRAMES}" and np.isfinite(float(row[0]))
     assert f"(created folder {out.parent})" in text
