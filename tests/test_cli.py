@@ -698,3 +698,23 @@ def test_estimate_snapshot_robust_is_not_pulled_by_outliers(recording, tmp_path,
         sigma[robust] = np.abs(e) / np.sqrt(np.diag(series.cov[30]))
     assert err["1.345"] < 0.5 * err["off"]
     assert np.all(sigma["1.345"] < 3) and np.max(sigma["off"]) > 3
+
+
+def test_compare_reports_a_failed_tuning_for_every_tracker(recording, tmp_path, capsys,
+                                                           monkeypatch):
+    rec, cfg = recording
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("singular innovation covariance")
+
+    monkeypatch.setattr(cli, "tune_process", broken)
+    out = tmp_path / "cmp"
+    status = cli.main(["compare", str(rec), "--config", str(cfg), "--methods",
+                       "snapshot,ekf,ukf", "--out", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 1
+    assert "2 of 3 methods failed (ekf, ukf)" in captured.err
+    for m in ("ekf", "ukf"):
+        line = next(ln for ln in captured.out.splitlines() if ln.startswith(m + " "))
+        assert "failed: process tuning failed: singular innovation covariance" in line
+    assert (out / "rec_snapshot.csv").exists() and not (out / "rec_ekf.csv").exists()
