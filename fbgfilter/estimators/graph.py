@@ -71,6 +71,15 @@ __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
 #: frames whose mean Huber weight over their rows falls below this are reported rejected
 REJECT_WEIGHT = 0.5
 
+#: Every elimination (iSAM2, the fixed-lag smoother, the batch smoother's steps and its
+#: marginals) factorises the whitened Jacobian by QR, never the information matrix by
+#: Cholesky. A tuned process noise can be ~1e-15 of a prior variance on the same
+#: component (a load that does not move drives the location factor to the tuner's bound;
+#: the rate prior is wide): the information matrix then spans more than double
+#: precision and Cholesky meets a zero or negative pivot ("Indeterminate linear system
+#: ... x0", issue 12), while QR needs only the square root of that range.
+FACTORIZATION = "QR"
+
 
 def _key(k: int) -> int:
     return gtsam.symbol("x", k)
@@ -436,7 +445,7 @@ def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
                 damped.add(gtsam.JacobianFactor(keys[k], np.diag(np.sqrt(lam * diag[k])), zeros,
                                                 unit))
             try:
-                delta = damped.optimize()
+                delta = damped.optimize(gtsam.EliminateQR)  # see FACTORIZATION
             except RuntimeError:  # gtsam's IndeterminateSystemException: damp more
                 trial_error = np.inf
             else:
@@ -579,9 +588,12 @@ class GraphSmoother:
         result, initial_error, final_error, iterations, converged = _levenberg_marquardt(
             graph, values, ev, T, p.n_state, self.max_iterations, self.step_tolerance)
         t_lm = _time.perf_counter()
-        marginals = gtsam.Marginals(graph, result)
+        # the marginals of the Gauss–Newton information at the optimum, from a QR
+        # elimination (gtsam.Marginals would eliminate by Cholesky, see FACTORIZATION)
+        bayes_tree = graph.linearize(result).eliminateMultifrontal(
+            gtsam.Ordering.OrderingType.COLAMD, gtsam.EliminateQR)
         mean = np.array([result.atVector(_key(k)) for k in range(T)])
-        cov = _symmetrise(np.array([marginals.marginalCovariance(_key(k)) for k in range(T)]))
+        cov = _symmetrise(np.array([bayes_tree.marginalCovariance(_key(k)) for k in range(T)]))
         t_marg = _time.perf_counter()
         weight = np.ones(T)
         rejected = np.ones(T, bool)
@@ -650,6 +662,7 @@ class _IncrementalTracker:
         params.relinearizeSkip = 1
         params.enablePartialRelinearizationCheck = True
         params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.wildfire_threshold))
+        params.setFactorization(FACTORIZATION)
         return params
 
     def reset(self) -> None:
