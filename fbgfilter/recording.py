@@ -66,6 +66,9 @@ class Recording:
     outlier : (T,) bool or None
         Frames a simulation gave a gross error (never a dropped frame); None when not
         known.
+    outlier_mask : (T, M, ch) bool or None
+        The values (grating, component or core) a simulation gave a gross error, the
+        shape of ``data``; None when not known (a file, or an older simulation).
     scenario : str
         Name of the simulated scenario ("" otherwise).
     warnings : tuple of str
@@ -84,6 +87,7 @@ class Recording:
     outlier: NDArray[np.bool_] | None = None
     scenario: str = ""
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    outlier_mask: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         if self.level not in LEVELS:
@@ -129,6 +133,12 @@ class Recording:
                 if a.shape != (T,):
                     raise ValueError(f"{name} must have shape ({T},), got {a.shape}")
                 object.__setattr__(self, name, a)
+        if self.outlier_mask is not None:
+            om = _readonly(self.outlier_mask, bool)
+            if om.shape != d.shape:
+                raise ValueError(f"outlier_mask must have the shape of data {d.shape}, "
+                                 f"got {om.shape}")
+            object.__setattr__(self, "outlier_mask", om)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "data", d)
         object.__setattr__(self, "truth_names", names)

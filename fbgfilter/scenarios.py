@@ -51,7 +51,8 @@ from .recording import Recording
 from .rod import Rod, SolverOptions, check_stations
 from .sensor import Sensor
 from ._validate import check_times
-from .simulate import check_faults, moving_point_load, simulate_recording, truth_curvature
+from .simulate import (add_component_outliers, check_faults, check_outlier_scale,
+                       moving_point_load, outlier_sizes, simulate_recording, truth_curvature)
 
 __all__ = [
     "SCENARIOS",
@@ -257,7 +258,8 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
                          truth: ArrayLike, times: ArrayLike, noise_pm: float,
                          rng: np.random.Generator, *, temperature: ArrayLike | float = 0.0,
                          dropout: float = 0.0, missing: float = 0.0, outliers: float = 0.0,
-                         outlier_scale: float = 30.0,
+                         outlier_scale: float | tuple[float, float] = 30.0,
+                         component_outliers: float = 0.0,
                          options: SolverOptions = SolverOptions()) -> Recording:
     """Simulate a noisy multicore-FBG read-out (Bragg wavelengths) of a load trajectory.
 
@@ -288,15 +290,21 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
         Probability that a (not dropped) frame gets a gross error: a random quarter of
         its present gratings (at least one) get ± ``outlier_scale`` × ``noise_pm`` on
         every core (random signs).
-    outlier_scale : float
-        Size of the gross errors in noise standard deviations.
+    outlier_scale : float or (lo, hi)
+        Size of the gross errors in noise standard deviations: a number, or a range
+        from which each error's size is drawn uniformly.
+    component_outliers : float
+        Probability that a single present wavelength (one core of one grating in a frame
+        that is not dropped), independently of all others, gets a gross error of
+        ± ``outlier_scale`` × ``noise_pm`` (random sign).
     options : SolverOptions
 
     Returns
     -------
     Recording
         ``level="wavelength"``, ``data`` (T, M, C) nm, ``temperature`` (T,) K, and the
-        ``sensor`` (rod, fiber, ``noise_pm``) it was simulated with.
+        ``sensor`` (rod, fiber, ``noise_pm``) it was simulated with; ``outlier`` marks
+        the frames with any gross error, ``outlier_mask`` (T, M, C) the values hit.
     """
     _check_rng(rng)
     if not isinstance(fiber, MulticoreFiber):
@@ -316,7 +324,9 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
     dT = np.broadcast_to(np.asarray(temperature, dtype=float), (T,)).copy()
     if not np.all(np.isfinite(dT)):
         raise ValueError("temperature must be finite (K)")
-    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale)
+    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale,
+                                              component_outliers)
+    scale = check_outlier_scale(outlier_scale)
     curv = truth_curvature(rod, st, load_model, th, options)
     wl = fiber.wavelengths(curv[:, :, :2],
                            temperature_change=np.broadcast_to(dT[:, None], (T, M)))
@@ -325,6 +335,7 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
     miss = rng.random((T, M, C)) < missing
     drop = rng.random(T) < dropout
     out = (rng.random(T) < outliers) & ~drop
+    mask = np.zeros((T, M, C), bool)
     for k in np.flatnonzero(out):
         present = np.flatnonzero(~np.all(miss[k], axis=1))
         if present.size == 0:
@@ -333,12 +344,19 @@ def simulate_wavelengths(rod: Rod, fiber: MulticoreFiber, load_model: LoadModel,
         hit = present[rng.random(present.size) < 0.25]
         if hit.size == 0:
             hit = present[[rng.integers(present.size)]]
-        wl[k, hit] += outlier_scale * sd * rng.choice([-1.0, 1.0], size=(hit.size, C))
+        wl[k, hit] += (outlier_sizes(scale, (hit.size, C), rng) * sd
+                       * rng.choice([-1.0, 1.0], size=(hit.size, C)))
+        mask[k, hit] = ~miss[k, hit]
+    if component_outliers > 0:
+        mask |= add_component_outliers(wl, sd, component_outliers, scale, rng,
+                                       ~miss & ~drop[:, None, None])
+        out = out | mask.any(axis=(1, 2))
     wl[miss] = np.nan
     wl[drop] = np.nan
     sensor = Sensor(rod, fiber=fiber, noise_pm=float(noise_pm), options=options)
     return Recording(times=t, data=wl, level="wavelength", sensor=sensor, truth=th,
-                     load_model=load_model, temperature=dT, dropped=drop, outlier=out)
+                     load_model=load_model, temperature=dT, dropped=drop, outlier=out,
+                     outlier_mask=mask)
 
 
 def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
@@ -347,7 +365,8 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
                       noise_std: float = 0.02, fiber: MulticoreFiber | None = None,
                       noise_pm: float = 1.0, drift: float = 0.5, dropout: float = 0.0,
                       missing: float = 0.0, outliers: float = 0.0,
-                      force_scale: float = 1.0,
+                      outlier_scale: float | tuple[float, float] = 30.0,
+                      component_outliers: float = 0.0, force_scale: float = 1.0,
                       options: SolverOptions = SolverOptions()) -> Recording:
     """Simulate a named scenario as a curvature or wavelength recording.
 
@@ -378,6 +397,11 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
         Fault probabilities per frame (dropped frame), per grating or core (missing
         value) and per frame (gross error), see :func:`simulate_wavelengths` and
         :func:`fbgfilter.simulate.simulate_recording`.
+    outlier_scale : float or (lo, hi)
+        Size of the gross errors in noise standard deviations (a range: uniform).
+    component_outliers : float
+        Probability of a gross error on each single present value (u1 or u2 of a
+        grating, or one core's wavelength), independently.
     force_scale : float
         Factor on every force of the scenario.
     options : SolverOptions
@@ -399,7 +423,9 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
             stations = fiber.stations
         st = DEFAULT_STATIONS if stations is None else stations
         rec = simulate_recording(rod, st, lm, truth, times, noise_std, rng, dropout=dropout,
-                                 missing=missing, outliers=outliers, options=options)
+                                 missing=missing, outliers=outliers,
+                                 outlier_scale=outlier_scale,
+                                 component_outliers=component_outliers, options=options)
         return replace(rec, scenario=str(name))
     if level == "wavelength":
         if fiber is None:
@@ -407,6 +433,7 @@ def simulate_scenario(name: str = DEFAULT_SCENARIO, *, rng: np.random.Generator,
         dT = temperature_drift(times, drift, rng)
         rec = simulate_wavelengths(rod, fiber, lm, truth, times, noise_pm, rng,
                                    temperature=dT, dropout=dropout, missing=missing,
-                                   outliers=outliers, options=options)
+                                   outliers=outliers, outlier_scale=outlier_scale,
+                                   component_outliers=component_outliers, options=options)
         return replace(rec, scenario=str(name))
     raise ValueError(f"level must be 'curvature' or 'wavelength', got {level!r}")

@@ -5,7 +5,7 @@ Every simulator returns a :class:`~fbgfilter.Recording` (the one recording type)
 A scenario is a truth trajectory θ(t) of a :class:`~fbgfilter.LoadModel` sampled at the
 frame times; :func:`simulate_recording` solves the rod for every frame in one batched
 call and adds measurement noise and, optionally, faults: dropped frames, missing
-gratings and outlier frames. Scenario helpers: :func:`moving_point_load` (a slowly
+gratings, outlier frames and outlier values (single components). Scenario helpers: :func:`moving_point_load` (a slowly
 moving, slowly varying point load) and :func:`sample_process` (a trajectory drawn from
 a process model).
 """
@@ -22,7 +22,8 @@ from .rod import Rod, SolverOptions, check_stations, solve_batch
 from .sensor import Sensor
 from ._validate import check_curvature_std, check_times
 
-__all__ = ["Recording", "moving_point_load", "sample_process", "simulate_recording"]
+__all__ = ["Recording", "add_component_outliers", "moving_point_load", "sample_process",
+           "simulate_recording"]
 
 
 def _probability(name: str, p: float) -> float:
@@ -32,13 +33,55 @@ def _probability(name: str, p: float) -> float:
     return p
 
 
+def check_outlier_scale(outlier_scale: float | tuple[float, float]) -> tuple[float, float]:
+    """The range (lo, hi) of gross-error sizes, in noise standard deviations, from a
+    scalar (lo = hi) or a pair 0 < lo <= hi."""
+    arr = np.atleast_1d(np.asarray(outlier_scale, dtype=float))
+    if arr.shape not in ((1,), (2,)):
+        raise ValueError(f"outlier_scale must be a number or a (lo, hi) pair of noise "
+                         f"standard deviations, got {outlier_scale!r}")
+    lo, hi = float(arr[0]), float(arr[-1])
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+        raise ValueError(f"outlier_scale must be positive (a (lo, hi) range needs "
+                         f"0 < lo <= hi), got {outlier_scale!r}")
+    return lo, hi
+
+
 def check_faults(dropout: float, missing: float, outliers: float,
-                 outlier_scale: float) -> tuple[float, float, float]:
-    """Validated fault probabilities (dropout, missing, outliers) of a simulation."""
-    if not (np.isfinite(outlier_scale) and outlier_scale > 0):
-        raise ValueError(f"outlier_scale must be positive, got {outlier_scale}")
+                 outlier_scale: float | tuple[float, float],
+                 component_outliers: float = 0.0) -> tuple[float, float, float]:
+    """Validated fault probabilities (dropout, missing, outliers) of a simulation; also
+    checks ``outlier_scale`` and ``component_outliers``."""
+    check_outlier_scale(outlier_scale)
+    _probability("component_outliers", component_outliers)
     return (_probability("dropout", dropout), _probability("missing", missing),
             _probability("outliers", outliers))
+
+
+def outlier_sizes(scale: tuple[float, float], shape: tuple[int, ...],
+                  rng: np.random.Generator) -> NDArray[np.float64] | float:
+    """Gross-error sizes in noise standard deviations: the scalar itself when lo = hi
+    (no random draw, today's outlier frames), else uniform in [lo, hi]."""
+    lo, hi = scale
+    return lo if lo == hi else rng.uniform(lo, hi, size=shape)
+
+
+def add_component_outliers(data: NDArray[np.float64], sd: NDArray[np.float64] | float,
+                           probability: float, scale: tuple[float, float],
+                           rng: np.random.Generator, present: NDArray[np.bool_]
+                           ) -> NDArray[np.bool_]:
+    """Add gross errors to single values, in place: every present value of ``data``
+    (T, M, ch) independently with ``probability`` gets ± size × ``sd`` (size uniform in
+    ``scale``, random sign). Returns the mask (T, M, ch) of the values hit."""
+    hit = (rng.random(data.shape) < probability) & present
+    n = int(np.count_nonzero(hit))
+    if n:
+        size = outlier_sizes(scale, (n,), rng)
+        sign = rng.choice([-1.0, 1.0], size=n)
+        sd_full = np.broadcast_to(sd, data.shape[1:])
+        idx = np.nonzero(hit)
+        data[idx] += size * sign * sd_full[idx[1], idx[2]]
+    return hit
 
 
 def truth_curvature(rod: Rod, stations: NDArray[np.float64], load_model: LoadModel,
@@ -55,7 +98,8 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
                        truth: ArrayLike, times: ArrayLike, noise_std: float | ArrayLike,
                        rng: np.random.Generator, *, dropout: float = 0.0,
                        missing: float = 0.0, outliers: float = 0.0,
-                       outlier_scale: float = 30.0,
+                       outlier_scale: float | tuple[float, float] = 30.0,
+                       component_outliers: float = 0.0,
                        options: SolverOptions = SolverOptions()) -> Recording:
     """Simulate a noisy curvature recording of a load trajectory.
 
@@ -80,8 +124,13 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
         Probability that a (not dropped) frame gets a gross error: a random quarter of
         its present gratings (at least one) get ± ``outlier_scale`` × ``noise_std``
         added to both components (random signs).
-    outlier_scale : float
-        Size of the gross errors in noise standard deviations.
+    outlier_scale : float or (lo, hi)
+        Size of the gross errors in noise standard deviations: a number, or a range
+        from which each error's size is drawn uniformly.
+    component_outliers : float
+        Probability that a single present value (one u1 or u2 of one grating in a frame
+        that is not dropped), independently of all others, gets a gross error of
+        ± ``outlier_scale`` × ``noise_std`` (random sign).
     options : SolverOptions
         Rod discretisation.
 
@@ -89,7 +138,9 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
     -------
     Recording
         ``level="curvature"``, ``data`` (T, M, 2) in 1/m, the truth, and the
-        ``sensor`` (rod, stations, ``noise_std``) it was simulated with.
+        ``sensor`` (rod, stations, ``noise_std``) it was simulated with; ``outlier``
+        marks the frames with any gross error and ``outlier_mask`` (T, M, 2) the values
+        that got one.
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a numpy.random.Generator")
@@ -104,12 +155,15 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
     if not np.all(np.isfinite(th)):
         raise ValueError("truth must be finite")
     sd = check_curvature_std(noise_std, M)
-    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale)
+    dropout, missing, outliers = check_faults(dropout, missing, outliers, outlier_scale,
+                                              component_outliers)
+    scale = check_outlier_scale(outlier_scale)
     curv = truth_curvature(rod, st, load_model, th, options)[:, :, :2]
     curv = curv + sd * rng.standard_normal((T, M, 2))
     miss = rng.random((T, M)) < missing
     drop = rng.random(T) < dropout
     out = (rng.random(T) < outliers) & ~drop
+    mask = np.zeros((T, M, 2), bool)
     for k in np.flatnonzero(out):
         present = np.flatnonzero(~miss[k])
         if present.size == 0:
@@ -119,12 +173,17 @@ def simulate_recording(rod: Rod, stations: ArrayLike, load_model: LoadModel,
         if hit.size == 0:
             hit = present[[rng.integers(present.size)]]
         sign = rng.choice([-1.0, 1.0], size=(hit.size, 2))
-        curv[k, hit] += outlier_scale * sd[hit] * sign
+        curv[k, hit] += outlier_sizes(scale, (hit.size, 2), rng) * sd[hit] * sign
+        mask[k, hit] = True
+    if component_outliers > 0:
+        present = np.broadcast_to((~miss & ~drop[:, None])[:, :, None], (T, M, 2))
+        mask |= add_component_outliers(curv, sd, component_outliers, scale, rng, present)
+        out = out | mask.any(axis=(1, 2))
     curv[miss] = np.nan
     curv[drop] = np.nan
     sensor = Sensor(rod, st, noise_std=sd, options=options)
     return Recording(times=t, data=curv, level="curvature", sensor=sensor, truth=th,
-                     load_model=load_model, dropped=drop, outlier=out)
+                     load_model=load_model, dropped=drop, outlier=out, outlier_mask=mask)
 
 
 def moving_point_load(times: ArrayLike, *, length: float = 0.2,

@@ -13,8 +13,9 @@ same graph over a recording of T frames:
 * one ``CustomFactor`` per frame for the rod measurement, with the residual
   h(θ_k)[rows] − z_k[rows] over the finite rows only (a frame whose rows are all NaN
   is a dropped frame and gets no factor) and the exact Jacobian of the measurement
-  model; optionally with a Huber loss on each whitened row (gtsam's ``Scalar``
-  reweighting), so that one bad grating is downweighted without losing the frame.
+  model; by default with a Huber loss on each whitened row (gtsam's ``Scalar``
+  reweighting, threshold ``DEFAULT_ROBUST``), so that one bad value is downweighted
+  without losing the rest of the frame.
 
 Performance. The rod is solved once per frame and linearisation point, h and H
 together, warm-started from the frame's previous base moment. gtsam passes a
@@ -79,6 +80,43 @@ REJECT_WEIGHT = 0.5
 #: precision and Cholesky meets a zero or negative pivot ("Indeterminate linear system
 #: ... x0", issue 12), while QR needs only the square root of that range.
 FACTORIZATION = "QR"
+
+
+#: Huber threshold of every factor graph unless told otherwise (``robust=None``), in
+#: standard deviations of a whitened measurement row: 95 % efficiency on Gaussian rows
+#: (the classical choice), weight k / |r| beyond it. Measured on clean data it raises the
+#: smoother's force RMSE by a few per cent; under 1 % outlier components at 25–100 σ it
+#: restores 95 % coverage (docs/estimators.md, benchmarks/bench_graph.py).
+DEFAULT_ROBUST = 1.345
+
+#: a row counts as down-weighted when its Huber weight is below this: its whitened
+#: residual exceeds k / DOWNWEIGHT = 4 k (5.4 σ at the default), which a Gaussian row
+#: does with probability 7e-8 — the count is of gross errors, not of noise
+DOWNWEIGHT = 0.25
+
+
+def robust_threshold(robust: float | bool | None) -> float | None:
+    """The Huber threshold of a factor graph from its ``robust`` option.
+
+    None: :data:`DEFAULT_ROBUST`; False or 0: no robust loss (Gaussian rows, returns
+    None); a positive number: that threshold (whitened standard deviations).
+    """
+    if robust is None:
+        return DEFAULT_ROBUST
+    if robust is False or (not isinstance(robust, bool) and robust == 0):
+        return None
+    if robust is True:
+        raise ValueError("robust=True is ambiguous: pass None for the default Huber threshold "
+                         f"({DEFAULT_ROBUST}), a positive threshold, or False to switch it off")
+    try:
+        k = float(robust)
+    except (TypeError, ValueError):
+        raise ValueError(f"robust must be a positive Huber threshold, None (default "
+                         f"{DEFAULT_ROBUST}) or False (off), got {robust!r}") from None
+    if not (np.isfinite(k) and k > 0):
+        raise ValueError(f"robust must be a positive Huber threshold, None (default "
+                         f"{DEFAULT_ROBUST}) or False (off), got {robust!r}")
+    return k
 
 
 def _key(k: int) -> int:
@@ -246,7 +284,7 @@ class _GraphProblem:
     """Validated problem definition shared by the three estimators."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None) -> None:
+                 prior_cov: ArrayLike, robust: float | bool | None) -> None:
         if not isinstance(process, ProcessModel):
             raise ValueError(f"process must be a ProcessModel, got {type(process).__name__}")
         n = int(model.n_params)
@@ -261,11 +299,7 @@ class _GraphProblem:
         self.prior_mean = _finite_array("prior_mean", prior_mean, (ns,))
         self.prior_cov = check_covariance("prior_cov", prior_cov, ns)
         self.noise_cov = model_noise_cov(model)
-        if robust is not None:
-            robust = float(robust)
-            if not (np.isfinite(robust) and robust > 0):
-                raise ValueError(f"robust must be a positive Huber threshold or None, got {robust}")
-        self.robust = robust
+        self.robust = robust_threshold(robust)
         self.names = state_names(model.names, process)
         self.load_model = model.load_model
         lo = np.full(n, -np.inf)
@@ -340,13 +374,14 @@ class _GraphProblem:
         J[:, : self.n] = H
         return J
 
-    def robust_weight(self, base, hk: float | None, e: NDArray[np.float64]) -> float:
-        """Mean Huber weight of a frame's whitened rows at residual e (1.0 without a
-        robust loss)."""
+    def robust_weight(self, base, hk: float | None, e: NDArray[np.float64]) -> tuple[float, int]:
+        """(mean Huber weight of a frame's whitened rows at residual e, number of rows
+        with a weight below ``DOWNWEIGHT``); (1.0, 0) without a robust loss."""
         if hk is None:
-            return 1.0
+            return 1.0, 0
         r = np.abs(base.whiten(e))
-        return float(np.mean(np.minimum(1.0, hk / np.maximum(r, 1e-300))))
+        w = np.minimum(1.0, hk / np.maximum(r, 1e-300))
+        return float(np.mean(w)), int(np.count_nonzero(w < DOWNWEIGHT))
 
     def innovation(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                    x_pred: NDArray[np.float64], P_pred: NDArray[np.float64]):
@@ -480,11 +515,13 @@ class GraphSmoother:
         Prior mean of the first frame's state.
     prior_cov : (n_state, n_state) array_like
         Prior covariance of the first frame's state.
-    robust : float, optional
-        Huber threshold k (e.g. 1.345), in standard deviations of a whitened measurement
-        row: each row whose whitened residual r exceeds k gets the weight k / |r|. A
-        frame whose mean row weight is below ``REJECT_WEIGHT`` is reported as rejected.
-        None: Gaussian noise.
+    robust : float, False or None
+        Huber threshold k, in standard deviations of a whitened measurement row: each
+        row whose whitened residual r exceeds k gets the weight k / |r|. None (default):
+        ``DEFAULT_ROBUST`` = 1.345; False or 0: Gaussian rows. A row whose weight at the
+        estimate is below ``DOWNWEIGHT`` (|r| > 4 k) is counted in the diagnostics
+        "downweighted" (total) and "downweighted_rows" (per frame); a frame whose mean
+        row weight is below ``REJECT_WEIGHT`` is reported as rejected.
     max_iterations : int
         Levenberg–Marquardt iteration limit.
     step_tolerance : float
@@ -501,7 +538,7 @@ class GraphSmoother:
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None = None,
+                 prior_cov: ArrayLike, robust: float | bool | None = None,
                  max_iterations: int = 50, step_tolerance: float = 1e-2) -> None:
         if int(max_iterations) != max_iterations or max_iterations < 1:
             raise ValueError(f"max_iterations must be a positive integer, got {max_iterations}")
@@ -558,7 +595,9 @@ class GraphSmoother:
             ``rejected`` marks dropped frames and frames with a robust weight below
             ``REJECT_WEIGHT``; ``nis`` is NaN, ``log_likelihood`` NaN. Diagnostics:
             "iterations" (Levenberg–Marquardt), "initial_error", "final_error" (cost),
-            "n_evaluations" (model evaluations), "robust_weight" (T,), "seconds" and its
+            "n_evaluations" (model evaluations), "robust_weight" (T,), "robust" (the Huber
+            threshold, None when off), "downweighted" (rows with a weight below
+            ``DOWNWEIGHT``) and "downweighted_rows" (T,) per frame, "seconds" and its
             parts "seconds_initial", "seconds_optimize", "seconds_marginals".
         """
         p = self._p
@@ -596,12 +635,15 @@ class GraphSmoother:
         cov = _symmetrise(np.array([bayes_tree.marginalCovariance(_key(k)) for k in range(T)]))
         t_marg = _time.perf_counter()
         weight = np.ones(T)
+        down = np.zeros(T, np.int64)
         rejected = np.ones(T, bool)
         for k, (_, rows, base, hk) in meas.items():
             h, _ = ev.at(k, mean[k, : p.n], result)
-            weight[k] = p.robust_weight(base, hk, h[rows] - Z[k, rows])
+            weight[k], down[k] = p.robust_weight(base, hk, h[rows] - Z[k, rows])
             rejected[k] = weight[k] < REJECT_WEIGHT
         diagnostics = {"iterations": iterations, "converged": converged,
+                       "robust": p.robust, "downweighted": int(down.sum()),
+                       "downweighted_rows": down,
                        "initial_error": float(initial_error), "final_error": float(final_error),
                        "n_evaluations": ev.n_evaluations, "robust_weight": weight,
                        "seconds": _time.perf_counter() - start,
@@ -616,7 +658,7 @@ class _IncrementalTracker:
     """Shared step logic of the iSAM2 and fixed-lag trackers."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None,
+                 prior_cov: ArrayLike, robust: float | bool | None,
                  relinearize_threshold: ArrayLike | None, max_relinearizations: int,
                  wildfire_threshold: float | None) -> None:
         self._p = p = _GraphProblem(model, process, prior_mean, prior_cov, robust)
@@ -707,8 +749,10 @@ class _IncrementalTracker:
         Estimate
             Mean (locations clipped onto the rod) and marginal covariance of the newest
             state. Diagnostics: "nis", "log_likelihood" (of the innovation at the
-            prediction; NaN for a dropped frame), "robust_weight", "rejected",
-            "relinearizations".
+            prediction; NaN for a dropped frame), "robust_weight", "downweighted" (rows
+            of this frame with a Huber weight below ``DOWNWEIGHT`` at the filtered
+            estimate), "rejected", "relinearizations". The series of ``run`` sums them
+            in "downweighted" and keeps "downweighted_rows" (T,) and "robust".
         """
         p = self._p
         t = float(t)
@@ -748,18 +792,19 @@ class _IncrementalTracker:
             self._relinearize()
             n_relin += 1
         x, P = self._estimate(key)
-        weight = 1.0
+        weight, down = 1.0, 0
         if inn is not None:
             _, rows, base, hk = mf
             # residual at the estimate, to first order about the last linearisation point
             h = self._ev.linearised(k, np.clip(x[: p.n], p.lo, p.hi))
-            weight = p.robust_weight(base, hk, h[rows] - zv[rows])
+            weight, down = p.robust_weight(base, hk, h[rows] - zv[rows])
         rejected = inn is None or weight < REJECT_WEIGHT
         self._k, self._t_last, self._x, self._P = k + 1, t, x, P
         self._after_step(k, t)
         return Estimate(p.clip_mean(x), P, p.names, p.load_model, t,
                         {"nis": nis, "log_likelihood": loglik, "robust_weight": weight,
-                         "rejected": rejected, "relinearizations": n_relin})
+                         "downweighted": down, "rejected": rejected,
+                         "relinearizations": n_relin})
 
     def _after_step(self, k: int, t: float) -> None:
         pass
@@ -769,7 +814,10 @@ class _IncrementalTracker:
         nis = np.array([e.diagnostics["nis"] for e in estimates])
         ll = np.array([e.diagnostics["log_likelihood"] for e in estimates])
         rejected = np.array([e.diagnostics["rejected"] for e in estimates])
-        diagnostics = {"robust_weight": np.array([e.diagnostics["robust_weight"]
+        down = np.array([e.diagnostics["downweighted"] for e in estimates], dtype=np.int64)
+        diagnostics = {"robust": p.robust, "downweighted": int(down.sum()),
+                       "downweighted_rows": down,
+                       "robust_weight": np.array([e.diagnostics["robust_weight"]
                                                   for e in estimates]),
                        "relinearizations": np.array([e.diagnostics["relinearizations"]
                                                      for e in estimates]),
@@ -816,7 +864,7 @@ class ISAM2Tracker(_IncrementalTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None = None,
+                 prior_cov: ArrayLike, robust: float | bool | None = None,
                  relinearize_threshold: ArrayLike | None = None, max_relinearizations: int = 10,
                  wildfire_threshold: float | None = None) -> None:
         super().__init__(model, process, prior_mean, prior_cov, robust,
@@ -901,7 +949,7 @@ class FixedLagTracker(_IncrementalTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, lag: float, robust: float | None = None,
+                 prior_cov: ArrayLike, lag: float, robust: float | bool | None = None,
                  relinearize_threshold: ArrayLike | None = None,
                  max_relinearizations: int = 10, wildfire_threshold: float = 0.0) -> None:
         lag = float(lag)

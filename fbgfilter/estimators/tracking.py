@@ -84,7 +84,7 @@ def _kalman_gate(gate: float | bool | None) -> float | None:
     return gate
 
 
-def _method_options(method: str, gate: float | bool | None, robust: float | None,
+def _method_options(method: str, gate: float | bool | None, robust: float | bool | None,
                     lag: float | None, method_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The method-specific constructor options of a :func:`track` method, checked.
 
@@ -149,8 +149,11 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
     gate : float, False or None
         NIS gate probability of the Kalman filters; None: the default (0.999), False:
         no gating.
-    robust : float, optional
-        Huber threshold of the factor graphs (None: Gaussian).
+    robust : float, False or None
+        Huber threshold of the factor graphs, in standard deviations of a whitened
+        measurement row; None: the default (``graph.DEFAULT_ROBUST`` = 1.345); False
+        (or 0): no robust loss (Gaussian rows). Any value other than None is an error
+        for the Kalman filters, which gate instead.
     lag : float, optional
         Smoother lag, s (required by "fixed-lag").
     **method_kwargs
@@ -175,7 +178,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
           process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
-          gate: float | bool | None = None, robust: float | None = None,
+          gate: float | bool | None = None, robust: float | bool | None = None,
           lag: float | None = None, tune_frames: int | None = None, axial: bool = False,
           **tracker_kwargs: Any) -> EstimateSeries:
     """Track the loads on a rod over a recording — the one-call entry point.
@@ -229,9 +232,12 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     gate : float, False or None
         NIS gate probability of the Kalman filters; None: the default 0.999; False: no
         gating. Not for the factor graphs (ValueError).
-    robust : float, optional
-        Huber threshold of the factor graphs (default: Gaussian). Not for the Kalman
-        filters (ValueError).
+    robust : float, False or None
+        Huber threshold of the factor graphs in whitened standard deviations; None:
+        the default 1.345 (every graph method is robust to gross errors of single
+        values; the series' diagnostics "downweighted" counts the measurement rows
+        whose Huber weight ended below 0.25, "downweighted_rows" per frame); False or
+        0: Gaussian rows. Not for the Kalman filters (ValueError), which gate instead.
     lag : float, optional
         Smoother lag, s; "fixed-lag" only, and required there.
     tune_frames : int, optional
