@@ -64,7 +64,7 @@ def test_batch_equals_rts_on_linear_model(kind, from_zero):
     *_, xs, Ps = kalman_rts(model, process, x0, P0, times, Z)
     initial = np.zeros((len(times), process.n_state)) if from_zero else None
     series = GraphSmoother(model=model, process=process, prior_mean=x0,
-                           prior_cov=P0).run(times, Z, initial=initial)
+                           prior_cov=P0, robust=False).run(times, Z, initial=initial)
     np.testing.assert_allclose(series.mean, xs, atol=1e-7 * np.abs(xs).max())
     np.testing.assert_allclose(series.cov, Ps, rtol=1e-6, atol=1e-9 * np.abs(Ps).max())
     assert series.names[:3] == model.names
@@ -76,7 +76,8 @@ def test_batch_equals_rts_on_linear_model(kind, from_zero):
 def test_isam2_equals_kalman_filter_on_linear_model(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=1)
     xf, Pf, nis, ll, xs, Ps = kalman_rts(model, process, x0, P0, times, Z)
-    tracker = ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0)
+    tracker = ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
+                           robust=False)
     series = tracker.run(times, Z)
     np.testing.assert_allclose(series.mean, xf, atol=1e-7 * np.abs(xf).max())
     np.testing.assert_allclose(series.cov, Pf, rtol=1e-6, atol=1e-9 * np.abs(Pf).max())
@@ -94,7 +95,7 @@ def test_fixed_lag_equals_truncated_rts_on_linear_model(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=2)
     lag = 0.35
     series = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
-                             lag=lag).run(times, Z)
+                             lag=lag, robust=False).run(times, Z)
     for j in range(len(times)):
         # frame j leaves the window at the first frame later than t_j + lag, so its
         # estimate uses the frames up to the last one within t_j + lag
@@ -114,9 +115,10 @@ def test_fixed_lag_equals_truncated_rts_on_linear_model(kind):
 @pytest.mark.parametrize("kind", KINDS)
 def test_fixed_lag_longer_than_recording_equals_batch(kind):
     model, process, x0, P0, R, times, Z = linear_problem(kind, seed=3)
-    batch = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0).run(times, Z)
+    batch = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0,
+                          robust=False).run(times, Z)
     lagged = FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
-                             lag=2 * (times[-1] - times[0])).run(times, Z)
+                             lag=2 * (times[-1] - times[0]), robust=False).run(times, Z)
     np.testing.assert_allclose(lagged.mean, batch.mean, atol=1e-7 * np.abs(batch.mean).max())
     np.testing.assert_allclose(lagged.cov, batch.cov, rtol=1e-6,
                                atol=1e-9 * np.abs(batch.cov).max())
@@ -162,7 +164,7 @@ def test_static_problem_equals_nonlinear_least_squares(rod_model, n_frames):
     dt = 0.01
     process = ProcessModel("random_walk", (1e-3 * std) ** 2 / dt)
     series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean,
-                           prior_cov=prior_cov,
+                           prior_cov=prior_cov, robust=False,
                            step_tolerance=1e-6).run(dt * np.arange(n_frames), Z)
     for k in range(n_frames):
         assert np.all(np.abs(series.mean[k] - ref) < 1e-2 * std), (series.mean[k] - ref) / std
@@ -187,8 +189,9 @@ def _rod_recording(model, process, prior_mean, prior_cov, T, dt, rng):
 METHODS = ["smoother", "isam2", "fixed-lag"]
 
 
-def make(method, model, process, prior_mean, prior_cov, robust=None):
-    """The estimator of a method name (as fg.track names them)."""
+def make(method, model, process, prior_mean, prior_cov, robust=False):
+    """The estimator of a method name (as fg.track names them); Gaussian rows unless
+    ``robust`` is given (None: the default Huber threshold)."""
     kw = dict(model=model, process=process, prior_mean=prior_mean, prior_cov=prior_cov,
               robust=robust)
     if method == "smoother":
@@ -241,7 +244,7 @@ def test_monte_carlo_smoothing_consistency_with_rod(rod_model):
     for r in range(runs):
         times, truth, Z = _rod_recording(rod_model, process, prior_mean, prior_cov, T, dt, rng)
         series = GraphSmoother(model=rod_model, process=process, prior_mean=prior_mean,
-                               prior_cov=prior_cov).run(times, Z)
+                               prior_cov=prior_cov, robust=False).run(times, Z)
         e = series.mean - truth
         nees[r] = np.einsum("ti,tij,tj->t", e, np.linalg.inv(series.cov), e).mean()
         coverage[r] = np.mean(np.abs(e) <= 1.96 * series.std)
@@ -272,7 +275,7 @@ def test_faults_do_not_lose_track(rod_model, method):
     process = ProcessModel("random_walk", np.array([2e-3, 2e-2, 2e-2]) ** 2 / 0.02)
     prior_mean, prior_cov = np.array([0.1, 0.0, 0.0]), np.diag([0.05, 1.0, 1.0]) ** 2
     args = (rod_model, process, prior_mean, prior_cov)
-    series = make(method, *args, robust=1.345).run(t, Z)
+    series = make(method, *args, robust=None).run(t, Z)  # the default Huber loss
     err = np.abs(series.mean - truth)
     assert np.all((series.locations >= 0) & (series.locations <= L))
     np.testing.assert_array_equal(series.cov, np.swapaxes(series.cov, 1, 2))
@@ -283,8 +286,14 @@ def test_faults_do_not_lose_track(rod_model, method):
     assert np.all(err[others] < 5 * series.std[others]), (err / series.std).max(0)
     assert np.all(err[others, 0] < 3e-3) and np.all(err[others, 1:] < 3e-2)
     assert set(np.flatnonzero(series.rejected)) == {12, 13, 18, 40}
+    # the spike's row is counted as down-weighted; the total is the per-frame sum
+    down = series.diagnostics["downweighted_rows"]
+    assert down.shape == (len(t),) and down[33] >= 1
+    assert series.diagnostics["downweighted"] == down.sum()
+    assert series.diagnostics["robust"] == pytest.approx(1.345)
     # without the Huber loss the single grating spike pulls the estimate off
-    plain = make(method, *args).run(t, Z)
+    plain = make(method, *args, robust=False).run(t, Z)
+    assert plain.diagnostics["downweighted"] == 0 and plain.diagnostics["robust"] is None
     assert np.abs(plain.mean[33] - truth[33]).max() > 3 * err[33].max()
     assert not plain.rejected[18]
 
@@ -354,8 +363,10 @@ def test_invalid_input_raises_naming_the_argument():
     with pytest.raises(ValueError, match="process"):
         GraphSmoother(model=model, process=ProcessModel("random_walk", [1.0, 1.0]),
                       prior_mean=x0[:2], prior_cov=P0[:2, :2])
-    with pytest.raises(ValueError, match="robust"):
-        ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0, robust=-1.0)
+    for bad_robust in (-1.0, np.nan, True, "huber"):
+        with pytest.raises(ValueError, match="robust"):
+            ISAM2Tracker(model=model, process=process, prior_mean=x0, prior_cov=P0,
+                         robust=bad_robust)
     with pytest.raises(ValueError, match="lag"):
         FixedLagTracker(model=model, process=process, prior_mean=x0, prior_cov=P0, lag=0.0)
     smoother = GraphSmoother(model=model, process=process, prior_mean=x0, prior_cov=P0)
