@@ -89,6 +89,11 @@ FACTORIZATION = "QR"
 #: restores 95 % coverage (docs/estimators.md, benchmarks/bench_graph.py).
 DEFAULT_ROBUST = 1.345
 
+#: a frame in which more than this fraction of the rows would be down-weighted after its
+#: (robust) update gets Gaussian rows instead: gross errors are a minority of a frame's
+#: values, a majority means the track is off and must be pulled back
+MAJORITY = 0.5
+
 #: a row counts as down-weighted when its Huber weight is below this: its whitened
 #: residual exceeds k / DOWNWEIGHT = 4 k (5.4 σ at the default), which a Gaussian row
 #: does with probability 7e-8 — the count is of gross errors, not of noise
@@ -310,6 +315,13 @@ class _GraphProblem:
             lo[:k], hi[:k] = blo, bhi
         self.lo, self.hi = lo, hi
         self._noise_full = self._base_noise(np.arange(m))
+        # the weak prior of every frame's locations (see location_factor)
+        loc = (np.asarray(self.load_model.location_index(), dtype=np.int64) if k
+               else np.zeros(0, np.int64))
+        loc = loc[np.isfinite(lo[loc]) & np.isfinite(hi[loc])]
+        self._loc = loc
+        self._loc_mean = 0.5 * (lo[loc] + hi[loc])
+        self._loc_std = (hi[loc] - lo[loc]) / np.sqrt(12.0)
 
     # ---------------------------------------------------------------- noise models
     def _base_noise(self, rows: NDArray[np.int64]) -> gtsam.noiseModel.Base:
@@ -318,10 +330,11 @@ class _GraphProblem:
             return gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(np.diag(R)))
         return gtsam.noiseModel.Gaussian.Covariance(R)
 
-    def measurement_noise(self, rows: NDArray[np.int64]):
-        """(noise model given to the factor, its Gaussian base, Huber threshold or None)."""
+    def measurement_noise(self, rows: NDArray[np.int64], robust: bool = True):
+        """(noise model given to the factor, its Gaussian base, Huber threshold or None);
+        ``robust=False``: Gaussian rows for this frame whatever the problem's setting."""
         base = self._noise_full if rows.size == self.m else self._base_noise(rows)
-        if self.robust is None:
+        if self.robust is None or not robust:
             return base, base, None
         # Scalar scheme: Huber on each whitened row, so that one bad grating is
         # downweighted without discarding the rest of the frame
@@ -334,6 +347,25 @@ class _GraphProblem:
     def prior_factor(self) -> gtsam.NonlinearFactor:
         return gtsam.PriorFactorVector(_key(0), self.prior_mean,
                                        gtsam.noiseModel.Gaussian.Covariance(self.prior_cov))
+
+    def location_factor(self, k: int) -> gtsam.NonlinearFactor | None:
+        """A weak prior on frame k's load locations: the mean and standard deviation of
+        a location uniform over the rod (L/2, L/√12), or None without locations.
+
+        While a load's force is zero its location is unobservable and, with a tuned
+        (loose) process noise, free to drift to the base, where the measurement's
+        Jacobian vanishes: the track could not come back when the load reappears. The
+        prior holds it near the middle of the rod instead; where the location is
+        observed it weighs (σ / (L/√12))² ≈ 1e-4 of one frame's information."""
+        if self._loc.size == 0:
+            return None
+        A = np.zeros((self._loc.size, self.n_state))
+        A[np.arange(self._loc.size), self._loc] = 1.0 / self._loc_std
+        jf = gtsam.JacobianFactor(_key(k), A, self._loc_mean / self._loc_std,
+                                  gtsam.noiseModel.Unit.Create(self._loc.size))
+        zero = gtsam.Values()
+        zero.insert(_key(k), np.zeros(self.n_state))
+        return gtsam.LinearContainerFactor(jf, zero)  # linear: exact about any point
 
     def process_factor(self, k: int, dt: float) -> gtsam.NonlinearFactor:
         """Factor between x_{k-1} and x_k for a step of dt seconds."""
@@ -351,12 +383,13 @@ class _GraphProblem:
         # linearised about zero, the container's error is exactly ‖Li (x_k − F x_{k−1})‖²
         return gtsam.LinearContainerFactor(jf, zero)
 
-    def measurement_factor(self, ev: _Evaluator, k: int, z: NDArray[np.float64]):
+    def measurement_factor(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
+                           robust: bool = True):
         """(CustomFactor, rows, base noise, Huber k) for frame k, or None for a dropped frame."""
         rows = np.flatnonzero(np.isfinite(z))
         if rows.size == 0:
             return None
-        noise, base, hk = self.measurement_noise(rows)
+        noise, base, hk = self.measurement_noise(rows, robust)
         ev.register(k)
         fn = partial(_measurement_error, ev, k, _key(k), rows, z[rows].copy(), self.n_state)
         return gtsam.CustomFactor(noise, [_key(k)], fn), rows, base, hk
@@ -396,9 +429,24 @@ class _GraphProblem:
         nis, logdet = innovation_statistics(z[rows] - h[rows], S)
         return nis, log_likelihood(nis, logdet, rows.size)
 
+    def disagrees(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
+                  x: NDArray[np.float64]) -> bool:
+        """Whether most of frame k's rows would be down-weighted at state x (to first
+        order about the frame's last evaluation): then the frame is not a few gross
+        errors but the track is off (e.g. a load that reappears where the location
+        drifted while it was absent), and a robust loss would keep it off."""
+        if self.robust is None:
+            return False
+        rows = np.flatnonzero(np.isfinite(z))
+        if rows.size == 0:
+            return False
+        h = ev.linearised(k, np.clip(x[: self.n], self.lo, self.hi))
+        r = np.abs(self._base_noise(rows).whiten(h[rows] - z[rows]))
+        return bool(np.count_nonzero(r > self.robust / DOWNWEIGHT) > MAJORITY * rows.size)
+
     def iterated_update(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                         x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
-                        tol: NDArray[np.float64], max_iter: int):
+                        tol: NDArray[np.float64], max_iter: int, robust: bool = True):
         """Iterated EKF update of frame k (the core's ``iterated_condition``: Gauss–Newton
         on prediction + measurement, with Huber IRLS weights when robust).
 
@@ -432,7 +480,8 @@ class _GraphProblem:
         # updates here need neither log|S| nor the Joseph form
         _, last, x_lin, _ = iterated_condition(x_pred, P_pred, z[rows], linearise, R,
                                                max_iter=max_iter, converged=converged,
-                                               project=project, robust=self.robust,
+                                               project=project,
+                                               robust=self.robust if robust else None,
                                                joseph=False, statistics=False)
         return x_lin, project(last.mean), _symmetrise(last.cov)
 
@@ -553,8 +602,11 @@ class GraphSmoother:
         return self._p.names
 
     def _initial_trajectory(self, ev: _Evaluator, t: NDArray[np.float64],
-                            Z: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Forward EKF (first frame iterated) + RTS backward pass, (T, n_state)."""
+                            Z: NDArray[np.float64]):
+        """Forward EKF (first frame iterated) + RTS backward pass: the trajectory
+        (T, n_state) and the frames (T,) bool whose robust update left most rows
+        down-weighted (they were updated with Gaussian rows, and keep them in the graph:
+        see ``_GraphProblem.disagrees``)."""
         p = self._p
         T, ns = t.size, p.n_state
         xf = np.zeros((T, ns))
@@ -563,6 +615,7 @@ class GraphSmoother:
         Pp = np.zeros((T, ns, ns))
         Fs = np.zeros((T, ns, ns))
         x, P = p.prior_mean.copy(), p.prior_cov.copy()
+        off = np.zeros(T, bool)
         for k in range(T):
             if k:
                 dt = t[k] - t[k - 1]
@@ -571,10 +624,14 @@ class GraphSmoother:
             xp[k], Pp[k] = x, P
             # the first frame is iterated: its prior may be far from the measurement
             tol = 1e-3 * np.sqrt(np.diag(P))
-            _, x, P = p.iterated_update(ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
+            args = (ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
+            _, x, P = p.iterated_update(*args)
+            if p.disagrees(ev, k, Z[k], x):
+                off[k] = True
+                _, x, P = p.iterated_update(*args, robust=False)
             xf[k], Pf[k] = x, P
         xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
-        return p.clip_mean(xs)
+        return p.clip_mean(xs), off
 
     def run(self, times: ArrayLike, measurements: ArrayLike,
             initial: ArrayLike | None = None) -> EstimateSeries:
@@ -597,7 +654,9 @@ class GraphSmoother:
             "iterations" (Levenberg–Marquardt), "initial_error", "final_error" (cost),
             "n_evaluations" (model evaluations), "robust_weight" (T,), "robust" (the Huber
             threshold, None when off), "downweighted" (rows with a weight below
-            ``DOWNWEIGHT``) and "downweighted_rows" (T,) per frame, "seconds" and its
+            ``DOWNWEIGHT``) and "downweighted_rows" (T,) per frame, "robust_off" (T,)
+            bool (frames given Gaussian rows because most of their rows disagreed with
+            the seeding pass, more than ``MAJORITY``), "seconds" and its
             parts "seconds_initial", "seconds_optimize", "seconds_marginals".
         """
         p = self._p
@@ -606,20 +665,23 @@ class GraphSmoother:
         Z = _check_measurements("measurements", measurements, (T, p.m))
         start = _time.perf_counter()
         ev = _Evaluator(p.model, p.lo, p.hi, batch=True)
+        if initial is None:
+            x0, off = self._initial_trajectory(ev, t, Z)
+        else:
+            x0, off = _finite_array("initial", initial, (T, p.n_state)), np.zeros(T, bool)
         graph = gtsam.NonlinearFactorGraph()
         graph.add(p.prior_factor())
         meas: dict[int, tuple] = {}
         for k in range(T):
             if k:
                 graph.add(p.process_factor(k, t[k] - t[k - 1]))
-            mf = p.measurement_factor(ev, k, Z[k])
+            lf = p.location_factor(k)
+            if lf is not None:
+                graph.add(lf)
+            mf = p.measurement_factor(ev, k, Z[k], robust=not off[k])
             if mf is not None:
                 graph.add(mf[0])
                 meas[k] = mf
-        if initial is None:
-            x0 = self._initial_trajectory(ev, t, Z)
-        else:
-            x0 = _finite_array("initial", initial, (T, p.n_state))
         t_init = _time.perf_counter()
         values = gtsam.Values()
         for k in range(T):
@@ -643,7 +705,7 @@ class GraphSmoother:
             rejected[k] = weight[k] < REJECT_WEIGHT
         diagnostics = {"iterations": iterations, "converged": converged,
                        "robust": p.robust, "downweighted": int(down.sum()),
-                       "downweighted_rows": down,
+                       "downweighted_rows": down, "robust_off": off,
                        "initial_error": float(initial_error), "final_error": float(final_error),
                        "n_evaluations": ev.n_evaluations, "robust_weight": weight,
                        "seconds": _time.perf_counter() - start,
@@ -751,8 +813,10 @@ class _IncrementalTracker:
             state. Diagnostics: "nis", "log_likelihood" (of the innovation at the
             prediction; NaN for a dropped frame), "robust_weight", "downweighted" (rows
             of this frame with a Huber weight below ``DOWNWEIGHT`` at the filtered
-            estimate), "rejected", "relinearizations". The series of ``run`` sums them
-            in "downweighted" and keeps "downweighted_rows" (T,) and "robust".
+            estimate), "robust_off" (the frame got Gaussian rows: more than ``MAJORITY``
+            of them disagreed with its robust update), "rejected", "relinearizations".
+            The series of ``run`` sums the rows in "downweighted" and keeps
+            "downweighted_rows" (T,), "robust_off" (T,) and "robust".
         """
         p = self._p
         t = float(t)
@@ -772,17 +836,24 @@ class _IncrementalTracker:
             x_pred, P_pred = predict(self._x, self._P, p.process.transition(dt),
                                      p.process.noise(dt))
             graph.add(p.process_factor(k, dt))
+        lf = p.location_factor(k)
+        if lf is not None:
+            graph.add(lf)
         nis = loglik = np.nan
         inn = p.innovation(self._ev, k, zv, x_pred, P_pred)  # caches h, H at the prediction
         mf = None
-        if inn is not None:
-            nis, loglik = inn
-            mf = p.measurement_factor(self._ev, k, zv)
-            graph.add(mf[0])
         # linearise the new measurement where an iterated EKF update converges, so that
         # one iSAM2 update normally suffices
-        x_lin, _, _ = p.iterated_update(self._ev, k, zv, x_pred, P_pred,
-                                        self.relinearize_threshold, self.max_relinearizations + 1)
+        args = (self._ev, k, zv, x_pred, P_pred, self.relinearize_threshold,
+                self.max_relinearizations + 1)
+        x_lin, x_upd, _ = p.iterated_update(*args)
+        robust = not p.disagrees(self._ev, k, zv, x_upd)
+        if not robust:  # most rows disagree: a Gaussian frame pulls the track back
+            x_lin, _, _ = p.iterated_update(*args, robust=False)
+        if inn is not None:
+            nis, loglik = inn
+            mf = p.measurement_factor(self._ev, k, zv, robust)
+            graph.add(mf[0])
         values = gtsam.Values()
         values.insert(key, x_lin)
         self._update(graph, values, key, t)
@@ -803,7 +874,8 @@ class _IncrementalTracker:
         self._after_step(k, t)
         return Estimate(p.clip_mean(x), P, p.names, p.load_model, t,
                         {"nis": nis, "log_likelihood": loglik, "robust_weight": weight,
-                         "downweighted": down, "rejected": rejected,
+                         "downweighted": down, "robust_off": inn is not None and not robust,
+                         "rejected": rejected,
                          "relinearizations": n_relin})
 
     def _after_step(self, k: int, t: float) -> None:
@@ -817,6 +889,7 @@ class _IncrementalTracker:
         down = np.array([e.diagnostics["downweighted"] for e in estimates], dtype=np.int64)
         diagnostics = {"robust": p.robust, "downweighted": int(down.sum()),
                        "downweighted_rows": down,
+                       "robust_off": np.array([e.diagnostics["robust_off"] for e in estimates]),
                        "robust_weight": np.array([e.diagnostics["robust_weight"]
                                                   for e in estimates]),
                        "relinearizations": np.array([e.diagnostics["relinearizations"]
