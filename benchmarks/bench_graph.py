@@ -6,7 +6,11 @@ Tracks one point load on the default demo rod (Nitinol, L = 0.2 m, 20 stations,
 * iSAM2 and fixed-lag (0.1 s) step time, one frame per step (target ≤ 5 ms);
 * batch smoothing of a long recording (target: 10,000 frames ≤ 60 s), with its
   Levenberg–Marquardt iterations and model evaluations;
-* accuracy: force RMSE, location RMSE, and the coverage of the 95 % intervals.
+* accuracy: force RMSE, location RMSE, and the coverage of the 95 % intervals;
+* the robust default (Huber 1.345 per whitened row) against ``robust=False`` on clean
+  data (its efficiency cost) and under the fault model of issue 12 (a moving, rotating
+  point load, 10 % missing gratings, 5 % dropped frames, 1 % outlier values of 25–100 σ):
+  force RMSE in % of the largest force, 95 % coverage, rows down-weighted vs values hit.
 
 The baseline, measured in the same run, is one warm-started rod solve with Jacobian
 (``MeasurementModel.evaluate``), the unavoidable work per frame and linearisation.
@@ -23,7 +27,10 @@ import time
 import numpy as np
 
 import fbgfilter as fg
-from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
+from fbgfilter import metrics, simulate
+from fbgfilter.estimators import tracking
+from fbgfilter.estimators.graph import (DEFAULT_ROBUST, FixedLagTracker, GraphSmoother,
+                                        ISAM2Tracker)
 from fbgfilter.process import ProcessModel
 
 DT = 0.01
@@ -48,6 +55,51 @@ def accuracy(series, truth) -> dict:
             "coverage": float(np.mean(np.abs(e) <= 1.96 * series.std[:, :3]))}
 
 
+def robust_default(frames: int, rate: float, seed: int = 0) -> None:
+    """Clean vs faulty data, robust default vs robust=False, the three graph methods and
+    the EKF (gating) for reference; one tuned process per recording."""
+    rod = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
+    stations = np.linspace(0.005, 0.195, 20)
+    lm = fg.LoadModel(0.2, n_point=1)
+    times = np.arange(frames) / rate
+    truth = simulate.moving_point_load(times)
+    f_max = np.max(np.linalg.norm(truth[:, 1:], axis=1))
+    faults = dict(missing=0.1, dropout=0.05, component_outliers=0.01,
+                  outlier_scale=(25.0, 100.0))
+    print(f"\nrobust default (Huber {DEFAULT_ROBUST}) vs robust=False: moving_point_load, "
+          f"{frames} frames at {rate:g} Hz, seed {seed}")
+    print(f"{'data':<7} {'method':<10} {'robust':<7} {'F rmse %max':>11} {'cover95':>8} "
+          f"{'downweighted':>12} {'hit':>5} {'seconds':>8}")
+    clean_rmse: dict = {}
+    for name, kw in (("clean", {}), ("faulty", faults)):
+        rec = simulate.simulate_recording(rod, stations, lm, truth, times, SIGMA,
+                                          np.random.default_rng(seed), **kw)
+        process = tracking.choose_process(rec.sensor.model(lm, False), rec.times,
+                                          rec.sensor.model_measurements(rec.data)).process
+        hit = int(rec.outlier_mask.sum())
+        for method in ("ekf",) + tracking.GRAPH_METHODS:
+            for robust in ((None,) if method == "ekf" else (None, False)):
+                opts = {"lag": LAG} if method == "fixed-lag" else {}
+                if method != "ekf":
+                    opts["robust"] = robust
+                t0 = time.perf_counter()
+                series = fg.track(rec.sensor, rec.times, rec.data, loads=lm, method=method,
+                                  process=process, **opts)
+                sec = time.perf_counter() - t0
+                acc = metrics.score(series, truth)
+                rmse = 100 * acc.force_rmse / f_max
+                label = "gate" if method == "ekf" else ("default" if robust is None else "off")
+                down = series.diagnostics.get("downweighted", "")
+                if name == "clean":
+                    clean_rmse[(method, label)] = rmse
+                print(f"{name:<7} {method:<10} {label:<7} {rmse:>11.3f} "
+                      f"{100 * acc.coverage:>7.1f}% {down!s:>12} {hit:>5} {sec:>8.2f}")
+    for method in tracking.GRAPH_METHODS:
+        on, off = clean_rmse[(method, "default")], clean_rmse[(method, "off")]
+        print(f"clean-data cost of the robust default, {method}: force RMSE "
+              f"{on:.4f} % vs {off:.4f} % of max ({100 * (on / off - 1):+.1f} %)")
+
+
 def time_online(tracker, t, Z) -> np.ndarray:
     """Wall time of every step, s."""
     tracker.reset()
@@ -67,10 +119,14 @@ def main() -> None:
     ap.add_argument("--batch-repeats", type=int, default=1)
     ap.add_argument("--long-frames", type=int, default=5000,
                     help="one long iSAM2 run: step time grows with the states kept")
+    ap.add_argument("--robust-frames", type=int, default=1000,
+                    help="frames of the robust-default comparison (at --robust-rate Hz)")
+    ap.add_argument("--robust-rate", type=float, default=100.0)
     ap.add_argument("--quick", action="store_true", help="small sizes (smoke run)")
     args = ap.parse_args()
     if args.quick:
         args.frames, args.online_frames, args.repeats, args.long_frames = 500, 200, 1, 0
+        args.robust_frames, args.robust_rate = 400, 50.0
 
     rod = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=60e9)
     sensor = fg.Sensor(rod, np.linspace(0.005, 0.195, 20), noise_std=SIGMA)
@@ -152,6 +208,7 @@ def main() -> None:
             accs = (f"{1e3 * acc['force_rmse']:>10.3f} {1e3 * acc['location_rmse']:>10.4f} "
                     f"{acc['coverage']:>8.3f}")
         print(f"{name:<24} {text:<48} {ratio:>12.1f} {accs}  {notes}")
+    robust_default(args.robust_frames, args.robust_rate)
 
 
 if __name__ == "__main__":

@@ -228,18 +228,34 @@ def test_ramp_with_a_load_that_stops(ramp, method):
     assert metrics.score(series, sim.truth).force_rmse <= 1.5 * f_ref
 
 
-@pytest.mark.parametrize("method", tracking.GRAPH_METHODS)
-def test_load_that_goes_to_zero(method):
-    """A load whose force is exactly zero for a while (its location is then unobservable,
-    held only by the process model), with the constant-velocity model."""
+@pytest.fixture(scope="module")
+def vanishing():
+    """"appear-disappear": a load whose force is exactly zero for a while (its location
+    is then unobservable, held only by the process model), then reappears elsewhere;
+    both process kinds tuned once each. With the tuned random walk (location density at
+    ~1e2 m²/s) the fixed-lag smoother's location used to drift to the base and stay
+    there (force RMSE 60 % of max)."""
     sim = sc.simulate_scenario("appear-disappear", rng=np.random.default_rng(1), frames=150,
                                rate=100.0)
+    model = sim.sensor.model(sim.load_model, False)
+    Z = sim.sensor.model_measurements(sim.data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        procs = {kind: tracking.choose_process(model, sim.times, Z, process=kind).process
+                 for kind in ("constant_velocity", "random_walk")}
+    return sim, procs
+
+
+@pytest.mark.parametrize("kind", ["constant_velocity", "random_walk"])
+@pytest.mark.parametrize("method", tracking.GRAPH_METHODS)
+def test_load_that_goes_to_zero(vanishing, method, kind):
+    sim, procs = vanishing
     assert np.min(np.linalg.norm(sim.truth[:, 1:], axis=1)) == 0.0
-    for process in ("constant_velocity", "random_walk"):
-        series = _track(sim, method, process=process)
-        assert np.all(np.isfinite(series.mean)) and np.all(np.isfinite(series.cov))
-        f_max = np.max(np.linalg.norm(sim.truth[:, 1:], axis=1))
-        assert metrics.score(series, sim.truth).force_rmse <= 0.02 * f_max
+    series = _track(sim, method, process=procs[kind])
+    assert np.all(np.isfinite(series.mean)) and np.all(np.isfinite(series.cov))
+    # the EKF (gating, re-acquisition) reaches ~0.25 % of max here
+    f_max = np.max(np.linalg.norm(sim.truth[:, 1:], axis=1))
+    assert metrics.score(series, sim.truth).force_rmse <= 0.01 * f_max
 
 
 def test_cli_ramp_isam2(tmp_path):

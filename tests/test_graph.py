@@ -13,7 +13,8 @@ import pytest
 from scipy import optimize, stats
 
 import fbgfilter as fg
-from fbgfilter.estimators.graph import FixedLagTracker, GraphSmoother, ISAM2Tracker
+from fbgfilter.estimators.graph import (DEFAULT_ROBUST, FixedLagTracker, GraphSmoother,
+                                        ISAM2Tracker)
 from fbgfilter.process import ProcessModel
 
 try:  # tests/ importable as a (namespace) package
@@ -290,7 +291,7 @@ def test_faults_do_not_lose_track(rod_model, method):
     down = series.diagnostics["downweighted_rows"]
     assert down.shape == (len(t),) and down[33] >= 1
     assert series.diagnostics["downweighted"] == down.sum()
-    assert series.diagnostics["robust"] == pytest.approx(1.345)
+    assert series.diagnostics["robust"] == DEFAULT_ROBUST
     # without the Huber loss the single grating spike pulls the estimate off
     plain = make(method, *args, robust=False).run(t, Z)
     assert plain.diagnostics["downweighted"] == 0 and plain.diagnostics["robust"] is None

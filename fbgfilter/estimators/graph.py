@@ -65,7 +65,7 @@ from .._validate import check_covariance
 from .._validate import check_times as _check_times
 from .gaussian import (innovation_statistics, iterated_condition, log_likelihood, predict,
                        rts_smooth)
-from .sequential import model_noise_cov, state_names
+from .sequential import DEFAULT_MAX_REJECTIONS, model_noise_cov, state_names
 
 __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
 
@@ -83,20 +83,25 @@ FACTORIZATION = "QR"
 
 
 #: Huber threshold of every factor graph unless told otherwise (``robust=None``), in
-#: standard deviations of a whitened measurement row: 95 % efficiency on Gaussian rows
-#: (the classical choice), weight k / |r| beyond it. Measured on clean data it raises the
-#: smoother's force RMSE by a few per cent; under 1 % outlier components at 25–100 σ it
-#: restores 95 % coverage (docs/estimators.md, benchmarks/bench_graph.py).
-DEFAULT_ROBUST = 1.345
+#: standard deviations of a whitened measurement row; a row beyond it gets the weight
+#: k / |r|. Measured (benchmarks/bench_graph.py, docs/estimators.md): on clean data 3.0
+#: costs nothing (force RMSE within 0.3 % of the Gaussian smoother's; 1.345 costs 3 %);
+#: under 1 % outlier values of 25–100 σ the smoother's force RMSE falls from 0.6 % to
+#: 0.09 % of the largest force and its 95 % coverage rises from 48 % to 97 % (1.345:
+#: 98.5 %, over-covering, because it also down-weights ~18 % of the good rows).
+DEFAULT_ROBUST = 3.0
 
-#: a frame in which more than this fraction of the rows would be down-weighted after its
-#: (robust) update gets Gaussian rows instead: gross errors are a minority of a frame's
-#: values, a majority means the track is off and must be pulled back
+#: a frame disagrees when more than this fraction of its rows would be down-weighted
+#: after its (robust) update. Gross errors are a minority of a frame's values; a frame
+#: that follows ``LOST_FRAMES`` − 1 disagreeing frames with data means the track is off
+#: (as the Kalman filters' "track lost"), and it gets Gaussian rows to pull it back. A
+#: single corrupted frame stays down-weighted.
 MAJORITY = 0.5
+LOST_FRAMES = DEFAULT_MAX_REJECTIONS
 
 #: a row counts as down-weighted when its Huber weight is below this: its whitened
-#: residual exceeds k / DOWNWEIGHT = 4 k (5.4 σ at the default), which a Gaussian row
-#: does with probability 7e-8 — the count is of gross errors, not of noise
+#: residual exceeds k / DOWNWEIGHT = 4 k (12 σ at the default), which a Gaussian row
+#: practically never does — the count is of gross errors, not of noise
 DOWNWEIGHT = 0.25
 
 
@@ -567,7 +572,7 @@ class GraphSmoother:
     robust : float, False or None
         Huber threshold k, in standard deviations of a whitened measurement row: each
         row whose whitened residual r exceeds k gets the weight k / |r|. None (default):
-        ``DEFAULT_ROBUST`` = 1.345; False or 0: Gaussian rows. A row whose weight at the
+        ``DEFAULT_ROBUST`` = 3.0; False or 0: Gaussian rows. A row whose weight at the
         estimate is below ``DOWNWEIGHT`` (|r| > 4 k) is counted in the diagnostics
         "downweighted" (total) and "downweighted_rows" (per frame); a frame whose mean
         row weight is below ``REJECT_WEIGHT`` is reported as rejected.
@@ -604,9 +609,9 @@ class GraphSmoother:
     def _initial_trajectory(self, ev: _Evaluator, t: NDArray[np.float64],
                             Z: NDArray[np.float64]):
         """Forward EKF (first frame iterated) + RTS backward pass: the trajectory
-        (T, n_state) and the frames (T,) bool whose robust update left most rows
-        down-weighted (they were updated with Gaussian rows, and keep them in the graph:
-        see ``_GraphProblem.disagrees``)."""
+        (T, n_state) and the frames (T,) bool updated with Gaussian rows, which keep
+        them in the graph: those ending a run of ``LOST_FRAMES`` or more disagreeing
+        frames (``_GraphProblem.disagrees``)."""
         p = self._p
         T, ns = t.size, p.n_state
         xf = np.zeros((T, ns))
@@ -616,6 +621,7 @@ class GraphSmoother:
         Fs = np.zeros((T, ns, ns))
         x, P = p.prior_mean.copy(), p.prior_cov.copy()
         off = np.zeros(T, bool)
+        disagreeing = 0
         for k in range(T):
             if k:
                 dt = t[k] - t[k - 1]
@@ -626,9 +632,11 @@ class GraphSmoother:
             tol = 1e-3 * np.sqrt(np.diag(P))
             args = (ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
             _, x, P = p.iterated_update(*args)
-            if p.disagrees(ev, k, Z[k], x):
-                off[k] = True
-                _, x, P = p.iterated_update(*args, robust=False)
+            if np.any(np.isfinite(Z[k])):
+                disagreeing = disagreeing + 1 if p.disagrees(ev, k, Z[k], x) else 0
+                if disagreeing >= LOST_FRAMES:
+                    off[k] = True
+                    _, x, P = p.iterated_update(*args, robust=False)
             xf[k], Pf[k] = x, P
         xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
         return p.clip_mean(xs), off
@@ -655,8 +663,9 @@ class GraphSmoother:
             "n_evaluations" (model evaluations), "robust_weight" (T,), "robust" (the Huber
             threshold, None when off), "downweighted" (rows with a weight below
             ``DOWNWEIGHT``) and "downweighted_rows" (T,) per frame, "robust_off" (T,)
-            bool (frames given Gaussian rows because most of their rows disagreed with
-            the seeding pass, more than ``MAJORITY``), "seconds" and its
+            bool (frames given Gaussian rows: the seeding pass met ``LOST_FRAMES`` or more
+            consecutive frames in which more than ``MAJORITY`` of the rows disagreed),
+            "seconds" and its
             parts "seconds_initial", "seconds_optimize", "seconds_marginals".
         """
         p = self._p
@@ -776,6 +785,7 @@ class _IncrementalTracker:
         self._t_last: float | None = None
         self._x: NDArray[np.float64] | None = None
         self._P: NDArray[np.float64] | None = None
+        self._disagreeing = 0  # consecutive frames with data that disagree
         self._new_solver()
 
     # the solver-specific part ------------------------------------------------
@@ -813,8 +823,10 @@ class _IncrementalTracker:
             state. Diagnostics: "nis", "log_likelihood" (of the innovation at the
             prediction; NaN for a dropped frame), "robust_weight", "downweighted" (rows
             of this frame with a Huber weight below ``DOWNWEIGHT`` at the filtered
-            estimate), "robust_off" (the frame got Gaussian rows: more than ``MAJORITY``
-            of them disagreed with its robust update), "rejected", "relinearizations".
+            estimate), "robust_off" (the frame got Gaussian rows: it is the
+            ``LOST_FRAMES``-th or later consecutive frame in which more than ``MAJORITY``
+            of the rows disagreed with the robust update), "rejected",
+            "relinearizations".
             The series of ``run`` sums the rows in "downweighted" and keeps
             "downweighted_rows" (T,), "robust_off" (T,) and "robust".
         """
@@ -847,9 +859,12 @@ class _IncrementalTracker:
         args = (self._ev, k, zv, x_pred, P_pred, self.relinearize_threshold,
                 self.max_relinearizations + 1)
         x_lin, x_upd, _ = p.iterated_update(*args)
-        robust = not p.disagrees(self._ev, k, zv, x_upd)
-        if not robust:  # most rows disagree: a Gaussian frame pulls the track back
-            x_lin, _, _ = p.iterated_update(*args, robust=False)
+        robust = True
+        if np.any(np.isfinite(zv)):
+            self._disagreeing = self._disagreeing + 1 if p.disagrees(self._ev, k, zv, x_upd) else 0
+            if self._disagreeing >= LOST_FRAMES:  # the track is off: pull it back
+                robust = False
+                x_lin, _, _ = p.iterated_update(*args, robust=False)
         if inn is not None:
             nis, loglik = inn
             mf = p.measurement_factor(self._ev, k, zv, robust)

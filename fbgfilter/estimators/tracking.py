@@ -151,7 +151,7 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
         no gating.
     robust : float, False or None
         Huber threshold of the factor graphs, in standard deviations of a whitened
-        measurement row; None: the default (``graph.DEFAULT_ROBUST`` = 1.345); False
+        measurement row; None: the default (``graph.DEFAULT_ROBUST`` = 3.0); False
         (or 0): no robust loss (Gaussian rows). Any value other than None is an error
         for the Kalman filters, which gate instead.
     lag : float, optional
@@ -234,7 +234,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         gating. Not for the factor graphs (ValueError).
     robust : float, False or None
         Huber threshold of the factor graphs in whitened standard deviations; None:
-        the default 1.345 (every graph method is robust to gross errors of single
+        the default 3.0 (every graph method is robust to gross errors of single
         values; the series' diagnostics "downweighted" counts the measurement rows
         whose Huber weight ended below 0.25, "downweighted_rows" per frame); False or
         0: Gaussian rows. Not for the Kalman filters (ValueError), which gate instead.
