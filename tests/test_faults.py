@@ -268,3 +268,14 @@ def test_cli_ramp_isam2(tmp_path):
     assert cli.main(["estimate", str(rec), "--config", str(rec.with_suffix(".toml")),
                      "--method", "isam2", "--out", str(out), "--quiet"]) == 0
     assert out.exists() and time.perf_counter() - t0 < 30
+
+
+def test_recording_outlier_mask_is_optional_and_checked():
+    rec = sc.simulate_scenario(rng=np.random.default_rng(0), frames=4)
+    assert rec.outlier_mask.shape == rec.data.shape and not rec.outlier_mask.any()
+    bare = fg.Recording(times=rec.times, data=rec.data, level="curvature")
+    assert bare.outlier_mask is None  # a file, or older code: not known
+    with pytest.raises(ValueError, match="outlier_mask must have the shape of data"):
+        fg.Recording(times=rec.times, data=rec.data, level="curvature",
+                     outlier_mask=np.zeros((4, 3), bool))
+    assert not rec.outlier_mask.flags.writeable
