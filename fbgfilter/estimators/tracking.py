@@ -132,7 +132,7 @@ def _method_options(method: str, gate: float | bool | None, robust: float | bool
 
 def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
                  prior_cov: ArrayLike, gate: float | bool | None = None,
-                 robust: float | None = None, lag: float | None = None,
+                 robust: float | bool | None = None, lag: float | None = None,
                  **method_kwargs: Any):
     """The tracker of a :func:`track` method name.
 
