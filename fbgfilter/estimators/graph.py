@@ -92,10 +92,11 @@ FACTORIZATION = "QR"
 DEFAULT_ROBUST = 3.0
 
 #: a frame disagrees when more than this fraction of its rows would be down-weighted
-#: after its (robust) update. Gross errors are a minority of a frame's values; a frame
-#: that follows ``LOST_FRAMES`` − 1 disagreeing frames with data means the track is off
-#: (as the Kalman filters' "track lost"), and it gets Gaussian rows to pull it back. A
-#: single corrupted frame stays down-weighted.
+#: after its (robust) update. Gross errors are a minority of a frame's values: a
+#: disagreeing frame is a corrupted one and is gated (no measurement factor, as the
+#: Kalman filters' NIS gate) — unless it follows ``LOST_FRAMES`` − 1 disagreeing frames
+#: with data: then the track is off (the Kalman filters' "track lost") and the frame
+#: gets Gaussian rows to pull it back.
 MAJORITY = 0.5
 LOST_FRAMES = DEFAULT_MAX_REJECTIONS
 
@@ -621,6 +622,7 @@ class GraphSmoother:
         Fs = np.zeros((T, ns, ns))
         x, P = p.prior_mean.copy(), p.prior_cov.copy()
         off = np.zeros(T, bool)
+        gated = np.zeros(T, bool)
         disagreeing = 0
         for k in range(T):
             if k:
@@ -637,9 +639,12 @@ class GraphSmoother:
                 if disagreeing >= LOST_FRAMES:
                     off[k] = True
                     _, x, P = p.iterated_update(*args, robust=False)
+                elif disagreeing:  # a corrupted frame: gated, as the Kalman filters do
+                    gated[k] = True
+                    x, P = xp[k], Pp[k]
             xf[k], Pf[k] = x, P
         xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
-        return p.clip_mean(xs), off
+        return p.clip_mean(xs), off, gated
 
     def run(self, times: ArrayLike, measurements: ArrayLike,
             initial: ArrayLike | None = None) -> EstimateSeries:
@@ -675,9 +680,10 @@ class GraphSmoother:
         start = _time.perf_counter()
         ev = _Evaluator(p.model, p.lo, p.hi, batch=True)
         if initial is None:
-            x0, off = self._initial_trajectory(ev, t, Z)
+            x0, off, gated = self._initial_trajectory(ev, t, Z)
         else:
-            x0, off = _finite_array("initial", initial, (T, p.n_state)), np.zeros(T, bool)
+            x0 = _finite_array("initial", initial, (T, p.n_state))
+            off, gated = np.zeros(T, bool), np.zeros(T, bool)
         graph = gtsam.NonlinearFactorGraph()
         graph.add(p.prior_factor())
         meas: dict[int, tuple] = {}
@@ -687,7 +693,7 @@ class GraphSmoother:
             lf = p.location_factor(k)
             if lf is not None:
                 graph.add(lf)
-            mf = p.measurement_factor(ev, k, Z[k], robust=not off[k])
+            mf = None if gated[k] else p.measurement_factor(ev, k, Z[k], robust=not off[k])
             if mf is not None:
                 graph.add(mf[0])
                 meas[k] = mf
@@ -712,9 +718,11 @@ class GraphSmoother:
             h, _ = ev.at(k, mean[k, : p.n], result)
             weight[k], down[k] = p.robust_weight(base, hk, h[rows] - Z[k, rows])
             rejected[k] = weight[k] < REJECT_WEIGHT
+        weight[gated] = 0.0  # every row of a gated frame counts as down-weighted
+        down[gated] = np.isfinite(Z[gated]).sum(axis=1)
         diagnostics = {"iterations": iterations, "converged": converged,
                        "robust": p.robust, "downweighted": int(down.sum()),
-                       "downweighted_rows": down, "robust_off": off,
+                       "downweighted_rows": down, "robust_off": off, "gated": gated,
                        "initial_error": float(initial_error), "final_error": float(final_error),
                        "n_evaluations": ev.n_evaluations, "robust_weight": weight,
                        "seconds": _time.perf_counter() - start,
@@ -859,14 +867,17 @@ class _IncrementalTracker:
         args = (self._ev, k, zv, x_pred, P_pred, self.relinearize_threshold,
                 self.max_relinearizations + 1)
         x_lin, x_upd, _ = p.iterated_update(*args)
-        robust = True
+        robust, gated = True, False
         if np.any(np.isfinite(zv)):
             self._disagreeing = self._disagreeing + 1 if p.disagrees(self._ev, k, zv, x_upd) else 0
             if self._disagreeing >= LOST_FRAMES:  # the track is off: pull it back
                 robust = False
                 x_lin, _, _ = p.iterated_update(*args, robust=False)
+            elif self._disagreeing:  # a corrupted frame: gated, as the Kalman filters do
+                gated, x_lin = True, x_pred
         if inn is not None:
             nis, loglik = inn
+        if inn is not None and not gated:
             mf = p.measurement_factor(self._ev, k, zv, robust)
             graph.add(mf[0])
         values = gtsam.Values()
@@ -879,7 +890,9 @@ class _IncrementalTracker:
             n_relin += 1
         x, P = self._estimate(key)
         weight, down = 1.0, 0
-        if inn is not None:
+        if gated:  # every row counts as down-weighted
+            weight, down = 0.0, int(np.count_nonzero(np.isfinite(zv)))
+        elif inn is not None:
             _, rows, base, hk = mf
             # residual at the estimate, to first order about the last linearisation point
             h = self._ev.linearised(k, np.clip(x[: p.n], p.lo, p.hi))
@@ -890,6 +903,7 @@ class _IncrementalTracker:
         return Estimate(p.clip_mean(x), P, p.names, p.load_model, t,
                         {"nis": nis, "log_likelihood": loglik, "robust_weight": weight,
                          "downweighted": down, "robust_off": inn is not None and not robust,
+                         "gated": gated,
                          "rejected": rejected,
                          "relinearizations": n_relin})
 
@@ -905,6 +919,7 @@ class _IncrementalTracker:
         diagnostics = {"robust": p.robust, "downweighted": int(down.sum()),
                        "downweighted_rows": down,
                        "robust_off": np.array([e.diagnostics["robust_off"] for e in estimates]),
+                       "gated": np.array([e.diagnostics["gated"] for e in estimates]),
                        "robust_weight": np.array([e.diagnostics["robust_weight"]
                                                   for e in estimates]),
                        "relinearizations": np.array([e.diagnostics["relinearizations"]
