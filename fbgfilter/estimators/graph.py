@@ -13,8 +13,9 @@ same graph over a recording of T frames:
 * one ``CustomFactor`` per frame for the rod measurement, with the residual
   h(θ_k)[rows] − z_k[rows] over the finite rows only (a frame whose rows are all NaN
   is a dropped frame and gets no factor) and the exact Jacobian of the measurement
-  model; optionally with a Huber loss on each whitened row (gtsam's ``Scalar``
-  reweighting), so that one bad grating is downweighted without losing the frame.
+  model; by default with a Huber loss on each whitened row (gtsam's ``Scalar``
+  reweighting, threshold ``DEFAULT_ROBUST``), so that one bad value is downweighted
+  without losing the rest of the frame.
 
 Performance. The rod is solved once per frame and linearisation point, h and H
 together, warm-started from the frame's previous base moment. gtsam passes a
@@ -64,12 +65,69 @@ from .._validate import check_covariance
 from .._validate import check_times as _check_times
 from .gaussian import (innovation_statistics, iterated_condition, log_likelihood, predict,
                        rts_smooth)
-from .sequential import model_noise_cov, state_names
+from .sequential import DEFAULT_MAX_REJECTIONS, model_noise_cov, state_names
 
 __all__ = ["GraphSmoother", "ISAM2Tracker", "FixedLagTracker"]
 
 #: frames whose mean Huber weight over their rows falls below this are reported rejected
 REJECT_WEIGHT = 0.5
+
+#: Every elimination (iSAM2, the fixed-lag smoother, the batch smoother's steps and its
+#: marginals) factorises the whitened Jacobian by QR, never the information matrix by
+#: Cholesky. A tuned process noise can be ~1e-15 of a prior variance on the same
+#: component (a load that does not move drives the location factor to the tuner's bound;
+#: the rate prior is wide): the information matrix then spans more than double
+#: precision and Cholesky meets a zero or negative pivot ("Indeterminate linear system
+#: ... x0", issue 12), while QR needs only the square root of that range.
+FACTORIZATION = "QR"
+
+
+#: Huber threshold of every factor graph unless told otherwise (``robust=None``), in
+#: standard deviations of a whitened measurement row; a row beyond it gets the weight
+#: k / |r|. Measured (benchmarks/bench_graph.py, docs/estimators.md): on clean data 3.0
+#: costs nothing (force RMSE within 0.3 % of the Gaussian smoother's; 1.345 costs 3 %);
+#: under 1 % outlier values of 25–100 σ the smoother's force RMSE falls from 0.6 % to
+#: 0.09 % of the largest force and its 95 % coverage rises from 48 % to 97 % (1.345:
+#: 98.5 %, over-covering, because it also down-weights ~18 % of the good rows).
+DEFAULT_ROBUST = 3.0
+
+#: a frame disagrees when more than this fraction of its rows would be down-weighted
+#: after its (robust) update. Gross errors are a minority of a frame's values: a
+#: disagreeing frame is a corrupted one and is gated (no measurement factor, as the
+#: Kalman filters' NIS gate) — unless it follows ``LOST_FRAMES`` − 1 disagreeing frames
+#: with data: then the track is off (the Kalman filters' "track lost") and the frame
+#: gets Gaussian rows to pull it back.
+MAJORITY = 0.5
+LOST_FRAMES = DEFAULT_MAX_REJECTIONS
+
+#: a row counts as down-weighted when its Huber weight is below this: its whitened
+#: residual exceeds k / DOWNWEIGHT = 4 k (12 σ at the default), which a Gaussian row
+#: practically never does — the count is of gross errors, not of noise
+DOWNWEIGHT = 0.25
+
+
+def robust_threshold(robust: float | bool | None) -> float | None:
+    """The Huber threshold of a factor graph from its ``robust`` option.
+
+    None: :data:`DEFAULT_ROBUST`; False or 0: no robust loss (Gaussian rows, returns
+    None); a positive number: that threshold (whitened standard deviations).
+    """
+    if robust is None:
+        return DEFAULT_ROBUST
+    if robust is False or (not isinstance(robust, bool) and robust == 0):
+        return None
+    if robust is True:
+        raise ValueError("robust=True is ambiguous: pass None for the default Huber threshold "
+                         f"({DEFAULT_ROBUST}), a positive threshold, or False to switch it off")
+    try:
+        k = float(robust)
+    except (TypeError, ValueError):
+        raise ValueError(f"robust must be a positive Huber threshold, None (default "
+                         f"{DEFAULT_ROBUST}) or False (off), got {robust!r}") from None
+    if not (np.isfinite(k) and k > 0):
+        raise ValueError(f"robust must be a positive Huber threshold, None (default "
+                         f"{DEFAULT_ROBUST}) or False (off), got {robust!r}")
+    return k
 
 
 def _key(k: int) -> int:
@@ -237,7 +295,7 @@ class _GraphProblem:
     """Validated problem definition shared by the three estimators."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None) -> None:
+                 prior_cov: ArrayLike, robust: float | bool | None) -> None:
         if not isinstance(process, ProcessModel):
             raise ValueError(f"process must be a ProcessModel, got {type(process).__name__}")
         n = int(model.n_params)
@@ -252,11 +310,7 @@ class _GraphProblem:
         self.prior_mean = _finite_array("prior_mean", prior_mean, (ns,))
         self.prior_cov = check_covariance("prior_cov", prior_cov, ns)
         self.noise_cov = model_noise_cov(model)
-        if robust is not None:
-            robust = float(robust)
-            if not (np.isfinite(robust) and robust > 0):
-                raise ValueError(f"robust must be a positive Huber threshold or None, got {robust}")
-        self.robust = robust
+        self.robust = robust_threshold(robust)
         self.names = state_names(model.names, process)
         self.load_model = model.load_model
         lo = np.full(n, -np.inf)
@@ -267,6 +321,13 @@ class _GraphProblem:
             lo[:k], hi[:k] = blo, bhi
         self.lo, self.hi = lo, hi
         self._noise_full = self._base_noise(np.arange(m))
+        # the weak prior of every frame's locations (see location_factor)
+        loc = (np.asarray(self.load_model.location_index(), dtype=np.int64) if k
+               else np.zeros(0, np.int64))
+        loc = loc[np.isfinite(lo[loc]) & np.isfinite(hi[loc])]
+        self._loc = loc
+        self._loc_mean = 0.5 * (lo[loc] + hi[loc])
+        self._loc_std = (hi[loc] - lo[loc]) / np.sqrt(12.0)
 
     # ---------------------------------------------------------------- noise models
     def _base_noise(self, rows: NDArray[np.int64]) -> gtsam.noiseModel.Base:
@@ -275,10 +336,11 @@ class _GraphProblem:
             return gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(np.diag(R)))
         return gtsam.noiseModel.Gaussian.Covariance(R)
 
-    def measurement_noise(self, rows: NDArray[np.int64]):
-        """(noise model given to the factor, its Gaussian base, Huber threshold or None)."""
+    def measurement_noise(self, rows: NDArray[np.int64], robust: bool = True):
+        """(noise model given to the factor, its Gaussian base, Huber threshold or None);
+        ``robust=False``: Gaussian rows for this frame whatever the problem's setting."""
         base = self._noise_full if rows.size == self.m else self._base_noise(rows)
-        if self.robust is None:
+        if self.robust is None or not robust:
             return base, base, None
         # Scalar scheme: Huber on each whitened row, so that one bad grating is
         # downweighted without discarding the rest of the frame
@@ -291,6 +353,25 @@ class _GraphProblem:
     def prior_factor(self) -> gtsam.NonlinearFactor:
         return gtsam.PriorFactorVector(_key(0), self.prior_mean,
                                        gtsam.noiseModel.Gaussian.Covariance(self.prior_cov))
+
+    def location_factor(self, k: int) -> gtsam.NonlinearFactor | None:
+        """A weak prior on frame k's load locations: the mean and standard deviation of
+        a location uniform over the rod (L/2, L/√12), or None without locations.
+
+        While a load's force is zero its location is unobservable and, with a tuned
+        (loose) process noise, free to drift to the base, where the measurement's
+        Jacobian vanishes: the track could not come back when the load reappears. The
+        prior holds it near the middle of the rod instead; where the location is
+        observed it weighs (σ / (L/√12))² ≈ 1e-4 of one frame's information."""
+        if self._loc.size == 0:
+            return None
+        A = np.zeros((self._loc.size, self.n_state))
+        A[np.arange(self._loc.size), self._loc] = 1.0 / self._loc_std
+        jf = gtsam.JacobianFactor(_key(k), A, self._loc_mean / self._loc_std,
+                                  gtsam.noiseModel.Unit.Create(self._loc.size))
+        zero = gtsam.Values()
+        zero.insert(_key(k), np.zeros(self.n_state))
+        return gtsam.LinearContainerFactor(jf, zero)  # linear: exact about any point
 
     def process_factor(self, k: int, dt: float) -> gtsam.NonlinearFactor:
         """Factor between x_{k-1} and x_k for a step of dt seconds."""
@@ -308,12 +389,13 @@ class _GraphProblem:
         # linearised about zero, the container's error is exactly ‖Li (x_k − F x_{k−1})‖²
         return gtsam.LinearContainerFactor(jf, zero)
 
-    def measurement_factor(self, ev: _Evaluator, k: int, z: NDArray[np.float64]):
+    def measurement_factor(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
+                           robust: bool = True):
         """(CustomFactor, rows, base noise, Huber k) for frame k, or None for a dropped frame."""
         rows = np.flatnonzero(np.isfinite(z))
         if rows.size == 0:
             return None
-        noise, base, hk = self.measurement_noise(rows)
+        noise, base, hk = self.measurement_noise(rows, robust)
         ev.register(k)
         fn = partial(_measurement_error, ev, k, _key(k), rows, z[rows].copy(), self.n_state)
         return gtsam.CustomFactor(noise, [_key(k)], fn), rows, base, hk
@@ -331,13 +413,14 @@ class _GraphProblem:
         J[:, : self.n] = H
         return J
 
-    def robust_weight(self, base, hk: float | None, e: NDArray[np.float64]) -> float:
-        """Mean Huber weight of a frame's whitened rows at residual e (1.0 without a
-        robust loss)."""
+    def robust_weight(self, base, hk: float | None, e: NDArray[np.float64]) -> tuple[float, int]:
+        """(mean Huber weight of a frame's whitened rows at residual e, number of rows
+        with a weight below ``DOWNWEIGHT``); (1.0, 0) without a robust loss."""
         if hk is None:
-            return 1.0
+            return 1.0, 0
         r = np.abs(base.whiten(e))
-        return float(np.mean(np.minimum(1.0, hk / np.maximum(r, 1e-300))))
+        w = np.minimum(1.0, hk / np.maximum(r, 1e-300))
+        return float(np.mean(w)), int(np.count_nonzero(w < DOWNWEIGHT))
 
     def innovation(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                    x_pred: NDArray[np.float64], P_pred: NDArray[np.float64]):
@@ -352,9 +435,24 @@ class _GraphProblem:
         nis, logdet = innovation_statistics(z[rows] - h[rows], S)
         return nis, log_likelihood(nis, logdet, rows.size)
 
+    def disagrees(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
+                  x: NDArray[np.float64]) -> bool:
+        """Whether most of frame k's rows would be down-weighted at state x (to first
+        order about the frame's last evaluation): then the frame is not a few gross
+        errors but the track is off (e.g. a load that reappears where the location
+        drifted while it was absent), and a robust loss would keep it off."""
+        if self.robust is None:
+            return False
+        rows = np.flatnonzero(np.isfinite(z))
+        if rows.size == 0:
+            return False
+        h = ev.linearised(k, np.clip(x[: self.n], self.lo, self.hi))
+        r = np.abs(self._base_noise(rows).whiten(h[rows] - z[rows]))
+        return bool(np.count_nonzero(r > self.robust / DOWNWEIGHT) > MAJORITY * rows.size)
+
     def iterated_update(self, ev: _Evaluator, k: int, z: NDArray[np.float64],
                         x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
-                        tol: NDArray[np.float64], max_iter: int):
+                        tol: NDArray[np.float64], max_iter: int, robust: bool = True):
         """Iterated EKF update of frame k (the core's ``iterated_condition``: Gauss–Newton
         on prediction + measurement, with Huber IRLS weights when robust).
 
@@ -388,7 +486,8 @@ class _GraphProblem:
         # updates here need neither log|S| nor the Joseph form
         _, last, x_lin, _ = iterated_condition(x_pred, P_pred, z[rows], linearise, R,
                                                max_iter=max_iter, converged=converged,
-                                               project=project, robust=self.robust,
+                                               project=project,
+                                               robust=self.robust if robust else None,
                                                joseph=False, statistics=False)
         return x_lin, project(last.mean), _symmetrise(last.cov)
 
@@ -436,7 +535,7 @@ def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
                 damped.add(gtsam.JacobianFactor(keys[k], np.diag(np.sqrt(lam * diag[k])), zeros,
                                                 unit))
             try:
-                delta = damped.optimize()
+                delta = damped.optimize(gtsam.EliminateQR)  # see FACTORIZATION
             except RuntimeError:  # gtsam's IndeterminateSystemException: damp more
                 trial_error = np.inf
             else:
@@ -471,11 +570,13 @@ class GraphSmoother:
         Prior mean of the first frame's state.
     prior_cov : (n_state, n_state) array_like
         Prior covariance of the first frame's state.
-    robust : float, optional
-        Huber threshold k (e.g. 1.345), in standard deviations of a whitened measurement
-        row: each row whose whitened residual r exceeds k gets the weight k / |r|. A
-        frame whose mean row weight is below ``REJECT_WEIGHT`` is reported as rejected.
-        None: Gaussian noise.
+    robust : float, False or None
+        Huber threshold k, in standard deviations of a whitened measurement row: each
+        row whose whitened residual r exceeds k gets the weight k / |r|. None (default):
+        ``DEFAULT_ROBUST`` = 3.0; False or 0: Gaussian rows. A row whose weight at the
+        estimate is below ``DOWNWEIGHT`` (|r| > 4 k) is counted in the diagnostics
+        "downweighted" (total) and "downweighted_rows" (per frame); a frame whose mean
+        row weight is below ``REJECT_WEIGHT`` is reported as rejected.
     max_iterations : int
         Levenberg–Marquardt iteration limit.
     step_tolerance : float
@@ -492,7 +593,7 @@ class GraphSmoother:
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None = None,
+                 prior_cov: ArrayLike, robust: float | bool | None = None,
                  max_iterations: int = 50, step_tolerance: float = 1e-2) -> None:
         if int(max_iterations) != max_iterations or max_iterations < 1:
             raise ValueError(f"max_iterations must be a positive integer, got {max_iterations}")
@@ -507,8 +608,11 @@ class GraphSmoother:
         return self._p.names
 
     def _initial_trajectory(self, ev: _Evaluator, t: NDArray[np.float64],
-                            Z: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Forward EKF (first frame iterated) + RTS backward pass, (T, n_state)."""
+                            Z: NDArray[np.float64]):
+        """Forward EKF (first frame iterated) + RTS backward pass: the trajectory
+        (T, n_state) and the frames (T,) bool updated with Gaussian rows, which keep
+        them in the graph: those ending a run of ``LOST_FRAMES`` or more disagreeing
+        frames (``_GraphProblem.disagrees``)."""
         p = self._p
         T, ns = t.size, p.n_state
         xf = np.zeros((T, ns))
@@ -517,6 +621,9 @@ class GraphSmoother:
         Pp = np.zeros((T, ns, ns))
         Fs = np.zeros((T, ns, ns))
         x, P = p.prior_mean.copy(), p.prior_cov.copy()
+        off = np.zeros(T, bool)
+        gated = np.zeros(T, bool)
+        disagreeing = 0
         for k in range(T):
             if k:
                 dt = t[k] - t[k - 1]
@@ -525,10 +632,19 @@ class GraphSmoother:
             xp[k], Pp[k] = x, P
             # the first frame is iterated: its prior may be far from the measurement
             tol = 1e-3 * np.sqrt(np.diag(P))
-            _, x, P = p.iterated_update(ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
+            args = (ev, k, Z[k], x, P, tol, 10 if k == 0 else 1)
+            _, x, P = p.iterated_update(*args)
+            if np.any(np.isfinite(Z[k])):
+                disagreeing = disagreeing + 1 if p.disagrees(ev, k, Z[k], x) else 0
+                if disagreeing >= LOST_FRAMES:
+                    off[k] = True
+                    _, x, P = p.iterated_update(*args, robust=False)
+                elif disagreeing:  # a corrupted frame: gated, as the Kalman filters do
+                    gated[k] = True
+                    x, P = xp[k], Pp[k]
             xf[k], Pf[k] = x, P
         xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
-        return p.clip_mean(xs)
+        return p.clip_mean(xs), off, gated
 
     def run(self, times: ArrayLike, measurements: ArrayLike,
             initial: ArrayLike | None = None) -> EstimateSeries:
@@ -549,7 +665,12 @@ class GraphSmoother:
             ``rejected`` marks dropped frames and frames with a robust weight below
             ``REJECT_WEIGHT``; ``nis`` is NaN, ``log_likelihood`` NaN. Diagnostics:
             "iterations" (Levenberg–Marquardt), "initial_error", "final_error" (cost),
-            "n_evaluations" (model evaluations), "robust_weight" (T,), "seconds" and its
+            "n_evaluations" (model evaluations), "robust_weight" (T,), "robust" (the Huber
+            threshold, None when off), "downweighted" (rows with a weight below
+            ``DOWNWEIGHT``) and "downweighted_rows" (T,) per frame, "robust_off" (T,)
+            bool (frames given Gaussian rows: the seeding pass met ``LOST_FRAMES`` or more
+            consecutive frames in which more than ``MAJORITY`` of the rows disagreed),
+            "seconds" and its
             parts "seconds_initial", "seconds_optimize", "seconds_marginals".
         """
         p = self._p
@@ -558,20 +679,24 @@ class GraphSmoother:
         Z = _check_measurements("measurements", measurements, (T, p.m))
         start = _time.perf_counter()
         ev = _Evaluator(p.model, p.lo, p.hi, batch=True)
+        if initial is None:
+            x0, off, gated = self._initial_trajectory(ev, t, Z)
+        else:
+            x0 = _finite_array("initial", initial, (T, p.n_state))
+            off, gated = np.zeros(T, bool), np.zeros(T, bool)
         graph = gtsam.NonlinearFactorGraph()
         graph.add(p.prior_factor())
         meas: dict[int, tuple] = {}
         for k in range(T):
             if k:
                 graph.add(p.process_factor(k, t[k] - t[k - 1]))
-            mf = p.measurement_factor(ev, k, Z[k])
+            lf = p.location_factor(k)
+            if lf is not None:
+                graph.add(lf)
+            mf = None if gated[k] else p.measurement_factor(ev, k, Z[k], robust=not off[k])
             if mf is not None:
                 graph.add(mf[0])
                 meas[k] = mf
-        if initial is None:
-            x0 = self._initial_trajectory(ev, t, Z)
-        else:
-            x0 = _finite_array("initial", initial, (T, p.n_state))
         t_init = _time.perf_counter()
         values = gtsam.Values()
         for k in range(T):
@@ -579,17 +704,25 @@ class GraphSmoother:
         result, initial_error, final_error, iterations, converged = _levenberg_marquardt(
             graph, values, ev, T, p.n_state, self.max_iterations, self.step_tolerance)
         t_lm = _time.perf_counter()
-        marginals = gtsam.Marginals(graph, result)
+        # the marginals of the Gauss–Newton information at the optimum, from a QR
+        # elimination (gtsam.Marginals would eliminate by Cholesky, see FACTORIZATION)
+        bayes_tree = graph.linearize(result).eliminateMultifrontal(
+            gtsam.Ordering.OrderingType.COLAMD, gtsam.EliminateQR)
         mean = np.array([result.atVector(_key(k)) for k in range(T)])
-        cov = _symmetrise(np.array([marginals.marginalCovariance(_key(k)) for k in range(T)]))
+        cov = _symmetrise(np.array([bayes_tree.marginalCovariance(_key(k)) for k in range(T)]))
         t_marg = _time.perf_counter()
         weight = np.ones(T)
+        down = np.zeros(T, np.int64)
         rejected = np.ones(T, bool)
         for k, (_, rows, base, hk) in meas.items():
             h, _ = ev.at(k, mean[k, : p.n], result)
-            weight[k] = p.robust_weight(base, hk, h[rows] - Z[k, rows])
+            weight[k], down[k] = p.robust_weight(base, hk, h[rows] - Z[k, rows])
             rejected[k] = weight[k] < REJECT_WEIGHT
+        weight[gated] = 0.0  # every row of a gated frame counts as down-weighted
+        down[gated] = np.isfinite(Z[gated]).sum(axis=1)
         diagnostics = {"iterations": iterations, "converged": converged,
+                       "robust": p.robust, "downweighted": int(down.sum()),
+                       "downweighted_rows": down, "robust_off": off, "gated": gated,
                        "initial_error": float(initial_error), "final_error": float(final_error),
                        "n_evaluations": ev.n_evaluations, "robust_weight": weight,
                        "seconds": _time.perf_counter() - start,
@@ -604,7 +737,7 @@ class _IncrementalTracker:
     """Shared step logic of the iSAM2 and fixed-lag trackers."""
 
     def __init__(self, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None,
+                 prior_cov: ArrayLike, robust: float | bool | None,
                  relinearize_threshold: ArrayLike | None, max_relinearizations: int,
                  wildfire_threshold: float | None) -> None:
         self._p = p = _GraphProblem(model, process, prior_mean, prior_cov, robust)
@@ -650,6 +783,7 @@ class _IncrementalTracker:
         params.relinearizeSkip = 1
         params.enablePartialRelinearizationCheck = True
         params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.wildfire_threshold))
+        params.setFactorization(FACTORIZATION)
         return params
 
     def reset(self) -> None:
@@ -659,6 +793,7 @@ class _IncrementalTracker:
         self._t_last: float | None = None
         self._x: NDArray[np.float64] | None = None
         self._P: NDArray[np.float64] | None = None
+        self._disagreeing = 0  # consecutive frames with data that disagree
         self._new_solver()
 
     # the solver-specific part ------------------------------------------------
@@ -694,8 +829,14 @@ class _IncrementalTracker:
         Estimate
             Mean (locations clipped onto the rod) and marginal covariance of the newest
             state. Diagnostics: "nis", "log_likelihood" (of the innovation at the
-            prediction; NaN for a dropped frame), "robust_weight", "rejected",
+            prediction; NaN for a dropped frame), "robust_weight", "downweighted" (rows
+            of this frame with a Huber weight below ``DOWNWEIGHT`` at the filtered
+            estimate), "robust_off" (the frame got Gaussian rows: it is the
+            ``LOST_FRAMES``-th or later consecutive frame in which more than ``MAJORITY``
+            of the rows disagreed with the robust update), "rejected",
             "relinearizations".
+            The series of ``run`` sums the rows in "downweighted" and keeps
+            "downweighted_rows" (T,), "robust_off" (T,) and "robust".
         """
         p = self._p
         t = float(t)
@@ -715,17 +856,30 @@ class _IncrementalTracker:
             x_pred, P_pred = predict(self._x, self._P, p.process.transition(dt),
                                      p.process.noise(dt))
             graph.add(p.process_factor(k, dt))
+        lf = p.location_factor(k)
+        if lf is not None:
+            graph.add(lf)
         nis = loglik = np.nan
         inn = p.innovation(self._ev, k, zv, x_pred, P_pred)  # caches h, H at the prediction
         mf = None
-        if inn is not None:
-            nis, loglik = inn
-            mf = p.measurement_factor(self._ev, k, zv)
-            graph.add(mf[0])
         # linearise the new measurement where an iterated EKF update converges, so that
         # one iSAM2 update normally suffices
-        x_lin, _, _ = p.iterated_update(self._ev, k, zv, x_pred, P_pred,
-                                        self.relinearize_threshold, self.max_relinearizations + 1)
+        args = (self._ev, k, zv, x_pred, P_pred, self.relinearize_threshold,
+                self.max_relinearizations + 1)
+        x_lin, x_upd, _ = p.iterated_update(*args)
+        robust, gated = True, False
+        if np.any(np.isfinite(zv)):
+            self._disagreeing = self._disagreeing + 1 if p.disagrees(self._ev, k, zv, x_upd) else 0
+            if self._disagreeing >= LOST_FRAMES:  # the track is off: pull it back
+                robust = False
+                x_lin, _, _ = p.iterated_update(*args, robust=False)
+            elif self._disagreeing:  # a corrupted frame: gated, as the Kalman filters do
+                gated, x_lin = True, x_pred
+        if inn is not None:
+            nis, loglik = inn
+        if inn is not None and not gated:
+            mf = p.measurement_factor(self._ev, k, zv, robust)
+            graph.add(mf[0])
         values = gtsam.Values()
         values.insert(key, x_lin)
         self._update(graph, values, key, t)
@@ -735,18 +889,23 @@ class _IncrementalTracker:
             self._relinearize()
             n_relin += 1
         x, P = self._estimate(key)
-        weight = 1.0
-        if inn is not None:
+        weight, down = 1.0, 0
+        if gated:  # every row counts as down-weighted
+            weight, down = 0.0, int(np.count_nonzero(np.isfinite(zv)))
+        elif inn is not None:
             _, rows, base, hk = mf
             # residual at the estimate, to first order about the last linearisation point
             h = self._ev.linearised(k, np.clip(x[: p.n], p.lo, p.hi))
-            weight = p.robust_weight(base, hk, h[rows] - zv[rows])
+            weight, down = p.robust_weight(base, hk, h[rows] - zv[rows])
         rejected = inn is None or weight < REJECT_WEIGHT
         self._k, self._t_last, self._x, self._P = k + 1, t, x, P
         self._after_step(k, t)
         return Estimate(p.clip_mean(x), P, p.names, p.load_model, t,
                         {"nis": nis, "log_likelihood": loglik, "robust_weight": weight,
-                         "rejected": rejected, "relinearizations": n_relin})
+                         "downweighted": down, "robust_off": inn is not None and not robust,
+                         "gated": gated,
+                         "rejected": rejected,
+                         "relinearizations": n_relin})
 
     def _after_step(self, k: int, t: float) -> None:
         pass
@@ -756,7 +915,12 @@ class _IncrementalTracker:
         nis = np.array([e.diagnostics["nis"] for e in estimates])
         ll = np.array([e.diagnostics["log_likelihood"] for e in estimates])
         rejected = np.array([e.diagnostics["rejected"] for e in estimates])
-        diagnostics = {"robust_weight": np.array([e.diagnostics["robust_weight"]
+        down = np.array([e.diagnostics["downweighted"] for e in estimates], dtype=np.int64)
+        diagnostics = {"robust": p.robust, "downweighted": int(down.sum()),
+                       "downweighted_rows": down,
+                       "robust_off": np.array([e.diagnostics["robust_off"] for e in estimates]),
+                       "gated": np.array([e.diagnostics["gated"] for e in estimates]),
+                       "robust_weight": np.array([e.diagnostics["robust_weight"]
                                                   for e in estimates]),
                        "relinearizations": np.array([e.diagnostics["relinearizations"]
                                                      for e in estimates]),
@@ -803,7 +967,7 @@ class ISAM2Tracker(_IncrementalTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, robust: float | None = None,
+                 prior_cov: ArrayLike, robust: float | bool | None = None,
                  relinearize_threshold: ArrayLike | None = None, max_relinearizations: int = 10,
                  wildfire_threshold: float | None = None) -> None:
         super().__init__(model, process, prior_mean, prior_cov, robust,
@@ -888,7 +1052,7 @@ class FixedLagTracker(_IncrementalTracker):
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
-                 prior_cov: ArrayLike, lag: float, robust: float | None = None,
+                 prior_cov: ArrayLike, lag: float, robust: float | bool | None = None,
                  relinearize_threshold: ArrayLike | None = None,
                  max_relinearizations: int = 10, wildfire_threshold: float = 0.0) -> None:
         lag = float(lag)
