@@ -76,6 +76,8 @@ COMMAND_UNITS = {
                 "s; --robust in standard deviations of the whitened residual; "
                 "--process-noise per θ component in θ²/s (random walk) or θ²/s³ (constant "
                 "velocity)."),
+    "batch": ("Units: as for estimate; the summary shows the force RMSE in mN, the "
+              "location RMSE in mm and the coverage in %."),
     "plot": "Units: force magnitude in N, location in mm, time in s.",
     "live": ("Units: t in s, curvature in 1/m or Bragg wavelengths in nm; the estimates' "
              "forces in N and locations in m; --timeout, --timescale and --lag in s."),
@@ -560,6 +562,24 @@ def estimation_options(args: argparse.Namespace, config) -> EstimationOptions:
     return EstimationOptions(explicit=frozenset(explicit), **values)
 
 
+def saved_process(path: Path | None, args: argparse.Namespace, sensor, loads: str):
+    """The process model of ``--process-from`` (None without it), checked against the
+    sensor's noise and the loads; an error if --process, --process-noise or
+    --tune-frames is given too (they would be ignored)."""
+    if path is None:
+        return None
+    clash = [flag for name, flag in (("process", "--process"),
+                                     ("process_noise", "--process-noise"),
+                                     ("tune_frames", "--tune-frames"))
+             if getattr(args, name, None) is not None]
+    if clash:
+        raise ValueError(f"--process-from takes the place of {', '.join(clash)}: give one "
+                         f"or the other")
+    from .io.estimates import read_process
+
+    return read_process(path, sensor=sensor, loads=loads)
+
+
 def _check_process_noise(q, sensor, loads: str) -> Any:
     """Densities of the right length (one per θ component of the model, dT included)."""
     if isinstance(q, str):
@@ -835,17 +855,17 @@ ESTIMATION_ERRORS = (ValueError, ConvergenceError, RuntimeError, ArithmeticError
 
 
 def _run_methods(sensor, data, methods: Sequence[str], loads: str,
-                 options: EstimationOptions, *, progress: Progress
+                 options: EstimationOptions, *, progress: Progress, process=None
                  ) -> tuple[list[MethodRun], float]:
-    """Run several methods; the trackers share one tuned process model. A method that
-    fails (or a tuning that fails, for the trackers) gives a run with its one-line
-    ``error``; the others still run."""
+    """Run several methods; the trackers share one tuned process model (or ``process``,
+    a saved one). A method that fails (or a tuning that fails, for the trackers) gives a
+    run with its one-line ``error``; the others still run."""
     for m in methods:
         _check_loads(loads, m)
     check_applicable(options, methods)
-    proc, tune_s, tune_error = None, 0.0, ""
+    proc, tune_s, tune_error = process, 0.0, ""
     trackers = [m for m in methods if m != "snapshot"]
-    if trackers:
+    if trackers and proc is None:
         gate = options.gate if any(_applies("gate", m) for m in trackers) else None
         try:
             with progress.stage("tuning the process noise"):
@@ -962,6 +982,12 @@ def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tune-frames", metavar="N", type=int, default=None,
                    help=f"trackers: frames, spread over the recording, used to choose and "
                         f"tune the process noise (default: {DEFAULT_TUNE_FRAMES})")
+    g.add_argument("--process-from", metavar="ESTIMATES.csv", type=Path, default=None,
+                   help="trackers: use the process model saved with earlier estimates "
+                        "(chosen and tuned there) instead of tuning; it must have been "
+                        "tuned for the same loads and noise. Takes the place of --process, "
+                        "--process-noise and --tune-frames (giving one of them too is an "
+                        "error)")
     g.add_argument("--robust", metavar="T|off", default=None,
                    help="factor graphs (smoother, isam2, fixed-lag) and snapshot: Huber "
                         "threshold in standard deviations of the whitened residual, e.g. "
@@ -1283,8 +1309,13 @@ def _run_estimate(args: argparse.Namespace) -> int:
         _check_process_noise(options.process_noise, sensor, loads)
     for line in _recording_report(data):
         print(line)
-    run = estimate_recording(sensor, data, method, loads, progress=progress,
-                             **options.for_method(method))
+    kw = options.for_method(method)
+    saved = saved_process(args.process_from, args, sensor, loads) \
+        if method != "snapshot" else None
+    if saved is not None:
+        kw["process"] = saved
+        print(f"process {saved.kind} from {args.process_from} (not tuned)")
+    run = estimate_recording(sensor, data, method, loads, progress=progress, **kw)
     created = ensure_folder(Path(args.out).parent)
     csv_path, npz_path = io.write_estimates(args.out, run.series)
     if run.note:
@@ -1346,7 +1377,13 @@ def _run_compare(args: argparse.Namespace) -> int:
     print(f"{args.recording}: {data.n_frames} frames, {data.level} level, loads {loads}")
     for line in _recording_report(data):
         print(line)
-    runs, tune_s = _run_methods(sensor, data, methods, loads, options, progress=progress)
+    saved = saved_process(args.process_from, args, sensor, loads) \
+        if any(m != "snapshot" for m in methods) else None
+    if saved is not None:
+        print(f"process {saved.kind} from {args.process_from} (not tuned; shared by the "
+              f"trackers)")
+    runs, tune_s = _run_methods(sensor, data, methods, loads, options, progress=progress,
+                                process=saved)
     ok = [r for r in runs if not r.failed]
     truth_of = lambda s: _truth_for(data, s)  # noqa: E731
     for r in ok:
@@ -1375,6 +1412,83 @@ def _run_compare(args: argparse.Namespace) -> int:
         path = _compare_figure(ok, truth_of, out, stem)
         print(f"estimates and figure: {out} ({len(ok)} methods, {path.name}){created}")
     return _report_failures([r for r in runs if r.failed], len(runs))
+
+
+def _batch_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recordings", metavar="RECORDING.csv", type=Path, nargs="+",
+                   help="recording CSVs (on a filesystem every worker can read)")
+    p.add_argument("--config", metavar="CONFIG.toml", type=Path, required=True,
+                   help="the configuration of all the recordings")
+    p.add_argument("--method", metavar="METHOD", default=None,
+                   help=f"one of {', '.join(METHODS)} (default: the configuration's)")
+    p.add_argument("--loads", metavar="SPEC", default=None,
+                   help="load model, e.g. point:1 (default: the configuration's)")
+    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+                   help="folder of the estimates (<recording>_<method>.csv + .npz) and "
+                        "of batch_summary.csv")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", metavar="N", type=int, default=None,
+                       help="local processes (default: the machine's cores; 0: in this "
+                            "process, one recording after the other)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                       help="run on a Dask distributed cluster (started with `dask "
+                            "scheduler` and `dask worker`; pip install \"fbgfilter[dask]\")")
+    _add_estimation_arguments(p)
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    from . import batch, io
+
+    method = _check_method(args.method) if args.method is not None else None
+    check_folder(args.out)
+    config = io.load_config(args.config)
+    method = method or _check_method(config.method)
+    loads = args.loads or config.loads
+    _check_loads(loads, method)
+    options = estimation_options(args, config)
+    check_applicable(options, [method])
+    kw = options.for_method(method)
+    if args.process_from is not None and method != "snapshot":
+        # checked against the loads here; the noise is each recording's sensor's
+        kw["process"] = saved_process(args.process_from, args, None, loads)
+    if args.workers is not None and args.workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {args.workers}")
+    progress = Progress(quiet=args.quiet)
+    created = ensure_folder(args.out)
+    n = len(args.recordings)
+    done = []
+
+    def tick(item) -> None:
+        done.append(item)
+        progress.count(len(done), n)
+
+    opts = batch.BatchOptions(method=method, loads=loads,
+                              no_temperature=args.no_temperature, extra=kw)
+    with progress.stage(f"{method} on {n} recordings"):
+        items = batch.run_batch(args.recordings, args.config, args.out, opts,
+                                workers=args.workers, scheduler=args.scheduler,
+                                on_done=tick)
+    head = (f"{'recording':<28} {'frames':>7} {'seconds':>8} {'force RMSE [mN]':>16} "
+            f"{'location RMSE [mm]':>19} {'95% coverage':>13}")
+    print(head)
+    print("-" * len(head))
+    for it in items:
+        name = Path(it.recording).name
+        if not it.ok:
+            print(f"{name:<28} failed: {it.error}")
+            continue
+        acc = (f"{_fixed(1e3 * it.force_rmse, 16, 3)} {_fixed(1e3 * it.location_rmse, 19, 3)} "
+               f"{_fixed(100 * it.coverage, 11, 1)} %") if np.isfinite(it.force_rmse) \
+            else f"{'-':>16} {'-':>19} {'-':>13}"
+        print(f"{name:<28} {it.frames:>7} {it.seconds:>8.2f} {acc}")
+    failed = [it for it in items if not it.ok]
+    print(f"estimates and summary: {args.out / batch.SUMMARY_NAME} "
+          f"({n - len(failed)} of {n} recordings){created}")
+    if failed:
+        sys.stderr.write(f"{PROG}: {len(failed)} of {n} recordings failed (see the "
+                         f"summary); the others were written\n")
+        return 1
+    return 0
 
 
 def _compare_figure(runs: Sequence[MethodRun], truth_of, out: Path, stem: str) -> Path:
@@ -1490,6 +1604,11 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
                    help="tune the process noise on the first N frames (held back, then "
                         "emitted together); 0: no tuning, see --timescale "
                         "(default: %(default)s)")
+    p.add_argument("--process-from", metavar="ESTIMATES.csv", type=Path, default=None,
+                   help="start tuned: use the process model saved with earlier estimates "
+                        "(fbgfilter estimate --out ...) instead of a warm-up (--warmup is "
+                        "then not used); it must have been tuned for the same loads and "
+                        "noise")
     p.add_argument("--timescale", metavar="S", type=float, default=1.0,
                    help="without --warmup: the loads may change by 10%% of their rod "
                         "scale over this many seconds (default: %(default)s)")
@@ -1517,6 +1636,12 @@ def _run_live(args: argparse.Namespace) -> int:
 
     def estimator_for(level: str) -> "live.LiveEstimator":
         sensor = config.sensor(level, temperature=False if args.no_temperature else None)
+        if args.process_from is not None:
+            from .io.estimates import read_process
+
+            saved = read_process(args.process_from, sensor=sensor, loads=lm)
+            return live.LiveEstimator(sensor, method, loads=lm, process=saved, warmup=0,
+                                      lag=args.lag)
         return live.LiveEstimator(sensor, method, loads=lm, warmup=args.warmup,
                                   timescale=args.timescale, lag=args.lag)
 
@@ -1625,6 +1750,21 @@ COMMANDS: tuple[Command, ...] = (
                      "1. " + COMMAND_UNITS["compare"]),
         add_arguments=_compare_arguments,
         run=_run_compare,
+    ),
+    Command(
+        name="batch",
+        help="estimate many recordings (local processes or a Dask cluster)",
+        description=("Estimate every recording with one method and the options of "
+                     "estimate, and write one estimates file per recording plus a summary "
+                     "table (batch_summary.csv). By default on a pool of local processes "
+                     "(--workers), or on a running Dask distributed cluster (--scheduler): "
+                     "the workers read the recordings from and write the estimates to "
+                     "paths they share with this command. Results equal a serial run "
+                     "(--workers 0) to the last digit. A recording that fails is listed "
+                     "with its reason and the others are still written; the exit status is "
+                     "then 1. " + COMMAND_UNITS["batch"]),
+        add_arguments=_batch_arguments,
+        run=_run_batch,
     ),
     Command(
         name="plot",

@@ -269,7 +269,10 @@ class LiveEstimator:
         One of ``ONLINE_METHODS``.
     loads : str or LoadModel
         The load model ("point:1", ...).
-    process : {"random_walk", "constant_velocity"}
+    process : {"random_walk", "constant_velocity"} or ProcessModel
+        The motion model; a ProcessModel (e.g. ``fg.read_process("run1.csv")``, chosen
+        and tuned on an earlier recording) is used as it is, and the session starts
+        tuned (``warmup`` must then be 0).
     warmup : int
         Frames held back to tune the process noise as
         :func:`~fbgfilter.estimators.tracking.track` does (``tune_frames``); 0: no
@@ -296,9 +299,15 @@ class LiveEstimator:
         if method not in ONLINE_METHODS:
             raise ValueError(f"method must be an online method ({', '.join(ONLINE_METHODS)})"
                              f", got {method!r}")
-        if process not in ("random_walk", "constant_velocity"):
-            raise ValueError(f"process must be 'random_walk' or 'constant_velocity', got "
-                             f"{process!r}")
+        from .process import ProcessModel
+
+        if isinstance(process, ProcessModel):
+            if warmup:
+                raise ValueError("a given process model needs no warm-up tuning: warmup "
+                                 "must be 0")
+        elif process not in ("random_walk", "constant_velocity"):
+            raise ValueError(f"process must be 'random_walk', 'constant_velocity' or a "
+                             f"ProcessModel, got {process!r}")
         if isinstance(warmup, bool) or int(warmup) != warmup or warmup < 0 or warmup in (1, 2):
             raise ValueError(f"warmup must be 0 or an integer >= 3 (frames), got {warmup!r}")
         if not (np.isfinite(timescale) and timescale > 0):
@@ -307,7 +316,8 @@ class LiveEstimator:
         self.sensor = sensor
         self.model = sensor.model(loads)
         self.method = method
-        self.process_kind = process
+        self.process_model = process if isinstance(process, ProcessModel) else None
+        self.process_kind = process.kind if self.process_model is not None else process
         self.warmup = int(warmup)
         self.timescale = float(timescale)
         self.lag = float(lag)
@@ -356,7 +366,12 @@ class LiveEstimator:
         Z = np.asarray(measurements, dtype=float)
         from .estimators.tuning import choose_process, default_process_noise
 
-        if self.warmup:
+        if self.process_model is not None:
+            if self.process_model.n_params != self.model.n_params:
+                raise ValueError(f"the given process model has {self.process_model.n_params} "
+                                 f"parameters, the load model {self.model.n_params}")
+            proc = self.process_model
+        elif self.warmup:
             # tuned on the held-back frames as fg.track tunes on its tuning frames
             proc = choose_process(self.model, t, Z, process=self.process_kind,
                                   tune_frames=t.size).process
