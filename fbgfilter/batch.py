@@ -3,7 +3,10 @@
 ``fbgfilter batch REC1.csv REC2.csv … --config C.toml --out DIR`` estimates every recording
 with the options of ``fbgfilter estimate`` and writes one estimates file per input
 (``DIR/<recording stem>_<method>.csv`` with its ``.npz``) plus a summary table
-(``DIR/batch_summary.csv``). :func:`run_batch` is the same from Python.
+(``DIR/batch_summary.csv``). This module is the distribution of that work:
+:func:`run_batch` runs a per-recording function (the CLI's
+:func:`fbgfilter.cli.estimate_file`; from Python ``fbgfilter.cli.batch_estimate``) in this
+process, on a local pool or on a Dask cluster.
 
 Where the work runs:
 
@@ -30,15 +33,14 @@ from __future__ import annotations
 
 import csv
 import os
-import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-__all__ = ["BatchOptions", "BatchItem", "estimate_file", "prepare_worker", "run_batch",
-           "write_summary", "SUMMARY_NAME"]
+__all__ = ["BatchOptions", "BatchItem", "prepare_worker", "run_batch", "write_summary",
+           "SUMMARY_NAME"]
 
 #: name of the summary table written next to the estimates
 SUMMARY_NAME = "batch_summary.csv"
@@ -124,56 +126,6 @@ def prepare_worker() -> str:
     return str(os.getpid())
 
 
-def _output_path(recording: Path, out_dir: Path, method: str) -> Path:
-    return out_dir / f"{recording.stem}_{method}.csv"
-
-
-def estimate_file(recording: str | os.PathLike, config: str | os.PathLike,
-                  out_dir: str | os.PathLike, options: BatchOptions = BatchOptions()
-                  ) -> BatchItem:
-    """Estimate one recording and write its estimates; never raises for a bad recording
-    (the error is the row's ``error``).
-
-    Parameters
-    ----------
-    recording, config : path-like
-        The recording CSV and the configuration TOML (read where this runs).
-    out_dir : path-like
-        Folder of the estimates (must exist).
-    options : BatchOptions
-    """
-    from . import cli, io
-    from .metrics import score
-
-    rec = Path(recording)
-    start = time.perf_counter()
-    method = options.method or "?"
-    try:
-        data, cfg = cli.read_inputs(rec, Path(config))
-        method = cli._check_method(options.method or cfg.method)
-        loads = options.loads or cfg.loads
-        sensor = cli.recording_sensor(cfg, data, options.no_temperature)
-        kw = dict(options.extra)
-        for name in ("process", "lag", "tune_frames"):
-            if getattr(options, name) is not None:
-                kw[name] = getattr(options, name)
-        run = cli.estimate_recording(sensor, data, method, loads, **kw)
-        out = _output_path(rec, Path(out_dir), method)
-        csv_path, _ = io.write_estimates(out, run.series)
-        acc = {}
-        truth = cli._truth_for(data, run.series)
-        if truth is not None:
-            a = score(run.series, truth)
-            acc = {"force_rmse": a.force_rmse, "location_rmse": a.location_rmse,
-                   "coverage": a.coverage}
-        return BatchItem(str(rec), str(csv_path), method, data.n_frames,
-                         time.perf_counter() - start, **acc)
-    except Exception as err:  # noqa: BLE001 - a failing recording is data in the summary
-        reason = " ".join(str(err).split()) or type(err).__name__
-        return BatchItem(str(rec), None, method, 0, time.perf_counter() - start,
-                         error=f"{type(err).__name__}: {reason}")
-
-
 def _check_names(recordings: Sequence[Path], out_dir: Path) -> None:
     stems = [r.stem for r in recordings]
     dup = sorted({s for s in stems if stems.count(s) > 1})
@@ -185,9 +137,10 @@ def _check_names(recordings: Sequence[Path], out_dir: Path) -> None:
 
 def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike,
               out_dir: str | os.PathLike, options: BatchOptions = BatchOptions(), *,
-              workers: int | None = None, scheduler: str | None = None,
+              work: Callable[..., BatchItem], workers: int | None = None,
+              scheduler: str | None = None,
               on_done: Callable[[BatchItem], None] | None = None) -> list[BatchItem]:
-    """Estimate many recordings; results are identical to a serial run.
+    """Run ``work`` on many recordings; results are identical to a serial run.
 
     Parameters
     ----------
@@ -198,6 +151,10 @@ def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike
     out_dir : path-like
         Folder of the estimates and the summary (created if missing).
     options : BatchOptions
+    work : callable
+        ``work(recording, config, out_dir, options) -> BatchItem``, a module-level
+        function (it is sent to the workers by reference), e.g.
+        :func:`fbgfilter.cli.estimate_file`; it must not raise for a bad recording.
     workers : int, optional
         0: in this process; N ≥ 1: a local pool of N processes (default: the cores).
         Not with ``scheduler``.
@@ -223,23 +180,23 @@ def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike
         if workers is not None:
             raise ValueError("give workers (a local pool) or scheduler (a Dask cluster), "
                              "not both")
-        items = _run_dask(scheduler, paths, cfg, str(out.resolve()), options, done)
+        items = _run_dask(work, scheduler, paths, cfg, str(out.resolve()), options, done)
     elif workers == 0:
         _pin_threads()
         items = []
         for p in paths:
-            items.append(estimate_file(p, cfg, out, options))
+            items.append(work(p, cfg, out, options))
             done(items[-1])
     else:
         n = (os.cpu_count() or 1) if workers is None else int(workers)
         if n < 1:
             raise ValueError(f"workers must be >= 0, got {workers}")
-        items = _run_pool(n, paths, cfg, str(out.resolve()), options, done)
+        items = _run_pool(work, n, paths, cfg, str(out.resolve()), options, done)
     write_summary(out / SUMMARY_NAME, items)
     return items
 
 
-def _run_pool(n: int, paths: list[str], cfg: str, out: str, options: BatchOptions,
+def _run_pool(work: Callable[..., BatchItem], n: int, paths: list[str], cfg: str, out: str, options: BatchOptions,
               done: Callable[[BatchItem], None]) -> list[BatchItem]:
     # the environment is inherited by the spawned workers before numpy loads its BLAS
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
@@ -249,7 +206,7 @@ def _run_pool(n: int, paths: list[str], cfg: str, out: str, options: BatchOption
         with ProcessPoolExecutor(max_workers=min(n, len(paths)),
                                  mp_context=get_context("spawn"),
                                  initializer=prepare_worker) as pool:
-            futures = [pool.submit(estimate_file, p, cfg, out, options) for p in paths]
+            futures = [pool.submit(work, p, cfg, out, options) for p in paths]
             items = []
             for f in futures:
                 items.append(f.result())
@@ -263,7 +220,7 @@ def _run_pool(n: int, paths: list[str], cfg: str, out: str, options: BatchOption
                 os.environ[k] = v
 
 
-def _run_dask(scheduler: str, paths: list[str], cfg: str, out: str, options: BatchOptions,
+def _run_dask(work: Callable[..., BatchItem], scheduler: str, paths: list[str], cfg: str, out: str, options: BatchOptions,
               done: Callable[[BatchItem], None]) -> list[BatchItem]:
     try:
         from distributed import Client, as_completed
@@ -280,7 +237,7 @@ def _run_dask(scheduler: str, paths: list[str], cfg: str, out: str, options: Bat
         if not client.scheduler_info().get("workers"):
             client.wait_for_workers(1, timeout=30)
         client.run(prepare_worker)
-        futures = client.map(estimate_file, paths, config=cfg, out_dir=out, options=options,
+        futures = client.map(work, paths, config=cfg, out_dir=out, options=options,
                              pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         items: list[BatchItem | None] = [None] * len(paths)

@@ -1414,6 +1414,68 @@ def _run_compare(args: argparse.Namespace) -> int:
     return _report_failures([r for r in runs if r.failed], len(runs))
 
 
+# ---------------------------------------------------------------------------
+# batch
+# ---------------------------------------------------------------------------
+def estimate_file(recording, config, out_dir, options=None):
+    """Estimate one recording and write its estimates; never raises for a bad recording
+    (the error is the row's ``error``).
+
+    Parameters
+    ----------
+    recording, config : path-like
+        The recording CSV and the configuration TOML (read where this runs).
+    out_dir : path-like
+        Folder of the estimates (must exist): ``<recording stem>_<method>.csv``.
+    options : fbgfilter.batch.BatchOptions, optional
+
+    Returns
+    -------
+    fbgfilter.batch.BatchItem
+    """
+    from . import io
+    from .batch import BatchItem, BatchOptions
+    from .metrics import score
+
+    options = options or BatchOptions()
+    rec = Path(recording)
+    start = time.perf_counter()
+    method = options.method or "?"
+    try:
+        data, cfg = read_inputs(rec, Path(config))
+        method = _check_method(options.method or cfg.method)
+        loads = options.loads or cfg.loads
+        sensor = recording_sensor(cfg, data, options.no_temperature)
+        kw = dict(options.extra)
+        for name in ("process", "lag", "tune_frames"):
+            if getattr(options, name) is not None:
+                kw[name] = getattr(options, name)
+        run = estimate_recording(sensor, data, method, loads, **kw)
+        out = Path(out_dir) / f"{rec.stem}_{method}.csv"
+        csv_path, _ = io.write_estimates(out, run.series)
+        acc = {}
+        truth = _truth_for(data, run.series)
+        if truth is not None:
+            a = score(run.series, truth)
+            acc = {"force_rmse": a.force_rmse, "location_rmse": a.location_rmse,
+                   "coverage": a.coverage}
+        return BatchItem(str(rec), str(csv_path), method, data.n_frames,
+                         time.perf_counter() - start, **acc)
+    except Exception as err:  # noqa: BLE001 - a failing recording is data in the summary
+        reason = " ".join(str(err).split()) or type(err).__name__
+        return BatchItem(str(rec), None, method, 0, time.perf_counter() - start,
+                         error=f"{type(err).__name__}: {reason}")
+
+def batch_estimate(recordings, config, out_dir, options=None, **kwargs):
+    """:func:`fbgfilter.batch.run_batch` of :func:`estimate_file`: every recording
+    estimated (in this process, on a local pool or a Dask cluster: ``workers=``,
+    ``scheduler=``), one estimates file each and ``batch_summary.csv``."""
+    from .batch import BatchOptions, run_batch
+
+    return run_batch(recordings, config, out_dir, options or BatchOptions(),
+                     work=estimate_file, **kwargs)
+
+
 def _batch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recordings", metavar="RECORDING.csv", type=Path, nargs="+",
                    help="recording CSVs (on a filesystem every worker can read)")
@@ -1465,9 +1527,9 @@ def _run_batch(args: argparse.Namespace) -> int:
     opts = batch.BatchOptions(method=method, loads=loads,
                               no_temperature=args.no_temperature, extra=kw)
     with progress.stage(f"{method} on {n} recordings"):
-        items = batch.run_batch(args.recordings, args.config, args.out, opts,
-                                workers=args.workers, scheduler=args.scheduler,
-                                on_done=tick)
+        items = batch_estimate(args.recordings, args.config, args.out, opts,
+                               workers=args.workers, scheduler=args.scheduler,
+                               on_done=tick)
     head = (f"{'recording':<28} {'frames':>7} {'seconds':>8} {'force RMSE [mN]':>16} "
             f"{'location RMSE [mm]':>19} {'95% coverage':>13}")
     print(head)

@@ -30,7 +30,7 @@ def recordings(tmp_path_factory):
 def serial(recordings, tmp_path_factory):
     recs, cfg = recordings
     out = tmp_path_factory.mktemp("serial")
-    return batch.run_batch(recs, cfg, out, batch.BatchOptions(method="ekf"), workers=0)
+    return cli.batch_estimate(recs, cfg, out, batch.BatchOptions(method="ekf"), workers=0)
 
 
 def _same(a, b):
@@ -59,7 +59,7 @@ def test_serial_batch_equals_one_estimate_per_recording(recordings, serial, tmp_
 
 def test_local_pool_gives_the_serial_numbers(recordings, serial, tmp_path):
     recs, cfg = recordings
-    pooled = batch.run_batch(recs, cfg, tmp_path, batch.BatchOptions(method="ekf"),
+    pooled = cli.batch_estimate(recs, cfg, tmp_path, batch.BatchOptions(method="ekf"),
                              workers=2)
     _same(serial, pooled)
 
@@ -68,12 +68,12 @@ def test_a_failing_recording_is_reported_and_the_others_finish(recordings, tmp_p
     recs, cfg = recordings
     bad = tmp_path / "broken.csv"
     bad.write_text("t,u1_0\n0.0,not-a-number\n")
-    items = batch.run_batch([recs[0], bad], cfg, tmp_path / "out",
+    items = cli.batch_estimate([recs[0], bad], cfg, tmp_path / "out",
                             batch.BatchOptions(method="ekf"), workers=0)
     assert items[0].ok and not items[1].ok
     assert "broken.csv" in items[1].error and "\n" not in items[1].error
     with pytest.raises(ValueError, match="same name"):
-        batch.run_batch([recs[0], recs[0]], cfg, tmp_path / "dup", workers=0)
+        cli.batch_estimate([recs[0], recs[0]], cfg, tmp_path / "dup", workers=0)
 
 
 def _free_port() -> int:
@@ -102,8 +102,9 @@ def test_dask_cluster_on_loopback_gives_the_serial_numbers(recordings, serial, t
         items = None
         while items is None:
             try:
-                items = batch.run_batch(recs, cfg, tmp_path, batch.BatchOptions(method="ekf"),
-                                        scheduler=address)
+                items = cli.batch_estimate(recs, cfg, tmp_path,
+                                           batch.BatchOptions(method="ekf"),
+                                           scheduler=address)
             except ConnectionError:
                 if time.monotonic() > deadline:
                     raise
@@ -122,8 +123,8 @@ def test_dask_cluster_on_loopback_gives_the_serial_numbers(recordings, serial, t
 def test_bad_batch_arguments(recordings, tmp_path):
     recs, cfg = recordings
     with pytest.raises(ValueError, match="no recordings"):
-        batch.run_batch([], cfg, tmp_path)
+        cli.batch_estimate([], cfg, tmp_path)
     with pytest.raises(ValueError, match="not both"):
-        batch.run_batch(recs, cfg, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1")
+        cli.batch_estimate(recs, cfg, tmp_path, workers=2, scheduler="tcp://127.0.0.1:1")
     with pytest.raises(ConnectionError, match="cannot reach the Dask scheduler"):
-        batch.run_batch(recs, cfg, tmp_path, scheduler=f"tcp://127.0.0.1:{_free_port()}")
+        cli.batch_estimate(recs, cfg, tmp_path, scheduler=f"tcp://127.0.0.1:{_free_port()}")
