@@ -226,3 +226,22 @@ def test_rts_and_predict_equal_textbook(kind):
     np.testing.assert_allclose(xp, ref["xp"][3], rtol=1e-12)
     np.testing.assert_allclose(Pp, ref["Pp"][3], rtol=1e-12)
     assert np.array_equal(Pp, Pp.T)
+
+
+def test_rts_does_not_smooth_across_a_re_acquisition():
+    """A break (the filter replaced frame k's prediction) splits the RTS pass: the result
+    equals two independent passes over the stretches before and after it."""
+    rng = np.random.default_rng(5)
+    T, n = 12, 2
+    F = np.broadcast_to(np.eye(n), (T, n, n)).copy()
+    xf = rng.normal(size=(T, n))
+    Pf = np.stack([np.eye(n) * (0.5 + rng.random()) for _ in range(T)])
+    xp = xf + 0.1 * rng.normal(size=(T, n))
+    Pp = Pf + 0.2 * np.eye(n)
+    breaks = np.zeros(T, bool)
+    breaks[7] = True
+    xs, Ps = gs.rts_smooth(xf, Pf, xp, Pp, F, breaks=breaks)
+    a = gs.rts_smooth(xf[:7], Pf[:7], xp[:7], Pp[:7], F[:7])
+    b = gs.rts_smooth(xf[7:], Pf[7:], xp[7:], Pp[7:], F[7:])
+    np.testing.assert_allclose(xs, np.concatenate([a[0], b[0]]), rtol=1e-12)
+    np.testing.assert_allclose(Ps, np.concatenate([a[1], b[1]]), rtol=1e-12)

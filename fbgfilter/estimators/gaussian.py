@@ -293,7 +293,8 @@ def robust_log_likelihood(nis: float, logdet: float, dof: int, threshold: float)
 
 def rts_smooth(x_filt: NDArray[np.float64], P_filt: NDArray[np.float64],
                x_pred: NDArray[np.float64], P_pred: NDArray[np.float64],
-               F: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+               F: NDArray[np.float64], breaks: NDArray[np.bool_] | None = None
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Rauch–Tung–Striebel backward pass.
 
     Parameters
@@ -304,6 +305,11 @@ def rts_smooth(x_filt: NDArray[np.float64], P_filt: NDArray[np.float64],
         Predicted moments of each frame (before its update), as used by the filter.
     F : (T, n, n)
         Transition into each frame (F[k] maps frame k−1 to frame k; F[0] is unused).
+    breaks : (T,) bool, optional
+        Frames whose prediction the filter replaced (a re-acquired track): the process
+        link from frame k−1 into such a frame k is broken, so the smoother does not
+        carry information back across it — each stretch is smoothed on its own (their
+        P_pred is not F P Fᵀ + Q and would give a meaningless gain).
 
     Returns
     -------
@@ -313,6 +319,9 @@ def rts_smooth(x_filt: NDArray[np.float64], P_filt: NDArray[np.float64],
     xs = np.array(x_filt, dtype=float)
     Ps = np.array(P_filt, dtype=float)
     for k in range(T - 2, -1, -1):
+        if breaks is not None and breaks[k + 1]:
+            continue  # the filtered moments of k stand: nothing flows back across
+
         A = F[k + 1] @ P_filt[k]  # (P_filt F^T)^T
         try:
             C = cho_solve(cho_factor(P_pred[k + 1], check_finite=False), A,
