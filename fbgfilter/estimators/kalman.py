@@ -41,6 +41,7 @@ from ..estimate import EstimateSeries
 from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
+from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
                          SequentialTracker, guard_covariance)
 
@@ -85,13 +86,48 @@ class _WarmEvaluator:
 class _KalmanTracker(SequentialTracker):
     """Filterpy-backed tracker with an optional RTS pass in :meth:`run`."""
 
+    #: do the update of a wavelength-level model in curvature space (exact, see
+    #: :mod:`fbgfilter.estimators.readout`); False: on the wavelength rows themselves
+    reduce_readout: bool = True
+
     def __init__(self, *, smooth: bool, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.smooth = bool(smooth)
-        self._eval = _WarmEvaluator(self.model)
+        self._eval = self._eval_full = _WarmEvaluator(self.model)
+        readout = linear_readout(self.model) if self.reduce_readout else None
+        self._reducer = None
+        self._eval_inner = None
+        if readout is not None and self.noise_cov is not None:
+            self._reducer = Reducer(readout, self.noise_cov)
+            self._eval_inner = _WarmEvaluator(ReadoutModel(self.model))
 
     def _reset_filter(self) -> None:
-        self._eval.reset()
+        self._eval_full.reset()
+        if self._eval_inner is not None:
+            self._eval_inner.reset()
+
+    @property
+    def n_evaluations(self) -> int:
+        """Rod solves so far (every batch member counted)."""
+        inner = 0 if self._eval_inner is None else self._eval_inner.n_evaluations
+        return self._eval_full.n_evaluations + inner
+
+    def _update(self, z, rows, R, limit):
+        """The filter's update (``_condition``), in curvature space when the measurement
+        is a linear read-out of it (wavelength level): exactly the same posterior, with
+        NIS and log|S| those of the full measurement (:mod:`.readout`)."""
+        if self._reducer is not None:
+            red = self._reducer(z, rows, R)
+            if red is not None:
+                self._eval = self._eval_inner
+                try:
+                    inn = self._condition(red.w, red.rows, red.noise_cov,
+                                          limit - red.chi2_perp)
+                finally:
+                    self._eval = self._eval_full
+                return Innovation(inn.nis + red.chi2_perp, inn.logdet + red.logdet_offset,
+                                  inn.gain, inn.S, inn.y)
+        return self._condition(z, rows, R, limit)
 
     def run(self, times: ArrayLike, measurements: ArrayLike) -> EstimateSeries:
         """Filter a recording; with ``smooth=True`` return the RTS-smoothed estimates.
@@ -111,7 +147,7 @@ class _KalmanTracker(SequentialTracker):
         """
         fw = self.forward(times, measurements)
         extra: dict[str, Any] = {"smoothed": self.smooth,
-                                 "n_evaluations": self._eval.n_evaluations}
+                                 "n_evaluations": self.n_evaluations}
         if not self.smooth:
             return self._series(fw, fw["x"], fw["P"], extra)
         xs, Ps = rts_smooth(fw["x"], fw["P"], fw["x_pred"], fw["P_pred"], fw["F"],
@@ -199,7 +235,7 @@ class EKFTracker(_KalmanTracker):
         H[:, :p] = J
         return h, H
 
-    def _update(self, z, rows, R, limit):
+    def _condition(self, z, rows, R, limit):
         kf = self._kf
         x_pred, P_pred = kf.x, kf.P
         h, H = self._linearise(x_pred, rows)
@@ -340,7 +376,7 @@ class UKFTracker(_KalmanTracker):
         out[moved] = zs[1:]
         return out
 
-    def _update(self, z, rows, R, limit):
+    def _condition(self, z, rows, R, limit):
         kf = self._kf
         if self._stale:
             kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
