@@ -25,7 +25,7 @@ from .loads import LoadModel, parse_load_spec
 from .model import MeasurementModel, ModelEvaluation
 from .sensor import Sensor
 from .noise import NoiseLevel, estimate_noise
-from .shape import Shape, shape
+from .shape import Shape, ShapeSeries, shape, shapes
 from .estimate import Estimate, EstimateSeries
 from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature

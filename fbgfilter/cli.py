@@ -699,7 +699,7 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
         diag.update(robust=robust, downweighted=downweighted, components=components,
                     rejected_components=dropped)
     return EstimateSeries(data.times, mean, cov, lm.names, lm, rejected=rejected,
-                          diagnostics=diag)
+                          diagnostics=diag, sensor=sensor)
 
 
 def estimate_recording(sensor, data, method: str, loads: str, *, process=None,

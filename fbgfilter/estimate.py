@@ -21,6 +21,16 @@ def _readonly(a) -> NDArray[np.float64]:
     return arr
 
 
+def _attached(result: Any, call: str, instead: str) -> Any:
+    """The sensor a result carries, or a ValueError that says what to do."""
+    if result.sensor is None:
+        raise ValueError(f"{call} needs the sensor the estimate belongs to, and none is "
+                         f"attached (fg.estimate_snapshot and fg.track attach it; an "
+                         f"estimate read from a file or built by hand has none): call "
+                         f"{instead} instead")
+    return result.sensor
+
+
 @dataclass(frozen=True, eq=False)
 class Estimate:
     """A load estimate for one frame.
@@ -35,6 +45,9 @@ class Estimate:
     diagnostics : mapping
         Estimator-specific information (e.g. "cost", "nfev", "converged",
         "n_valid", "missing_stations", "hypotheses").
+    sensor : Sensor or None
+        The instrument the estimate belongs to (attached by ``fg.estimate_snapshot``),
+        used by :meth:`shape`.
     """
 
     mean: NDArray[np.float64]
@@ -43,6 +56,7 @@ class Estimate:
     load_model: LoadModel
     time: float | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    sensor: Any = None
 
     def __post_init__(self) -> None:
         mean = _readonly(self.mean)
@@ -93,6 +107,17 @@ class Estimate:
         """Location (point: s, distributed: centre c) of each load, (K,) m."""
         return self.mean[self.load_model.location_index()]
 
+    def shape(self, s=None, *, method: str = "sigma"):
+        """The rod's shape under these loads with uncertainty: ``fg.shape(self.sensor,
+        self, s, method=method)`` (a :class:`~fbgfilter.Shape`; positions (K, 3) m and
+        covariances (K, 3, 3) at arc lengths s, default the stations and the tip).
+
+        Raises ValueError when no sensor is attached (use ``fg.shape(sensor, est)``)."""
+        from .shape import shape
+
+        return shape(_attached(self, "est.shape()", "fg.shape(sensor, est)"), self, s,
+                     method=method)
+
 
 @dataclass(frozen=True, eq=False)
 class EstimateSeries:
@@ -128,6 +153,9 @@ class EstimateSeries:
         when the sensor's noise is "auto".
     noise_level : NoiseLevel or None
         That measurement (:func:`fbgfilter.estimate_noise`), when the noise was "auto".
+    sensor : Sensor or None
+        The instrument the estimates belong to (attached by ``fg.track``), used by
+        :meth:`shapes`.
     """
 
     times: NDArray[np.float64]
@@ -146,6 +174,7 @@ class EstimateSeries:
     filtered_cov: NDArray[np.float64] | None = None
     noise: NDArray[np.float64] | None = None
     noise_level: Any = None
+    sensor: Any = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)
@@ -179,7 +208,7 @@ class EstimateSeries:
 
     def __getitem__(self, k: int) -> Estimate:
         return Estimate(self.mean[k], self.cov[k], self.names, self.load_model,
-                        float(self.times[k]))
+                        float(self.times[k]), sensor=self.sensor)
 
     @property
     def filtered(self) -> "EstimateSeries | None":
@@ -190,7 +219,8 @@ class EstimateSeries:
         return EstimateSeries(self.times, self.filtered_mean, self.filtered_cov, self.names,
                               self.load_model, nis=self.nis,
                               log_likelihood=self.log_likelihood, rejected=self.rejected,
-                              method=self.method, process=self.process)
+                              method=self.method, process=self.process,
+                              sensor=self.sensor)
 
     @property
     def std(self) -> NDArray[np.float64]:
@@ -203,6 +233,18 @@ class EstimateSeries:
         of ``mean`` (a state may append a temperature change "dT" and, with a
         constant-velocity process, the rates "<name>.rate")."""
         return self.mean[:, : self.load_model.n_params]
+
+    def shapes(self, s=None, frames=None, *, method: str = "sigma"):
+        """The rod's shape with uncertainty at every frame (or at ``frames``):
+        ``fg.shapes(self.sensor, self, s, frames=frames, method=method)``, a
+        :class:`~fbgfilter.ShapeSeries` (positions (T, K, 3) m, covariances
+        (T, K, 3, 3), tip frames and their rotation covariances).
+
+        Raises ValueError when no sensor is attached (use ``fg.shapes(sensor, series)``)."""
+        from .shape import shapes
+
+        return shapes(_attached(self, "series.shapes()", "fg.shapes(sensor, series)"),
+                      self, s, frames=frames, method=method)
 
     def loads(self, k: int) -> list:
         """Load objects at frame k."""

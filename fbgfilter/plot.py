@@ -10,8 +10,8 @@ This module imports matplotlib; ``import fbgfilter`` does not import this module
 Sections: static rod (:func:`plot_rod_3d`, :func:`plot_curvature_profile`), figures
 (:func:`rod_figure`, :func:`save_figure`), estimates over time
 (:func:`plot_force_history`, :func:`plot_location_history`, :func:`tracking_figure`,
-:func:`frame_figure`) and method comparisons (:func:`plot_method_comparison`,
-:func:`comparison_figure`).
+:func:`frame_figure`), method comparisons (:func:`plot_method_comparison`,
+:func:`comparison_figure`) and the shape with uncertainty (:func:`plot_shape`).
 
 Conventions (``docs/conventions.md``): SI units in the data; the plots show arc length
 in mm and curvature in 1/m. The base is clamped at the world origin and the undeformed
@@ -34,6 +34,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
     from .estimate import Estimate, EstimateSeries
     from .rod import Rod
+    from .shape import Shape
 
 __all__ = [
     "plot_rod_3d",
@@ -46,6 +47,7 @@ __all__ = [
     "tracking_figure",
     "comparison_figure",
     "frame_figure",
+    "plot_shape",
 ]
 
 #: colours of u1 and u2 in every curvature plot
@@ -963,3 +965,135 @@ def comparison_figure(methods: Sequence[str], force_rmse: ArrayLike,
     if title:
         fig.suptitle(title)
     return fig
+
+
+# ---------------------------------------------------------------------------
+# shape with uncertainty
+# ---------------------------------------------------------------------------
+#: points around each cross-section of the uncertainty tube / each ellipsoid parallel
+_TUBE_POINTS = 24
+_TUBE_COLOR = "C0"
+_ELLIPSOID_COLOR = "C3"
+
+
+def _ellipse_ring(centre: NDArray[np.float64], cov: NDArray[np.float64],
+                  tangent: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    """(N, 3) points of the radius-σ ellipse of ``cov`` in the plane normal to ``tangent``
+    (the marginal covariance of the position across the rod)."""
+    t = tangent / np.linalg.norm(tangent)
+    a = np.cross(t, [1.0, 0.0, 0.0] if abs(t[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    B = np.stack([a, np.cross(t, a)], axis=1)                 # (3, 2) basis of the plane
+    w, V = np.linalg.eigh(B.T @ cov @ B)
+    ang = np.linspace(0.0, 2.0 * np.pi, _TUBE_POINTS)
+    circle = np.stack([np.cos(ang), np.sin(ang)])            # (2, N)
+    offsets = B @ (V * (radius * np.sqrt(np.maximum(w, 0.0)))) @ circle
+    return centre + offsets.T
+
+
+def plot_shape(shape: "Shape", ax: "Axes | None" = None, *, n_sigma: float = 2.0,
+               scale: float = 1.0, truth: ArrayLike | None = None,
+               label: str = "estimated centreline") -> "Axes":
+    """Draw an estimated shape in 3D: the centreline, a ±n_sigma tube and the tip's 95 %
+    ellipsoid.
+
+    The tube's cross-section at each arc length is the n_sigma ellipse of the position
+    covariance across the rod (projected on the plane normal to the centreline); the
+    ellipsoid is the tip position's 95 % region (χ²₃: 2.80 σ). Positions are drawn in mm
+    with equal scaling on the three axes.
+
+    Parameters
+    ----------
+    shape : Shape
+        From :func:`fbgfilter.shape` or ``est.shape(s)``; give dense arc lengths (e.g.
+        ``np.linspace(0, L, 41)``) for a smooth tube. The tip ellipsoid is drawn when
+        the last arc length is the tip.
+    ax : matplotlib Axes with ``projection="3d"``, optional
+        Created when None.
+    n_sigma : float
+        Half-width of the tube in standard deviations.
+    scale : float
+        Magnification of the uncertainty (tube and ellipsoid) about the mean, for
+        uncertainties too small to see at the rod's scale; the legend states it.
+    truth : (K, 3) array_like, optional
+        True positions at ``shape.s`` (m), drawn as a thin black line.
+    label : str
+        Legend label of the centreline.
+
+    Returns
+    -------
+    Axes
+
+    Raises
+    ------
+    ValueError
+        ``ax`` not 3-D, ``n_sigma`` or ``scale`` not positive, ``truth`` of the wrong
+        shape.
+    """
+    from scipy.special import chdtri
+
+    if ax is None:
+        ax = _new_axes("3d")
+    elif getattr(ax, "name", None) != "3d":
+        raise ValueError("ax must be a 3-D axes (created with projection='3d')")
+    for name, v in (("n_sigma", n_sigma), ("scale", scale)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    mm = 1e3
+    pos = np.asarray(shape.positions) * mm
+    cov = np.asarray(shape.cov) * (mm * scale) ** 2
+    s = np.asarray(shape.s)
+    magnified = f" (uncertainty ×{scale:g})" if scale != 1.0 else ""
+    L = float(s[-1])
+    ax.plot([0.0, 0.0], [0.0, 0.0], [0.0, L * mm], color="0.6", linestyle="--",
+            linewidth=1.0, label="undeformed")
+    ax.plot(pos[:, 0], pos[:, 1], pos[:, 2], color="k", linewidth=2.0, label=label)
+    drawn = [pos, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, L * mm]])]
+    if pos.shape[0] >= 2:
+        tangents = np.gradient(pos, axis=0)
+        rings = np.stack([_ellipse_ring(p, c, t, n_sigma)
+                          for p, c, t in zip(pos, cov, tangents)])   # (K, N, 3)
+        ax.plot_surface(rings[..., 0], rings[..., 1], rings[..., 2], color=_TUBE_COLOR,
+                        alpha=0.25, linewidth=0, shade=False)
+        ax.plot([], [], color=_TUBE_COLOR, alpha=0.4, linewidth=6,
+                label=f"±{n_sigma:g}σ tube{magnified}")
+        drawn.append(rings.reshape(-1, 3))
+    if np.all(np.isfinite(cov[-1])):
+        r95 = float(np.sqrt(chdtri(3, 0.05)))
+        w, V = np.linalg.eigh(cov[-1])
+        u, v = np.meshgrid(np.linspace(0, 2 * np.pi, _TUBE_POINTS),
+                           np.linspace(0, np.pi, _TUBE_POINTS // 2))
+        sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], -1)
+        ell = pos[-1] + sphere @ (V * (r95 * np.sqrt(np.maximum(w, 0.0)))).T
+        ax.plot_wireframe(ell[..., 0], ell[..., 1], ell[..., 2], color=_ELLIPSOID_COLOR,
+                          linewidth=0.6, alpha=0.8)
+        sd = np.sqrt(np.maximum(np.diag(np.asarray(shape.cov)[-1]), 0.0)) * mm
+        ax.plot([], [], color=_ELLIPSOID_COLOR, linewidth=1.5,
+                label=f"s = {L * mm:.0f} mm: 95 % ellipsoid{magnified}\n"
+                      f"σ(x, y, z) = {sd[0]:.2f}, {sd[1]:.2f}, {sd[2]:.2f} mm")
+        drawn.append(ell.reshape(-1, 3))
+    if truth is not None:
+        tr = np.asarray(truth, dtype=float)
+        if tr.shape != pos.shape:
+            raise ValueError(f"truth must have shape {pos.shape} (positions at shape.s, "
+                             f"m), got {tr.shape}")
+        tr = tr * mm
+        ax.plot(tr[:, 0], tr[:, 1], tr[:, 2], color="k", linewidth=0.8, linestyle=":",
+                label="truth")
+        drawn.append(tr)
+    pts = np.vstack(drawn)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    half = 0.5 * float(np.max(pts.max(axis=0) - pts.min(axis=0))) * 1.05
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
+    ax.set_xlabel("x [mm]", labelpad=8)
+    ax.set_ylabel("y [mm]", labelpad=8)
+    ax.set_zlabel("z [mm]", labelpad=8)
+    ax.legend(loc="upper left", fontsize="small")
+    return ax

@@ -37,6 +37,7 @@ a per-station common mode this loses no information on the curvature.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Sequence
 
 import numpy as np
@@ -184,9 +185,12 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                 n_starts=n_starts, solver=solver, max_iter=max_iter, tol=tol,
                 warm_check=warm_check, force_scale=force_scale, robust=robust, time=time)
     if meas is None:
-        return _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
-                          loads, **opts)
-    return _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads, **opts)
+        est = _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
+                         loads, **opts)
+    else:
+        est = _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads,
+                             **opts)
+    return dataclasses.replace(est, sensor=sensor)   # est.shape() needs it
 
 
 def estimate_frame(model: MeasurementModel, z: ArrayLike,

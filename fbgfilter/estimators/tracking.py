@@ -325,4 +325,4 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                           diagnostics=diag, method=method, process=proc,
                           tuning=choice.tuning, filtered_mean=series.filtered_mean,
                           filtered_cov=series.filtered_cov, noise=sensor.noise,
-                          noise_level=noise_level)
+                          noise_level=noise_level, sensor=sensor)
