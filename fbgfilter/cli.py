@@ -1282,6 +1282,8 @@ def _estimate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="ESTIMATES.csv", type=Path, required=True,
                    help="estimates CSV to write (an .npz with the covariances is written "
                         "next to it)")
+    p.add_argument("--tip-track", metavar="TIP.csv", type=Path, default=None,
+                   help="also write the tip position ± σ per frame (m; docs/file-formats.md)")
     _add_estimation_arguments(p)
 
 
@@ -1295,6 +1297,10 @@ def _run_estimate(args: argparse.Namespace) -> int:
         raise ValueError(f"--out must be the CSV file (the .npz is written next to it), "
                          f"got {args.out}")
     check_folder(Path(args.out).parent)
+    if args.tip_track is not None:
+        if Path(args.tip_track).resolve() == Path(args.out).resolve():
+            raise ValueError("--tip-track must be another file than --out")
+        check_folder(Path(args.tip_track).parent, "--tip-track")
     options = estimation_options(args, None)   # the command line's, checked early
     if method is not None:
         check_applicable(options, [method])
@@ -1324,7 +1330,22 @@ def _run_estimate(args: argparse.Namespace) -> int:
     if _truth_for(data, run.series) is not None:
         print(accuracy_table([run], lambda s: _truth_for(data, s)))
     print(f"estimates: {csv_path} (covariances: {npz_path}){created}")
+    if args.tip_track is not None:
+        _write_tip_track(Path(args.tip_track), sensor, run.series)
     return 0
+
+
+def _write_tip_track(path: Path, sensor, series) -> None:
+    """The tip position ± σ of every frame (``--tip-track``)."""
+    from .io.tip_track import write_tip_track
+    from .shape import shapes
+
+    created = ensure_folder(path.parent)
+    track = shapes(sensor, series, [sensor.rod.length])
+    write_tip_track(path, track)
+    bad = int(np.sum(~track.valid))
+    note = f" ({_plural(bad, 'frame')} without a shape: NaN)" if bad else ""
+    print(f"tip track: {path}{note}{created}")
 
 
 def _report_failures(failed: Sequence[MethodRun], n_runs: int) -> int:
