@@ -22,7 +22,7 @@ TOP = {
     "Sensor": ["Sensor", "estimate_noise", "NoiseLevel"],
     "Load parameterisation and measurement model": ["LoadModel", "parse_load_spec",
                                                     "MeasurementModel", "ModelEvaluation"],
-    "Results": ["Estimate", "EstimateSeries", "shape", "Shape"],
+    "Results": ["Estimate", "EstimateSeries", "shape", "Shape", "shapes", "ShapeSeries"],
     "Snapshot estimation": ["estimate_snapshot", "crlb", "Hypothesis", "segment_curvature",
                             "small_deflection_curvature"],
     "Tracking": ["track", "ProcessModel", "tune_noise", "NoiseTuning", "EKFTracker",

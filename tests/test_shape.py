@@ -99,35 +99,59 @@ def test_sigma_points_match_monte_carlo_where_the_map_is_curved():
     rel = lambda c: np.linalg.norm(c - mc_cov) / np.linalg.norm(mc_cov)
     assert rel(sig.cov[-1]) < 0.05
     assert rel(sig.cov[-1]) < rel(lin.cov[-1])
+    # what a user reads: the 95 % ellipsoid. The sigma-point one holds 93 % of the tips of
+    # the exact map (nominal 95 %: the cloud is a curved banana, not an ellipsoid); the
+    # delta method's, centred on the central solve, 52 % (20 000 draws: ±0.2 %)
+    def held(sh):
+        d = pos - sh.positions[-1]
+        m2 = np.einsum("ni,ni->n", d, np.linalg.solve(sh.cov[-1], d.T).T)
+        return np.mean(m2 < CHI2_3_95)
+    assert 0.92 <= held(sig) <= 0.97
+    assert held(lin) < 0.6
 
 
 def test_tip_ellipsoid_covers_the_truth_in_large_deflection():
-    # an estimator with the Fisher covariance of 20 gratings at σ = 0.02 1/m: the 95 %
-    # ellipsoid of the propagated tip position covers the true tip. 2000 independent
-    # draws: binomial σ = 0.49 %, the band 93-97 % is wider than ±3σ.
+    # end to end at 85° tip slope: noisy curvature frames (20 gratings, σ = 0.02 1/m) →
+    # estimate_snapshot → the shapes of all frames in one batched call; the 95 %
+    # ellipsoid of the tip position (and the 95 % region of the tip rotation) covers the
+    # truth. 2000 independent draws: binomial σ = 0.49 %, the band 93-97 % is ±4σ.
+    # Each fit starts at the truth with one start (a tracker's warm start): the search
+    # for the global optimum is tested with the estimators, here the covariance is.
     F = _tip_force_for_slope(85.0)
     theta = np.array([0.195, F, 0.3 * F])
-    P = _fisher_cov(theta)
     s = np.array([0.1, ROD.length])
-    true_tip = fg.solve_static(ROD, LM.loads(theta), s).positions[-1]
-    true_rot = fg.solve_static(ROD, LM.loads(theta), s).rotations[-1]
+    sol = fg.solve_static(ROD, LM.loads(theta), np.append(STATIONS, s))
+    u, true_tip, true_rot = sol.curvature[:-2, :2], sol.positions[-1], sol.rotations[-1]
     rng = np.random.default_rng(1)
-    draws = rng.multivariate_normal(theta, P, size=2000)
-    inside = inside_rot = 0
+    n = 2000
+    mean, cov = np.empty((n, 3)), np.empty((n, 3, 3))
+    for i in range(n):
+        z = u + 0.02 * rng.standard_normal(u.shape)
+        est = fg.estimate_snapshot(SENSOR, z, "point:1", initial=theta, n_starts=1)
+        mean[i], cov[i] = est.mean, est.cov
+    series = fg.EstimateSeries(np.arange(n, dtype=float), mean, cov, LM.names, LM,
+                               sensor=SENSOR)
+    sh = series.shapes(s)
+    assert sh.valid.all()
+    d = true_tip - sh.positions[:, -1]
+    m2 = np.einsum("ni,ni->n", d, np.linalg.solve(sh.cov[:, -1], d[..., None])[..., 0])
+    assert 0.93 <= np.mean(m2 < CHI2_3_95) <= 0.97
+    # the tip frame: δφ spans only the directions the loads move (a point load without a
+    # moment can hardly twist the tip): the pseudo-inverse of its rank
     from scipy.spatial.transform import Rotation
-    for th in draws:
-        sh = shape(SENSOR, _estimate(th, P), s)
-        d = true_tip - sh.positions[-1]
-        inside += d @ np.linalg.solve(sh.cov[-1], d) < CHI2_3_95
-        phi = Rotation.from_matrix(sh.tip_rotation.T @ true_rot).as_rotvec()
-        # δφ spans only the directions the loads move (a point load without a moment
-        # cannot twist much): use the pseudo-inverse of its rank
-        w, V = np.linalg.eigh(sh.tip_rotation_cov)
+    phi = Rotation.from_matrix(np.einsum("nji,jk->nik", sh.tip_rotation,
+                                         true_rot)).as_rotvec()
+    inside_rot = 0
+    for p, C in zip(phi, sh.tip_rotation_cov):
+        w, V = np.linalg.eigh(C)
         keep = w > 1e-9 * w.max()
-        q = V[:, keep].T @ phi
+        q = V[:, keep].T @ p
         inside_rot += np.sum(q ** 2 / w[keep]) < float(chdtri(keep.sum(), 0.05))
-    assert 0.93 <= inside / 2000 <= 0.97
-    assert 0.93 <= inside_rot / 2000 <= 0.97
+    assert 0.93 <= inside_rot / n <= 0.97
+    # the estimator itself is calibrated here (so the test is of the propagation)
+    e = mean - theta
+    assert 0.93 <= np.mean(np.einsum("ni,ni->n", e, np.linalg.solve(
+        cov, e[..., None])[..., 0]) < CHI2_3_95) <= 0.97
 
 
 def test_bad_input():
@@ -142,3 +166,120 @@ def test_bad_input():
         shape(SENSOR, _estimate([0.15, 0.1, 0.05], -np.eye(3)))
     with pytest.raises(TypeError, match="Sensor"):
         shape(ROD, est)
+
+
+# ------------------------------------------------- est.shape(), series.shapes(), fg.shapes
+def _noisy_frames(theta, n, sigma=0.02, seed=5):
+    sol = fg.solve_static(ROD, LM.loads(theta), STATIONS)
+    rng = np.random.default_rng(seed)
+    return sol.curvature[:, :2] + sigma * rng.standard_normal((n, STATIONS.size, 2))
+
+
+def test_an_estimate_knows_its_sensor():
+    z = _noisy_frames(np.array([0.18, 0.4, -0.2]), 1)[0]
+    est = fg.estimate_snapshot(SENSOR, z, "point:1")
+    assert est.sensor is SENSOR
+    s = np.array([0.05, 0.2])
+    a, b = est.shape(s), shape(SENSOR, est, s)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    np.testing.assert_array_equal(est.shape(method="linear").cov,
+                                  shape(SENSOR, est, method="linear").cov)
+    bare = _estimate(est.mean, est.cov)
+    with pytest.raises(ValueError, match=r"none is attached.*fg\.shape\(sensor, est\)"):
+        bare.shape()
+
+
+def test_series_shapes_equal_the_shape_of_each_frame():
+    theta = np.array([0.18, 0.4, -0.2])
+    T = 12
+    Z = _noisy_frames(theta, T)
+    times = 0.01 * np.arange(T)
+    series = fg.track(SENSOR, times, Z, loads="point:1", method="ekf",
+                      process="random_walk", process_noise=[1e-4, 1e-2, 1e-2])
+    assert series.sensor is SENSOR and series[3].sensor is SENSOR
+    s = np.array([0.07, 0.2])
+    sh = series.shapes(s)
+    assert isinstance(sh, fg.ShapeSeries) and len(sh) == T
+    assert sh.positions.shape == (T, 2, 3) and sh.cov.shape == (T, 2, 3, 3)
+    assert sh.tip_rotation.shape == (T, 3, 3) and sh.tip_rotation_cov.shape == (T, 3, 3)
+    np.testing.assert_array_equal(sh.times, times)
+    for k in (0, 5, T - 1):
+        one = series[k].shape(s)
+        # one batched solve vs per-frame solves: the same to the solver's tolerance
+        np.testing.assert_allclose(sh.positions[k], one.positions, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sh.cov[k], one.cov, rtol=1e-6,
+                                   atol=1e-6 * np.abs(one.cov).max())
+        np.testing.assert_allclose(sh.tip_rotation[k], one.tip_rotation, atol=1e-10)
+        np.testing.assert_allclose(sh.tip_rotation_cov[k], one.tip_rotation_cov, rtol=1e-6,
+                                   atol=1e-6 * np.abs(one.tip_rotation_cov).max())
+        np.testing.assert_array_equal(sh[k].positions, sh.positions[k])
+    sub = series.shapes(s, frames=[2, -1])
+    np.testing.assert_array_equal(sub.times, times[[2, -1]])
+    np.testing.assert_allclose(sub.positions, sh.positions[[2, -1]], atol=1e-12)
+    mask = np.zeros(T, bool)
+    mask[[1, 4]] = True
+    np.testing.assert_array_equal(series.shapes(s, frames=mask).times, times[[1, 4]])
+    np.testing.assert_array_equal(fg.shapes(SENSOR, series, s).positions, sh.positions)
+
+
+def test_a_frame_without_an_estimate_has_no_shape():
+    mean = np.array([[0.18, 0.4, -0.2], [np.nan] * 3, [0.17, 0.3, 0.1]])
+    cov = np.stack([np.eye(3) * 1e-8, np.full((3, 3), np.nan), np.eye(3) * 1e-8])
+    series = fg.EstimateSeries([0.0, 0.1, 0.2], mean, cov, LM.names, LM, sensor=SENSOR)
+    sh = series.shapes([0.2])
+    np.testing.assert_array_equal(sh.valid, [True, False, True])
+    assert np.isnan(sh.positions[1]).all() and np.isnan(sh.cov[1]).all()
+    assert np.isfinite(sh.positions[[0, 2]]).all()
+    with pytest.raises(ValueError, match="not finite"):
+        shape(SENSOR, series[1])
+
+
+def test_a_series_without_a_sensor_or_with_bad_frames_is_refused():
+    series = fg.EstimateSeries([0.0], [[0.18, 0.4, -0.2]], [np.eye(3) * 1e-8], LM.names, LM)
+    with pytest.raises(ValueError, match=r"fg\.shapes\(sensor, series\)"):
+        series.shapes()
+    with pytest.raises(ValueError, match="indices"):
+        fg.shapes(SENSOR, series, frames=[3])
+    with pytest.raises(ValueError, match="mask"):
+        fg.shapes(SENSOR, series, frames=[True, False])
+    with pytest.raises(TypeError, match=r"shapes\(\)"):
+        shape(SENSOR, series)
+    with pytest.raises(TypeError, match="Sensor"):
+        fg.shapes(ROD, series)
+
+
+def test_nuisance_entries_after_theta_are_ignored():
+    # a tracker's state may append dT and rates: the shape is that of θ alone
+    est = _estimate([0.15, 0.1, 0.05], np.diag([1e-8, 1e-6, 1e-6]))
+    ext = fg.Estimate(np.append(est.mean, [0.3, 9.0]),
+                      np.pad(est.cov, ((0, 2), (0, 2))) + np.diag([0, 0, 0, 1.0, 4.0]),
+                      LM.names + ("dT", "x.rate"), LM)
+    np.testing.assert_array_equal(shape(SENSOR, ext).cov, shape(SENSOR, est).cov)
+
+
+def test_plot_shape_draws_the_tube_and_the_ellipsoid(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from fbgfilter.plot import plot_shape, save_figure
+
+    est = _estimate([0.19, 0.6, 0.2], np.diag([1e-3, 1e-2, 1e-2]) ** 2)
+    sh = shape(SENSOR, est, np.linspace(0.0, ROD.length, 21))
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    assert plot_shape(sh, ax, scale=5.0, truth=sh.positions) is ax
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("±2σ tube (uncertainty ×5)" in t for t in labels)
+    assert any("95 % ellipsoid" in t for t in labels) and "truth" in labels
+    assert ax.get_xlabel() == "x [mm]" and ax.get_zlabel() == "z [mm]"
+    lo, hi = np.array([ax.get_xlim(), ax.get_ylim(), ax.get_zlim()]).T
+    np.testing.assert_allclose(hi - lo, (hi - lo)[0])       # equal scaling
+    assert save_figure(fig, tmp_path / "shape.png").stat().st_size > 10_000
+    with pytest.raises(ValueError, match="3-D"):
+        plot_shape(sh, fig.add_subplot(2, 2, 1))
+    with pytest.raises(ValueError, match="truth"):
+        plot_shape(sh, ax, truth=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="scale"):
+        plot_shape(sh, ax, scale=0)
+    plt.close(fig)

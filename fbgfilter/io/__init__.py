@@ -19,6 +19,8 @@ implementation, one module per concern:
   covariances (the round-trip source); the one estimate-row writer
   (:func:`estimate_columns`, :func:`estimate_rows`, :func:`format_estimate_row`) that
   the live stream shares.
+* :mod:`~fbgfilter.io.tip_track` — :func:`write_tip_track`: the tip position ± σ per
+  frame of a :class:`~fbgfilter.ShapeSeries` (``fbgfilter estimate --tip-track``).
 
 Bad files raise :class:`FileFormatError` (a ``ValueError``); configuration problems
 raise its subclass :class:`ConfigError`. Every message is one line that starts with
@@ -32,6 +34,7 @@ from .estimates import (ESTIMATES_FORMAT_VERSION, estimate_columns, estimate_row
                         format_estimate_row, read_estimates, read_process,
                         write_estimates)
 from .recordings import RecordingColumns, classify_columns, read_recording, write_recording
+from .tip_track import TIP_TRACK_COLUMNS, write_tip_track
 
 __all__ = [
     "FileFormatError",
@@ -54,6 +57,8 @@ __all__ = [
     "read_estimates",
     "read_process",
     "ESTIMATES_FORMAT_VERSION",
+    "write_tip_track",
+    "TIP_TRACK_COLUMNS",
     "CURVATURE_LIMIT",
     "WAVELENGTH_RANGE_NM",
 ]
