@@ -110,13 +110,26 @@ def test_sigma_points_match_monte_carlo_where_the_map_is_curved():
     assert held(lin) < 0.6
 
 
+def _gauss_newton_fits(model, Z, theta0, sigma, iterations=8):
+    """Least-squares fits of many frames Z (N, m) at once (Gauss-Newton from theta0, in
+    batched model evaluations) with their Laplace covariances σ² (JᵀJ)⁻¹, (N, n, n)."""
+    x = np.tile(theta0, (Z.shape[0], 1))
+    for _ in range(iterations):
+        ev = model.evaluate(x, jacobian=True)
+        J = ev.jacobian
+        x = x + np.linalg.solve(np.einsum("nmi,nmj->nij", J, J),
+                                np.einsum("nmi,nm->ni", J, Z - ev.z)[..., None])[..., 0]
+    J = model.evaluate(x, jacobian=True).jacobian
+    return x, sigma ** 2 * np.linalg.inv(np.einsum("nmi,nmj->nij", J, J))
+
+
 def test_tip_ellipsoid_covers_the_truth_in_large_deflection():
     # end to end at 85° tip slope: noisy curvature frames (20 gratings, σ = 0.02 1/m) →
-    # estimate_snapshot → the shapes of all frames in one batched call; the 95 %
-    # ellipsoid of the tip position (and the 95 % region of the tip rotation) covers the
-    # truth. 2000 independent draws: binomial σ = 0.49 %, the band 93-97 % is ±4σ.
-    # Each fit starts at the truth with one start (a tracker's warm start): the search
-    # for the global optimum is tested with the estimators, here the covariance is.
+    # least-squares fits with their covariances → the shapes of all frames in one
+    # batched call; the 95 % ellipsoid of the tip position (and the 95 % region of the
+    # tip rotation) covers the truth. 2000 independent draws: binomial σ = 0.49 %, the
+    # band 93-97 % is ±4σ. The fits are batched Gauss-Newton (fast); that they are
+    # estimate_snapshot's is checked on the first draws.
     F = _tip_force_for_slope(85.0)
     theta = np.array([0.195, F, 0.3 * F])
     s = np.array([0.1, ROD.length])
@@ -124,11 +137,12 @@ def test_tip_ellipsoid_covers_the_truth_in_large_deflection():
     u, true_tip, true_rot = sol.curvature[:-2, :2], sol.positions[-1], sol.rotations[-1]
     rng = np.random.default_rng(1)
     n = 2000
-    mean, cov = np.empty((n, 3)), np.empty((n, 3, 3))
-    for i in range(n):
-        z = u + 0.02 * rng.standard_normal(u.shape)
-        est = fg.estimate_snapshot(SENSOR, z, "point:1", initial=theta, n_starts=1)
-        mean[i], cov[i] = est.mean, est.cov
+    Z = u + 0.02 * rng.standard_normal((n,) + u.shape)
+    mean, cov = _gauss_newton_fits(SENSOR.model(LM), Z.reshape(n, -1), theta, 0.02)
+    for i in range(5):
+        est = fg.estimate_snapshot(SENSOR, Z[i], "point:1", initial=theta)
+        assert np.all(np.abs(est.mean - mean[i]) < 1e-2 * est.std), (est.mean, mean[i])
+        np.testing.assert_allclose(est.cov, cov[i], rtol=1e-2, atol=1e-2 * np.abs(cov[i]).max())
     series = fg.EstimateSeries(np.arange(n, dtype=float), mean, cov, LM.names, LM,
                                sensor=SENSOR)
     sh = series.shapes(s)
@@ -148,7 +162,7 @@ def test_tip_ellipsoid_covers_the_truth_in_large_deflection():
         q = V[:, keep].T @ p
         inside_rot += np.sum(q ** 2 / w[keep]) < float(chdtri(keep.sum(), 0.05))
     assert 0.93 <= inside_rot / n <= 0.97
-    # the estimator itself is calibrated here (so the test is of the propagation)
+    # the fits themselves are calibrated here (so the test is of the propagation)
     e = mean - theta
     assert 0.93 <= np.mean(np.einsum("ni,ni->n", e, np.linalg.solve(
         cov, e[..., None])[..., 0]) < CHI2_3_95) <= 0.97
