@@ -162,12 +162,20 @@ class Calibration:
         1/m (NaN where the fit has no residual degrees of freedom).
     reference : NDArray, shape (M, C)
         Reference wavelengths subtracted before applying ``gain``, nm.
+    parameter_cov : NDArray, shape (M, 2 (C + 1), 2 (C + 1)), optional
+        Covariance of the fitted parameters of each station (:func:`calibrate`), in the
+        order ``(gain[m, 0, :], offset[m, 0], gain[m, 1, :], offset[m, 1])``: entry
+        ``i (C + 1) + a`` is ``gain[m, i, a]`` (1/(m nm)) for ``a < C`` and
+        ``offset[m, i]`` (1/m) for ``a = C``. None: not known (e.g. matrices read from
+        a file without it). A station whose covariance could not be estimated (no
+        residual degrees of freedom and no given noise) is NaN.
     """
 
     gain: NDArray[np.float64]
     offset: NDArray[np.float64]
     residual_std: NDArray[np.float64]
     reference: NDArray[np.float64]
+    parameter_cov: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         gain = _float_array(self.gain, "gain")
@@ -191,6 +199,58 @@ class Calibration:
         for name, value in (("gain", gain), ("offset", offset),
                             ("residual_std", residual_std), ("reference", reference)):
             object.__setattr__(self, name, _readonly(value))
+        if self.parameter_cov is not None:
+            cov = _float_array(self.parameter_cov, "parameter_cov")
+            n = 2 * (c + 1)
+            if cov.shape != (m, n, n):
+                raise ValueError(f"parameter_cov must have shape ({m}, {n}, {n}) (per "
+                                 f"station: gain row u1, offset u1, gain row u2, offset "
+                                 f"u2); got {cov.shape}")
+            if np.any(np.isinf(cov)):
+                raise ValueError("parameter_cov must not contain inf (NaN marks a station "
+                                 "without a covariance)")
+            known = ~np.isnan(cov).any(axis=(1, 2))
+            if np.isnan(cov[~known]).sum() != (~known).sum() * n * n:
+                raise ValueError("parameter_cov: a station's covariance must be all NaN "
+                                 "(unknown) or all finite")
+            ck = cov[known]
+            if not np.allclose(ck, np.swapaxes(ck, 1, 2), rtol=1e-9,
+                               atol=1e-12 * max(float(np.abs(ck).max(initial=0.0)), 1e-300)):
+                raise ValueError("parameter_cov must be symmetric per station")
+            object.__setattr__(self, "parameter_cov", _readonly(cov))
+
+    def projected_gain(self) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """The gains projected off the common-mode direction, with their covariance.
+
+        A shift common to every core of a station (temperature, axial strain) moves the
+        wavelengths along ``1 = (1, ..., 1)``. When that common mode does not vary in the
+        calibration frames, or after the mean over the cores has been subtracted
+        (``calibrate(..., common_mode="mean")``, the needle package's default), the
+        gain's component along ``1`` is not identifiable from the data: gains that
+        differ only along it map every measured (mean-free) shift to the same
+        curvature. Compare gains (a fit with the truth, two fits) by ``G P`` with
+        ``P = I - 1 1ᵀ / C``, which is what this returns.
+
+        Returns
+        -------
+        gain : NDArray, shape (M, 2, C)
+            ``gain[m] @ P``, 1/(m nm).
+        cov : NDArray, shape (M, 2 C, 2 C) or None
+            Covariance of ``gain.reshape(M, 2 C)`` (row-major: the u1 row, then the
+            u2 row), propagated from :attr:`parameter_cov` (None without it). It is
+            singular along the common mode (rank at most 2 (C - 1)).
+        """
+        m, _, c = self.gain.shape
+        proj = np.eye(c) - np.full((c, c), 1.0 / c)
+        gp = self.gain @ proj
+        if self.parameter_cov is None:
+            return gp, None
+        # vec(G P) = J vec([G, o]) with J = I_2 ⊗ [P 0]
+        sel = np.zeros((c, c + 1))
+        sel[:, :c] = proj
+        jac = np.kron(np.eye(2), sel)                                   # (2C, 2(C+1))
+        cov = jac @ self.parameter_cov @ jac.T
+        return gp, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
     @property
     def n_stations(self) -> int:
@@ -695,8 +755,10 @@ class MulticoreFiber:
 # ---------------------------------------------------------------------------
 def calibrate(wavelengths: ArrayLike, curvature: ArrayLike,
               reference: ArrayLike | None = None,
-              rcond: float | None = None) -> Calibration:
-    """Fit per-station gain matrices and offsets from frames of known curvature.
+              rcond: float | None = None, *, common_mode: str = "fit",
+              noise_pm: ArrayLike | None = None) -> Calibration:
+    """Fit per-station gain matrices and offsets, with their covariance, from frames of
+    known curvature (jig data).
 
     For every station ``m`` solves by ordinary linear least squares
     ``curvature[f, m] ≈ gain[m] @ (wavelengths[f, m] - reference[m]) + offset[m]``
@@ -706,48 +768,69 @@ def calibrate(wavelengths: ArrayLike, curvature: ArrayLike,
     Parameters
     ----------
     wavelengths : array_like, shape (F, M, C)
-        Measured wavelengths, nm.  Frames with a NaN at a station are
-        excluded from that station's fit.
+        Measured wavelengths (or wavelength shifts), nm.  Frames with a NaN at a
+        station are excluded from that station's fit.
     curvature : array_like, shape (F, M, 2) or (F, M, 3)
         Known curvature of every frame, 1/m (``u3`` ignored); finite.
     reference : array_like, shape (M, C), optional
         Reference wavelengths, nm.  Defaults to the mean wavelength over the
         frames (which centres the data; ``offset`` is then the curvature at
         the mean wavelengths).  Passing the zero-strain wavelengths makes
-        ``offset`` the curvature offset at zero strain.
+        ``offset`` the curvature offset at zero strain (zeros: the input is shifts).
     rcond : float, optional
         Cut-off ratio for small singular values of the design matrix
         ``[wavelengths - reference, 1]``, passed to :func:`numpy.linalg.lstsq`
         (default: numpy's machine-precision cut-off).  See Notes.
+    common_mode : {"fit", "mean"}
+        "fit" (default): the gain acts on the shifts as measured, so it rejects a
+        common shift only if the common mode varies in the frames (Notes).
+        "mean": the mean over the C cores of each station's shifts is subtracted
+        before the fit (the default temperature compensation of the
+        python-needle-shape-sensing package, over all C channels here), so the gain
+        rejects a common shift exactly (``gain[m] @ 1 = 0``) and its component along
+        ``1`` is not a fitted parameter.
+    noise_pm : float or array_like, shape (C,) or (M, C), optional
+        Wavelength noise std of the jig frames, pm.  Given: the parameter covariance
+        follows from it (the residual curvature covariance is
+        ``gain diag(σ²) gainᵀ``).  None: from the fit residuals (needs more complete
+        frames than parameters).
 
     Returns
     -------
     Calibration
-        Gain ``(M, 2, C)``, offset ``(M, 2)``, residual std ``(M, 2)`` and
-        reference ``(M, C)``.
+        Gain ``(M, 2, C)``, offset ``(M, 2)``, residual std ``(M, 2)``,
+        reference ``(M, C)`` and ``parameter_cov`` ``(M, 2 (C + 1), 2 (C + 1))``.
 
     Notes
     -----
-    With a centre core the model has 3 unknowns (``u1, u2`` and the common
-    mode) but ``C = 4`` shifts.  A gain that rejects the common mode is
-    obtained only if the common mode (temperature and/or axial strain)
-    varies in the calibration frames; least squares then finds it.  If the
-    common mode does not vary, the gain is not unique and the minimum-norm
-    solution of :func:`numpy.linalg.lstsq` (over gain and offset jointly;
-    with the default centring reference the gain rows then lie in the span
-    of the bending sensitivities) is returned; it does not reject the common
-    mode in general.  The minimum-norm solution applies only to directions
-    whose singular values fall below ``rcond``: wavelength noise (or
-    round-off of wavelengths near 1550 nm, about 1e-13 nm) in a direction
-    that does not vary otherwise is fitted like signal, and the gain along
-    it is then essentially random.  Pass an ``rcond`` somewhat above
-    (noise / range of the wavelength shifts) to truncate such directions.
+    **Uncertainty.**  Per station and output component ``i`` the coefficients
+    ``β_i = (gain[m, i], offset[m, i])`` are an ordinary least-squares fit on the
+    design matrix ``X = [shifts, 1]``, so ``cov(β_i, β_j) = Σ_ij (Xᵀ X)⁻¹`` with
+    ``Σ`` the 2 × 2 covariance of the curvature residuals (from the residuals, or
+    from ``noise_pm`` through the gain).  The jig curvatures are taken as exact; the
+    noise is in the measured shifts, which makes the least-squares gain biased
+    towards zero by the relative amount ``σ² / var(shift)`` (errors in variables:
+    about 4e-5 for 1 pm noise on a jig that bends to ±3 1/m with 37.5 µm cores),
+    negligible against its standard error unless the frames are very many.
+
+    **Common mode.**  With a centre core (or without temperature changes on the jig)
+    the shifts of the frames span fewer directions than there are cores: the gain
+    along the unexcited directions is fitted to wavelength noise alone (estimate
+    near zero, with the large standard error the covariance reports).  A shift
+    common to all cores (``1``) is such a direction whenever temperature and axial
+    strain stay constant on the jig; compare gains projected off it
+    (:meth:`Calibration.projected_gain`).  With ``common_mode="fit"`` and no
+    common-mode variation the gain does not reject the common mode in general.
+    Directions whose singular values fall below ``rcond`` are truncated (minimum
+    norm): pass an ``rcond`` somewhat above (noise / range of the wavelength shifts)
+    to drop directions that carry only noise or round-off (about 1e-13 nm for
+    wavelengths near 1550 nm); their covariance is then not represented (zero).
 
     Raises
     ------
     ValueError
-        On inconsistent shapes, non-finite curvature or reference, or a
-        station with no complete frame.
+        On inconsistent shapes, non-finite curvature or reference, a station with
+        no complete frame, or an unknown ``common_mode``.
     """
     wl = _float_array(wavelengths, "wavelengths")
     if wl.ndim != 3:
@@ -761,6 +844,8 @@ def calibrate(wavelengths: ArrayLike, curvature: ArrayLike,
             f"curvature must have shape ({n_f}, {n_m}, 2) or ({n_f}, {n_m}, 3); "
             f"got shape {u.shape}")
     _finite(u, "curvature")
+    if common_mode not in ("fit", "mean"):
+        raise ValueError(f"common_mode must be 'fit' or 'mean', got {common_mode!r}")
     u = u[..., :2]
     complete = np.all(np.isfinite(wl), axis=-1)                 # (F, M)
     if np.any(complete.sum(axis=0) == 0):
@@ -773,19 +858,54 @@ def calibrate(wavelengths: ArrayLike, curvature: ArrayLike,
         if ref.shape != (n_m, n_c):
             raise ValueError(f"reference must have shape ({n_m}, {n_c}); got shape {ref.shape}")
         _finite(ref, "reference")
+    var_nm = None
+    if noise_pm is not None:
+        sd = _broadcast(_float_array(noise_pm, "noise_pm"), (n_m, n_c), "noise_pm",
+                        f"a scalar or have shape ({n_c},) or ({n_m}, {n_c})")
+        _finite(sd, "noise_pm")
+        if np.any(sd <= 0):
+            raise ValueError("noise_pm must be positive (wavelength noise std in pm)")
+        var_nm = (sd * _PM_TO_NM) ** 2
+
+    # the fitted shift directions: all cores, or an orthonormal basis of 1-perp
+    if common_mode == "mean":
+        basis = np.linalg.svd(np.eye(n_c) - 1.0 / n_c)[0][:, :n_c - 1]   # (C, C-1)
+    else:
+        basis = np.eye(n_c)
+    n_b = basis.shape[1]
+    lift = np.zeros((n_c + 1, n_b + 1))          # reduced coefficients -> (gain row, offset)
+    lift[:n_c, :n_b] = basis
+    lift[n_c, n_b] = 1.0
 
     gain = np.empty((n_m, 2, n_c))
     offset = np.empty((n_m, 2))
     residual_std = np.full((n_m, 2), np.nan)
+    parameter_cov = np.full((n_m, 2 * (n_c + 1), 2 * (n_c + 1)), np.nan)
     for m in range(n_m):
         rows = complete[:, m]
-        x = np.column_stack([wl[rows, m] - ref[m], np.ones(rows.sum())])  # (F', C+1)
+        x = np.column_stack([(wl[rows, m] - ref[m]) @ basis, np.ones(rows.sum())])
         y = u[rows, m]                                                    # (F', 2)
         coef, _, rank, _ = np.linalg.lstsq(x, y, rcond=rcond)
-        gain[m] = coef[:n_c].T
-        offset[m] = coef[n_c]
+        full = lift @ coef                                                # (C+1, 2)
+        gain[m] = full[:n_c].T
+        offset[m] = full[n_c]
         dof = x.shape[0] - rank
+        resid = y - x @ coef
         if dof > 0:
-            resid = y - x @ coef
             residual_std[m] = np.sqrt(np.sum(resid**2, axis=0) / dof)
-    return Calibration(gain=gain, offset=offset, residual_std=residual_std, reference=ref)
+        if var_nm is not None:
+            sigma = np.einsum("kc,c,jc->kj", gain[m], var_nm[m], gain[m])
+        elif dof > 0:
+            sigma = resid.T @ resid / dof
+        else:
+            continue
+        # (X^T X)^-1 on the directions lstsq kept (the same cut-off)
+        _, sv, vt = np.linalg.svd(x, full_matrices=False)
+        keep = sv > (rcond if rcond is not None else np.finfo(float).eps * max(x.shape)) \
+            * sv[0]
+        inv = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
+        inv_full = lift @ inv @ lift.T                                    # (C+1, C+1)
+        cov = np.kron(sigma, inv_full)
+        parameter_cov[m] = 0.5 * (cov + cov.T)
+    return Calibration(gain=gain, offset=offset, residual_std=residual_std, reference=ref,
+                       parameter_cov=parameter_cov)
