@@ -34,6 +34,8 @@ from .estimators.tracking import track
 from .estimators.tuning import NoiseTuning, tune_noise
 from .recording import Recording
 from .io.estimates import read_process
+from .io.instrument import PeakMap, read_instrument, write_instrument
+from .io.peaklog import read_peak_log
 from .simulate import moving_point_load, sample_process, simulate_recording
 
 

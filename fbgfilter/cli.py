@@ -361,16 +361,16 @@ def read_inputs(recording: Path, config_path: Path):
 
     config = io.load_config(config_path)
     data = io.read_recording(recording)
-    M = config.fiber.n_stations
+    M = config.stations.size
     if data.n_stations != M:
         raise ValueError(f"{recording}: the recording has {data.n_stations} stations but "
                          f"the configuration {config_path} has {M} gratings "
                          f"([fiber] stations_m); use the configuration written with the "
                          f"recording")
-    if data.level == "wavelength" and data.n_cores != config.fiber.n_cores:
+    if data.level == "wavelength" and data.n_cores != config.n_cores:
         raise ValueError(f"{recording}: the recording has {data.n_cores} cores per grating "
-                         f"but the configuration {config_path} describes a fiber with "
-                         f"{config.fiber.n_cores}")
+                         f"but the configuration {config_path} describes "
+                         f"{config.n_cores or 'no'} cores (a fiber or calibration)")
     return data, config
 
 

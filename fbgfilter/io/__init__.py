@@ -20,6 +20,12 @@ implementation, one module per concern:
   (:func:`estimate_columns`, :func:`estimate_rows`, :func:`format_estimate_row`) that
   the live stream shares.
 
+* :mod:`~fbgfilter.io.instrument` — :func:`read_instrument` / :func:`write_instrument`
+  / :func:`read_peak_map`: an instrument file (TOML, or a needle ``.json``) as a
+  :class:`~fbgfilter.Sensor`, with the :class:`PeakMap` of its interrogator.
+* :mod:`~fbgfilter.io.peaklog` — :func:`read_peak_log`: an interrogator's wavelength
+  peak log as a :class:`~fbgfilter.Recording`, mapped by the instrument's peak map.
+
 Bad files raise :class:`FileFormatError` (a ``ValueError``); configuration problems
 raise its subclass :class:`ConfigError`. Every message is one line that starts with
 the file name and says where the problem is (section and key, or line and column).
@@ -32,6 +38,8 @@ from .estimates import (ESTIMATES_FORMAT_VERSION, estimate_columns, estimate_row
                         format_estimate_row, read_estimates, read_process,
                         write_estimates)
 from .recordings import RecordingColumns, classify_columns, read_recording, write_recording
+from .instrument import PeakMap, read_instrument, read_peak_map, write_instrument
+from .peaklog import read_peak_log
 
 __all__ = [
     "FileFormatError",
@@ -56,4 +64,9 @@ __all__ = [
     "ESTIMATES_FORMAT_VERSION",
     "CURVATURE_LIMIT",
     "WAVELENGTH_RANGE_NM",
+    "PeakMap",
+    "read_instrument",
+    "read_peak_map",
+    "write_instrument",
+    "read_peak_log",
 ]

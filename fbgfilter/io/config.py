@@ -15,7 +15,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -26,13 +26,18 @@ from numpy.typing import NDArray
 from ..fiber import (DEFAULT_BRAGG_WAVELENGTH_NM, DEFAULT_CORE_RADIUS, DEFAULT_GAUGE_FACTOR,
                      DEFAULT_TEMPERATURE_SENSITIVITY, MulticoreFiber)
 from ..loads import LoadModel, parse_load_spec
+from ..needle import read_needle_json
 from ..rod import Rod
 from ..sensor import Sensor
 from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt
+from .instrument_sections import (PeakMap, calibration_lines, noise_lines, peaks_lines,
+                                  read_calibration_tables, read_noise_values,
+                                  read_peaks_table)
 
 __all__ = ["Config", "ESTIMATION_OPTIONS", "check_estimation_option", "default_config",
            "load_config", "write_config", "read_rod_section", "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
-           "DEFAULT_NOISE_PM"]
+           "DEFAULT_NOISE_PM", "INSTRUMENT_SECTIONS", "InstrumentParts", "instrument_lines",
+           "read_instrument_document", "read_instrument_file"]
 
 PathType = str | PathLike
 
@@ -49,8 +54,9 @@ class Config:
     Parameters
     ----------
     rod : Rod
-    fiber : MulticoreFiber
-        Its ``stations`` (M,) m are the grating (measurement) stations.
+    fiber : MulticoreFiber or None
+        Its ``stations`` (M,) m are the grating (measurement) stations. None only with an
+        ``instrument`` that has no fiber (a calibration, or curvature level).
     noise_std : float
         Curvature noise standard deviation per component, 1/m (curvature level).
     noise_pm : float
@@ -78,13 +84,18 @@ class Config:
         Smoother lag of "fixed-lag", s (key ``lag_s``).
     tune_frames : int, optional
         Frames the process tuning scores (>= 3).
+    instrument : Sensor, optional
+        The instrument the file points at (``[instrument] file = ...``) or embeds
+        (``[sensor]`` / ``[calibration]`` sections): then ``rod`` and ``fiber`` are its
+        own and :meth:`sensor` returns it at its level; ``noise_std`` is the curvature
+        noise used at curvature level and ``noise_pm`` is not used.
 
     The estimation options are None when the file does not set them: the method's
     default applies (and a command-line option overrides the file).
     """
 
     rod: Rod
-    fiber: MulticoreFiber
+    fiber: MulticoreFiber | None
     noise_std: float = DEFAULT_NOISE_STD
     noise_pm: float = DEFAULT_NOISE_PM
     loads: str = "point:1"
@@ -96,13 +107,21 @@ class Config:
     gate: float | bool | None = None
     lag: float | None = None
     tune_frames: int | None = None
+    instrument: Sensor | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rod, Rod):
             raise ValueError(f"rod must be a Rod, got {type(self.rod).__name__}")
-        if not isinstance(self.fiber, MulticoreFiber):
+        if self.instrument is not None:
+            if not isinstance(self.instrument, Sensor):
+                raise ValueError(f"instrument must be a Sensor, got "
+                                 f"{type(self.instrument).__name__}")
+            if self.rod is not self.instrument.rod or self.fiber is not self.instrument.fiber:
+                raise ValueError("with an instrument, rod and fiber must be the instrument's "
+                                 "(Config(rod=s.rod, fiber=s.fiber, instrument=s))")
+        elif not isinstance(self.fiber, MulticoreFiber):
             raise ValueError(f"fiber must be a MulticoreFiber, got {type(self.fiber).__name__}")
-        st = self.fiber.stations
+        st = self.stations
         if st[-1] > self.rod.length:
             raise ValueError(f"fiber stations must lie on the rod [0, {self.rod.length}] m, "
                              f"got up to {st[-1]} m")
@@ -131,8 +150,19 @@ class Config:
 
     @property
     def stations(self) -> NDArray[np.float64]:
-        """Grating stations (M,), m (the fiber's)."""
+        """Grating stations (M,), m (the fiber's, or the instrument's)."""
+        if self.instrument is not None:
+            return self.instrument.stations
         return self.fiber.stations
+
+    @property
+    def n_cores(self) -> int | None:
+        """Cores per grating C of a wavelength recording (None: curvature only)."""
+        if self.fiber is not None:
+            return self.fiber.n_cores
+        if self.instrument is not None and self.instrument.level == "wavelength":
+            return self.instrument.n_channels
+        return None
 
     @property
     def load_model(self) -> LoadModel:
@@ -159,7 +189,19 @@ class Config:
         Returns
         -------
         Sensor
+            With an ``instrument``: the instrument itself at its own level (``temperature``
+            applied to a fiber), or its rod and stations with ``noise_std`` at curvature
+            level.
         """
+        inst = self.instrument
+        if inst is not None and level == inst.level and level in ("curvature", "wavelength"):
+            temp = self.temperature if temperature is None else bool(temperature)
+            if inst.fiber is not None and temp is not None and temp != inst.temperature:
+                return replace(inst, temperature=temp)
+            return inst
+        if inst is not None and level == "wavelength":
+            raise ValueError("the configuration's instrument is at curvature level (no fiber "
+                             "nor calibration); it cannot read a wavelength recording")
         if level == "curvature":
             return Sensor(self.rod, self.stations, noise_std=self.noise_std)
         if level == "wavelength":
@@ -196,7 +238,17 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "noise": ("curvature_std_1_m", "wavelength_std_pm"),
     "estimation": ("loads", "method", "temperature", "process", "process_noise",
                    "robust", "gate", "lag_s", "tune_frames"),
+    # instrument files (docs/file-formats.md), also embedded in a configuration
+    "sensor": ("name", "stations_m", "temperature"),
+    "calibration": ("station",),
+    "calibration.station": ("gain_1_m_nm", "offset_1_m", "reference_nm",
+                            "residual_std_1_m", "parameter_cov"),
+    "peaks": ("time_column", "time_scale_s", "peak_columns"),
+    # a configuration that points at an instrument file
+    "instrument": ("file",),
 }
+#: the sections of an instrument file
+INSTRUMENT_SECTIONS = ("rod", "sensor", "fiber", "calibration", "noise", "peaks")
 #: the estimation options of a Config (field names; the key of ``lag`` is ``lag_s``)
 ESTIMATION_OPTIONS = ("process", "process_noise", "robust", "gate", "lag", "tune_frames")
 _OPTION_KEY = {"lag": "lag_s"}
@@ -462,12 +514,28 @@ def _config_from_dict(doc: dict, p: str) -> Config:
             hint = f"; did you mean [{close[0]}]?" if close else ""
             raise ConfigError(f"{p}: unknown section [{key}]{hint} (known sections: "
                               f"{', '.join(_SECTIONS)})")
-    for name in _REQUIRED_SECTIONS:
-        if name not in doc:
-            raise ConfigError(f"{p}: missing required section [{name}]")
-    rod = read_rod_section(doc["rod"], p)
-    fiber = read_fiber_section(doc["fiber"], rod, p)
-    noise_std, noise_pm = read_noise_section(doc.get("noise", {}), p)
+    if "calibration.station" in doc:
+        raise ConfigError(f"{p}: unknown section [calibration.station]; calibration tables "
+                          f"are written [[calibration.station]]")
+    instrument = _config_instrument(doc, p)
+    if instrument is not None:
+        sensor = instrument.sensor
+        rod, fiber = sensor.rod, sensor.fiber
+        noise_std = DEFAULT_NOISE_STD
+        curv = sensor.noise_std if sensor.level == "curvature" else instrument.curvature_std
+        if isinstance(curv, np.ndarray):
+            if not np.all(curv == curv.reshape(-1)[0]):
+                raise ConfigError(f"{p}: [noise] curvature_std_1_m: a configuration's "
+                                  f"curvature noise is one number; give one value")
+            noise_std = float(curv.reshape(-1)[0])
+        noise_pm = DEFAULT_NOISE_PM
+    else:
+        for name in _REQUIRED_SECTIONS:
+            if name not in doc:
+                raise ConfigError(f"{p}: missing required section [{name}]")
+        rod = read_rod_section(doc["rod"], p)
+        fiber = read_fiber_section(doc["fiber"], rod, p)
+        noise_std, noise_pm = read_noise_section(doc.get("noise", {}), p)
     est = _Section(p, "estimation", doc.get("estimation", {}))
     loads = est.table.get("loads", "point:1")
     if not isinstance(loads, str):
@@ -492,7 +560,197 @@ def _config_from_dict(doc: dict, p: str) -> Config:
             except ValueError as err:
                 raise est.error(key, str(err)) from None
     return Config(rod=rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
-                  loads=loads.strip(), method=method, temperature=temperature, **options)
+                  loads=loads.strip(), method=method, temperature=temperature, **options,
+                  instrument=None if instrument is None else instrument.sensor)
+
+
+# --- instrument files -------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class InstrumentParts:
+    """What an instrument file holds: the Sensor at its own level, the interrogator's
+    peak map (None without ``[peaks]``), its name, and the curvature noise of a
+    wavelength-level instrument (None, "auto" or (M, 2) in 1/m)."""
+
+    sensor: Sensor
+    peak_map: PeakMap | None = None
+    name: str = ""
+    curvature_std: Any = None
+
+
+def _config_instrument(doc: dict, p: str) -> InstrumentParts | None:
+    """The instrument a configuration points at (``[instrument] file``) or embeds
+    (``[sensor]``, ``[calibration]`` or ``[peaks]``); None for a plain configuration."""
+    if "instrument" in doc:
+        sec = _Section(p, "instrument", doc["instrument"])
+        file = sec.require("file", " (the instrument file, .toml or .json, relative to "
+                                   "this configuration)")
+        if not isinstance(file, str) or not file.strip():
+            raise sec.error("file", f"must be a file name, got {_describe(file)}")
+        both = [f"[{s}]" for s in INSTRUMENT_SECTIONS if s in doc and s != "noise"]
+        if both:
+            raise sec.error("file", f"the configuration contradicts itself: it points at an "
+                                    f"instrument file and also has {', '.join(both)}; "
+                                    f"describe the instrument in one place")
+        path = Path(p).parent / file.strip()
+        parts = read_instrument_file(path)
+        if "noise" in doc:
+            if parts.sensor.noise_known or parts.sensor.noise_auto:
+                raise ConfigError(f"{p}: [noise]: the instrument {path} has its own noise; "
+                                  f"remove [noise] from the configuration (or the noise "
+                                  f"from the instrument file)")
+            nsec = _Section(p, "noise", doc["noise"])
+            s = parts.sensor
+            ch = s.n_channels if s.level == "wavelength" else None
+            wl = read_noise_values(nsec, "wavelength_std_pm", s.n_stations, ch)
+            curv = read_noise_values(nsec, "curvature_std_1_m", s.n_stations, 2)
+            noise = wl if s.level == "wavelength" else curv
+            parts = InstrumentParts(s.with_noise(noise), parts.peak_map, parts.name,
+                                    curv if s.level == "wavelength" else None)
+        return parts
+    if any(k in doc for k in ("sensor", "calibration", "peaks")):
+        return read_instrument_document({k: v for k, v in doc.items() if k != "estimation"},
+                                        p)
+    return None
+
+
+def read_instrument_file(path: PathType) -> InstrumentParts:
+    """An instrument file: TOML (this package's format) or ``.json`` (the needle files of
+    python-needle-shape-sensing, :func:`fbgfilter.needle.read_needle_json`, noise unknown).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`read_instrument_document`; a needle file's NeedleFileError as it is.
+    OSError
+        The file cannot be read.
+    """
+    p = str(path)
+    if Path(p).suffix.lower() == ".json":
+        sensor = read_needle_json(p)
+        return InstrumentParts(sensor)
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    try:
+        doc = tomllib.loads(raw.decode("utf-8-sig"))
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{p}: not a UTF-8 text file ({err.reason})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p}: not valid TOML: {err}") from None
+    return read_instrument_document(doc, p)
+
+
+class _StationSection(_Section):
+    """One ``[[calibration.station]]`` table; messages name its index."""
+
+    def __init__(self, path: str, index: int, table: Any):
+        super().__init__(path, "calibration.station", table)
+        self.name = f"calibration.station {index} (from the base)"
+
+
+def read_instrument_document(doc: Mapping[str, Any], p: str) -> InstrumentParts:
+    """The instrument of a parsed instrument file (sections ``INSTRUMENT_SECTIONS``).
+
+    Stations come from ``[sensor] stations_m`` (or ``[fiber] stations_m``, as in a
+    configuration; both must then agree); the wavelengths map to curvature through
+    ``[fiber]`` *or* ``[calibration]``; ``[noise]`` is per level (absent: unknown);
+    ``[peaks]`` maps a peak log's columns to (grating, core).
+
+    Raises
+    ------
+    ConfigError
+        An unknown, missing, mistyped or implausible key, or a file that contradicts
+        itself (stations beyond the rod, stations given twice and different, both
+        [fiber] and [calibration], calibration tables or matrices that do not match the
+        stations or cores, a peak map or noise of another shape, a temperature state
+        without a fiber).
+    """
+    for key, value in doc.items():
+        if key not in INSTRUMENT_SECTIONS:
+            close = difflib.get_close_matches(key, list(INSTRUMENT_SECTIONS), n=1)
+            hint = f"; did you mean [{close[0]}]?" if close else ""
+            raise ConfigError(f"{p}: unknown section [{key}] of an instrument file{hint} "
+                              f"(known sections: {', '.join(INSTRUMENT_SECTIONS)})")
+    if "rod" not in doc:
+        raise ConfigError(f"{p}: missing required section [rod]")
+    rod = read_rod_section(doc["rod"], p)
+    sen = _Section(p, "sensor", doc.get("sensor", {}))
+    fiber_table = doc.get("fiber")
+    if fiber_table is not None and not isinstance(fiber_table, dict):
+        raise ConfigError(f"{p}: [fiber]: must be a table, got {_describe(fiber_table)}")
+    if fiber_table is not None and "calibration" in doc:
+        raise ConfigError(f"{p}: the file contradicts itself: it has both [fiber] and "
+                          f"[calibration]; the wavelengths map to curvature through the "
+                          f"fiber model or through the calibration matrices, not both: "
+                          f"remove one")
+    fiber_stations = None
+    if fiber_table is not None and "stations_m" in fiber_table:
+        fiber_stations = _read_stations(_Section(p, "fiber", fiber_table), rod.length)
+    if sen.has("stations_m"):
+        stations = _read_stations(sen, rod.length)
+        if fiber_stations is not None and (
+                fiber_stations.shape != stations.shape
+                or not np.allclose(fiber_stations, stations, rtol=0, atol=1e-12)):
+            raise sen.error("stations_m", f"the file contradicts itself: [sensor] "
+                                          f"stations_m {stations.tolist()} differs from "
+                                          f"[fiber] stations_m {fiber_stations.tolist()}; "
+                                          f"give the stations once, in [sensor]")
+    elif fiber_stations is not None:
+        stations = fiber_stations
+    else:
+        raise sen.error("stations_m", "missing required key (the grating arc lengths from "
+                                      "the base, m: a list or {n_gratings, first_m, last_m})")
+    fiber = None
+    if fiber_table is not None:
+        table = dict(fiber_table)
+        table["stations_m"] = stations.tolist()
+        fiber = read_fiber_section(table, rod, p)
+    calibration = None
+    if "calibration" in doc:
+        calibration = read_calibration_tables(
+            _Section(p, "calibration", doc["calibration"]), stations,
+            lambda j, t: _StationSection(p, j, t))
+    level = "curvature" if fiber is None and calibration is None else "wavelength"
+    n_ch = (fiber.n_cores if fiber is not None else
+            calibration.n_cores if calibration is not None else None)
+    M = stations.size
+    nsec = _Section(p, "noise", doc.get("noise", {}))
+    wl_noise = read_noise_values(nsec, "wavelength_std_pm", M, n_ch)
+    curv_noise = read_noise_values(nsec, "curvature_std_1_m", M, 2)
+    temperature = sen.table.get("temperature")
+    if temperature is not None:
+        if not isinstance(temperature, bool):
+            raise sen.error("temperature", f"must be true or false, got "
+                                           f"{_describe(temperature)}")
+        if temperature and fiber is None:
+            raise sen.error("temperature", "the file contradicts itself: a temperature "
+                                           "state (dT) needs a [fiber]; with a calibration "
+                                           "or at curvature level it does not apply")
+    name = sen.table.get("name", "")
+    if not isinstance(name, str):
+        raise sen.error("name", f"must be a string, got {_describe(name)}")
+    peak_map = None
+    if "peaks" in doc:
+        psec = _Section(p, "peaks", doc["peaks"])
+        peak_map = read_peaks_table(psec)
+        if n_ch is None:
+            raise psec.error(None, "the file contradicts itself: a peak map for an "
+                                   "instrument without [fiber] or [calibration] (a peak log "
+                                   "holds wavelengths)")
+        if (peak_map.n_stations, peak_map.n_cores) != (M, n_ch):
+            raise psec.error("peak_columns", f"the file contradicts itself: "
+                                             f"{peak_map.n_stations} rows × "
+                                             f"{peak_map.n_cores} columns where the "
+                                             f"instrument has {M} stations × {n_ch} cores")
+    try:
+        if level == "wavelength":
+            sensor = Sensor(rod, stations, fiber=fiber, calibration=calibration,
+                            noise_pm=wl_noise, temperature=temperature)
+        else:
+            sensor = Sensor(rod, stations, noise_std=curv_noise)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{p}: {err}") from None
+    return InstrumentParts(sensor, peak_map, name,
+                           curv_noise if level == "wavelength" else None)
 
 
 def read_rod_section(table: Mapping[str, Any], source: str) -> Rod:
@@ -697,31 +955,9 @@ def _same(a: NDArray[np.float64]) -> bool:
     return bool(np.all(a == a.reshape(-1)[0]))
 
 
-def write_config(config: Config, path: PathType) -> Path:
-    """Write a configuration as TOML that :func:`load_config` reads back.
-
-    Every value is written explicitly (defaults included), floats with full precision.
-
-    Parameters
-    ----------
-    config : Config
-    path : str or path-like
-        Destination ``.toml`` file (overwritten).
-
-    Returns
-    -------
-    Path
-        The file written.
-    """
-    if not isinstance(config, Config):
-        raise ValueError(f"config must be a Config, got {type(config).__name__}")
-    rod, fib = config.rod, config.fiber
-    lines = ["# fbgfilter configuration (docs/file-formats.md). SI units unless the key",
-             "# name says otherwise; the unit is the suffix of each key.", "", "[rod]"]
-
-    def put(key: str, value: Any, comment: str = "") -> None:
-        lines.append(f"{key} = {_toml_value(value)}" + (f"  # {comment}" if comment else ""))
-
+def _rod_lines(rod: Rod) -> list[str]:
+    lines = ["[rod]"]
+    put = _putter(lines)
     put("length_m", rod.length)
     put("diameter_m", rod.diameter)
     put("youngs_modulus_pa", rod.youngs_modulus)
@@ -734,14 +970,27 @@ def write_config(config: Config, path: PathType) -> Path:
         put("bending_stiffness_nm2", rod.bending_stiffness, "overrides E·I")
     if rod.torsional_stiffness is not None:
         put("torsional_stiffness_nm2", rod.torsional_stiffness, "overrides G·J")
+    return lines
 
-    lines += ["", "[fiber]"]
-    st = fib.stations
+
+def _putter(lines: list[str]):
+    def put(key: str, value: Any, comment: str = "") -> None:
+        lines.append(f"{key} = {_toml_value(value)}" + (f"  # {comment}" if comment else ""))
+    return put
+
+
+def _stations_line(key: str, st: NDArray[np.float64]) -> str:
     if st.size > 1 and np.array_equal(st, np.linspace(st[0], st[-1], st.size)):
-        lines.append(f"stations_m = {{ n_gratings = {st.size}, first_m = {_toml_value(st[0])}, "
-                     f"last_m = {_toml_value(st[-1])} }}")
-    else:
-        put("stations_m", st)
+        return (f"{key} = {{ n_gratings = {st.size}, first_m = {_toml_value(st[0])}, "
+                f"last_m = {_toml_value(st[-1])} }}")
+    return f"{key} = {_toml_value(st)}"
+
+
+def _fiber_lines(fib: MulticoreFiber, stations: bool = True) -> list[str]:
+    lines = ["[fiber]"]
+    put = _putter(lines)
+    if stations:
+        lines.append(_stations_line("stations_m", fib.stations))
     radii = fib.core_radii
     put("core_radius_m", float(radii[0]) if radii.size and _same(radii) else radii)
     put("core_angles_deg", [_degrees(a) for a in fib.core_angles])
@@ -759,10 +1008,73 @@ def write_config(config: Config, path: PathType) -> Path:
         lines.append("]")
     put("gauge_factor", fib.gauge_factor)
     put("temperature_sensitivity_1_k", fib.temperature_sensitivity)
+    return lines
 
-    lines += ["", "[noise]"]
-    put("curvature_std_1_m", config.noise_std, "per component, curvature level")
-    put("wavelength_std_pm", config.noise_pm, "per grating and core, wavelength level")
+
+def instrument_lines(sensor: Sensor, *, peak_map: PeakMap | None = None, name: str = "",
+                     curvature_std: Any = None) -> list[str]:
+    """The sections of an instrument file for ``sensor`` (``[rod]``, ``[sensor]``,
+    ``[fiber]`` or ``[calibration]``, ``[noise]``, ``[peaks]``), as TOML lines that
+    :func:`read_instrument_document` reads back to the same sensor.
+
+    Raises
+    ------
+    ValueError
+        A peak map of another shape than the sensor's frames.
+    """
+    if not isinstance(sensor, Sensor):
+        raise TypeError(f"sensor must be a fbgfilter.Sensor, got {type(sensor).__name__}")
+    if peak_map is not None:
+        peak_map.check_sensor(sensor)
+    lines = _rod_lines(sensor.rod) + ["", "[sensor]"]
+    if name:
+        lines.append(f"name = {_toml_value(str(name))}")
+    lines.append(_stations_line("stations_m", sensor.stations)
+                 + "  # grating arc lengths from the base, m")
+    if sensor.fiber is not None:
+        lines.append(f"temperature = {_toml_value(sensor.temperature)}  # estimate a "
+                     f"uniform dT (K)")
+        lines += [""] + _fiber_lines(sensor.fiber, stations=False)
+    if sensor.calibration is not None:
+        lines += calibration_lines(sensor.calibration)
+    lines += noise_lines(sensor, curvature_std)
+    if peak_map is not None:
+        lines += peaks_lines(peak_map)
+    return lines
+
+
+def write_config(config: Config, path: PathType) -> Path:
+    """Write a configuration as TOML that :func:`load_config` reads back.
+
+    Every value is written explicitly (defaults included), floats with full precision.
+    A configuration with an ``instrument`` embeds it (the sections of an instrument
+    file, :func:`instrument_lines`).
+
+    Parameters
+    ----------
+    config : Config
+    path : str or path-like
+        Destination ``.toml`` file (overwritten).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    if not isinstance(config, Config):
+        raise ValueError(f"config must be a Config, got {type(config).__name__}")
+    lines = ["# fbgfilter configuration (docs/file-formats.md). SI units unless the key",
+             "# name says otherwise; the unit is the suffix of each key.", ""]
+    put = _putter(lines)
+    if config.instrument is not None:
+        inst = config.instrument
+        curv = config.noise_std if inst.level == "wavelength" else None
+        lines += instrument_lines(inst, curvature_std=curv)
+    else:
+        lines += _rod_lines(config.rod) + [""] + _fiber_lines(config.fiber)
+        lines += ["", "[noise]"]
+        put("curvature_std_1_m", config.noise_std, "per component, curvature level")
+        put("wavelength_std_pm", config.noise_pm, "per grating and core, wavelength level")
     lines += ["", "[estimation]"]
     put("loads", config.loads)
     put("method", config.method)
