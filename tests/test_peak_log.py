@@ -158,7 +158,7 @@ def test_bad_maps_are_refused():
 @pytest.mark.parametrize("edit, message", [
     (lambda s: s.replace("CH2_P3", "CH2_P9"), "names column(s) CH2_P3"),
     (lambda s: s.replace("CH2_P3", "CH1_P1"), "appears twice in the header"),
-    (lambda s: s.replace("\n1003.0,", "\n1003.0,1.0,"), "line 5: 14 cells but the header "
+    (lambda s: s.replace("\n1003.0,", "\n1003.0,1.0,"), "line 5: 14 cells but the header (line 1) "
                                                       "has 13"),
     (lambda s: s.replace("\n1002.0,", "\n1002.0,x"), "line 4, column"),
     (lambda s: s.replace("\n1004.0,", "\n1001.0,"), "line 6: timestamp 1001 after 1003"),

@@ -7,17 +7,16 @@ from the instrument's peak map (the ``[peaks]`` section of an instrument file,
 :class:`~fbgfilter.io.PeakMap`). The layout: ``docs/file-formats.md`` and
 ``docs/examples/peak_log.csv`` with ``docs/examples/needle_instrument.toml``.
 
-Parsing is vectorised: the data rows are converted in one :func:`numpy.fromstring`
-call (C ``strtod``, correctly rounded) after empty cells are filled with ``nan``; only a
-malformed file falls back to a row-by-row pass, which names the offending line and
-column.
+Parsing is vectorised: after the row widths are checked and empty cells are filled with
+``nan``, the needed columns are converted in one :func:`numpy.loadtxt` call (numpy's C
+parser, correctly rounded); only a cell that is not a number falls back to a row-by-row
+pass, which names the offending line and column.
 """
 
 from __future__ import annotations
 
 import csv
 import io as _stdio
-import warnings
 from os import PathLike
 from typing import Any
 
@@ -66,12 +65,23 @@ def _fill_empty(body: str, d: str) -> str:
     fill = d + "nan" + d
     while dd in body:                      # twice covers runs of any length
         body = body.replace(dd, fill)
-    body = body.replace("\n" + d, "\nnan" + d).replace(d + "\n", d + "nan\n")
+    if "\n" + d in body:
+        body = body.replace("\n" + d, "\nnan" + d)
+    if d + "\n" in body:
+        body = body.replace(d + "\n", d + "nan\n")
     if body.startswith(d):
         body = "nan" + body
     if body.endswith(d):
         body = body + "nan"
     return body
+
+
+def _cells_per_row(body: str, d: str, n_rows: int) -> NDArray[np.int64]:
+    """Cells of each ``\\n``-separated row (delimiters + 1), counted vectorised."""
+    b = np.frombuffer(body.encode("utf-8"), dtype=np.uint8)
+    ends = np.append(np.flatnonzero(b == 10), b.size)
+    before = np.searchsorted(np.flatnonzero(b == ord(d)), ends)   # delimiters before each end
+    return (np.diff(before, prepend=0) + 1)[:n_rows]
 
 
 def _slow_parse(p: str, rows: list[str], line_no: list[int], d: str, header: list[str],
@@ -155,7 +165,8 @@ def read_peak_log(path: PathType, instrument: Any, *, peak_map: PeakMap | None =
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise FileFormatError(f"{p}: not a UTF-8 text file ({err.reason})") from None
-    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     # header: the first line that is neither blank nor a comment
     start, n_line = 0, 1
     while True:
@@ -187,37 +198,34 @@ def read_peak_log(path: PathType, instrument: Any, *, peak_map: PeakMap | None =
     cols = [index[n.lower()] for n in wanted]
     used = set(cols)
     extra = [header[j] for j in range(len(header)) if j not in used]
-    # data rows: fast path for a clean block, exact line numbers otherwise
+    # data rows: one vectorised conversion; a row-by-row pass only to name a bad cell
     body = body.rstrip("\n")
     if not body.strip():
         raise FileFormatError(f"{p}: the file has a header but no data rows")
     first_line = header_no + 1
-    clean = "#" not in body and "\n\n" not in body and not body.startswith("\n")
-    if clean:
-        rows = None
-        n_rows = body.count("\n") + 1
-        line_no = None
-    else:
+    rows: list[str] | None = None
+    line_no = None                       # row i is on line first_line + i
+    if "#" in body or "\n\n" in body or not body.split("\n", 1)[0].strip():
         pairs = [(first_line + i, ln) for i, ln in enumerate(body.split("\n"))
                  if ln.strip() and not ln.lstrip().startswith("#")]
         line_no = [n for n, _ in pairs]
         rows = [ln for _, ln in pairs]
         body = "\n".join(rows)
-        n_rows = len(rows)
+    n_rows = len(rows) if rows is not None else body.count("\n") + 1
     width = len(header)
-    values = None
-    filled = _fill_empty(body, d)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        try:
-            flat = np.fromstring(filled.replace("\n", d), sep=d)
-        except (DeprecationWarning, ValueError):
-            flat = None
-    if flat is not None and flat.size == n_rows * width:
-        values = flat.reshape(n_rows, width)[:, cols]
-    if values is None:
+    cells = _cells_per_row(body, d, n_rows)
+    if np.any(cells != width):
+        i = int(np.flatnonzero(cells != width)[0])
+        n = line_no[i] if line_no is not None else first_line + i
+        raise FileFormatError(f"{p}: line {n}: {cells[i]} cells but the header (line "
+                              f"{header_no}) has {width} columns")
+    try:
+        values = np.loadtxt(_stdio.StringIO(_fill_empty(body, d)), delimiter=d,
+                            usecols=cols, ndmin=2, comments=None, dtype=float)
+    except ValueError:
         if rows is None:
             rows = body.split("\n")
+        if line_no is None:
             line_no = list(range(first_line, first_line + n_rows))
         values = _slow_parse(p, rows, line_no, d, header, cols)
 
