@@ -29,6 +29,8 @@ TOP = {
                  "UKFTracker", "GraphSmoother", "ISAM2Tracker", "FixedLagTracker"],
     "Recordings and simulation": ["Recording", "simulate_recording", "moving_point_load",
                                   "sample_process"],
+    "Instruments and interrogator logs": ["read_instrument", "write_instrument", "PeakMap",
+                                          "read_peak_log"],
 }
 
 

@@ -34,7 +34,7 @@ import sys
 import time
 import warnings
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence, TextIO
 
@@ -342,8 +342,11 @@ def _check_loads(spec: str, method: str) -> str:
     return text
 
 
-def read_inputs(recording: Path, config_path: Path):
+def read_inputs(recording: Path, config_path: Path, instrument: Path | None = None):
     """Read a recording and its configuration and check that they belong together.
+
+    ``instrument``: an instrument file (TOML or needle ``.json``) that replaces the
+    configuration's rod, fiber and noise (``estimate --instrument``).
 
     Returns
     -------
@@ -360,6 +363,10 @@ def read_inputs(recording: Path, config_path: Path):
     from . import io
 
     config = io.load_config(config_path)
+    if instrument is not None:
+        inst = io.read_instrument(instrument)
+        config = replace(config, rod=inst.rod, fiber=inst.fiber, instrument=inst)
+        config_path = instrument
     data = io.read_recording(recording)
     M = config.stations.size
     if data.n_stations != M:
@@ -1282,6 +1289,10 @@ def _estimate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="ESTIMATES.csv", type=Path, required=True,
                    help="estimates CSV to write (an .npz with the covariances is written "
                         "next to it)")
+    p.add_argument("--instrument", metavar="INSTRUMENT.toml", type=Path, default=None,
+                   help="instrument file (TOML, or a needle .json) whose rod, stations, "
+                        "fiber or calibration and noise replace the configuration's "
+                        "(docs/file-formats.md)")
     _add_estimation_arguments(p)
 
 
@@ -1298,7 +1309,7 @@ def _run_estimate(args: argparse.Namespace) -> int:
     options = estimation_options(args, None)   # the command line's, checked early
     if method is not None:
         check_applicable(options, [method])
-    data, config = read_inputs(args.recording, args.config)
+    data, config = read_inputs(args.recording, args.config, args.instrument)
     method = method or _check_method(config.method)
     options = estimation_options(args, config)
     check_applicable(options, [method])

@@ -302,3 +302,30 @@ def test_calibrate_input_checks():
         fg.Calibration(gain=np.zeros((2, 2, 3)), offset=np.zeros((2, 2)),
                        residual_std=np.zeros((2, 2)), reference=np.zeros((2, 3)),
                        parameter_cov=np.zeros((2, 6, 6)))
+
+
+def test_cli_estimate_with_an_instrument_file(tmp_path, capsys):
+    """``fbgfilter estimate REC --config C --instrument I``: the calibrated instrument
+    replaces the configuration's rod, fiber and noise; a snapshot fit of a simulated tip
+    load through it recovers the load."""
+    from fbgfilter import cli
+
+    rng = np.random.default_rng(8)
+    fiber = _fiber()
+    cal = fg.calibrate(*_jig(fiber, rng), common_mode="mean", noise_pm=1.0)
+    inst = fg.Sensor(ROD, STATIONS, calibration=cal, noise_pm=1.0)
+    fg.write_instrument(tmp_path / "inst.toml", inst)
+    truth = fg.Sensor(ROD, fiber=fiber, noise_pm=1.0, temperature=False).model("point:1")
+    theta = np.array([0.2, 0.03, -0.01])
+    z = truth.h(theta).reshape(4, 4)
+    wl = z + rng.normal(0, 1e-3, (5, 4, 4))
+    io.write_recording(tmp_path / "rec.csv", np.arange(5) * 0.01, wavelengths=wl)
+    io.write_config(io.default_config(), tmp_path / "cfg.toml")
+    out = tmp_path / "est.csv"
+    assert cli.main(["estimate", str(tmp_path / "rec.csv"), "--config",
+                     str(tmp_path / "cfg.toml"), "--instrument", str(tmp_path / "inst.toml"),
+                     "--method", "snapshot", "--loads", "point:1", "--out", str(out),
+                     "--quiet"]) == 0
+    series = io.read_estimates(out)
+    err = np.abs(np.median(series.theta, axis=0) - theta)
+    assert np.all(err < [5e-3, 2e-3, 2e-3]), err

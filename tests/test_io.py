@@ -82,7 +82,7 @@ def test_default_config_is_the_demo_setup():
 
 
 def test_docs_example_config_is_the_default(tmp_path):
-    (block,) = [b for b in _doc_blocks("toml")]
+    block = _doc_blocks("toml")[0]          # the first TOML example: the default config
     c = io.load_config(_write(tmp_path, block))
     _assert_same_config(c, io.default_config())
 

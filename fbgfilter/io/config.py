@@ -863,7 +863,8 @@ def _read_stations(sec: _Section, length: float) -> NDArray[np.float64]:
     if stations[0] < 0 or stations[-1] > length:
         mm = stations * 1e-3
         hint = (f"; was it given in mm ({_fmt(stations[-1])} mm = {_fmt(mm[-1])} m)?"
-                if stations[0] >= 0 and mm[-1] <= length else "")
+                if stations[0] >= 0 and mm[-1] <= length and stations[-1] > 10 * length
+                else "")
         raise sec.error(key, f"stations must lie on the rod, within [0, {_fmt(length)}] m "
                              f"(length_m), got [{_fmt(stations[0])}, {_fmt(stations[-1])}]"
                              f"{hint}")
