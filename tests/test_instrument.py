@@ -112,13 +112,12 @@ def test_round_trip_curvature_level_and_unknown_or_auto_noise(tmp_path):
 def test_a_configuration_is_an_instrument_file_with_a_fiber(tmp_path):
     cfg = io.default_config()
     path = io.write_config(cfg, tmp_path / "cfg.toml")
-    text = path.read_text().split("[estimation]")[0]
-    # the configuration's [noise] has both levels: the instrument takes its level's
-    inst = tmp_path / "inst.toml"
-    inst.write_text(text)
-    s = fg.read_instrument(inst)
+    # the configuration's [noise] has both levels: the instrument takes its level's;
+    # [estimation] is not part of the instrument
+    s = fg.read_instrument(path)
     assert s.level == "wavelength" and s.fiber.n_stations == 20
     np.testing.assert_array_equal(s.noise_pm, np.full((20, 4), cfg.noise_pm))
+    _same_model_output(s, cfg.sensor("wavelength"))
 
 
 # ----------------------------------------------------------------------------- json dispatch
@@ -199,6 +198,7 @@ def test_configuration_points_at_or_embeds_an_instrument(tmp_path):
                         'loads = "point:1"\nmethod = "ekf"\n')
     cfg = io.load_config(cfg_path)
     assert cfg.instrument is not None and cfg.fiber is None and cfg.method == "ekf"
+    _assert_same_sensor(fg.read_instrument(cfg_path), s)      # the pointer is followed
     _assert_same_sensor(cfg.sensor("wavelength"), s)
     assert cfg.n_cores == 4 and cfg.stations.size == 4
     assert cfg.sensor("curvature").level == "curvature"

@@ -616,6 +616,7 @@ def _config_instrument(doc: dict, p: str) -> InstrumentParts | None:
 def read_instrument_file(path: PathType) -> InstrumentParts:
     """An instrument file: TOML (this package's format) or ``.json`` (the needle files of
     python-needle-shape-sensing, :func:`fbgfilter.needle.read_needle_json`, noise unknown).
+    A configuration file gives the instrument it describes, embeds or points at.
 
     Raises
     ------
@@ -636,6 +637,14 @@ def read_instrument_file(path: PathType) -> InstrumentParts:
         raise ConfigError(f"{p}: not a UTF-8 text file ({err.reason})") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: not valid TOML: {err}") from None
+    if "instrument" in doc or "estimation" in doc:
+        # a configuration: the instrument it points at or embeds ([estimation] is not
+        # part of the instrument)
+        parts = _config_instrument(doc, p)
+        if parts is None:
+            doc = {k: v for k, v in doc.items() if k != "estimation"}
+        else:
+            return parts
     return read_instrument_document(doc, p)
 
 
