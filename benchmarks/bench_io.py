@@ -10,7 +10,8 @@ peaks). Rows:
 * a file with a text status column (not converted: ``usecols``);
 * ``np.loadtxt`` of the clean file without empty cells, for reference.
 
-Every figure is the median of ``--runs`` runs, measured in this run.
+Every figure is the median of ``--runs`` round-robin runs (one of each case per round),
+measured in this run, with its ratio to ``np.loadtxt`` of the same rows.
 
 Run: ``python benchmarks/bench_io.py [--runs 5] [--rows 60000]``.
 """
@@ -61,14 +62,18 @@ def _write(path: Path, rows: int, rng, status: bool = False, comment: bool = Fal
     return path
 
 
-def _median_time(f, runs: int) -> float:
-    f()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
+def _median_times(cases: dict, runs: int) -> dict:
+    """Median wall time of each case; the cases run round-robin (one of each per round),
+    so a change of machine load affects them alike."""
+    for f in cases.values():
         f()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    times = {k: [] for k in cases}
+    for _ in range(runs):
+        for k, f in cases.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 def main() -> None:
@@ -84,19 +89,20 @@ def main() -> None:
             "read_peak_log, clean (vectorised)": _write(d / "clean.csv", args.rows, rng),
             "read_peak_log, with a comment line": _write(d / "comment.csv", args.rows, rng,
                                                          comment=True),
-            "read_peak_log, with a text status column": _write(
-                d / "status.csv", args.rows, rng, status=True),
+            "read_peak_log, with a text status column": _write(d / "status.csv", args.rows,
+                                                               rng, status=True),
         }
         full = _write(d / "full.csv", args.rows, rng, holes=False)
+        cases = {label: (lambda p=path: fg.read_peak_log(p, sensor, peak_map=peaks))
+                 for label, path in files.items()}
+        ref = "np.loadtxt (no empty cells, no mapping), reference"
+        cases[ref] = lambda: np.loadtxt(full, delimiter=",", skiprows=1)
+        med = _median_times(cases, args.runs)
         print(f"peak log: {args.rows} rows × {1 + M * C} columns, median of {args.runs} "
-              f"runs")
-        for label, path in files.items():
-            t = _median_time(lambda p=path: fg.read_peak_log(p, sensor, peak_map=peaks),
-                             args.runs)
-            print(f"  {label:<50s} {t * 1e3:8.1f} ms  {args.rows / t:10.3g} rows/s")
-        t = _median_time(lambda: np.loadtxt(full, delimiter=",", skiprows=1), args.runs)
-        print(f"  {'np.loadtxt (no empty cells), reference':<50s} {t * 1e3:8.1f} ms  "
-              f"{args.rows / t:10.3g} rows/s")
+              f"round-robin runs")
+        for label, t in med.items():
+            print(f"  {label:<52s} {t * 1e3:8.1f} ms  {args.rows / t:10.3g} rows/s  "
+                  f"({t / med[ref]:.2f} × np.loadtxt)")
 
 
 if __name__ == "__main__":

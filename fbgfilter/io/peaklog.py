@@ -7,10 +7,11 @@ from the instrument's peak map (the ``[peaks]`` section of an instrument file,
 :class:`~fbgfilter.io.PeakMap`). The layout: ``docs/file-formats.md`` and
 ``docs/examples/peak_log.csv`` with ``docs/examples/needle_instrument.toml``.
 
-Parsing is vectorised: after the row widths are checked and empty cells are filled with
-``nan``, the needed columns are converted in one :func:`numpy.loadtxt` call (numpy's C
-parser, correctly rounded); only a cell that is not a number falls back to a row-by-row
-pass, which names the offending line and column.
+Parsing is vectorised: after empty cells are filled with ``nan``, the rows are converted
+in one :func:`numpy.loadtxt` call (numpy's C parser, correctly rounded, which also
+checks that every row has the same width); a file with text columns outside the map has
+its row widths counted with numpy and only the mapped columns converted; only a cell
+that is not a number falls back to a row-by-row pass, which names its line and column.
 """
 
 from __future__ import annotations
@@ -213,21 +214,31 @@ def read_peak_log(path: PathType, instrument: Any, *, peak_map: PeakMap | None =
         body = "\n".join(rows)
     n_rows = len(rows) if rows is not None else body.count("\n") + 1
     width = len(header)
-    cells = _cells_per_row(body, d, n_rows)
-    if np.any(cells != width):
-        i = int(np.flatnonzero(cells != width)[0])
-        n = line_no[i] if line_no is not None else first_line + i
-        raise FileFormatError(f"{p}: line {n}: {cells[i]} cells but the header (line "
-                              f"{header_no}) has {width} columns")
+    # (numpy's parser reads a bytes stream faster than a text one)
+    filled = _fill_empty(body, d).encode("utf-8")
     try:
-        values = np.loadtxt(_stdio.StringIO(_fill_empty(body, d)), delimiter=d,
-                            usecols=cols, ndmin=2, comments=None, dtype=float)
+        # all columns numeric: loadtxt itself refuses rows of different widths
+        values = np.loadtxt(_stdio.BytesIO(filled), delimiter=d, ndmin=2, comments=None,
+                            dtype=float, encoding="utf-8")
+        if values.shape != (n_rows, width):
+            raise ValueError("not the header's width")
+        values = values[:, cols]
     except ValueError:
-        if rows is None:
-            rows = body.split("\n")
-        if line_no is None:
-            line_no = list(range(first_line, first_line + n_rows))
-        values = _slow_parse(p, rows, line_no, d, header, cols)
+        cells = _cells_per_row(body, d, n_rows)
+        if np.any(cells != width):
+            i = int(np.flatnonzero(cells != width)[0])
+            n = line_no[i] if line_no is not None else first_line + i
+            raise FileFormatError(f"{p}: line {n}: {cells[i]} cells but the header (line "
+                                  f"{header_no}) has {width} columns") from None
+        try:                             # text columns outside the map are not converted
+            values = np.loadtxt(_stdio.BytesIO(filled), delimiter=d, usecols=cols,
+                                ndmin=2, comments=None, dtype=float, encoding="utf-8")
+        except ValueError:
+            if rows is None:
+                rows = body.split("\n")
+            if line_no is None:
+                line_no = list(range(first_line, first_line + n_rows))
+            values = _slow_parse(p, rows, line_no, d, header, cols)
 
     def where(i: int) -> int:
         return line_no[i] if line_no is not None else first_line + i
