@@ -1733,8 +1733,8 @@ def _run_live(args: argparse.Namespace) -> int:
 
     fmt = None
     if args.columns is not None:
-        fmt = live.FrameFormat.from_header(args.columns, n_stations=config.fiber.n_stations,
-                                           n_cores=config.fiber.n_cores)
+        fmt = live.FrameFormat.from_header(args.columns, n_stations=config.stations.size,
+                                           n_cores=config.n_cores)
     # load the compiled rod solver before the first frame arrives
     model = ready.model
     lo, hi = lm.bounds()

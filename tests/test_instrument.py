@@ -5,6 +5,7 @@ embeds an instrument; and the calibration fitted on simulated jig data recovers 
 matrices within its reported uncertainty (seeded Monte Carlo)."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -329,3 +330,13 @@ def test_cli_estimate_with_an_instrument_file(tmp_path, capsys):
     series = io.read_estimates(out)
     err = np.abs(np.median(series.theta, axis=0) - theta)
     assert np.all(err < [5e-3, 2e-3, 2e-3]), err
+    # the same instrument embedded in the configuration gives the same estimates
+    cfg = io.load_config(tmp_path / "cfg.toml")
+    embedded = io.write_config(replace(cfg, rod=inst.rod, fiber=None, instrument=inst),
+                               tmp_path / "embedded.toml")
+    out2 = tmp_path / "est2.csv"
+    assert cli.main(["estimate", str(tmp_path / "rec.csv"), "--config", str(embedded),
+                     "--method", "snapshot", "--loads", "point:1", "--out", str(out2),
+                     "--quiet"]) == 0
+    np.testing.assert_allclose(io.read_estimates(out2).theta, series.theta, rtol=1e-9,
+                               atol=1e-12)
