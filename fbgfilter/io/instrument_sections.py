@@ -306,8 +306,8 @@ def noise_lines(sensor: Sensor, curvature_std: Any = None) -> list[str]:
         value = sensor.noise_pm
         key, comment = "wavelength_std_pm", "per grating and core, pm"
     if value is not None:
-        lines.append(f"{key} = {toml_value(value if isinstance(value, str) else _uniform_value(np.asarray(value)))}"
-                     f"  # {comment}")
+        shown = value if isinstance(value, str) else _uniform_value(np.asarray(value))
+        lines.append(f"{key} = {toml_value(shown)}  # {comment}")
     if curvature_std is not None and sensor.level == "wavelength":
         lines.append(f"curvature_std_1_m = {toml_value(curvature_std)}  # used at curvature "
                      f"level")
