@@ -34,7 +34,7 @@ import sys
 import time
 import warnings
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence, TextIO
 
@@ -342,8 +342,11 @@ def _check_loads(spec: str, method: str) -> str:
     return text
 
 
-def read_inputs(recording: Path, config_path: Path):
+def read_inputs(recording: Path, config_path: Path, instrument: Path | None = None):
     """Read a recording and its configuration and check that they belong together.
+
+    ``instrument``: an instrument file (TOML or needle ``.json``) that replaces the
+    configuration's rod, fiber and noise (``estimate --instrument``).
 
     Returns
     -------
@@ -360,17 +363,21 @@ def read_inputs(recording: Path, config_path: Path):
     from . import io
 
     config = io.load_config(config_path)
+    if instrument is not None:
+        inst = io.read_instrument(instrument)
+        config = replace(config, rod=inst.rod, fiber=inst.fiber, instrument=inst)
+        config_path = instrument
     data = io.read_recording(recording)
-    M = config.fiber.n_stations
+    M = config.stations.size
     if data.n_stations != M:
         raise ValueError(f"{recording}: the recording has {data.n_stations} stations but "
                          f"the configuration {config_path} has {M} gratings "
                          f"([fiber] stations_m); use the configuration written with the "
                          f"recording")
-    if data.level == "wavelength" and data.n_cores != config.fiber.n_cores:
+    if data.level == "wavelength" and data.n_cores != config.n_cores:
         raise ValueError(f"{recording}: the recording has {data.n_cores} cores per grating "
-                         f"but the configuration {config_path} describes a fiber with "
-                         f"{config.fiber.n_cores}")
+                         f"but the configuration {config_path} describes "
+                         f"{config.n_cores or 'no'} cores (a fiber or calibration)")
     return data, config
 
 
@@ -1284,6 +1291,10 @@ def _estimate_arguments(p: argparse.ArgumentParser) -> None:
                         "next to it)")
     p.add_argument("--tip-track", metavar="TIP.csv", type=Path, default=None,
                    help="also write the tip position ± σ per frame (m; docs/file-formats.md)")
+    p.add_argument("--instrument", metavar="INSTRUMENT.toml", type=Path, default=None,
+                   help="instrument file (TOML, or a needle .json) whose rod, stations, "
+                        "fiber or calibration and noise replace the configuration's "
+                        "(docs/file-formats.md)")
     _add_estimation_arguments(p)
 
 
@@ -1304,7 +1315,7 @@ def _run_estimate(args: argparse.Namespace) -> int:
     options = estimation_options(args, None)   # the command line's, checked early
     if method is not None:
         check_applicable(options, [method])
-    data, config = read_inputs(args.recording, args.config)
+    data, config = read_inputs(args.recording, args.config, args.instrument)
     method = method or _check_method(config.method)
     options = estimation_options(args, config)
     check_applicable(options, [method])
@@ -1743,8 +1754,8 @@ def _run_live(args: argparse.Namespace) -> int:
 
     fmt = None
     if args.columns is not None:
-        fmt = live.FrameFormat.from_header(args.columns, n_stations=config.fiber.n_stations,
-                                           n_cores=config.fiber.n_cores)
+        fmt = live.FrameFormat.from_header(args.columns, n_stations=config.stations.size,
+                                           n_cores=config.n_cores)
     # load the compiled rod solver before the first frame arrives
     model = ready.model
     lo, hi = lm.bounds()

@@ -22,6 +22,12 @@ implementation, one module per concern:
 * :mod:`~fbgfilter.io.tip_track` — :func:`write_tip_track`: the tip position ± σ per
   frame of a :class:`~fbgfilter.ShapeSeries` (``fbgfilter estimate --tip-track``).
 
+* :mod:`~fbgfilter.io.instrument` — :func:`read_instrument` / :func:`write_instrument`
+  / :func:`read_peak_map`: an instrument file (TOML, or a needle ``.json``) as a
+  :class:`~fbgfilter.Sensor`, with the :class:`PeakMap` of its interrogator.
+* :mod:`~fbgfilter.io.peaklog` — :func:`read_peak_log`: an interrogator's wavelength
+  peak log as a :class:`~fbgfilter.Recording`, mapped by the instrument's peak map.
+
 Bad files raise :class:`FileFormatError` (a ``ValueError``); configuration problems
 raise its subclass :class:`ConfigError`. Every message is one line that starts with
 the file name and says where the problem is (section and key, or line and column).
@@ -35,6 +41,8 @@ from .estimates import (ESTIMATES_FORMAT_VERSION, estimate_columns, estimate_row
                         write_estimates)
 from .recordings import RecordingColumns, classify_columns, read_recording, write_recording
 from .tip_track import TIP_TRACK_COLUMNS, write_tip_track
+from .instrument import PeakMap, read_instrument, read_peak_map, write_instrument
+from .peaklog import read_peak_log
 
 __all__ = [
     "FileFormatError",
@@ -61,4 +69,9 @@ __all__ = [
     "TIP_TRACK_COLUMNS",
     "CURVATURE_LIMIT",
     "WAVELENGTH_RANGE_NM",
+    "PeakMap",
+    "read_instrument",
+    "read_peak_map",
+    "write_instrument",
+    "read_peak_log",
 ]
