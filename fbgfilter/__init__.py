@@ -9,6 +9,7 @@ from .rod import (
     BatchSolution,
     ConvergenceError,
     DistributedLoad,
+    ElasticRangeError,
     LoadStructure,
     PointLoad,
     PointMoment,
@@ -26,6 +27,7 @@ from .model import MeasurementModel, ModelEvaluation
 from .sensor import Sensor
 from .noise import NoiseLevel, estimate_noise
 from .shape import Shape, shape
+from .misfit import MISFIT_P, GoodnessOfFit, MisfitWarning
 from .estimate import Estimate, EstimateSeries
 from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .loads import LoadModel
+from .misfit import GoodnessOfFit
 from .process import ProcessModel
 
 __all__ = ["Estimate", "EstimateSeries"]
@@ -35,6 +36,9 @@ class Estimate:
     diagnostics : mapping
         Estimator-specific information (e.g. "cost", "nfev", "converged",
         "n_valid", "missing_stations", "hypotheses").
+    fit : GoodnessOfFit or None
+        The χ² goodness of fit of a snapshot estimate (χ², dof, p-value, converged;
+        :mod:`fbgfilter.misfit`); None for a tracker's per-frame estimate.
     """
 
     mean: NDArray[np.float64]
@@ -43,6 +47,7 @@ class Estimate:
     load_model: LoadModel
     time: float | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    fit: GoodnessOfFit | None = None
 
     def __post_init__(self) -> None:
         mean = _readonly(self.mean)
@@ -128,6 +133,11 @@ class EstimateSeries:
         when the sensor's noise is "auto".
     noise_level : NoiseLevel or None
         That measurement (:func:`fbgfilter.estimate_noise`), when the noise was "auto".
+    fit : GoodnessOfFit or None
+        The run's goodness of fit (:mod:`fbgfilter.misfit`): for a track Σ ``nis`` over
+        the accepted frames on Σ rows, with the count of frames whose NIS p-value is
+        below ``MISFIT_P`` and of frames rejected as beyond the rod's elastic range; for
+        per-frame snapshots the sums of their χ² and dof. None when not computed.
     """
 
     times: NDArray[np.float64]
@@ -146,6 +156,7 @@ class EstimateSeries:
     filtered_cov: NDArray[np.float64] | None = None
     noise: NDArray[np.float64] | None = None
     noise_level: Any = None
+    fit: GoodnessOfFit | None = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)

@@ -37,6 +37,8 @@ __all__ = [
     "SolverOptions",
     "RodSolution",
     "ConvergenceError",
+    "ElasticRangeError",
+    "DEFAULT_STRAIN_LIMIT",
     "solve_static",
     "LoadStructure",
     "solve_batch",
@@ -46,6 +48,19 @@ __all__ = [
 
 class ConvergenceError(RuntimeError):
     """The shooting iteration of the rod solve did not converge."""
+
+
+class ElasticRangeError(ValueError):
+    """A measured curvature the rod cannot take elastically: a surface strain at or
+    beyond its ``strain_limit`` (see :attr:`Rod.max_curvature`)."""
+
+
+#: default surface-strain limit of a rod's elastic range, 8 %: the largest recoverable
+#: strain of the common instrument materials (superelastic Nitinol, 6–8 %; spring
+#: steel ≈ 1 %, medical stainless steel and polymers less or comparable). Curvature
+#: beyond it is data no elastic instrument of that diameter produces (a unit mistake,
+#: a faulty interrogator); set ``Rod(strain_limit=...)`` tighter for a steel instrument
+DEFAULT_STRAIN_LIMIT = 0.08
 
 
 def _finite_scalar(name: str, value: float, *, positive: bool = False,
@@ -97,6 +112,11 @@ class Rod:
     bending_stiffness, torsional_stiffness : float, optional
         EI (N·m²) and GJ (N·m²) given directly; they override the values computed
         from the section.
+    strain_limit : float
+        Largest surface strain of the elastic range (default ``DEFAULT_STRAIN_LIMIT`` =
+        0.08): a measured bending curvature |u − u*| ≥ :attr:`max_curvature` =
+        strain_limit / (diameter / 2) is refused by the estimators (a single frame: an
+        :class:`ElasticRangeError`; a track: the frame is rejected and counted).
     """
 
     length: float
@@ -109,6 +129,7 @@ class Rod:
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     bending_stiffness: float | None = None
     torsional_stiffness: float | None = None
+    strain_limit: float = DEFAULT_STRAIN_LIMIT
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -135,6 +156,35 @@ class Rod:
             set_(self, "torsional_stiffness",
                  _finite_scalar("torsional_stiffness", self.torsional_stiffness,
                                 positive=True))
+        set_(self, "strain_limit",
+             _finite_scalar("strain_limit", self.strain_limit, positive=True))
+
+    @property
+    def max_curvature(self) -> float:
+        """Largest bending curvature of the elastic range, strain_limit / (diameter / 2),
+        1/m (|u − u*| of (u1, u2); 160 1/m for a 1 mm rod at 8 %)."""
+        return self.strain_limit / (0.5 * self.diameter)
+
+    def beyond_elastic_range(self, curvature: ArrayLike) -> NDArray[np.bool_]:
+        """Which stations bend beyond the elastic range.
+
+        Parameters
+        ----------
+        curvature : (..., M, 2) or (..., M, 3) array_like
+            Body-frame curvature (u1, u2[, u3]), 1/m; NaN where missing.
+
+        Returns
+        -------
+        (..., M) bool
+            |(u1, u2) − (u1*, u2*)| ≥ :attr:`max_curvature` (False where missing).
+        """
+        u = np.asarray(curvature, dtype=float)
+        if u.ndim < 2 or u.shape[-1] not in (2, 3):
+            raise ValueError(f"curvature must be (..., M, 2) or (..., M, 3), got {u.shape}")
+        d = u[..., :2] - np.asarray(self.precurvature[:2])
+        with np.errstate(invalid="ignore"):
+            bend = np.hypot(d[..., 0], d[..., 1])
+            return np.isfinite(bend) & (bend >= self.max_curvature)
 
     @property
     def area(self) -> float:

@@ -335,6 +335,26 @@ class Sensor:
                              "values)")
         return a
 
+    def beyond_elastic_range(self, z: ArrayLike) -> NDArray[np.bool_]:
+        """Which stations of checked measurements bend beyond the rod's elastic range
+        (:meth:`fbgfilter.Rod.beyond_elastic_range`; wavelengths are converted to
+        curvature first).
+
+        Parameters
+        ----------
+        z : (M, ch) or (T, M, ch)
+            Measurements in the sensor's units (see :meth:`check_measurements`).
+
+        Returns
+        -------
+        (M,) or (T, M) bool
+        """
+        a = np.asarray(z, dtype=float)
+        if self.level == "wavelength":
+            # the noise only sets the covariance, which is not used here
+            a = self.curvature_from_wavelengths(a, noise_pm=1.0).curvature
+        return self.rod.beyond_elastic_range(a)
+
     def model_measurements(self, z: ArrayLike) -> NDArray[np.float64]:
         """Frames in the model space as 1-D vectors: (m,) for one frame, (T, m) for a
         recording (station-major; see :mod:`fbgfilter.model`). With a calibration the

@@ -227,4 +227,4 @@ def estimate_auto(runner: Runner, data: FrameData, L: float, *,
         "nfev_total": int(sum(h.estimate.diagnostics["nfev"] for h in hyps)),
     })
     return Estimate(chosen.mean, chosen.cov, chosen.names, chosen.load_model, time=time,
-                    diagnostics=diag)
+                    diagnostics=diag, fit=chosen.fit)

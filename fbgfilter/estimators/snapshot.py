@@ -37,6 +37,7 @@ a per-station common mode this loses no information on the curvature.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -46,7 +47,8 @@ from ..estimate import Estimate
 from ..fiber import CurvatureMeasurement
 from ..loads import LoadModel
 from ..model import MeasurementModel
-from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
+from ..misfit import goodness_of_fit, inflation, warn_misfit
+from ..rod import DistributedLoad, ElasticRangeError, PointLoad, Rod, SolverOptions
 from ..sensor import Sensor, sensor_first
 from ._frames import converted_cov, curvature_frame
 from .hypotheses import Hypothesis, estimate_auto
@@ -77,7 +79,7 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                       tol: float = 1e-6, warm_check: float | None = 1e-6,
                       force_scale: float = FORCE_SCALE,
                       robust: float | None = None,
-                      time: float | None = None) -> Estimate:
+                      time: float | None = None, inflate: bool = False) -> Estimate:
     """Estimate the loads on the rod from one frame of a sensor.
 
     Parameters
@@ -149,11 +151,18 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         nearly the Gaussian one. None (default): Gaussian, no reweighting.
     time : float, optional
         Time stamp stored in the estimate, s.
+    inflate : bool
+        Scale the covariance by the fit's reduced χ² (χ²/dof, up or down), as
+        ``scipy.optimize.curve_fit`` does without ``absolute_sigma``: the noise level is
+        then taken as relative only (``est.fit.scale`` holds the factor). Off by
+        default: the sensor's noise is taken as known and a misfit is reported, not
+        absorbed. For "auto" only the chosen hypothesis' covariance is scaled.
 
     Returns
     -------
     Estimate
-        ``mean``, ``cov``, ``names``, ``loads``, ``magnitudes``, ``magnitude_std`` and
+        ``mean``, ``cov``, ``names``, ``loads``, ``magnitudes``, ``magnitude_std``,
+        ``fit`` (a :class:`~fbgfilter.GoodnessOfFit`: χ², dof, p-value, converged) and
         ``diagnostics`` with: "spec", "cost" (½ whitened χ², incl. prior), "chi2",
         "dof", "p_value", "nfev", "nit", "converged", "n_valid" (valid measurement
         rows), "missing_stations", "residuals" ((M, 2) measured − fitted curvature, NaN
@@ -169,6 +178,15 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         components have a weight < 1), "rejected_components" (how many were dropped
         as gross errors) and "robust_iterations" (refits).
 
+    Warns
+    -----
+    MisfitWarning
+        One line when the fit is implausible (χ² p-value below
+        :data:`fbgfilter.misfit.MISFIT_P` = 1e-3) or did not converge, with what to try
+        (axial, more loads, the noise level). The estimate is returned all the same,
+        with ``est.fit`` saying so (a non-converged fit is the best point found; an
+        error would lose it in a loop over frames).
+
     Raises
     ------
     TypeError
@@ -177,6 +195,10 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
     ValueError
         Unknown noise; bad shapes or values; every station missing; a fixed hypothesis
         with more parameters than valid measurements.
+    ElasticRangeError
+        (a ValueError) A station's curvature bends the rod beyond its elastic range:
+        |u − u*| ≥ :attr:`fbgfilter.Rod.max_curvature` (a surface strain of
+        ``rod.strain_limit``).
     """
     curvature, cov, meas = curvature_frame(sensor, z, "estimate_snapshot")
     opts = dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
@@ -184,9 +206,43 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                 n_starts=n_starts, solver=solver, max_iter=max_iter, tol=tol,
                 warm_check=warm_check, force_scale=force_scale, robust=robust, time=time)
     if meas is None:
-        return _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
-                          loads, **opts)
-    return _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads, **opts)
+        est = _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
+                         loads, **opts)
+    else:
+        est = _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads,
+                             **opts)
+    if inflate:
+        est = inflated(est)
+    # stacklevel: warn_misfit, here, the sensor_first wrapper, the caller
+    warn_misfit(est.fit, "estimate_snapshot", stacklevel=3)
+    return est
+
+
+def inflated(est: Estimate) -> Estimate:
+    """``est`` with its covariance scaled by its fit's χ²/dof (``fit.scale``)."""
+    if est.fit is None:
+        return est
+    s = inflation(est.fit)
+    return Estimate(est.mean, est.cov * s, est.names, est.load_model, time=est.time,
+                    diagnostics=est.diagnostics, fit=replace(est.fit, scale=s))
+
+
+def check_elastic_range(rod: Rod, stations: NDArray[np.float64],
+                        curvature: NDArray[np.float64]) -> None:
+    """Raise :class:`ElasticRangeError` when a station of one curvature frame (M, 2)
+    bends beyond the rod's elastic range."""
+    beyond = rod.beyond_elastic_range(curvature)
+    if np.any(beyond):
+        j = int(np.flatnonzero(beyond)[0])
+        bend = float(np.hypot(*(curvature[j, :2] - np.asarray(rod.precurvature[:2]))))
+        raise ElasticRangeError(
+            f"the curvature at station {j} (s = {stations[j]:.4g} m) bends the rod beyond "
+            f"its elastic range: |u - u*| = {bend:.4g} 1/m, a surface strain of "
+            f"{100 * bend * rod.diameter / 2:.3g} % >= strain_limit "
+            f"{100 * rod.strain_limit:.3g} % (max_curvature {rod.max_curvature:.4g} 1/m "
+            f"for a {1e3 * rod.diameter:.3g} mm rod; {int(beyond.sum())} of "
+            f"{beyond.size} stations); check the units (1/m), the rod's diameter and "
+            f"Rod(strain_limit=...)")
 
 
 def estimate_frame(model: MeasurementModel, z: ArrayLike,
@@ -254,7 +310,7 @@ def _fit_converted(rod: Rod, stations: NDArray[np.float64], options: SolverOptio
     diag["common_mode"] = np.array(meas.common_mode)
     diag["curvature"] = np.array(meas.curvature)
     return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
-                    diagnostics=diag)
+                    diagnostics=diag, fit=est.fit)
 
 
 def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
@@ -283,7 +339,13 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     cov : (M, 2, 2)
         Per-station covariance of (u1, u2), (1/m)² (used at the valid rows only).
     loads, prior, ... : as :func:`estimate_snapshot`
+
+    Raises
+    ------
+    ElasticRangeError
+        A station bends beyond the rod's elastic range.
     """
+    check_elastic_range(rod, stations, curvature)
     if robust is not None:
         return _fit_huber(rod, stations, options, curvature, cov, loads, robust,
                           dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
@@ -409,12 +471,18 @@ def _fit_huber(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     shown = np.where(missing[:, None], np.nan, weight)
     diag = dict(est.diagnostics)
     valid = ~missing[:, None]
+    n_dropped = int(np.sum(valid & (weight <= REJECTED_WEIGHT)))
     diag.update({"robust": float(c), "robust_weight": shown,
                  "downweighted": int(np.sum(valid & (weight < 1.0))),
-                 "rejected_components": int(np.sum(valid & (weight <= REJECTED_WEIGHT))),
+                 "rejected_components": n_dropped,
                  "robust_iterations": refits})
+    # a dropped component carries no information: it is no degree of freedom either
+    fit = est.fit
+    if fit is not None and n_dropped:
+        fit = goodness_of_fit(fit.chi2, fit.dof - n_dropped, fit.converged)
+        diag.update({"dof": fit.dof, "p_value": fit.p_value})
     return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
-                    diagnostics=diag)
+                    diagnostics=diag, fit=fit)
 
 
 # ============================================================================ public API

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from scipy.special import chdtrc, ndtr
 
 from ..estimate import Estimate
+from ..misfit import goodness_of_fit
 from ..rod import ConvergenceError
 from .snapshot_problem import Fit, Problem, location_and_force_index, \
     weak_prior_information
@@ -247,4 +248,5 @@ def make_estimate(prob: Problem, fit: Fit, *, time, extra: dict, force_scale: fl
         "modes": tuple(mode_list),
     }
     diag.update(extra)
-    return Estimate(theta, cov, lm.names, lm, time=time, diagnostics=diag)
+    return Estimate(theta, cov, lm.names, lm, time=time, diagnostics=diag,
+                    fit=goodness_of_fit(chi2, dof, fit.converged))

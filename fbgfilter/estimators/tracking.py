@@ -17,16 +17,20 @@ Every tracker is built the same way, ``Tracker(*, model, process, prior_mean, pr
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import warnings
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import chdtrc
 
 from ..estimate import Estimate, EstimateSeries
 from ..loads import LoadModel
+from ..misfit import GoodnessOfFit, innovation_fit, inflation, warn_misfit
 from ..process import ProcessModel
+from ..rod import ElasticRangeError
 from ..sensor import Sensor, sensor_first
 from .._validate import check_times as _check_times
 from .initialisation import initial_state, snapshot_frame, snapshot_reinitialiser
@@ -191,7 +195,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
           gate: float | bool | None = None, robust: float | bool | None = None,
           lag: float | None = None, tune_frames: int | None = None, axial: bool = False,
-          **tracker_kwargs: Any) -> EstimateSeries:
+          inflate: bool = False, **tracker_kwargs: Any) -> EstimateSeries:
     """Track the loads on a rod over a recording — the one-call entry point.
 
     ``series = fg.track(sensor, times, z, loads="point:1", method="ukf")``
@@ -255,6 +259,13 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         Frames scored by the "auto" tuning (default 300).
     axial : bool
         Track the axial force component of point loads too.
+    inflate : bool
+        Scale the covariances (and the filtered ones of a smoother) by the run's χ²/dof
+        (``series.fit.reduced_chi2``, Σ NIS / Σ rows; for "smoother" its cost): the
+        posterior a run with R, Q and the prior all scaled by that factor would give,
+        which leaves the means of the EKF, IEKF and the factor graphs unchanged (their
+        gains are scale-free) and those of the UKF to first order; gating and the Huber
+        thresholds are not re-run. The factor is ``series.fit.scale``. Off by default.
     **tracker_kwargs
         Passed to the tracker (e.g. ``alpha`` for the UKF, ``iterations`` for the IEKF);
         an option the method's tracker does not take is a ValueError.
@@ -272,6 +283,20 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         candidates of ``process="auto"``), "tuning_passes" (EKF passes the choice took)
         and "model".
 
+        ``fit`` (a :class:`~fbgfilter.GoodnessOfFit`) is the run's goodness of fit:
+        Σ NIS over the accepted frames on Σ rows, the number of those frames whose own
+        NIS p-value is below ``MISFIT_P``, and the frames rejected as beyond the rod's
+        elastic range (those are also ``rejected``; diagnostics
+        "beyond_elastic_range" (T,) bool).
+
+    Warns
+    -----
+    MisfitWarning
+        One line per run when the track does not fit (its total p-value, or the count
+        of implausible frames, below :data:`fbgfilter.misfit.MISFIT_P`), the graph
+        optimiser did not converge, or frames were rejected as beyond the rod's elastic
+        range — with what to try.
+
     Raises
     ------
     TypeError
@@ -279,6 +304,8 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         form).
     ValueError
         Unknown sensor noise, bad shapes, an option that does not apply to the method.
+    ElasticRangeError
+        (a ValueError) Every frame bends the rod beyond its elastic range.
     """
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
@@ -290,6 +317,16 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     if data.shape[0] != T:
         raise ValueError(f"z has {data.shape[0]} frames but times has {T}: one frame per "
                          f"time stamp")
+    # frames no elastic rod of this diameter can produce are rejected (dropped), counted
+    beyond = np.any(sensor.beyond_elastic_range(data), axis=-1)
+    if np.any(beyond):
+        if np.all(beyond | np.all(np.isnan(data), axis=(1, 2))):
+            raise ElasticRangeError(
+                f"every frame bends the rod beyond its elastic range (|u - u*| >= "
+                f"{sensor.rod.max_curvature:.4g} 1/m, a surface strain of "
+                f"{100 * sensor.rod.strain_limit:.3g} %): check the units (curvature in "
+                f"1/m, wavelengths in nm), the rod's diameter and Rod(strain_limit=...)")
+        data = np.where(beyond[:, None, None], np.nan, data)
     noise_level = None
     if sensor.noise_auto:
         sensor, noise_level = measured_noise(sensor, t, data)
@@ -318,11 +355,48 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     diag.update({"method": method, "process": proc, "noise_cov": model.noise_cov,
                  "initial": choice.initial, "tuning": choice.tuning,
                  "process_log_likelihood": dict(choice.log_likelihood),
-                 "tuning_passes": choice.n_evaluations, "model": model})
-    return EstimateSeries(series.times, series.mean, series.cov, series.names,
+                 "tuning_passes": choice.n_evaluations, "model": model,
+                 "beyond_elastic_range": beyond})
+    fit = track_fit(series, Z, int(beyond.sum()))
+    cov, fcov = series.cov, series.filtered_cov
+    if inflate:
+        s = inflation(fit)
+        fit = dataclasses.replace(fit, scale=s)
+        cov = cov * s
+        fcov = None if fcov is None else fcov * s
+    # stacklevel: warn_misfit, here, the sensor_first wrapper, the caller
+    warn_misfit(fit, f"track ({method})", stacklevel=3)
+    return EstimateSeries(series.times, series.mean, cov, series.names,
                           series.load_model, nis=series.nis,
-                          log_likelihood=series.log_likelihood, rejected=series.rejected,
+                          log_likelihood=series.log_likelihood,
+                          rejected=series.rejected | beyond,
                           diagnostics=diag, method=method, process=proc,
                           tuning=choice.tuning, filtered_mean=series.filtered_mean,
-                          filtered_cov=series.filtered_cov, noise=sensor.noise,
-                          noise_level=noise_level)
+                          filtered_cov=fcov, noise=sensor.noise,
+                          noise_level=noise_level, fit=fit)
+
+
+def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: int = 0
+              ) -> GoodnessOfFit:
+    """The goodness of fit of a tracker's run over the model-space frames Z (T, m).
+
+    Trackers with innovations (the Kalman filters, "isam2", "fixed-lag"): Σ NIS over the
+    accepted frames (:func:`fbgfilter.misfit.innovation_fit`). The batch "smoother" has
+    none: its χ² is twice its final cost (whitened measurement, process and prior rows;
+    with the Huber loss at most the Gaussian χ², so the test is conservative) on as many
+    dof as it has measurement rows in the frames it did not gate (the process and
+    prior rows are as many as its unknowns).
+    """
+    rows = np.sum(np.isfinite(Z), axis=1)
+    diag = series.diagnostics
+    converged = bool(diag.get("converged", True))
+    if np.any(np.isfinite(series.nis)):
+        return innovation_fit(series.nis, rows, ~series.rejected, beyond_elastic, converged)
+    gated = np.asarray(diag.get("gated", np.zeros(rows.size, bool)), bool)
+    use = (rows > 0) & ~gated
+    chi2 = 2.0 * float(diag.get("final_error", np.nan))
+    dof = int(rows[use].sum())
+    p = float(chdtrc(dof, chi2)) if dof > 0 and np.isfinite(chi2) else float("nan")
+    # no per-frame statistic: no count of implausible frames
+    return GoodnessOfFit(chi2, dof, p, converged, int(use.sum()), 0, int(not converged),
+                         int(beyond_elastic))

@@ -6,7 +6,11 @@ from typing import Sequence
 
 __all__ = ["FileFormatError", "ConfigError", "CURVATURE_LIMIT", "WAVELENGTH_RANGE_NM"]
 
-#: largest plausible |curvature| in a recording or configuration, 1/m (bend radius 0.1 mm)
+#: |curvature| in a recording or configuration at or beyond which a file is refused as a
+#: unit mistake, 1/m (bend radius 0.1 mm; the rod-free limit). With a known rod the
+#: tighter elastic range of the rod (``Rod.max_curvature``, a surface strain of
+#: ``Rod.strain_limit``) applies to recordings: such frames are kept and the estimators
+#: reject them
 CURVATURE_LIMIT = 1e4
 #: plausible Bragg wavelengths, nm (silica-fiber interrogators work within this band)
 WAVELENGTH_RANGE_NM = (800.0, 1700.0)

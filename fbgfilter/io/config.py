@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from ..fiber import (DEFAULT_BRAGG_WAVELENGTH_NM, DEFAULT_CORE_RADIUS, DEFAULT_GAUGE_FACTOR,
                      DEFAULT_TEMPERATURE_SENSITIVITY, MulticoreFiber)
 from ..loads import LoadModel, parse_load_spec
-from ..rod import Rod
+from ..rod import DEFAULT_STRAIN_LIMIT, Rod
 from ..sensor import Sensor
 from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt
 
@@ -189,7 +189,7 @@ _REQUIRED_SECTIONS = ("rod", "fiber")
 _SECTIONS: dict[str, tuple[str, ...]] = {
     "rod": ("length_m", "diameter_m", "youngs_modulus_pa", "poisson_ratio",
             "inner_diameter_m", "density_kg_m3", "gravity_m_s2", "precurvature_1_m",
-            "bending_stiffness_nm2", "torsional_stiffness_nm2"),
+            "bending_stiffness_nm2", "torsional_stiffness_nm2", "strain_limit"),
     "fiber": ("stations_m", "core_radius_m", "core_angles_deg", "center_core",
               "angular_offset_deg", "axis_offset_m", "bragg_wavelength_nm", "gauge_factor",
               "temperature_sensitivity_1_k"),
@@ -277,6 +277,7 @@ _PLAUSIBLE: dict[str, tuple[float, float, tuple[tuple[float, str], ...]]] = {
     "precurvature_1_m": (0.0, CURVATURE_LIMIT, ()),
     "bending_stiffness_nm2": (1e-15, 1e6, ()),
     "torsional_stiffness_nm2": (1e-15, 1e6, ()),
+    "strain_limit": (1e-4, 0.2, ((1e-2, "%"),)),
     "core_radius_m": (0.0, 1e-3, ((1e-6, "µm"), (1e-3, "mm"))),
     "axis_offset_m": (0.0, 0.05, _SMALL_LENGTH_HINTS),
     "bragg_wavelength_nm": (WAVELENGTH_RANGE_NM[0], WAVELENGTH_RANGE_NM[1],
@@ -296,7 +297,7 @@ _UNIT_OF = {"length_m": "m", "diameter_m": "m", "inner_diameter_m": "m",
             "precurvature_1_m": "1/m", "bending_stiffness_nm2": "N·m²",
             "torsional_stiffness_nm2": "N·m²", "core_radius_m": "m", "axis_offset_m": "m",
             "bragg_wavelength_nm": "nm", "gauge_factor": "", "poisson_ratio": "",
-            "temperature_sensitivity_1_k": "1/K", "curvature_std_1_m": "1/m",
+            "temperature_sensitivity_1_k": "1/K", "strain_limit": "", "curvature_std_1_m": "1/m",
             "wavelength_std_pm": "pm", "stations_m": "m", "core_angles_deg": "°",
             "angular_offset_deg": "°", "first_m": "m", "last_m": "m", "n_gratings": ""}
 
@@ -558,10 +559,12 @@ def _read_rod(sec: _Section) -> Rod:
     gravity = sec.numbers("gravity_m_s2", (0.0, 0.0, 0.0), length=3)
     sec.plausible("gravity_m_s2", gravity, norm=True)
     precurvature = sec.numbers("precurvature_1_m", (0.0, 0.0, 0.0), length=3)
+    strain_limit = sec.number("strain_limit", DEFAULT_STRAIN_LIMIT, positive=True)
     try:
         return Rod(length=length, diameter=diameter, youngs_modulus=youngs, poisson_ratio=nu,
                    inner_diameter=inner, precurvature=tuple(precurvature), density=density,
-                   gravity=tuple(gravity), bending_stiffness=ei, torsional_stiffness=gj)
+                   gravity=tuple(gravity), bending_stiffness=ei, torsional_stiffness=gj,
+                   strain_limit=strain_limit)
     except ValueError as err:  # pragma: no cover - the checks above come first
         raise sec.error(None, str(err)) from None
 
@@ -734,6 +737,8 @@ def write_config(config: Config, path: PathType) -> Path:
         put("bending_stiffness_nm2", rod.bending_stiffness, "overrides E·I")
     if rod.torsional_stiffness is not None:
         put("torsional_stiffness_nm2", rod.torsional_stiffness, "overrides G·J")
+    if rod.strain_limit != DEFAULT_STRAIN_LIMIT:
+        put("strain_limit", rod.strain_limit, "surface strain of the elastic range")
 
     lines += ["", "[fiber]"]
     st = fib.stations

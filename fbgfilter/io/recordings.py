@@ -213,7 +213,8 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
         inferred when not given.
     sensor : Sensor, optional
         The instrument of the recording: gives ``n_stations``, ``n_cores`` and
-        ``level`` (which must then not be given) and is attached to the result.
+        ``level`` (which must then not be given) and is attached to the result; its
+        rod's elastic range is checked (see Raises).
 
     Returns
     -------
@@ -226,8 +227,11 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
     FileFormatError
         Empty file, header only, missing columns (named), duplicate columns, ragged or
         non-numeric rows, non-increasing or duplicate timestamps (with the line number),
-        infinite values, implausible curvature (|u| > 1e4 1/m) or wavelengths outside
-        800–1700 nm (with a hint when they look like pm or µm).
+        infinite values, implausible curvature (|u| ≥ ``CURVATURE_LIMIT`` = 1e4 1/m, a
+        unit mistake) or wavelengths outside 800–1700 nm (with a hint when they look
+        like pm or µm). With a ``sensor`` (a curvature recording), frames that bend a
+        station beyond the rod's elastic range (:attr:`fbgfilter.Rod.max_curvature`)
+        are kept and counted in ``warnings``: the estimators reject them.
     """
     p = str(path)
     if sensor is not None:
@@ -332,14 +336,25 @@ def read_recording(path: PathType, n_stations: int | None = None, n_cores: int |
                               f"infinite truth value")
     finite = np.isfinite(flat)
     if kind == "curvature":
-        bad = finite & (np.abs(np.where(finite, flat, 0.0)) > CURVATURE_LIMIT)
+        bad = finite & (np.abs(np.where(finite, flat, 0.0)) >= CURVATURE_LIMIT)
         if np.any(bad):
             i, k = np.argwhere(bad)[0]
             raise FileFormatError(
                 f"{p}: line {line_no[i]}, column '{header[data_cols[k]]}': curvature "
-                f"{_fmt(flat[i, k])} 1/m is implausible (|u| must not exceed "
+                f"{_fmt(flat[i, k])} 1/m is implausible (|u| must be below "
                 f"{_fmt(CURVATURE_LIMIT)} 1/m, a bend radius of 0.1 mm); curvature columns "
                 f"must be in 1/m")
+        if sensor is not None:
+            # the rod's elastic range: such frames are data (the estimators reject and
+            # count them), not a reason to refuse the file
+            beyond = np.any(sensor.rod.beyond_elastic_range(data), axis=1)
+            if np.any(beyond):
+                i = int(np.flatnonzero(beyond)[0])
+                warnings.append(
+                    f"{int(beyond.sum())} frame(s) bend beyond the rod's elastic range "
+                    f"(|u - u*| >= {_fmt(sensor.rod.max_curvature)} 1/m, a surface strain "
+                    f"of {_fmt(100 * sensor.rod.strain_limit)} %; first on line "
+                    f"{line_no[i]}): the estimators reject them")
     else:
         lo, hi = WAVELENGTH_RANGE_NM
         w = np.where(finite, flat, 0.5 * (lo + hi))
