@@ -43,8 +43,9 @@ import numpy as np
 from . import __version__
 # the trackers' method names and tuning default (no filterpy or gtsam behind them)
 from .estimators.snapshot import ROBUST_REJECT, estimate_snapshot
+from .misfit import MisfitWarning, combine_fits, warn_misfit
 from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS, track
-from .rod import (ConvergenceError, DistributedLoad, Load, PointLoad, Rod, RodSolution,
+from .rod import (ConvergenceError, DistributedLoad, ElasticRangeError, Load, PointLoad, Rod, RodSolution,
                   solve_static)
 from .scenarios import DEFAULT_ROD as DEMO_ROD
 
@@ -647,7 +648,9 @@ def _choose_hypothesis(sensor, data, robust: float | None = None) -> tuple[str, 
     votes: Counter[str] = Counter()
     for k in frames:
         try:
-            est = estimate_snapshot(sensor, data.data[k], "auto", robust=robust)
+            with warnings.catch_warnings():   # the chosen spec's run reports the misfit
+                warnings.simplefilter("ignore", MisfitWarning)
+                est = estimate_snapshot(sensor, data.data[k], "auto", robust=robust)
         except (ValueError, ConvergenceError):
             continue
         spec = est.load_model.spec
@@ -677,29 +680,40 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
     dropped = np.zeros(T, int)
     components = np.zeros(T, int)
     prev = None
-    for k in range(T):
-        frame = data.data[k]
-        if np.all(np.isnan(frame)):  # dropped frame: keep the warm start
+    fits = []
+    beyond = np.zeros(T, bool)
+    with warnings.catch_warnings():
+        # one summary line for the run instead of one per frame (below)
+        warnings.simplefilter("ignore", MisfitWarning)
+        for k in range(T):
+            frame = data.data[k]
+            if np.all(np.isnan(frame)):  # dropped frame: keep the warm start
+                progress.count(k + 1, T)
+                continue
+            try:
+                est = estimate_snapshot(sensor, frame, spec, initial=prev, robust=robust,
+                                        time=float(data.times[k]))
+            except ElasticRangeError:
+                beyond[k] = True
+                prev = None
+            except (ValueError, ConvergenceError):
+                prev = None
+            else:
+                mean[k], cov[k], rejected[k] = est.mean, est.cov, False
+                downweighted[k] = est.diagnostics.get("downweighted", 0)
+                components[k] = est.diagnostics["n_valid"]
+                dropped[k] = est.diagnostics.get("rejected_components", 0)
+                fits.append(est.fit)
+                prev = est
             progress.count(k + 1, T)
-            continue
-        try:
-            est = estimate_snapshot(sensor, frame, spec, initial=prev, robust=robust,
-                                    time=float(data.times[k]))
-        except (ValueError, ConvergenceError):
-            prev = None
-        else:
-            mean[k], cov[k], rejected[k] = est.mean, est.cov, False
-            downweighted[k] = est.diagnostics.get("downweighted", 0)
-            components[k] = est.diagnostics["n_valid"]
-            dropped[k] = est.diagnostics.get("rejected_components", 0)
-            prev = est
-        progress.count(k + 1, T)
-    diag: dict[str, Any] = {"method": "snapshot"}
+    fit = combine_fits(fits, beyond_elastic=int(beyond.sum()))
+    warn_misfit(fit, "snapshot")
+    diag: dict[str, Any] = {"method": "snapshot", "beyond_elastic_range": beyond}
     if robust is not None:
         diag.update(robust=robust, downweighted=downweighted, components=components,
                     rejected_components=dropped)
     return EstimateSeries(data.times, mean, cov, lm.names, lm, rejected=rejected,
-                          diagnostics=diag)
+                          diagnostics=diag, fit=fit)
 
 
 def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
@@ -935,6 +949,9 @@ def _run_summary(run: MethodRun, data) -> str:
             f"{_plural(rejected, 'frame')} {what}")
     if dropped.any():
         text += f", {_plural(int(dropped.sum()), 'dropped frame')} (no data)"
+    fit = run.series.fit
+    if fit is not None and fit.dof > 0:
+        text += f"; fit χ²/dof {fit.reduced_chi2:.3g} (p {fit.p_value:.2g})"
     diag = run.series.diagnostics
     if run.method == "snapshot" and "components" in diag:   # snapshot with --robust
         dw = np.asarray(diag["downweighted"])

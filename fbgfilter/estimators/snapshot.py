@@ -204,23 +204,23 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
     opts = dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
                 hypotheses=hypotheses, criterion=criterion, axial=axial,
                 n_starts=n_starts, solver=solver, max_iter=max_iter, tol=tol,
-                warm_check=warm_check, force_scale=force_scale, robust=robust, time=time)
+                warm_check=warm_check, force_scale=force_scale, robust=robust, time=time,
+                inflate=inflate)
     if meas is None:
         est = _fit_frame(sensor.rod, sensor.stations, sensor.options, curvature, cov,
                          loads, **opts)
     else:
         est = _fit_converted(sensor.rod, sensor.stations, sensor.options, meas, loads,
                              **opts)
-    if inflate:
-        est = inflated(est)
     # stacklevel: warn_misfit, here, the sensor_first wrapper, the caller
     warn_misfit(est.fit, "estimate_snapshot", stacklevel=3)
     return est
 
 
-def inflated(est: Estimate) -> Estimate:
-    """``est`` with its covariance scaled by its fit's χ²/dof (``fit.scale``)."""
-    if est.fit is None:
+def inflated(est: Estimate, inflate: bool = True) -> Estimate:
+    """``est`` with its covariance scaled by its fit's χ²/dof (``fit.scale``), when
+    ``inflate``."""
+    if not inflate or est.fit is None:
         return est
     s = inflation(est.fit)
     return Estimate(est.mean, est.cov * s, est.names, est.load_model, time=est.time,
@@ -325,7 +325,7 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                tol: float = 1e-6, warm_check: float | None = 1e-6,
                force_scale: float = FORCE_SCALE,
                robust: float | None = None,
-               time: float | None = None) -> Estimate:
+               time: float | None = None, inflate: bool = False) -> Estimate:
     """The snapshot fit of one curvature frame: the implementation behind
     :func:`estimate_snapshot` and :func:`estimate_frame`.
 
@@ -347,12 +347,13 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     """
     check_elastic_range(rod, stations, curvature)
     if robust is not None:
-        return _fit_huber(rod, stations, options, curvature, cov, loads, robust,
-                          dict(prior=prior, initial=initial, k_max=k_max, kinds=kinds,
-                               hypotheses=hypotheses, criterion=criterion, axial=axial,
-                               n_starts=n_starts, solver=solver, max_iter=max_iter,
-                               tol=tol, warm_check=warm_check, force_scale=force_scale,
-                               time=time))
+        return inflated(_fit_huber(rod, stations, options, curvature, cov, loads, robust,
+                                   dict(prior=prior, initial=initial, k_max=k_max,
+                                        kinds=kinds, hypotheses=hypotheses,
+                                        criterion=criterion, axial=axial,
+                                        n_starts=n_starts, solver=solver,
+                                        max_iter=max_iter, tol=tol, warm_check=warm_check,
+                                        force_scale=force_scale, time=time)), inflate)
     if criterion not in ("evidence", "bic"):
         raise ValueError(f"criterion must be 'evidence' or 'bic', got {criterion!r}")
     if solver not in ("lm", "scipy"):
@@ -382,9 +383,10 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
         fit, refit = runner.fit(prob, warm_start_for(initial, spec), warm_check)
         fit, modes = runner.explore(prob, fit, force_scale)
         logz, bic, _ = log_evidence(prob, fit, force_scale)
-        return make_estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
-                             extra={"log_evidence": logz, "bic": bic, "refit": refit,
-                                "solver": solver})
+        return inflated(make_estimate(prob, fit, time=time, force_scale=force_scale,
+                                      modes=modes,
+                                      extra={"log_evidence": logz, "bic": bic,
+                                             "refit": refit, "solver": solver}), inflate)
 
     # ------------------------------------------------------------------ "auto"
     if prior is not None:
@@ -392,10 +394,11 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     if initial is not None and not isinstance(initial, Estimate):
         raise ValueError("for loads='auto', initial must be an Estimate (a θ vector does "
                          "not say which hypothesis it belongs to)")
-    return estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max, kinds=kinds,
-                         axial=axial, initial=initial, tol=tol, warm_check=warm_check,
-                         criterion=criterion, force_scale=force_scale, solver=solver,
-                         time=time)
+    return inflated(estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max,
+                                  kinds=kinds, axial=axial, initial=initial, tol=tol,
+                                  warm_check=warm_check, criterion=criterion,
+                                  force_scale=force_scale, solver=solver, time=time),
+                    inflate)
 
 
 #: refits of the robust snapshot fit at most (IRLS)

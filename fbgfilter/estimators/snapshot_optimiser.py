@@ -24,6 +24,14 @@ from .snapshot_problem import FrameData, Fit, Problem
 #: the last Gauss–Newton step is taken without a further rod solve when it is predicted
 #: to improve ½χ² by less than this (see ``levenberg_marquardt``)
 FINAL_STEP_TOL = 1e-3
+#: a start that used up its iterations has converged all the same when its ½χ² fell by
+#: less than STALL_TOL over its last STALL_ITERATIONS iterations while its Gauss–Newton
+#: decrement is below 1: a minimum where the cost is not smooth — a point load on a
+#: grating, where the curvature kinks. There the one-sided Jacobian keeps predicting a
+#: decrement the cost does not have (seen in 4 of 1000 random one-load frames, each
+#: within 0.02 σ of the optimum)
+STALL_ITERATIONS = 10
+STALL_TOL = 1e-3
 
 
 def _cost_noise(r: NDArray[np.float64], data: "FrameData") -> NDArray[np.float64]:
@@ -113,6 +121,8 @@ def levenberg_marquardt(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np
     trusted = np.zeros(B, bool)
     allow_final = tol >= 1e-7
     done[~np.isfinite(cost)] = True
+    history = np.full((max_iter + 1, B), np.nan)     # ½χ² after each start's iterations
+    history[0] = cost
     for _ in range(max_iter):
         act = np.flatnonzero(~done)
         if act.size == 0:
@@ -190,6 +200,7 @@ def levenberg_marquardt(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np
         ok = np.isfinite(cost_t) & ((cost_t < cost[act])
                                     | ((pred < 10.0 * floor) & (cost_t < cost[act] + floor)))
         acc = act[ok]
+        history[nit[act], act] = np.where(ok, cost_t, cost[act])
         phi[acc], r[acc], J[acc], mom[acc], cost[acc] = (trial[ok], r_t[ok], J_t[ok],
                                                          mom_t[ok], cost_t[ok])
         trusted[act] = ok & (rho > 0.75)
@@ -205,6 +216,11 @@ def levenberg_marquardt(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np
         # no further progress possible at the rod solve's numerical noise floor
         conv[stuck] = dec[stuck] < np.maximum(100.0 * tol,
                                               10.0 * _cost_noise(r[stuck], prob.data))
+    # a minimum where the cost is not smooth (STALL_ITERATIONS)
+    late = np.flatnonzero(~conv & (nit >= STALL_ITERATIONS) & (dec < 1.0))
+    if late.size:
+        before = history[nit[late] - STALL_ITERATIONS, late]
+        conv[late] = before - cost[late] < STALL_TOL
     return [Fit(phi[b].copy(), r[b].copy(), J[b].copy(), float(cost[b]), mom[b].copy(),
                 int(nit[b]), int(nfev[b]), bool(conv[b]), float(dec[b]), labels[b],
                 float(lam[b])) for b in range(B)]
