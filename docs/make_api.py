@@ -11,6 +11,7 @@ from pathlib import Path
 import fbgfilter as fg
 import fbgfilter.io as io
 import fbgfilter.metrics as metrics
+import fbgfilter.misfit as misfit
 import fbgfilter.plot as plot
 from fbgfilter.estimators import gaussian, tracking, tuning
 
@@ -67,7 +68,7 @@ def render() -> str:
         out += [f"## {title} (`import fbgfilter as fg`)", ""]
         out += [_entry(f"fg.{n}", getattr(fg, n)) for n in names]
         out.append("")
-    for mod in (tracking, tuning, gaussian, io, metrics, plot):
+    for mod in (tracking, tuning, gaussian, misfit, io, metrics, plot):
         out += [f"## `{mod.__name__}`", ""]
         out += [_entry(n, getattr(mod, n)) for n in _own(mod)]
         out.append("")

@@ -215,7 +215,8 @@ def misfit_message(fit: GoodnessOfFit, what: str = "the fit") -> str | None:
                          f"on {fit.dof} dof, p = {_fmt_p(fit.p_value)} < {MISFIT_P:g})")
     if not fit.converged:
         parts.append("the fit did not converge" if fit.frames <= 1 else
-                     f"{fit.nonconverged_frames} of {fit.frames} fits did not converge")
+                     f"{fit.nonconverged_frames} of {fit.frames} frames' fits (or rod "
+                     f"solves) did not converge")
     if fit.beyond_elastic:
         parts.append(f"{fit.beyond_elastic} frame(s) beyond the rod's elastic range "
                      f"rejected (check the curvature units, 1/m, and the rod's diameter "

@@ -294,3 +294,16 @@ def test_recording_reader_limits(tmp_path):
     assert not fg.io.read_recording(path).warnings
     rec = fg.io.read_recording(path, sensor=SENSOR)
     assert any("1 frame(s) bend beyond the rod's elastic range" in w for w in rec.warnings)
+
+
+def test_wavelength_sensor_elastic_range():
+    fiber = fg.MulticoreFiber(STATIONS)
+    sensor = fg.Sensor(ROD, fiber=fiber, noise_pm=1.0)
+    u = np.zeros((3, 20, 2))
+    u[1, 4] = (1.05 * ROD.max_curvature, 0.0)
+    u[2, 7] = (0.95 * ROD.max_curvature, 0.0)
+    wl = np.array([fiber.wavelengths(x) for x in u])
+    np.testing.assert_array_equal(sensor.beyond_elastic_range(wl).any(axis=-1),
+                                  [False, True, False])
+    with pytest.raises(fg.ElasticRangeError, match="station 4"):
+        fg.estimate_snapshot(sensor, wl[1], "point:1")

@@ -381,7 +381,8 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     """The goodness of fit of a tracker's run over the model-space frames Z (T, m).
 
     Trackers with innovations (the Kalman filters, "isam2", "fixed-lag"): Σ NIS over the
-    accepted frames (:func:`fbgfilter.misfit.innovation_fit`). The batch "smoother" has
+    accepted frames (:func:`fbgfilter.misfit.innovation_fit`); frames whose rod solve
+    failed (diagnostics "solver_failed") count as fits that did not converge. The batch "smoother" has
     none: its χ² is twice its final cost (whitened measurement, process and prior rows;
     with the Huber loss at most the Gaussian χ², so the test is conservative) on as many
     dof as it has measurement rows in the frames it did not gate (the process and
@@ -390,8 +391,15 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     rows = np.sum(np.isfinite(Z), axis=1)
     diag = series.diagnostics
     converged = bool(diag.get("converged", True))
+    # frames whose rod solve failed were skipped (predict only): a fit that did not
+    # converge, counted
+    failed = int(np.sum(diag.get("solver_failed", 0)))
     if np.any(np.isfinite(series.nis)):
-        return innovation_fit(series.nis, rows, ~series.rejected, beyond_elastic, converged)
+        fit = innovation_fit(series.nis, rows, ~series.rejected, beyond_elastic, converged)
+        if failed:
+            fit = dataclasses.replace(fit, converged=False,
+                                      nonconverged_frames=fit.nonconverged_frames + failed)
+        return fit
     gated = np.asarray(diag.get("gated", np.zeros(rows.size, bool)), bool)
     use = (rows > 0) & ~gated
     chi2 = 2.0 * float(diag.get("final_error", np.nan))
