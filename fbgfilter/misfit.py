@@ -73,8 +73,9 @@ class GoodnessOfFit:
         Frames rejected because a station's curvature is beyond the rod's elastic range
         (:attr:`fbgfilter.Rod.max_curvature`).
     gated_frames : int
-        A track: frames of ``frames`` the tracker rejected (gated as outliers); they
-        count in ``implausible_frames`` but not in ``chi2``.
+        A track: frames of ``frames`` the tracker rejected (gated) or, robust, whose rows
+        it down-weighted as outliers; they count in ``implausible_frames`` but not in
+        ``chi2``.
     scale : float
         Factor applied to the covariance: χ²/dof with ``inflate=True`` (as
         ``scipy.optimize.curve_fit`` without ``absolute_sigma``), else 1.
@@ -160,7 +161,8 @@ def innovation_fit(nis: ArrayLike, rows: ArrayLike, accepted: ArrayLike,
     ----------
     nis : (T,) NIS per frame (NaN where not updated)
     rows : (T,) int, measurement rows of each frame's innovation
-    accepted : (T,) bool, frames the track accepted (not gated, dropped or failed)
+    accepted : (T,) bool, frames the track accepted (not gated, dropped or failed; for
+        a robust tracker also without down-weighted rows)
     beyond_elastic : int, frames rejected as beyond the rod's elastic range
     converged : bool, whether the tracker's optimiser (if any) converged
 
@@ -203,7 +205,15 @@ def misfit_message(fit: GoodnessOfFit, what: str = "the fit") -> str | None:
     if fit.ok:
         return None
     parts = []
-    if fit.implausible:
+    total_ok = not (np.isfinite(fit.p_value) and fit.p_value < MISFIT_P)
+    outliers = fit.implausible and total_ok and fit.gated_frames > 0
+    if outliers:
+        # the accepted frames fit; the implausible ones were gated out
+        parts.append(f"{fit.implausible_frames} of {fit.frames} frames do not fit (p < "
+                     f"{MISFIT_P:g}; {fit.gated_frames} rejected or down-weighted as outliers), "
+                     f"more than chance gives; the accepted frames fit (χ²/dof = "
+                     f"{fit.reduced_chi2:.3g} on {fit.dof} dof, p = {_fmt_p(fit.p_value)})")
+    elif fit.implausible:
         if fit.frames > 1:
             gated = f", {fit.gated_frames} of them rejected" if fit.gated_frames else ""
             parts.append(f"the load model does not fit ({fit.implausible_frames} of "
@@ -223,7 +233,9 @@ def misfit_message(fit: GoodnessOfFit, what: str = "the fit") -> str | None:
                      f"and strain_limit)")
     hint = ""
     if fit.implausible or not fit.converged:
-        hint = ("; try axial=True (an axial force component), more loads "
+        hint = "; if they are not gross errors of the read-out, try" if outliers \
+            else "; try"
+        hint += (" axial=True (an axial force component), more loads "
                 "(loads='auto' or a larger count), or a larger noise level (noise_std, or "
                 "'auto' to measure it); inflate=True scales the covariance by χ²/dof")
     return f"{what}: " + "; ".join(parts) + hint

@@ -69,6 +69,13 @@ def test_innovation_fit_sums_accepted_frames_and_counts_gated():
     assert fit.p_value == pytest.approx(stats.chi2.sf(119.0, 120))
     assert fit.frames == 4 and fit.implausible_frames == 1 and fit.gated_frames == 1
     assert fit.beyond_elastic == 2 and not fit.ok
+    # gated outliers beyond chance, accepted frames fine: said so, outliers first
+    nis = np.r_[np.full(990, 40.0), np.full(10, 400.0)]
+    gated = np.r_[np.ones(990, bool), np.zeros(10, bool)]
+    out = innovation_fit(nis, np.full(1000, 40), gated)
+    assert out.implausible and out.gated_frames == 10 and out.p_value > MISFIT_P
+    msg = fg.misfit.misfit_message(out, "track (ekf)")
+    assert "10 rejected or down-weighted as outliers" in msg and "not gross errors" in msg
 
 
 # ----------------------------------------------------------------------------- snapshot
@@ -237,6 +244,18 @@ def test_track_reports_its_fit_and_stays_quiet_when_well_modelled():
     assert inflated.fit.scale == pytest.approx(fit.reduced_chi2)
     np.testing.assert_allclose(inflated.mean, series.mean, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(inflated.cov, series.cov * inflated.fit.scale, rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["smoother", "isam2"])
+def test_factor_graph_tracks_report_a_plausible_fit(method):
+    """The batch smoother has no innovations: its χ² is twice its final cost on its
+    measurement rows; iSAM2 sums its NIS like the filters."""
+    t, Z = _recording(T=100)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        series = fg.track(SENSOR, t, Z, loads="point:1", method=method)
+    assert not misfit_warnings(rec)
+    assert series.fit.dof == 40 * 100 and 0.85 < series.fit.reduced_chi2 < 1.15
 
 
 def test_track_with_a_second_unmodelled_load_warns_once():

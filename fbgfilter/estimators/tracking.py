@@ -381,7 +381,8 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     """The goodness of fit of a tracker's run over the model-space frames Z (T, m).
 
     Trackers with innovations (the Kalman filters, "isam2", "fixed-lag"): Σ NIS over the
-    accepted frames (:func:`fbgfilter.misfit.innovation_fit`); frames whose rod solve
+    accepted frames (:func:`fbgfilter.misfit.innovation_fit`), a robust factor graph's
+    frames with down-weighted rows left out like gated ones; frames whose rod solve
     failed (diagnostics "solver_failed") count as fits that did not converge. The batch "smoother" has
     none: its χ² is twice its final cost (whitened measurement, process and prior rows;
     with the Huber loss at most the Gaussian χ², so the test is conservative) on as many
@@ -395,7 +396,12 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     # converge, counted
     failed = int(np.sum(diag.get("solver_failed", 0)))
     if np.any(np.isfinite(series.nis)):
-        fit = innovation_fit(series.nis, rows, ~series.rejected, beyond_elastic, converged)
+        # a robust tracker's frames with down-weighted rows are outliers it handled, as
+        # gated frames are: left out of the total like those (their Gaussian NIS holds
+        # the gross errors the Huber loss bounded)
+        down = np.asarray(diag.get("downweighted_rows", np.zeros(rows.size)), dtype=float)
+        accepted = ~series.rejected & ~(down > 0)
+        fit = innovation_fit(series.nis, rows, accepted, beyond_elastic, converged)
         if failed:
             fit = dataclasses.replace(fit, converged=False,
                                       nonconverged_frames=fit.nonconverged_frames + failed)
