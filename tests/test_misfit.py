@@ -326,3 +326,18 @@ def test_wavelength_sensor_elastic_range():
                                   [False, True, False])
     with pytest.raises(fg.ElasticRangeError, match="station 4"):
         fg.estimate_snapshot(sensor, wl[1], "point:1")
+
+
+def test_config_strain_limit(tmp_path):
+    steel = fg.Rod(length=0.2, diameter=1e-3, youngs_modulus=200e9, strain_limit=0.01)
+    c = fg.io.Config(rod=steel, fiber=fg.MulticoreFiber(STATIONS))
+    path = fg.io.write_config(c, tmp_path / "c.toml")
+    assert "strain_limit = 0.01" in path.read_text()
+    assert fg.io.load_config(path).rod.strain_limit == 0.01
+    default = fg.io.write_config(fg.io.default_config(), tmp_path / "d.toml")
+    assert "strain_limit" not in default.read_text()          # the default: not written
+    assert fg.io.load_config(default).rod.strain_limit == fg.rod.DEFAULT_STRAIN_LIMIT
+    bad = path.read_text().replace("strain_limit = 0.01", "strain_limit = 8")
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(fg.io.ConfigError, match=r"strain_limit.*%"):
+        fg.io.load_config(tmp_path / "bad.toml")
