@@ -11,18 +11,20 @@ from pathlib import Path
 import fbgfilter as fg
 import fbgfilter.io as io
 import fbgfilter.metrics as metrics
+import fbgfilter.misfit as misfit
 import fbgfilter.plot as plot
 from fbgfilter.estimators import gaussian, tracking, tuning
 
 TOP = {
     "Rod model": ["Rod", "PointLoad", "PointMoment", "DistributedLoad", "SolverOptions",
                   "solve_static", "solve_batch", "RodSolution", "BatchSolution",
-                  "LoadStructure", "ConvergenceError"],
+                  "LoadStructure", "ConvergenceError", "ElasticRangeError"],
     "Fiber model": ["MulticoreFiber", "CurvatureMeasurement", "calibrate", "Calibration"],
     "Sensor": ["Sensor", "estimate_noise", "NoiseLevel"],
     "Load parameterisation and measurement model": ["LoadModel", "parse_load_spec",
                                                     "MeasurementModel", "ModelEvaluation"],
-    "Results": ["Estimate", "EstimateSeries", "shape", "Shape", "shapes", "ShapeSeries"],
+    "Results": ["Estimate", "EstimateSeries", "GoodnessOfFit", "MisfitWarning", "shape",
+                "Shape", "shapes", "ShapeSeries"],
     "Snapshot estimation": ["estimate_snapshot", "crlb", "Hypothesis", "segment_curvature",
                             "small_deflection_curvature"],
     "Tracking": ["track", "ProcessModel", "tune_noise", "NoiseTuning", "EKFTracker",
@@ -68,7 +70,7 @@ def render() -> str:
         out += [f"## {title} (`import fbgfilter as fg`)", ""]
         out += [_entry(f"fg.{n}", getattr(fg, n)) for n in names]
         out.append("")
-    for mod in (tracking, tuning, gaussian, io, metrics, plot):
+    for mod in (tracking, tuning, gaussian, misfit, io, metrics, plot):
         out += [f"## `{mod.__name__}`", ""]
         out += [_entry(n, getattr(mod, n)) for n in _own(mod)]
         out.append("")

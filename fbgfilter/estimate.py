@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .loads import LoadModel
+from .misfit import GoodnessOfFit
 from .process import ProcessModel
 
 __all__ = ["Estimate", "EstimateSeries"]
@@ -48,6 +49,9 @@ class Estimate:
     sensor : Sensor or None
         The instrument the estimate belongs to (attached by ``fg.estimate_snapshot``),
         used by :meth:`shape`.
+    fit : GoodnessOfFit or None
+        The χ² goodness of fit of a snapshot estimate (χ², dof, p-value, converged;
+        :mod:`fbgfilter.misfit`); None for a tracker's per-frame estimate.
     """
 
     mean: NDArray[np.float64]
@@ -57,6 +61,7 @@ class Estimate:
     time: float | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
     sensor: Any = None
+    fit: GoodnessOfFit | None = None
 
     def __post_init__(self) -> None:
         mean = _readonly(self.mean)
@@ -156,6 +161,11 @@ class EstimateSeries:
     sensor : Sensor or None
         The instrument the estimates belong to (attached by ``fg.track``), used by
         :meth:`shapes`.
+    fit : GoodnessOfFit or None
+        The run's goodness of fit (:mod:`fbgfilter.misfit`): for a track Σ ``nis`` over
+        the accepted frames on Σ rows, with the count of frames whose NIS p-value is
+        below ``MISFIT_P`` and of frames rejected as beyond the rod's elastic range; for
+        per-frame snapshots the sums of their χ² and dof. None when not computed.
     """
 
     times: NDArray[np.float64]
@@ -175,6 +185,7 @@ class EstimateSeries:
     noise: NDArray[np.float64] | None = None
     noise_level: Any = None
     sensor: Any = None
+    fit: GoodnessOfFit | None = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)
