@@ -1,10 +1,16 @@
 """Load parameterisations for estimation: a 1-D parameter vector θ ↔ load objects.
 
 A load model is a list of load blocks, written as a spec string shared by the API and
-the CLI: ``"point:1"``, ``"point:2"``, ``"dist:2"``, ``"point:1+dist:1"``, ``"none"``.
+the CLI: ``"point:1"``, ``"point:2"``, ``"dist:2"``, ``"point:1+dist:1"``, ``"none"``,
+and with axial point loads ``"pointz:1"``, ``"point:1+pointz:1"``.
 
-* point load ``p<i>``: (s, fx, fy) — location m, transverse force N (world frame);
-  with ``axial=True`` also fz.
+* point load ``p<i>`` (kind ``point``): (s, fx, fy) — location m, transverse force N
+  (world frame);
+* axial point load ``p<i>`` (kind ``pointz``): (s, fx, fy, fz) — the same with its axial
+  force fz, N (world z: along the undeformed rod; fz < 0 pushes the tip towards the
+  base, i.e. compresses the rod). ``LoadModel(..., axial=True)`` (and
+  ``from_spec(spec, L, axial=True)``) makes every point load axial: ``"point:2"`` with
+  ``axial=True`` is ``"pointz:2"``.
 * distributed load ``d<i>``: (c, w, fx, fy) — centre m, width m, resultant (total)
   transverse force N (world frame); it acts uniformly on [c − w/2, c + w/2] clipped to
   [0, L], with force per length (fx, fy) / (length of that interval) N/m.
@@ -16,9 +22,11 @@ a point load of the same resultant at its centre plus a correction of order w²,
 whereas the force per length q and the width w lie on the ridge q·w = const — a
 curved posterior that Gaussian filters and Laplace covariances represent badly.
 
-θ is ordered block by block: all point loads first, then all distributed loads
-(the order of the spec's kinds is normalised so that "dist:1+point:1" equals
-"point:1+dist:1"). Names are "p0.s", "p0.fx", "p0.fy", "d0.c", "d0.w", "d0.fx", ...
+θ is ordered block by block: the point loads without axial force first, then the axial
+point loads, then the distributed loads (the order of the spec's kinds is normalised so
+that "dist:1+point:1" equals "point:1+dist:1" and "pointz:1+point:1" equals
+"point:1+pointz:1"). Names are "p0.s", "p0.fx", "p0.fy", "p1.s", ..., "p1.fz",
+"d0.c", "d0.w", "d0.fx", ... (point loads are numbered across both point kinds).
 """
 
 from __future__ import annotations
@@ -32,21 +40,30 @@ from numpy.typing import ArrayLike, NDArray
 
 from .rod import DistributedLoad, LoadStructure, PointLoad
 
-__all__ = ["LoadBlock", "LoadModel", "LoadParams", "parse_load_spec"]
+__all__ = ["LoadBlock", "LoadModel", "LoadParams", "parse_load_spec", "parse_load_counts"]
 
 #: smallest width of a distributed load, as a fraction of the rod length
 MIN_WIDTH_FRACTION = 1e-3
 
 
+#: the kinds of a load spec string and what they count: (point, axial point, distributed)
+SPEC_KINDS = {"point": (1, 0, 0), "pointz": (0, 1, 0), "dist": (0, 0, 1),
+              "distributed": (0, 0, 1)}
+
+
 @functools.lru_cache(maxsize=64)
-def _layout(n_point: int, n_dist: int, axial: bool) -> tuple["LoadBlock", ...]:
+def _layout(n_point: int, n_dist: int, n_axial: int) -> tuple["LoadBlock", ...]:
     """The blocks of a load model (they do not depend on the rod length; built once per
-    layout, as estimators build load models per frame; the blocks are immutable)."""
-    point = ("s", "fx", "fy", "fz") if axial else ("s", "fx", "fy")
+    layout, as estimators build load models per frame; the blocks are immutable): the
+    n_point − n_axial point loads without fz, the n_axial with fz, the distributed
+    loads."""
+    plain = ("s", "fx", "fy")
+    axial = ("s", "fx", "fy", "fz")
     dist = ("c", "w", "fx", "fy")
     out = []
     k = 0
     for i in range(n_point):
+        point = axial if i >= n_point - n_axial else plain
         out.append(LoadBlock("point", f"p{i}", np.arange(k, k + len(point)), point))
         k += len(point)
     for j in range(n_dist):
@@ -56,13 +73,27 @@ def _layout(n_point: int, n_dist: int, axial: bool) -> tuple["LoadBlock", ...]:
 
 
 def parse_load_spec(spec: str) -> tuple[int, int]:
-    """Parse "point:2+dist:1" -> (number of point loads, number of distributed loads)."""
+    """Parse "point:2+dist:1" -> (number of point loads, number of distributed loads);
+    axial point loads ("pointz:K") count as point loads (:func:`parse_load_counts`
+    tells them apart)."""
+    n_plain, n_axial, n_dist = parse_load_counts(spec)
+    return n_plain + n_axial, n_dist
+
+
+def parse_load_counts(spec: str) -> tuple[int, int, int]:
+    """Parse "point:1+pointz:1+dist:1" -> (point loads without axial force, axial point
+    loads, distributed loads).
+
+    A spec is kinds ``point`` (s, fx, fy), ``pointz`` (s, fx, fy, fz) and ``dist`` (c, w,
+    fx, fy), each with an optional count ``:K`` (default 1), joined by ``+``; or
+    ``"none"``. Raises ValueError on anything else.
+    """
     if not isinstance(spec, str):
         raise ValueError(f"loads spec must be a string like 'point:1', got {spec!r}")
     text = spec.strip().lower()
     if text in ("none", "", "0"):
-        return 0, 0
-    n_point = n_dist = 0
+        return 0, 0, 0
+    counts = np.zeros(3, dtype=int)
     for part in text.split("+"):
         kind, _, count = part.strip().partition(":")
         kind = kind.strip()
@@ -72,14 +103,12 @@ def parse_load_spec(spec: str) -> tuple[int, int]:
             raise ValueError(f"bad load count in spec {spec!r}: {count!r}") from None
         if k < 0:
             raise ValueError(f"load count must be >= 0 in spec {spec!r}")
-        if kind == "point":
-            n_point += k
-        elif kind in ("dist", "distributed"):
-            n_dist += k
-        else:
-            raise ValueError(f"unknown load kind {kind!r} in spec {spec!r}; "
-                             f"use 'point:K', 'dist:K', their sum with '+', or 'none'")
-    return n_point, n_dist
+        if kind not in SPEC_KINDS:
+            raise ValueError(f"unknown load kind {kind!r} in spec {spec!r}; use 'point:K', "
+                             f"'pointz:K' (point loads with their axial force), 'dist:K', "
+                             f"their sum with '+', or 'none'")
+        counts += k * np.asarray(SPEC_KINDS[kind])
+    return int(counts[0]), int(counts[1]), int(counts[2])
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,45 +212,73 @@ class LoadModel:
     length : float
         Rod length L, m (bounds of the locations).
     n_point, n_dist : int
-        Number of point and distributed loads.
+        Number of point loads (with and without axial force) and of distributed loads.
     axial : bool
-        Include the axial (z) force component of point loads in θ.
+        Every point load has its axial (z) force component in θ (sets ``n_axial`` to
+        ``n_point``). After construction: True exactly when there are point loads and
+        all of them are axial.
+    n_axial : int
+        How many of the point loads have their axial force in θ (0..n_point; the last
+        ones of the layout, spec kind ``pointz``).
     """
 
     length: float
     n_point: int = 1
     n_dist: int = 0
     axial: bool = False
+    n_axial: int = 0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.length) and self.length > 0):
             raise ValueError(f"length must be positive and finite, got {self.length}")
         if self.n_point < 0 or self.n_dist < 0:
             raise ValueError("n_point and n_dist must be >= 0")
+        if not 0 <= self.n_axial <= self.n_point:
+            raise ValueError(f"n_axial must be in [0, n_point = {self.n_point}], got "
+                             f"{self.n_axial}")
+        if self.axial:
+            if self.n_axial not in (0, self.n_point):
+                raise ValueError(f"axial=True makes every point load axial; n_axial="
+                                 f"{self.n_axial} of {self.n_point} contradicts it")
+            object.__setattr__(self, "n_axial", int(self.n_point))
+        # canonical: equal models compare equal however they were written
+        object.__setattr__(self, "axial", bool(self.n_point and self.n_axial == self.n_point))
 
     @classmethod
     def from_spec(cls, spec: str, length: float, axial: bool = False) -> "LoadModel":
-        """Build from a spec string such as "point:1+dist:1"."""
-        n_point, n_dist = parse_load_spec(spec)
-        return cls(length=float(length), n_point=n_point, n_dist=n_dist, axial=axial)
+        """Build from a spec string such as "point:1+dist:1" or "point:1+pointz:1"
+        (``axial=True``: every point load axial)."""
+        n_plain, n_axial, n_dist = parse_load_counts(spec)
+        n_point = n_plain + n_axial
+        return cls(length=float(length), n_point=n_point, n_dist=n_dist,
+                   n_axial=n_point if axial else n_axial)
 
     # ----------------------------------------------------------------- description
     @property
     def spec(self) -> str:
+        """The canonical spec string, e.g. "point:1+pointz:1+dist:1" (round-trips through
+        :meth:`from_spec`)."""
         parts = []
-        if self.n_point:
-            parts.append(f"point:{self.n_point}")
+        if self.n_plain:
+            parts.append(f"point:{self.n_plain}")
+        if self.n_axial:
+            parts.append(f"pointz:{self.n_axial}")
         if self.n_dist:
             parts.append(f"dist:{self.n_dist}")
         return "+".join(parts) if parts else "none"
 
     @property
-    def point_width(self) -> int:
-        return 4 if self.axial else 3
+    def n_plain(self) -> int:
+        """Point loads without axial force in θ."""
+        return self.n_point - self.n_axial
+
+    def with_axial(self, n_axial: int) -> "LoadModel":
+        """The same loads with ``n_axial`` of the point loads axial."""
+        return LoadModel(self.length, self.n_point, self.n_dist, n_axial=int(n_axial))
 
     @property
     def n_params(self) -> int:
-        return self.point_width * self.n_point + 4 * self.n_dist
+        return 3 * self.n_point + self.n_axial + 4 * self.n_dist
 
     @property
     def n_loads(self) -> int:
@@ -245,7 +302,7 @@ class LoadModel:
     def blocks(self) -> tuple[LoadBlock, ...]:
         """The θ layout: one :class:`LoadBlock` per load, point loads first, then
         distributed loads. Every other module asks this instead of computing indices."""
-        return _layout(self.n_point, self.n_dist, self.axial)
+        return _layout(self.n_point, self.n_dist, self.n_axial)
 
     @property
     def point_blocks(self) -> tuple[LoadBlock, ...]:
@@ -295,13 +352,14 @@ class LoadModel:
     def join(self, loads: Sequence[LoadParams]) -> NDArray[np.float64]:
         """θ (n,) from one :class:`LoadParams` per load (the inverse of :meth:`split`):
         point loads fill the point blocks and distributed loads the distributed blocks,
-        each in the order given; a missing fz is 0 in an axial model.
+        each in the order given — point loads with an fz take the axial blocks first —
+        and a missing fz is 0 in an axial block.
 
         Raises
         ------
         ValueError
-            Not n_point point loads and n_dist distributed loads, a point load with
-            fz for a model without it, or a distributed load without a width.
+            Not n_point point loads and n_dist distributed loads, more point loads with
+            fz than axial blocks, or a distributed load without a width.
         """
         points = [p for p in loads if p.kind == "point"]
         dists = [p for p in loads if p.kind == "dist"]
@@ -309,13 +367,18 @@ class LoadModel:
                 len(points) + len(dists) != len(loads):
             raise ValueError(f"{len(points)} point and {len(dists)} distributed loads do "
                              f"not fill the load model {self.spec}")
+        with_fz = [p for p in points if p.fz is not None]
+        if len(with_fz) > self.n_axial:
+            raise ValueError(f"{len(with_fz)} point loads with an axial force fz do not fit "
+                             f"the {self.n_axial} axial point loads of {self.spec}")
+        if with_fz and self.n_plain:
+            # the loads with fz take the axial (last) blocks, the others keep their order
+            points = [p for p in points if p.fz is None] + with_fz
         th = np.zeros(self.n_params)
         for b, p in zip(self.point_blocks, points):
             th[b.location] = p.location
             th[b.force] = p.force
             if p.fz is not None:
-                if b.axial is None:
-                    raise ValueError(f"{self.spec} has no axial force (axial=False)")
                 th[b.axial] = p.fz
         for b, p in zip(self.dist_blocks, dists):
             if p.width is None:
@@ -326,12 +389,15 @@ class LoadModel:
         return th
 
     def sort_order(self, theta: ArrayLike) -> NDArray[np.int64]:
-        """Permutation of θ (n,) that sorts the point loads by s and the distributed
-        loads by c (loads of one kind are exchangeable; ties keep their order)."""
+        """Permutation of θ (n,) that sorts the point loads by s (those without and
+        those with fz each among themselves) and the distributed loads by c (loads of
+        one kind are exchangeable; ties keep their order)."""
         th = np.asarray(theta, dtype=float)
-        points = sorted(self.point_blocks, key=lambda b: th[b.location])
+        pts = self.point_blocks
+        plain = sorted(pts[: self.n_plain], key=lambda b: th[b.location])
+        axial = sorted(pts[self.n_plain:], key=lambda b: th[b.location])
         dists = sorted(self.dist_blocks, key=lambda b: th[b.location])
-        blocks = [b.index for b in points + dists]
+        blocks = [b.index for b in plain + axial + dists]
         return np.concatenate(blocks) if blocks else np.zeros(0, dtype=np.int64)
 
     def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -340,13 +406,11 @@ class LoadModel:
         L = self.length
         lo = np.full(self.n_params, -np.inf)
         hi = np.full(self.n_params, np.inf)
-        pw = self.point_width
-        for i in range(self.n_point):
-            lo[pw * i], hi[pw * i] = 0.0, L
-        base = pw * self.n_point
-        for j in range(self.n_dist):
-            lo[base + 4 * j], hi[base + 4 * j] = 0.0, L
-            lo[base + 4 * j + 1], hi[base + 4 * j + 1] = MIN_WIDTH_FRACTION * L, L
+        for b in self.point_blocks:
+            lo[b.location], hi[b.location] = 0.0, L
+        for b in self.dist_blocks:
+            lo[b.location], hi[b.location] = 0.0, L
+            lo[b.width], hi[b.width] = MIN_WIDTH_FRACTION * L, L
         return lo, hi
 
     def clip(self, theta: ArrayLike) -> NDArray[np.float64]:
@@ -367,16 +431,14 @@ class LoadModel:
         raw_lo = np.full(P, -np.inf)
         raw_hi = np.full(P, np.inf)
         L = self.length
-        pw = self.point_width
-        for i in range(self.n_point):
-            t0, r0 = pw * i, 4 * i
-            A[r0, t0] = 1.0
-            for c in range(pw - 1):
-                A[r0 + 1 + c, t0 + 1 + c] = 1.0
+        for i, b in enumerate(self.point_blocks):
+            r0 = 4 * i
+            for c, k in enumerate(b.index):     # (s, fx, fy[, fz]) -> raw (s, fx, fy, fz)
+                A[r0 + c, k] = 1.0
             raw_lo[r0], raw_hi[r0] = 0.0, L
-        tb, rb = pw * self.n_point, 4 * self.n_point
-        for j in range(self.n_dist):
-            t0, r0 = tb + 4 * j, rb + 5 * j
+        rb = 4 * self.n_point
+        for j, b in enumerate(self.dist_blocks):
+            t0, r0 = b.location, rb + 5 * j
             A[r0, t0], A[r0, t0 + 1] = 1.0, -0.5
             A[r0 + 1, t0], A[r0 + 1, t0 + 1] = 1.0, 0.5
             A[r0 + 2, t0 + 2] = A[r0 + 3, t0 + 3] = 1.0
@@ -407,10 +469,9 @@ class LoadModel:
             raise ValueError("theta must be finite (NaN or inf found)")
         raw, draw = self._raw_with_resultants(th)
         # distributed loads: force per length = resultant / length of the applied interval
-        pw = self.point_width
-        tb, rb = pw * self.n_point, 4 * self.n_point
-        for j in range(self.n_dist):
-            t0, r0 = tb + 4 * j, rb + 5 * j
+        rb = 4 * self.n_point
+        for j, b in enumerate(self.dist_blocks):
+            t0, r0 = b.location, rb + 5 * j
             length = raw[..., r0 + 1] - raw[..., r0]
             dlength = draw[..., r0 + 1, :] - draw[..., r0, :]
             for c in (2, 3):
@@ -434,19 +495,18 @@ class LoadModel:
         raw = np.zeros(lead + (P,))
         draw = np.zeros(lead + (P, self.n_params))
         L = self.length
-        pw = self.point_width
-        for i in range(self.n_point):
-            t0, r0 = pw * i, 4 * i
+        for i, b in enumerate(self.point_blocks):
+            t0, r0 = b.location, 4 * i
             s = th[..., t0]
             raw[..., r0] = np.clip(s, 0.0, L)
             draw[..., r0, t0] = ((s >= 0.0) & (s <= L)).astype(float)
-            for c in range(pw - 1):
-                raw[..., r0 + 1 + c] = th[..., t0 + 1 + c]
-                draw[..., r0 + 1 + c, t0 + 1 + c] = 1.0
-        tb, rb = pw * self.n_point, 4 * self.n_point
+            for c, k in enumerate(b.index[1:]):
+                raw[..., r0 + 1 + c] = th[..., k]
+                draw[..., r0 + 1 + c, k] = 1.0
+        rb = 4 * self.n_point
         wmin = MIN_WIDTH_FRACTION * L
-        for j in range(self.n_dist):
-            t0, r0 = tb + 4 * j, rb + 5 * j
+        for j, b in enumerate(self.dist_blocks):
+            t0, r0 = b.location, rb + 5 * j
             c = th[..., t0]
             w = np.maximum(th[..., t0 + 1], wmin)
             # a value a rounding step outside a bound keeps its derivative (eps)
@@ -480,15 +540,17 @@ class LoadModel:
         return self.structure.loads(raw)
 
     def theta(self, loads: Sequence) -> NDArray[np.float64]:
-        """θ (n,) of a list of loads: point loads first, then distributed loads."""
+        """θ (n,) of a list of loads: the point loads fill the point blocks in the order
+        given (those without fz first, so list an axial model's axial loads last; a
+        block without fz leaves the load's fz out), then the distributed loads."""
         points = [ld for ld in loads if isinstance(ld, PointLoad)]
         dists = [ld for ld in loads if isinstance(ld, DistributedLoad)]
         if len(points) != self.n_point or len(dists) != self.n_dist or \
                 len(points) + len(dists) != len(loads):
             raise ValueError(f"loads do not match the load model {self.spec}")
         out: list[float] = []
-        for p in points:
-            out += [p.s, *p.force[: self.point_width - 1]]
+        for b, p in zip(self.point_blocks, points):
+            out += [p.s, *p.force[: len(b.components) - 1]]
         for d in dists:
             w = d.end - d.start
             out += [0.5 * (d.start + d.end), w, d.force_per_length[0] * w,

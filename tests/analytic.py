@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 from scipy.special import ellipe, ellipeinc, ellipj, ellipkinc, ellipkm1
 
@@ -44,6 +45,7 @@ __all__ = [
     "ElasticaTipForce",
     "elastica_tip_force",
     "constant_curvature_arc",
+    "inclined_point_load_curvature",
 ]
 
 
@@ -494,3 +496,63 @@ def constant_curvature_arc(kappa, s):
     x = s * half * sinc_half**2
     z = s * np.sinc(kappa * s / np.pi)
     return x, z
+
+
+# ---------------------------------------------------------------------------
+# Large-deflection planar elastica: an inclined dead point load, scipy shooting
+# ---------------------------------------------------------------------------
+
+
+def inclined_point_load_curvature(s, a, fx, fz, EI):
+    """Curvature of a cantilever under an inclined dead point load, by shooting.
+
+    The rod (clamped at the origin along +z, inextensible and unshearable, bending
+    stiffness ``EI``) carries a dead force ``(fx, 0, fz)`` at arc length ``a``. Beyond
+    ``a`` it is unloaded and straight. With ``theta(s)`` the tangent angle from +z
+    towards +x, the moment about +y of the load on the part beyond ``s < a`` is
+    ``EI theta' = (z_a - z) fx - (x_a - x) fz``, so::
+
+        EI theta'' = -fx cos(theta) + fz sin(theta),  theta(0) = 0,  theta'(a) = 0.
+
+    The base curvature ``theta'(0)`` is the first root (smallest, on the stable branch
+    where the rod bends towards the force without turning back) of ``theta'(a)`` found
+    on a grid and refined with :func:`scipy.optimize.brentq`; the initial-value problem
+    is solved by :func:`scipy.integrate.solve_ivp` (DOP853, rtol 1e-12).
+
+    Parameters
+    ----------
+    s : array_like
+        Arc lengths, m (``0 <= s``).
+    a : float
+        Arc length of the load, m (> 0).
+    fx, fz : float
+        Force components, N (fz < 0 pushes along the rod towards the base).
+    EI : float
+        Bending stiffness, N m².
+
+    Returns
+    -------
+    numpy.ndarray
+        ``theta'(s)``, 1/m: the body curvature ``u2`` (``u1 = 0``), zero beyond ``a``.
+    """
+    s = np.asarray(s, dtype=float)
+
+    def rhs(_s, y):
+        th, k = y
+        return [k, (-fx * np.cos(th) + fz * np.sin(th)) / EI]
+
+    def shoot(k0, dense=False):
+        return solve_ivp(rhs, (0.0, a), [0.0, k0], method="DOP853", rtol=1e-12,
+                         atol=1e-14, dense_output=dense)
+
+    kmax = 3.0 * np.hypot(fx, fz) * a / EI
+    grid = np.linspace(0.0, kmax, 31) * np.sign(fx or 1.0)
+    res = np.array([shoot(k).y[1, -1] for k in grid])
+    i = int(np.flatnonzero(np.sign(res[:-1]) != np.sign(res[1:]))[0])
+    lo, hi = sorted((grid[i], grid[i + 1]))
+    k0 = brentq(lambda k: shoot(k).y[1, -1], lo, hi, xtol=1e-15 * kmax, rtol=1e-15)
+    sol = shoot(k0, dense=True)
+    inside = s <= a
+    out = np.zeros_like(s)
+    out[inside] = sol.sol(s[inside])[1]
+    return out

@@ -126,3 +126,77 @@ def test_sort_order_sorts_each_kind_by_location():
     tie = fg.LoadModel.from_spec("point:2", L)
     np.testing.assert_array_equal(tie.sort_order([0.1, 1, 2, 0.1, 3, 4]), np.arange(6))
     assert fg.LoadModel.from_spec("none", L).sort_order(np.zeros(0)).size == 0
+
+
+# ---------------------------------------------------------------- axial point loads
+def test_pointz_spec_names_units_bounds_and_round_trip():
+    lm = fg.LoadModel.from_spec("dist:1+pointz:1+point:1", L)
+    assert (lm.n_point, lm.n_axial, lm.n_plain, lm.n_dist) == (2, 1, 1, 1)
+    assert lm.spec == "point:1+pointz:1+dist:1" and not lm.axial
+    assert lm.names == ("p0.s", "p0.fx", "p0.fy", "p1.s", "p1.fx", "p1.fy", "p1.fz",
+                        "d0.c", "d0.w", "d0.fx", "d0.fy")
+    assert lm.units == ("m", "N", "N", "m", "N", "N", "N", "m", "m", "N", "N")
+    assert lm.n_params == 11
+    assert [b.axial for b in lm.point_blocks] == [None, 6]
+    lo, hi = lm.bounds()
+    assert lo[lm.index("p1.s")] == 0.0 and hi[lm.index("p1.s")] == L
+    assert lo[lm.index("d0.w")] == pytest.approx(1e-3 * L) and lo[lm.index("d0.c")] == 0.0
+    assert np.all(np.isinf(lo[[lm.index("p1.fz"), lm.index("d0.fx")]]))
+    assert fg.LoadModel.from_spec(lm.spec, L) == lm
+    # the global flag: every point load axial, the same model as written with pointz
+    assert fg.LoadModel.from_spec("point:2", L, axial=True) == fg.LoadModel.from_spec("pointz:2", L)
+    assert fg.LoadModel(L, 2, 0, axial=True).spec == "pointz:2"
+    assert fg.LoadModel.from_spec("pointz:2", L).axial
+    assert fg.LoadModel.from_spec("point:1+pointz:1", L, axial=True).n_axial == 2
+    # without point loads the flag changes nothing
+    assert fg.LoadModel(L, 0, 1, axial=True) == fg.LoadModel(L, 0, 1)
+    assert fg.loads.parse_load_counts("pointz:2+point") == (1, 2, 0)
+    assert fg.loads.parse_load_spec("pointz:2+point") == (3, 0)
+
+
+def test_bad_axial_specs_are_errors():
+    with pytest.raises(ValueError, match="pointz"):
+        fg.LoadModel.from_spec("point+axial:1", L)
+    with pytest.raises(ValueError, match="n_axial"):
+        fg.LoadModel(L, 1, 0, n_axial=2)
+    with pytest.raises(ValueError, match="contradicts"):
+        fg.LoadModel(L, 2, 0, axial=True, n_axial=1)
+
+
+def test_mixed_model_maps_theta_to_rod_loads_with_the_right_axial_force():
+    lm = fg.LoadModel.from_spec("point:1+pointz:1+dist:1", L)
+    th = np.array([0.08, 0.1, -0.2, 0.15, 0.3, 0.05, -0.4, 0.1, 0.04, 0.2, -0.1])
+    loads = lm.loads(th)
+    assert isinstance(loads[0], fg.PointLoad) and isinstance(loads[1], fg.PointLoad)
+    np.testing.assert_allclose(loads[0].force, [0.1, -0.2, 0.0])
+    np.testing.assert_allclose(loads[1].force, [0.3, 0.05, -0.4])
+    assert loads[1].s == 0.15
+    np.testing.assert_allclose(lm.theta(loads), th, rtol=1e-13)
+    # the derivative is exact (central differences) also off the fast path (clipped s)
+    for t in (th, np.where(np.arange(th.size) == 3, L + 0.01, th)):
+        raw, draw = lm.raw(t)
+        fd = np.zeros_like(draw)
+        for k in range(t.size):
+            e = np.zeros(t.size)
+            e[k] = 1e-7
+            fd[:, k] = (lm.raw(t + e)[0] - lm.raw(t - e)[0]) / 2e-7
+        np.testing.assert_allclose(draw, fd, rtol=1e-6, atol=1e-6)
+    # the magnitudes stay transverse
+    np.testing.assert_allclose(lm.magnitudes(th)[0][:2], [np.hypot(0.1, -0.2),
+                                                         np.hypot(0.3, 0.05)])
+
+
+def test_mixed_model_split_join_and_sort_keep_the_axial_loads_apart():
+    lm = fg.LoadModel.from_spec("point:2+pointz:1", L)
+    th = np.array([0.15, 1.0, 2.0, 0.05, 3.0, 4.0, 0.01, 5.0, 6.0, 7.0])
+    parts = lm.split(th)
+    assert [p.fz for p in parts] == [None, None, 7.0]
+    np.testing.assert_array_equal(lm.join(parts), th)
+    # a load with fz goes to the axial block wherever it is listed
+    np.testing.assert_array_equal(lm.join([parts[2], parts[0], parts[1]]), th)
+    # more loads with fz than axial blocks: an error
+    all_axial = fg.LoadModel.from_spec("pointz:3", L)
+    with pytest.raises(ValueError, match="axial"):
+        lm.join(all_axial.split(np.arange(1.0, 13.0)))
+    # sorting: the two plain loads are exchanged, the axial one stays (another kind)
+    np.testing.assert_array_equal(lm.sort_order(th), [3, 4, 5, 0, 1, 2, 6, 7, 8, 9])

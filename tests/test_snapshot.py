@@ -320,8 +320,10 @@ def test_load_count_selection_on_seeded_data():
         est = estimate_snapshot(SENSOR, y, "auto")
         hyps = est.diagnostics["hypotheses"]
         assert all(isinstance(h, Hypothesis) for h in hyps)
-        assert [h.spec for h in hyps] == ["none", "point:1", "dist:1", "point:2",
-                                          "point:1+dist:1", "dist:2"]
+        assert [h.spec for h in hyps][:6] == ["none", "point:1", "dist:1", "point:2",
+                                              "point:1+dist:1", "dist:2"]
+        # axial="auto": axial variants fitted where the score test asked for them
+        assert all("pointz" in h.spec for h in hyps[6:])
         probs = np.array([h.probability for h in hyps])
         assert abs(probs.sum() - 1.0) < 1e-12
         assert est.load_model.spec == hyps[int(np.argmax(probs))].spec
@@ -337,7 +339,10 @@ def test_auto_with_bic_and_explicit_hypotheses():
     est = estimate_snapshot(SENSOR, y, "auto", criterion="bic",
                             hypotheses=["point:1", "point:2", "point:3"])
     assert est.load_model.spec == "point:2"
-    assert [h.spec for h in est.diagnostics["hypotheses"]] == ["point:1", "point:2", "point:3"]
+    specs = [h.spec for h in est.diagnostics["hypotheses"]]
+    assert specs[:3] == ["point:1", "point:2", "point:3"]
+    # axial="auto": the axial variants the score test asked for follow, compared alike
+    assert all("pointz" in s for s in specs[3:])
     bic = np.array([h.bic for h in est.diagnostics["hypotheses"]])
     p = np.exp(-0.5 * (bic - bic.min()))
     np.testing.assert_allclose([h.probability for h in est.diagnostics["hypotheses"]],
@@ -432,7 +437,9 @@ def test_bad_input_raises_clear_errors():
     with pytest.raises(ValueError, match="unknown load kind"):
         estimate_snapshot(SENSOR, y, "moment:1")
     with pytest.raises(ValueError, match="initial must have shape"):
-        estimate_snapshot(SENSOR, y, "point:1", initial=np.zeros(4))
+        estimate_snapshot(SENSOR, y, "point:1", initial=np.zeros(4), axial=False)
+    with pytest.raises(ValueError, match="initial must have shape"):
+        estimate_snapshot(SENSOR, y, "point:1", initial=np.zeros(5))
     with pytest.raises(ValueError, match="inf"):
         estimate_snapshot(SENSOR, np.where(y > 0, np.inf, y), "point:1")
     with pytest.raises(ValueError, match="criterion"):

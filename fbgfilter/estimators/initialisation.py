@@ -22,9 +22,11 @@ from ..rod import ConvergenceError
 from .._validate import check_covariance as _check_covariance
 from .sequential import (DEFAULT_GATE, StateConstraints, check_vector, guard_covariance,
                          rod_scales)
+from .axial import AXIAL_FRAMES, AxialChoice, choose_axial_recording, informative_frames
 from .snapshot import estimate_frame
 
-__all__ = ["PRIOR_INFLATION", "initial_state", "snapshot_frame", "snapshot_reinitialiser"]
+__all__ = ["PRIOR_INFLATION", "initial_state", "snapshot_frame", "snapshot_reinitialiser",
+           "recording_axial_choice"]
 
 #: the snapshot covariance is inflated by this factor to become the tracker's prior
 #: (so that the first frame, which the tracker also processes, is not double counted)
@@ -189,3 +191,47 @@ def snapshot_reinitialiser(model: MeasurementModel, *, gate: float | None = DEFA
         return mean, cov * float(inflation)
 
     return reinitialise
+
+
+def recording_axial_choice(model: MeasurementModel, measurements: NDArray[np.float64],
+                           n_frames: int = AXIAL_FRAMES) -> AxialChoice:
+    """``axial="auto"`` for a recording: which point loads of ``model``'s load model get
+    their axial force, decided once from the data (:mod:`.axial`).
+
+    The snapshot comparison of the load model and its axial variants (``axial="auto"``
+    of :func:`~fbgfilter.estimators.snapshot.estimate_frame`) on ``n_frames``
+    informative frames spread over the recording (in each of as many equal stretches
+    the frame with the largest measurement, whitened by the noise; at wavelength level
+    about each channel's median), their log evidences summed per variant.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        With ``noise_cov`` (R); its load model is the base (e.g. "point:1").
+    measurements : (T, m)
+        1-D model-space frames of the recording.
+    n_frames : int
+        Frames compared.
+
+    Returns
+    -------
+    AxialChoice
+        ``spec`` is the load model to track; ``frames`` the frames compared.
+    """
+    lm = model.load_model
+    Z = np.asarray(measurements, dtype=float)
+    sd = np.sqrt(np.diag(model.noise_cov))
+    dev = Z if model.level == "curvature" else Z - np.nanmedian(Z, axis=0)
+    need = max(int(model.n_params) + 1, 2 * lm.with_axial(lm.n_point).n_params)
+    usable = np.sum(~np.isnan(Z), axis=1) >= need
+    dev = np.where(usable[:, None], dev, np.nan)
+    frames = informative_frames(dev, n_frames, scale=sd)
+
+    def compare(k: int) -> AxialChoice | None:
+        try:
+            est = estimate_frame(model, Z[k], lm.spec, axial="auto")
+        except (ValueError, ConvergenceError):
+            return None
+        return est.diagnostics.get("axial")
+
+    return choose_axial_recording(frames, compare, lm)

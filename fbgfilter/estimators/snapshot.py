@@ -49,10 +49,12 @@ from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
 from ..sensor import Sensor, sensor_first
 from ._frames import converted_cov, curvature_frame
+from .axial import AxialChoice, axial_variants, check_axial, choose_axial_variant
+from .axial import _probabilities
 from .hypotheses import Hypothesis, estimate_auto
 from .snapshot_posterior import make_estimate, log_evidence, robust_inverse
 from .snapshot_problem import FORCE_SCALE, prepare_frame
-from .snapshot_runner import warm_start_for, Runner
+from .snapshot_runner import RACE_ITERATIONS, warm_start_for, Runner
 
 __all__ = [
     "estimate_snapshot",
@@ -72,7 +74,7 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
                       initial: ArrayLike | Estimate | None = None,
                       k_max: int = 2, kinds: tuple[str, ...] = ("point", "dist"),
                       hypotheses: Sequence[str] | None = None,
-                      criterion: str = "evidence", axial: bool = False,
+                      criterion: str = "evidence", axial: bool | str = "auto",
                       n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
                       tol: float = 1e-6, warm_check: float | None = 1e-6,
                       force_scale: float = FORCE_SCALE,
@@ -92,9 +94,10 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         missing value: those rows are left out (see ``diagnostics``); a station with
         fewer than three usable cores is missing.
     loads : str
-        A fixed hypothesis ("point:1", "point:2", "dist:2", "point:1+dist:1", ...) or
-        "auto": compare ``hypotheses`` (default: every combination of 0..``k_max``
-        loads of ``kinds``) and return the most probable one.
+        A fixed hypothesis ("point:1", "point:2", "dist:2", "point:1+dist:1",
+        "pointz:1" (a point load with its axial force), ...) or "auto": compare
+        ``hypotheses`` (default: every combination of 0..``k_max`` loads of ``kinds``)
+        and return the most probable one.
     prior : (mean (n,), cov (n, n)), optional
         Gaussian prior on θ for a fixed hypothesis: the estimate is then the MAP.
     initial : (n,) array_like or Estimate, optional
@@ -112,9 +115,18 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         How "auto" weighs hypotheses: Laplace evidence (prior in
         :mod:`.snapshot_posterior`, hypotheses equally probable) or BIC (posterior ∝
         exp(−BIC/2)).
-    axial : bool
-        Also estimate the axial force component of point loads (only resolved through
-        large deflection).
+    axial : {"auto", True, False}
+        The axial force component of point loads (only resolved through large
+        deflection). "auto" (default): estimated when the evidence calls for it — the
+        hypothesis is fitted without it, a score test at that fit predicts the evidence
+        of its axial variants (1..K of its point loads axial, spec kind "pointz"), and
+        they are fitted and compared by evidence (or ``criterion``) when the fit is
+        implausible or a variant may win (:mod:`.axial`); with "auto" loads the axial
+        variants of every hypothesis take part. The decision is
+        ``diagnostics["axial"]`` (an :class:`~fbgfilter.estimators.axial.AxialChoice`
+        with the variants' probabilities). True: every point load axial; False: only
+        the spec's "pointz" loads. A θ vector as ``initial`` fixes the variant by its
+        length.
     n_starts : int
         Distinct segmentation starts per hypothesis when started cold (plus the scaled,
         exchanged-role and greedy starts of :mod:`.snapshot_runner`).
@@ -167,7 +179,9 @@ def estimate_snapshot(sensor: Sensor, z: ArrayLike, loads: str = "auto", *,
         "robust_weight" (M, 2) (weight of each whitened
         component: 1 = full, NaN at missing stations), "downweighted" (how many
         components have a weight < 1), "rejected_components" (how many were dropped
-        as gross errors) and "robust_iterations" (refits).
+        as gross errors) and "robust_iterations" (refits). With ``axial="auto"`` and
+        point loads: "axial" (:class:`~fbgfilter.estimators.axial.AxialChoice`); the
+        fitted axial variants of "auto" are among "hypotheses".
 
     Raises
     ------
@@ -264,7 +278,7 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                initial: ArrayLike | Estimate | None = None,
                k_max: int = 2, kinds: tuple[str, ...] = ("point", "dist"),
                hypotheses: Sequence[str] | None = None,
-               criterion: str = "evidence", axial: bool = False,
+               criterion: str = "evidence", axial: bool | str = "auto",
                n_starts: int = 2, solver: str = "lm", max_iter: int = 60,
                tol: float = 1e-6, warm_check: float | None = 1e-6,
                force_scale: float = FORCE_SCALE,
@@ -301,8 +315,10 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
         raise ValueError(f"max_iter must be a positive integer, got {max_iter}")
     if not force_scale > 0:
         raise ValueError(f"force_scale must be positive, got {force_scale}")
+    axial = check_axial(axial)
     data = prepare_frame(stations, curvature, cov)
-    runner = Runner(rod, data, axial=axial, options=options, solver=solver,
+    # with "auto" the axial loads are named in the specs themselves ("pointz")
+    runner = Runner(rod, data, axial=axial is True, options=options, solver=solver,
                     max_iter=int(max_iter), tol=float(tol), n_starts=int(n_starts),
                     force_scale=float(force_scale))
     L = rod.length
@@ -311,18 +327,49 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
         raise ValueError(f"loads must be a spec string such as 'point:1' or 'auto', got "
                          f"{loads!r}")
     if loads.strip().lower() != "auto":
-        spec = LoadModel.from_spec(loads, L, axial=axial).spec
-        lm = LoadModel.from_spec(spec, L, axial=axial)
+        lm = LoadModel.from_spec(loads, L, axial=axial is True)
+        if axial == "auto" and prior is not None:
+            # a prior belongs to one layout: the one of its length
+            lm = _variant_of_size(lm, np.asarray(prior[0]).size if isinstance(
+                prior, (tuple, list)) and len(prior) == 2 else lm.n_params, "prior mean")
+            axial = False
+        if axial == "auto" and initial is not None and not isinstance(initial, Estimate):
+            lm = _variant_of_size(lm, np.asarray(initial).size, "initial")
+            axial = False
+        spec = lm.spec
         if lm.n_params > data.n_valid:
             raise ValueError(f"loads={loads!r} has {lm.n_params} parameters but only "
                              f"{data.n_valid} valid measurements remain")
-        prob = runner.problem(spec, _check_prior(prior, lm.n_params))
-        fit, refit = runner.fit(prob, warm_start_for(initial, spec), warm_check)
-        fit, modes = runner.explore(prob, fit, force_scale)
-        logz, bic, _ = log_evidence(prob, fit, force_scale)
-        return make_estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
-                             extra={"log_evidence": logz, "bic": bic, "refit": refit,
-                                "solver": solver})
+
+        def fit_fixed(spec: str, warm, starts=()) -> Estimate:
+            prob = runner.problem(spec, _check_prior(
+                prior, LoadModel.from_spec(spec, L, axial=runner.axial).n_params))
+            if starts:
+                cold = runner.starts(prob, None)
+                fit = runner.race(prob, list(starts) + cold[0],
+                                  ["axial:score"] * len(starts) + cold[1], None,
+                                  RACE_ITERATIONS)
+                fit, refit = runner.escape(prob, runner.finish(prob, fit)), False
+            else:
+                fit, refit = runner.fit(prob, warm, warm_check)
+            fit, modes = runner.explore(prob, fit, force_scale)
+            logz, bic, _ = log_evidence(prob, fit, force_scale)
+            return make_estimate(prob, fit, time=time, force_scale=force_scale,
+                                 modes=modes,
+                                 extra={"log_evidence": logz, "bic": bic, "refit": refit,
+                                        "solver": solver})
+
+        base = fit_fixed(spec, _warm_base(initial, lm))
+        if axial != "auto" or lm.n_plain == 0 or \
+                lm.with_axial(lm.n_point).n_params > data.n_valid:
+            return base
+        full = runner.problem(lm.with_axial(lm.n_point).spec)
+        chosen, choice, _ = choose_axial_variant(
+            base, full, force_scale=force_scale, criterion=criterion,
+            fit_variant=lambda s, th: fit_fixed(s, warm_start_for(initial, s), [th]
+                                                if warm_start_for(initial, s) is None
+                                                else ()))
+        return _with_diagnostics(chosen, axial=choice)
 
     # ------------------------------------------------------------------ "auto"
     if prior is not None:
@@ -330,10 +377,127 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
     if initial is not None and not isinstance(initial, Estimate):
         raise ValueError("for loads='auto', initial must be an Estimate (a θ vector does "
                          "not say which hypothesis it belongs to)")
-    return estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max, kinds=kinds,
-                         axial=axial, initial=initial, tol=tol, warm_check=warm_check,
-                         criterion=criterion, force_scale=force_scale, solver=solver,
-                         time=time)
+    est = estimate_auto(runner, data, L, hypotheses=hypotheses, k_max=k_max, kinds=kinds,
+                        axial=axial is True, initial=initial, tol=tol,
+                        warm_check=warm_check, criterion=criterion,
+                        force_scale=force_scale, solver=solver, time=time)
+    if axial != "auto":
+        return est
+    return _auto_with_axial_variants(runner, data, est, initial=initial,
+                                     warm_check=warm_check, criterion=criterion,
+                                     force_scale=force_scale, solver=solver, time=time)
+
+
+def _variant_of_size(lm: LoadModel, n: int, what: str) -> LoadModel:
+    """The axial variant of ``lm`` (or ``lm``) with n parameters; ValueError if none."""
+    for v in [lm] + axial_variants(lm):
+        if v.n_params == n:
+            return v
+    sizes = " or ".join(f"({v.n_params},)" for v in [lm] + axial_variants(lm))
+    raise ValueError(f"{what} must have shape {sizes} for loads={lm.spec!r} (or its axial "
+                     f"variants, axial='auto'); got {n} entries")
+
+
+def _warm_base(initial, lm: LoadModel):
+    """The warm start of the base hypothesis: the initial Estimate's θ when it is of
+    ``lm``, or of an axial variant of it (its fz left out)."""
+    warm = warm_start_for(initial, lm.spec)
+    if warm is not None or not isinstance(initial, Estimate):
+        return warm
+    ilm = initial.load_model
+    if (ilm.n_point, ilm.n_dist) == (lm.n_point, lm.n_dist) and ilm.n_axial > lm.n_axial \
+            and lm.n_axial == 0:
+        parts = [p if p.fz is None else type(p)(p.kind, p.location, p.force, width=p.width,
+                                                fz=None)
+                 for p in ilm.split(np.asarray(initial.theta))]
+        m0 = initial.diagnostics.get("base_moment")
+        m0 = None if m0 is None or not np.all(np.isfinite(m0)) else np.asarray(m0)
+        return lm.join(parts), m0
+    return None
+
+
+def _with_diagnostics(est: Estimate, **extra: Any) -> Estimate:
+    diag = dict(est.diagnostics)
+    diag.update(extra)
+    return Estimate(est.mean, est.cov, est.names, est.load_model, time=est.time,
+                    diagnostics=diag)
+
+
+def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
+                              warm_check, criterion: str, force_scale: float, solver: str,
+                              time) -> Estimate:
+    """``loads="auto"`` with ``axial="auto"``: the axial variants of the compared
+    hypotheses (:func:`~fbgfilter.estimators.axial.choose_axial_variant` on each with
+    point loads, the best other hypothesis as reference) join the comparison."""
+    hyps = list(est.diagnostics["hypotheses"])
+
+    def score(e: Estimate) -> float:
+        d = e.diagnostics
+        return float(d["log_evidence"]) if criterion == "evidence" else -0.5 * float(d["bic"])
+
+    best = max(score(h.estimate) for h in hyps)
+    new, scores, fitted_specs, rejected = [], {}, [], []
+    for h in hyps:
+        lm = h.estimate.load_model
+        full = lm.with_axial(lm.n_point)
+        if lm.n_plain == 0 or full.n_params > data.n_valid:
+            continue
+
+        def fit_variant(spec: str, th) -> Estimate:
+            prob = runner.problem(spec)
+            warm = warm_start_for(initial, spec)
+            if warm is not None:
+                fit, refit = runner.fit(prob, warm, warm_check)
+            else:
+                cold = runner.starts(prob, None, scaled=False)
+                fit = runner.race(prob, [th] + cold[0], ["axial:score"] + cold[1], None,
+                                  RACE_ITERATIONS)
+                fit, refit = runner.escape(prob, runner.finish(prob, fit)), False
+            fit, modes = runner.explore(prob, fit, force_scale)
+            logz, bic, _ = log_evidence(prob, fit, force_scale)
+            return make_estimate(prob, fit, time=time, force_scale=force_scale,
+                                 modes=modes,
+                                 extra={"log_evidence": logz, "bic": bic, "refit": refit,
+                                        "solver": solver})
+
+        _, choice, fitted = choose_axial_variant(
+            h.estimate, runner.problem(full.spec), fit_variant=fit_variant,
+            force_scale=force_scale, criterion=criterion, best_other=best)
+        scores.update(choice.log_evidence)
+        fitted_specs += choice.fitted
+        rejected += choice.rejected
+        new += fitted
+    if not scores:
+        return est
+    all_est = [h.estimate for h in hyps] + new
+    specs = [e.load_model.spec for e in all_est]
+    z = np.array([score(e) for e in all_est])
+    p = np.exp(z - z.max())
+    p /= p.sum()
+    hyps_out = tuple(
+        Hypothesis(s, e.load_model.n_params, float(e.diagnostics["log_evidence"]),
+                   float(e.diagnostics["bic"]), float(pk), e)
+        for s, e, pk in zip(specs, all_est, p))
+    k = int(np.argmax(p))
+    chosen = all_est[k]
+    for h in hyps:
+        scores.setdefault(h.spec, score(h.estimate))
+    base_spec = chosen.load_model.with_axial(0).spec if chosen.load_model.n_point else \
+        chosen.load_model.spec
+    choice = AxialChoice(specs[k], base_spec, chosen.load_model.n_axial > 0, dict(scores),
+                         _probabilities(scores, tuple(rejected)), tuple(fitted_specs),
+                         tuple(rejected))
+    diag = dict(est.diagnostics) if k < len(hyps) else dict(chosen.diagnostics)
+    if k >= len(hyps):
+        for key in ("criterion", "skipped_hypotheses", "refit", "nfev_total"):
+            if key in est.diagnostics:
+                diag[key] = est.diagnostics[key]
+    diag.update({"hypotheses": hyps_out, "probabilities": dict(zip(specs, map(float, p))),
+                 "axial": choice,
+                 "nfev_total": int(est.diagnostics.get("nfev_total", 0))
+                 + int(sum(e.diagnostics["nfev"] for e in new))})
+    return Estimate(chosen.mean, chosen.cov, chosen.names, chosen.load_model, time=time,
+                    diagnostics=diag)
 
 
 #: refits of the robust snapshot fit at most (IRLS)

@@ -19,7 +19,8 @@ posterior probabilities can be interpreted):
   distributed load the same prior on its resultant (fx, fy) — a narrow distributed
   load is a priori as plausible as the point load it resembles, and its width costs an
   Occam factor when the data cannot resolve it;
-* loads of one kind are exchangeable (the evidence counts the K! labellings);
+* loads of one kind are exchangeable (the evidence counts the K! labellings; point
+  loads with and without their axial force are two kinds);
 * the Laplace approximation is taken at the maximum-likelihood estimate; the uniform
   priors enter its Hessian with their variance (L²/12) so that directions the data do
   not resolve cost at most their prior range, the Gaussian mass outside the bounds is
@@ -174,7 +175,7 @@ def log_evidence(prob: Problem, fit: Fit, force_scale: float, secant: bool = Tru
         lower = ndtr((lo[b] - psi[b]) / sd[b])
         logz += float(np.sum(np.log(np.maximum(upper - lower, 1e-300))))
     # exchangeable loads of each kind: K! equivalent labellings
-    logz += lgamma(lm.n_point + 1) + lgamma(lm.n_dist + 1)
+    logz += lgamma(lm.n_plain + 1) + lgamma(lm.n_axial + 1) + lgamma(lm.n_dist + 1)
     return float(logz), float(bic), chi2
 
 

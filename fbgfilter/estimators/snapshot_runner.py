@@ -67,7 +67,8 @@ def nested_start(lm_w: LoadModel, th_w: NDArray[np.float64], lm_t: LoadModel,
     load a point load at its centre); T's remaining slots take the loads of T's previous
     estimate farthest from those. A hypothesis that is not chosen may drift away from
     the data between frames; this keeps every hypothesis next to them."""
-    if lm_t.axial != lm_w.axial or (lm_t.n_point, lm_t.n_dist) == (lm_w.n_point, lm_w.n_dist):
+    if lm_t.n_axial != lm_w.n_axial or (lm_t.n_point, lm_t.n_dist) == (lm_w.n_point,
+                                                                    lm_w.n_dist):
         return None
     L = lm_t.length
     w2 = min(1.5 * spacing, L)
@@ -262,15 +263,17 @@ class Runner:
         for kind in ("point", "dist"):
             if (lm.n_point if kind == "point" else lm.n_dist) == 0:
                 continue
+            # one load fewer (a point load without fz while there is one)
             sub = LoadModel(lm.length, lm.n_point - (kind == "point"),
-                            lm.n_dist - (kind == "dist"), lm.axial)
+                            lm.n_dist - (kind == "dist"),
+                            n_axial=lm.n_axial - (kind == "point" and lm.n_plain == 0))
             prob_s, fit_s = self.sub_fit(sub.spec)
             if not np.all(np.isfinite(fit_s.r[:m])):
                 continue
             res = np.full(2 * data.stations.size, np.nan)
             res[data.rows] = -data.unwhiten(fit_s.r[:m])
-            one = LoadModel(lm.length, int(kind == "point"), int(kind == "dist"), lm.axial)
-            new = _pad_axial(self.segmenter().one_more(res.reshape(-1, 2), kind), one)
+            one = LoadModel(lm.length, int(kind == "point"), int(kind == "dist"))
+            new = self.segmenter().one_more(res.reshape(-1, 2), kind)
             th_s = prob_s.theta(fit_s.phi)
             # the new load is the last of its kind
             t = lm.join(sub.split(th_s) + one.split(new))
@@ -357,6 +360,8 @@ class Runner:
                 lo = st[k - 1] if k > 0 else 0.0
                 hi = st[k] if k < st.size else lm.length
                 fi, fj = pts[i].forces, pts[j].forces
+                if fi.size != fj.size:      # one with fz, one without: split (fx, fy)
+                    fi, fj = pts[i].force, pts[j].force
                 half = 0.5 * (th[fi] + th[fj])
                 for u, v, split in ((0.3, 0.7, True), (0.15, 0.85, True), (0.3, 0.7, False)):
                     t = th.copy()
@@ -464,7 +469,7 @@ class Runner:
 
 def _pad_axial(theta: NDArray[np.float64], lm: LoadModel) -> NDArray[np.float64]:
     """θ of ``lm`` from θ of the same loads without the axial force (fz = 0)."""
-    if not lm.axial or theta.size == lm.n_params:
+    if not lm.n_axial or theta.size == lm.n_params:
         return theta
     plain = LoadModel(lm.length, lm.n_point, lm.n_dist)
     return lm.join(plain.split(theta))

@@ -29,7 +29,9 @@ from ..loads import LoadModel
 from ..process import ProcessModel
 from ..sensor import Sensor, sensor_first
 from .._validate import check_times as _check_times
-from .initialisation import initial_state, snapshot_frame, snapshot_reinitialiser
+from .axial import axial_variants, check_axial
+from .initialisation import (initial_state, recording_axial_choice, snapshot_frame,
+                             snapshot_reinitialiser)
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
                          Innovation, SequentialTracker, StateConstraints, guard_covariance,
                          nis_threshold, state_names)
@@ -184,14 +186,49 @@ def measured_noise(sensor: Sensor, times: ArrayLike, frames: ArrayLike):
     return sensor.with_noise(level.std * scale), level
 
 
+def _axial_model(sensor: Sensor, loads: str | LoadModel, axial, Z, process, process_noise,
+                 prior):
+    """The measurement model :func:`track` tracks and its AxialChoice (False when
+    ``axial`` is not "auto", None when there was nothing to decide)."""
+    axial = check_axial(axial)
+    if axial != "auto":
+        return sensor.model(loads, axial), False
+    if isinstance(loads, LoadModel):
+        return sensor.model(loads), None
+    lm = sensor.load_model(loads)
+    variants = [lm] + axial_variants(lm)
+    if len(variants) == 1:
+        return sensor.model(lm), None
+    # something given fixes the state size, and with it the variant
+    extra = sensor.model(lm).n_params - lm.n_params      # "dT"
+    sizes = []
+    if isinstance(process, ProcessModel):
+        sizes.append(process.n_params)
+    if not isinstance(process_noise, str):
+        sizes.append(np.asarray(process_noise).size)
+    if prior is not None:
+        mean = prior.mean if isinstance(prior, Estimate) else np.asarray(prior[0])
+        sizes.append(np.asarray(mean).size)
+    for n in sizes:
+        fits = [v for v in variants
+                if n in (v.n_params, v.n_params + extra, 2 * (v.n_params + extra))]
+        if not fits:
+            raise ValueError(f"a given process, process_noise or prior of size {n} fits "
+                             f"none of {', '.join(v.spec for v in variants)} (axial='auto'); "
+                             f"give loads of its size")
+        return sensor.model(fits[0]), None
+    choice = recording_axial_choice(sensor.model(lm), Z)
+    return sensor.model(choice.spec), choice
+
+
 @sensor_first("track", "fg.track(sensor, times, z, loads='point:1')")
 def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
           process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
           gate: float | bool | None = None, robust: float | bool | None = None,
-          lag: float | None = None, tune_frames: int | None = None, axial: bool = False,
-          **tracker_kwargs: Any) -> EstimateSeries:
+          lag: float | None = None, tune_frames: int | None = None,
+          axial: bool | str = "auto", **tracker_kwargs: Any) -> EstimateSeries:
     """Track the loads on a rod over a recording — the one-call entry point.
 
     ``series = fg.track(sensor, times, z, loads="point:1", method="ukf")``
@@ -209,7 +246,8 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         station, or Bragg wavelengths in nm per frame, station and core (a fiber or
         calibration sensor). NaN for a missing value; an all-NaN frame is dropped.
     loads : str or LoadModel
-        Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1".
+        Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1",
+        "pointz:1" (a point load with its axial force).
     method : str
         "ekf", "iekf" (iterated EKF), "ukf", "ekf-rts", "iekf-rts", "ukf-rts" (filter +
         Rauch–Tung–Striebel smoother), or the factor graphs "smoother" (gtsam batch),
@@ -253,8 +291,18 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         Smoother lag, s; "fixed-lag" only, and required there.
     tune_frames : int, optional
         Frames scored by the "auto" tuning (default 300).
-    axial : bool
-        Track the axial force component of point loads too.
+    axial : {"auto", True, False}
+        The axial force component of point loads. "auto" (default): decided once for
+        the recording from the data — the snapshot comparison of the spec's point loads
+        with and without their axial force on ``AXIAL_FRAMES`` = 8 informative frames
+        spread over it, log evidences summed
+        (:func:`~fbgfilter.estimators.initialisation.recording_axial_choice`); the
+        decision is ``diagnostics["axial"]`` (an
+        :class:`~fbgfilter.estimators.axial.AxialChoice`) and the filter tracks the
+        chosen model at the cost of that model only. A given ``process``
+        (ProcessModel), ``process_noise`` array or ``prior`` fixes the variant by its
+        size instead; a LoadModel in ``loads`` is tracked as it is. True: every point
+        load axial; False: only the spec's "pointz" loads.
     **tracker_kwargs
         Passed to the tracker (e.g. ``alpha`` for the UKF, ``iterations`` for the IEKF);
         an option the method's tracker does not take is a ValueError.
@@ -269,8 +317,9 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         ``filtered_mean``/``filtered_cov`` (also as ``series.filtered``). Diagnostics
         also hold "method", "process", "noise_cov", "initial" (how the prior was
         obtained), "tuning", "process_log_likelihood" (kind -> log-likelihood of the
-        candidates of ``process="auto"``), "tuning_passes" (EKF passes the choice took)
-        and "model".
+        candidates of ``process="auto"``), "tuning_passes" (EKF passes the choice took),
+        "model" and, with ``axial="auto"``, "axial" (the AxialChoice; None when the
+        loads have no point load to decide for).
 
     Raises
     ------
@@ -294,7 +343,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     if sensor.noise_auto:
         sensor, noise_level = measured_noise(sensor, t, data)
     Z = sensor.model_measurements(data)
-    model = sensor.model(loads, axial)
+    model, axial_choice = _axial_model(sensor, loads, axial, Z, process, process_noise, prior)
     if tune_frames is None:
         tune_frames = DEFAULT_TUNE_FRAMES
     gate_kf = _kalman_gate(gate)
@@ -319,6 +368,8 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                  "initial": choice.initial, "tuning": choice.tuning,
                  "process_log_likelihood": dict(choice.log_likelihood),
                  "tuning_passes": choice.n_evaluations, "model": model})
+    if axial_choice is not False:
+        diag["axial"] = axial_choice
     return EstimateSeries(series.times, series.mean, series.cov, series.names,
                           series.load_model, nis=series.nis,
                           log_likelihood=series.log_likelihood, rejected=series.rejected,

@@ -268,8 +268,11 @@ def read_process(path: PathType, *, sensor: Sensor | None = None,
         (a process tuned against another noise level weighs the data differently).
     loads : str or LoadModel, optional
         With it, the load model (spec and axial setting) must equal the one tuned for.
+        A spec string without ``axial`` also matches a model tuned with some of its
+        point loads axial (the choice of ``track(..., axial="auto")``).
     axial : bool, optional
-        The axial setting to check (with a spec string in ``loads``).
+        The axial setting to check (with a spec string in ``loads``): True every point
+        load axial, False exactly the spec's.
 
     Returns
     -------
@@ -292,13 +295,18 @@ def read_process(path: PathType, *, sensor: Sensor | None = None,
         raise FileFormatError(f"{npz_path}: holds no process model (estimates of a tracker "
                               f"have one; snapshot estimates do not)")
     spec, tuned_axial = str(d["load_spec"]), bool(d["axial"])
+    tuned = LoadModel.from_spec(spec, float(d["rod_length"]), axial=tuned_axial)
     if loads is not None:
         if isinstance(loads, LoadModel):
-            want_spec, want_axial = loads.spec, loads.axial
+            want = loads
         else:
             want = LoadModel.from_spec(loads, float(d["rod_length"]), axial=bool(axial))
-            want_spec, want_axial = want.spec, want.axial
-        if want_spec != spec or want_axial != tuned_axial:
+        want_spec, want_axial = want.spec, want.axial
+        variant = (axial is None and not isinstance(loads, LoadModel)
+                   and (want.n_point, want.n_dist) == (tuned.n_point, tuned.n_dist)
+                   and tuned.n_axial >= want.n_axial)
+        if (want.n_point, want.n_dist, want.n_axial) != \
+                (tuned.n_point, tuned.n_dist, tuned.n_axial) and not variant:
             raise ValueError(f"{npz_path}: the process was tuned for loads {spec} "
                              f"(axial {tuned_axial}), this run uses {want_spec} (axial "
                              f"{want_axial}); tune again or use matching loads")

@@ -1,0 +1,350 @@
+"""``axial="auto"``: whether a point load's axial force is estimated, decided by the data.
+
+The axial force fz of a point load bends the rod only through its lever arm, the
+deflection: it is resolved at large deflection and invisible on a straight rod. A
+model without it is the simpler one and right for a transverse contact; a model with it
+is needed for an oblique load (needle insertion, a tip pushed along the rod), where
+leaving it out moves the fitted location by centimetres with a small reported σ.
+
+One frame (:func:`choose_axial_variant`, used by ``estimate_snapshot(...,
+axial="auto")`` for a fixed spec and for every hypothesis of ``loads="auto"``):
+
+1. the hypothesis is fitted without the axial forces its spec does not name (its
+   *base*);
+2. a **score test** at that fit predicts the evidence of each *axial variant* (the same
+   loads with 1..K of its K point loads axial) without fitting it: with the Jacobian of
+   the all-axial model at the base fit (fz = 0, one rod solve with sensitivities), the
+   linearised model gives for the axial forces S of a variant the profiled score g̃ and
+   information I_S (Schur complement), and with their prior N(0, τ² I), τ =
+   ``force_scale``, the exact Bayes factor of the linear-Gaussian model
+
+       log B_S = ½ g̃ᵀ (I_S + τ⁻² I)⁻¹ g̃ − ½ log det(I + τ² I_S)
+
+   (plus the exchangeability factors of the evidence, :mod:`.snapshot_posterior`);
+3. when the base fits (χ² p-value ≥ ``AXIAL_P_VALUE``) and no variant's predicted
+   log Bayes factor reaches ``AXIAL_SCREEN_LOG_BF``, the base is kept without another
+   fit: the variants' probabilities are the predicted ones ("screened");
+4. otherwise every variant is fitted (from the score test's Gauss–Newton step and from
+   the cold starts) and the Laplace evidences (or BIC) decide, as between the
+   hypotheses of ``loads="auto"`` — among the base and the variants that *fit* (χ²
+   p-value ≥ ``AXIAL_P_VALUE``): an axial force that does not make the model fit the
+   frame is absorbing something else (gross errors, a load the spec lacks) and would be
+   a confident wrong value, so such a variant is "rejected" and the misfit stays the
+   base's to report.
+
+A recording (:func:`choose_axial_recording`, used by ``track(..., axial="auto")``)
+decides once: the same per-frame comparison on a few informative frames spread over the
+recording (``AXIAL_FRAMES``: in each of as many equal stretches the frame with the
+largest whitened curvature), their log evidences summed per variant — the evidence of a
+model whose θ is free in each frame — and the variant with the largest sum is tracked.
+The decision is :class:`AxialChoice`, in ``diagnostics["axial"]`` of the estimate or the
+series.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from math import lgamma
+from typing import Callable, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..estimate import Estimate
+from ..loads import LoadModel
+from ..rod import ConvergenceError
+from .snapshot_problem import Problem, weak_prior_information
+
+__all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES",
+           "axial_variants", "check_axial", "score_test", "choose_axial_variant",
+           "choose_axial_recording"]
+
+#: a base fit with a χ² p-value below this is refitted with its axial variants
+#: whatever the score test predicts (the linearisation at a fit that does not fit the
+#: data is not to be trusted)
+AXIAL_P_VALUE = 1e-3
+#: a variant whose predicted log Bayes factor against the base is below this (posterior
+#: probability below ~5 %) is not fitted when the base fits
+AXIAL_SCREEN_LOG_BF = -3.0
+#: frames of a recording compared by ``track(..., axial="auto")``
+AXIAL_FRAMES = 8
+
+
+@dataclass(frozen=True)
+class AxialChoice:
+    """Which point loads carry an estimated axial force, and why (``axial="auto"``).
+
+    Attributes
+    ----------
+    spec : str
+        The chosen load spec (e.g. "pointz:1": the axial force is estimated).
+    base : str
+        The spec without the axial forces it was not asked for (e.g. "point:1").
+    axial : bool
+        True when the chosen spec has more axial point loads than ``base``.
+    log_evidence : mapping {spec: float}
+        Log evidence (or −BIC/2 with ``criterion="bic"``) of the base and of each axial
+        variant; a recording's is the sum over ``frames`` relative to the base. Screened
+        variants have the score test's prediction.
+    probabilities : mapping {spec: float}
+        Posterior probability of each (equal prior odds; 0 for a rejected variant).
+    fitted : tuple of str
+        The variants that were fitted; the others were screened by the score test
+        (for a recording: the variants compared).
+    rejected : tuple of str
+        Fitted variants that do not fit the frame either (χ² p-value below
+        ``AXIAL_P_VALUE``): never chosen.
+    frames : tuple of int
+        For a recording: the frames compared (empty for one frame).
+    """
+
+    spec: str
+    base: str
+    axial: bool
+    log_evidence: Mapping[str, float] = field(default_factory=dict)
+    probabilities: Mapping[str, float] = field(default_factory=dict)
+    fitted: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = ()
+    frames: tuple[int, ...] = ()
+
+
+def check_axial(axial) -> bool | str:
+    """``axial`` as True, False or "auto"; ValueError otherwise."""
+    if isinstance(axial, (bool, np.bool_)):
+        return bool(axial)
+    if isinstance(axial, str) and axial.strip().lower() == "auto":
+        return "auto"
+    raise ValueError(f"axial must be True, False or 'auto', got {axial!r}")
+
+
+def axial_variants(lm: LoadModel) -> list[LoadModel]:
+    """The load model with 1, 2, ... more of its point loads axial (none when every
+    point load is already axial)."""
+    return [lm.with_axial(j) for j in range(lm.n_axial + 1, lm.n_point + 1)]
+
+
+def _probabilities(score: Mapping[str, float], rejected: tuple[str, ...] = ()
+                   ) -> dict[str, float]:
+    """Posterior probabilities from log scores (equal prior odds); rejected variants
+    (which do not fit the frame) get 0."""
+    s = np.array([-np.inf if k in rejected else v for k, v in score.items()], dtype=float)
+    if not np.isfinite(s).any():
+        s = np.array(list(score.values()), dtype=float)
+    w = np.exp(s - np.max(s))
+    w /= w.sum()
+    return {k: float(p) for k, p in zip(score, w)}
+
+
+def score_test(prob_full: Problem, lm_base: LoadModel, theta: NDArray[np.float64],
+               base_moment: NDArray[np.float64] | None, force_scale: float,
+               criterion: str = "evidence") -> dict[str, tuple[float, NDArray[np.float64]]]:
+    """Predicted log Bayes factor of each axial variant of ``lm_base`` against it, from
+    the linearisation at the base fit, and the Gauss–Newton start of each variant.
+
+    Parameters
+    ----------
+    prob_full : Problem
+        The all-axial hypothesis of the same loads in this frame.
+    lm_base : LoadModel
+    theta : (n_base,)
+        The base fit.
+    base_moment : (3,) or None
+        Its base moment (warm start of the one rod solve).
+    force_scale : float
+        Prior standard deviation τ of an axial force, N.
+    criterion : {"evidence", "bic"}
+        "bic": the prediction is −ΔBIC/2 instead.
+
+    Returns
+    -------
+    {variant spec: (log Bayes factor, θ start of the variant (n_variant,))}; empty when
+    the rod solve fails.
+    """
+    lm_full = prob_full.lm
+    th_full = lm_full.join(lm_base.split(theta))
+    phi = prob_full.phi(th_full)
+    m0 = None if base_moment is None or not np.all(np.isfinite(base_moment)) \
+        else np.asarray(base_moment, dtype=float).reshape(1, 3)
+    try:
+        r, J, _ = prob_full.evaluate(phi[None, :], m0)
+    except ConvergenceError:
+        return {}
+    m = prob_full.data.n_valid
+    r, J = r[0, :m], J[0, :m]
+    if not np.all(np.isfinite(r)):
+        return {}
+    H = J.T @ J + np.diag(weak_prior_information(prob_full, force_scale))
+    g = J.T @ r                                   # gradient of ½χ²
+    # which of the all-axial model's fz slots belong to which base point load: the base's
+    # own axial loads are the last of its point loads, as in the all-axial model
+    fz_all = [b.axial for b in lm_full.point_blocks]
+    base_axial = set(range(lm_base.n_plain, lm_base.n_point))
+    plain = [i for i in range(lm_full.n_point) if i not in base_axial]
+    fixed = [fz_all[i] for i in plain]             # fz = 0 in the base
+    free = [k for k in range(lm_full.n_params) if k not in fixed]
+    out: dict[str, tuple[float, NDArray[np.float64]]] = {}
+    tau2 = float(force_scale) ** 2
+    n_m = max(m, 1)
+    from itertools import combinations
+
+    for variant in axial_variants(lm_base):
+        extra = variant.n_axial - lm_base.n_axial
+        best = None
+        for S in combinations(plain, extra):
+            s_idx = [fz_all[i] for i in S]
+            R = free
+            A = R + s_idx
+            HRR = H[np.ix_(R, R)]
+            HSR = H[np.ix_(s_idx, R)]
+            X = np.linalg.solve(HRR, np.column_stack([HSR.T, g[R]]))
+            I_S = H[np.ix_(s_idx, s_idx)] - HSR @ X[:, :-1]
+            g_S = g[s_idx] - HSR @ X[:, -1]
+            I_S = 0.5 * (I_S + I_S.T)
+            if criterion == "bic":
+                gain = 0.5 * float(g_S @ np.linalg.solve(I_S, g_S))
+                logbf = gain - 0.5 * extra * np.log(n_m)
+            else:
+                post = I_S + np.eye(extra) / tau2
+                logbf = 0.5 * float(g_S @ np.linalg.solve(post, g_S)) \
+                    - 0.5 * float(np.linalg.slogdet(np.eye(extra) + tau2 * I_S)[1])
+            # the Gauss–Newton step with the variant's parameters free
+            HA = H[np.ix_(A, A)]
+            step = -np.linalg.solve(HA, g[A])
+            th_v = th_full.copy()
+            th_v[A] += step
+            if best is None or logbf > best[0]:
+                best = (logbf, th_v, S)
+        assert best is not None
+        logbf, th_v, S = best
+        # exchangeable loads within a kind (the evidence's K! labellings)
+        if criterion == "evidence":
+            logbf += (lgamma(variant.n_plain + 1) + lgamma(variant.n_axial + 1)
+                      - lgamma(lm_base.n_plain + 1) - lgamma(lm_base.n_axial + 1))
+        # θ of the variant's layout: the loads made axial move to its axial blocks
+        parts = lm_full.split(th_v)
+        keep = [p if (i in S or i in base_axial) else
+                type(p)(p.kind, p.location, p.force, width=p.width, fz=None)
+                for i, p in enumerate(parts)]
+        out[variant.spec] = (float(logbf), variant.join(keep))
+    return out
+
+
+def _score(est: Estimate, criterion: str) -> float:
+    d = est.diagnostics
+    return float(d["log_evidence"]) if criterion == "evidence" else -0.5 * float(d["bic"])
+
+
+def choose_axial_variant(base: Estimate, prob_full: Problem, *,
+                         fit_variant: Callable[[str, NDArray[np.float64]], Estimate],
+                         force_scale: float, criterion: str = "evidence",
+                         best_other: float = -np.inf
+                         ) -> tuple[Estimate, AxialChoice, list[Estimate]]:
+    """The base estimate or one of its axial variants (module docstring, steps 2–4).
+
+    Parameters
+    ----------
+    base : Estimate
+        The base fit, with "log_evidence", "bic", "p_value" and "base_moment" in its
+        diagnostics.
+    prob_full : Problem
+        The all-axial hypothesis of the same loads in this frame.
+    fit_variant : callable (spec, θ start) -> Estimate
+        Fits a variant (from that start and the cold starts).
+    force_scale : float
+    criterion : {"evidence", "bic"}
+    best_other : float
+        The best score of competing hypotheses (``loads="auto"``): a variant is fitted
+        when its prediction comes within ``-AXIAL_SCREEN_LOG_BF`` of the better of this
+        and the base.
+
+    Returns
+    -------
+    (chosen Estimate, AxialChoice, the fitted variants' Estimates that fit the frame)
+    """
+    lm0 = base.load_model
+    d = base.diagnostics
+    z0 = _score(base, criterion)
+    pred = score_test(prob_full, lm0, np.asarray(base.theta), d.get("base_moment"),
+                      force_scale, criterion)
+    scores = {lm0.spec: z0}
+    plausible = _fits(base)
+    ref = max(z0, best_other)
+    to_fit = [s for s, (lb, _) in pred.items()
+              if not plausible or z0 + lb >= ref + AXIAL_SCREEN_LOG_BF]
+    if not pred and not plausible:
+        # no score test (failed rod solve): fit every variant from its cold starts
+        to_fit = [v.spec for v in axial_variants(lm0)]
+    fitted: list[Estimate] = []
+    for v in axial_variants(lm0):
+        s = v.spec
+        if s in to_fit:
+            start = pred[s][1] if s in pred else v.join(lm0.split(np.asarray(base.theta)))
+            est = fit_variant(s, start)
+            fitted.append(est)
+            scores[s] = _score(est, criterion)
+        elif s in pred:
+            scores[s] = z0 + pred[s][0]
+    fits = [e for e in fitted if _fits(e)]
+    rejected = tuple(e.load_model.spec for e in fitted if not _fits(e))
+    probs = _probabilities(scores, rejected)
+    fitted_scores = {lm0.spec: z0, **{e.load_model.spec: _score(e, criterion) for e in fits}}
+    chosen_spec = max(fitted_scores, key=fitted_scores.get)
+    chosen = base if chosen_spec == lm0.spec else \
+        next(e for e in fits if e.load_model.spec == chosen_spec)
+    choice = AxialChoice(chosen_spec, lm0.spec, chosen_spec != lm0.spec, scores, probs,
+                         tuple(e.load_model.spec for e in fitted), rejected)
+    return chosen, choice, fits
+
+
+def _fits(est: Estimate) -> bool:
+    """Does a fitted variant fit its frame (χ² p-value ≥ AXIAL_P_VALUE)? (Whether the
+    optimiser flagged convergence does not matter here: a fit that explains the data
+    does.)"""
+    p = est.diagnostics.get("p_value", np.nan)
+    return bool(np.isfinite(p) and p >= AXIAL_P_VALUE)
+
+
+def choose_axial_recording(frames: NDArray[np.int64],
+                           compare: Callable[[int], AxialChoice | None],
+                           base: LoadModel) -> AxialChoice:
+    """One decision for a recording: the per-frame comparisons (``compare(k)``, None for
+    a frame that could not be fitted) summed per variant (module docstring).
+
+    A variant missing from a frame's comparison (screened without a prediction) counts
+    with the frame's lowest score, and a rejected one (it does not fit that frame
+    either) at most with the base's: neither supports the axial force.
+    """
+    total = {base.spec: 0.0, **{v.spec: 0.0 for v in axial_variants(base)}}
+    used = []
+    for k in frames:
+        ch = compare(int(k))
+        if ch is None:
+            continue
+        lo = min(ch.log_evidence.values())
+        z0 = float(ch.log_evidence[base.spec])
+        for s in total:
+            z = float(ch.log_evidence.get(s, lo))
+            total[s] += (min(z, z0) if s in ch.rejected else z) - z0
+        used.append(int(k))
+    if not used:
+        return AxialChoice(base.spec, base.spec, False, {}, {}, (), (), ())
+    spec = max(total, key=total.get)
+    return AxialChoice(spec, base.spec, spec != base.spec, total, _probabilities(total),
+                       tuple(s for s in total if s != base.spec), (), tuple(used))
+
+
+def informative_frames(Z: NDArray[np.float64], n: int = AXIAL_FRAMES,
+                       scale: NDArray[np.float64] | None = None) -> NDArray[np.int64]:
+    """Up to ``n`` frames of a recording (T, m) spread over it: in each of n equal
+    stretches the frame with the largest (scaled) measurement norm, NaN ignored."""
+    Zs = np.asarray(Z, dtype=float)
+    if scale is not None:
+        Zs = Zs / scale
+    norm = np.sqrt(np.nansum(Zs ** 2, axis=1))
+    norm = np.where(np.all(np.isnan(Zs), axis=1), -np.inf, norm)
+    T = Zs.shape[0]
+    out = []
+    for chunk in np.array_split(np.arange(T), min(n, T)):
+        if chunk.size and np.isfinite(norm[chunk]).any():
+            out.append(int(chunk[np.argmax(norm[chunk])]))
+    return np.asarray(out, dtype=np.int64)
