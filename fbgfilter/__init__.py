@@ -30,6 +30,7 @@ from .estimate import Estimate, EstimateSeries
 from .process import ProcessModel
 from .estimators.segmentation import segment_curvature, small_deflection_curvature
 from .estimators.snapshot import Hypothesis, crlb, estimate_snapshot
+from .estimators.axial import AxialChoice
 from .estimators.tracking import track
 from .estimators.tuning import NoiseTuning, tune_noise
 from .recording import Recording

@@ -665,10 +665,20 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
     """Per-frame snapshot estimates, each warm-started from the previous one; frames that
     cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected.
     With ``robust`` (Huber threshold, σ) the diagnostics hold "downweighted" (T,), the
-    whitened components down-weighted per frame."""
+    whitened components down-weighted per frame. The axial forces are decided once for
+    the recording (``axial="auto"`` as in ``fg.track``: the point loads of ``spec`` get
+    theirs when the evidence on a few informative frames calls for it), so that every
+    frame has the same layout; the decision is ``diagnostics["axial"]``."""
     from .estimate import EstimateSeries
+    from .estimators.initialisation import recording_axial_choice
 
     lm = sensor.load_model(spec)
+    choice = None
+    if lm.n_plain:
+        choice = recording_axial_choice(sensor.model(lm),
+                                        sensor.model_measurements(np.asarray(data.data)))
+        lm = sensor.load_model(choice.spec)
+        spec = lm.spec
     T, n = data.n_frames, lm.n_params
     mean = np.full((T, n), np.nan)
     cov = np.full((T, n, n), np.nan)
@@ -684,7 +694,7 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
             continue
         try:
             est = estimate_snapshot(sensor, frame, spec, initial=prev, robust=robust,
-                                    time=float(data.times[k]))
+                                    time=float(data.times[k]), axial=False)
         except (ValueError, ConvergenceError):
             prev = None
         else:
@@ -695,6 +705,8 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
             prev = est
         progress.count(k + 1, T)
     diag: dict[str, Any] = {"method": "snapshot"}
+    if choice is not None:
+        diag["axial"] = choice
     if robust is not None:
         diag.update(robust=robust, downweighted=downweighted, components=components,
                     rejected_components=dropped)

@@ -23,7 +23,12 @@ axial="auto")`` for a fixed spec and for every hypothesis of ``loads="auto"``):
    (plus the exchangeability factors of the evidence, :mod:`.snapshot_posterior`);
 3. when the base fits (χ² p-value ≥ ``AXIAL_P_VALUE``) and no variant's predicted
    log Bayes factor reaches ``AXIAL_SCREEN_LOG_BF``, the base is kept without another
-   fit: the variants' probabilities are the predicted ones ("screened");
+   fit: the variants' probabilities are the predicted ones ("screened"). With
+   ``loads="auto"`` the prediction is compared with the best hypothesis, and a base
+   that neither fits nor leads has its variants fitted only when their predicted gain
+   × (1 + ``AXIAL_PREDICTION_SLACK``) comes near the best (the linearisation
+   underestimates far from the linear regime: by 0–12 % on the oblique loads of
+   tests/test_axial.py, whose predicted gains are hundreds of nats);
 4. otherwise every variant is fitted (from the score test's Gauss–Newton step and from
    the cold starts) and the Laplace evidences (or BIC) decide, as between the
    hypotheses of ``loads="auto"`` — among the base and the variants that *fit* (χ²
@@ -66,6 +71,11 @@ AXIAL_P_VALUE = 1e-3
 #: a variant whose predicted log Bayes factor against the base is below this (posterior
 #: probability below ~5 %) is not fitted when the base fits
 AXIAL_SCREEN_LOG_BF = -3.0
+#: a base that does not fit and does not lead (``loads="auto"``) has its variants fitted
+#: when their predicted gain, × (1 + this), comes near the best hypothesis: far from the
+#: linear regime the score test underestimates the gain (by up to 12 % on the oblique
+#: loads of tests/test_axial.py)
+AXIAL_PREDICTION_SLACK = 0.5
 #: frames of a recording compared by ``track(..., axial="auto")``
 AXIAL_FRAMES = 8
 
@@ -269,9 +279,14 @@ def choose_axial_variant(base: Estimate, prob_full: Problem, *,
     scores = {lm0.spec: z0}
     plausible = _fits(base)
     ref = max(z0, best_other)
+    # a base that does not fit has its variants fitted whatever the prediction when it
+    # leads (a fixed spec; the best hypothesis of "auto"); a trailing one only when the
+    # prediction, which underestimates far from the linear regime, comes near the lead
+    leads = z0 >= best_other
+    slack = 1.0 if plausible else 1.0 + AXIAL_PREDICTION_SLACK
     to_fit = [s for s, (lb, _) in pred.items()
-              if not plausible or z0 + lb >= ref + AXIAL_SCREEN_LOG_BF]
-    if not pred and not plausible:
+              if (leads and not plausible) or z0 + slack * lb >= ref + AXIAL_SCREEN_LOG_BF]
+    if not pred and not plausible and leads:
         # no score test (failed rod solve): fit every variant from its cold starts
         to_fit = [v.spec for v in axial_variants(lm0)]
     fitted: list[Estimate] = []
