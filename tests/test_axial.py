@@ -299,3 +299,40 @@ def test_recording_choice_sums_the_frames_evidence():
         ev = est.diagnostics["axial"].log_evidence
         total += ev["pointz:1"] - ev["point:1"]
     assert choice.log_evidence["pointz:1"] == pytest.approx(total, rel=1e-6)
+
+
+def test_saved_axial_process_is_read_back_for_the_plain_spec(tmp_path):
+    """A process tuned with the axial force chosen by axial="auto" is read back for the
+    same spec string (CLI --process-from), and refused when the axial force is excluded."""
+    from fbgfilter.io import read_estimates, write_estimates
+
+    times, z, _ = _tip_recording(T=40)
+    proc4 = fg.ProcessModel("random_walk", np.full(4, 1e-4))
+    series = fg.track(SENSOR, times, z, loads="pointz:1", method="ekf", process=proc4)
+    csv, _ = write_estimates(tmp_path / "run.csv", series)
+    assert read_estimates(csv).load_model.spec == "pointz:1"
+    proc = fg.read_process(csv, sensor=SENSOR, loads="point:1")
+    assert proc.n_params == 4
+    assert fg.read_process(csv, loads=fg.LoadModel.from_spec("pointz:1", L)).n_params == 4
+    with pytest.raises(ValueError, match="tuned for loads pointz:1"):
+        fg.read_process(csv, loads="point:1", axial=False)
+    with pytest.raises(ValueError, match="tuned for loads"):
+        fg.read_process(csv, loads="point:2")
+
+
+def test_cli_snapshot_series_decides_the_axial_force_once():
+    """The CLI's per-frame snapshot method needs one layout for the recording: the axial
+    force is decided once (as fg.track does) and every frame is fitted with it."""
+    from fbgfilter import cli
+
+    T = 6
+    times = np.arange(T) / 10.0
+    f = _oblique(0.3, -0.6)
+    truth = np.tile([0.185, *f], (T, 1))
+    rec = simulate_recording(ROD, DEFAULT_STATIONS, AXIAL, truth, times, SIGMA,
+                             np.random.default_rng(8))
+    run = cli.estimate_recording(SENSOR, rec, "snapshot", "point:1")
+    series = run.series
+    assert series.load_model.spec == "pointz:1" and series.diagnostics["axial"].axial
+    assert series.theta.shape == (T, 4) and not series.rejected.any()
+    assert np.max(np.abs(series.theta[:, 3] - f[2])) < 0.01 * 0.3
