@@ -112,7 +112,8 @@ def accuracy(name, make, n, rng):
         spec = spec_of(loads)
         lm = fg.LoadModel.from_spec(spec, L)
         y = measure(loads, rng)
-        est, dt = timed(lambda: estimate_snapshot(SENSOR, y, spec))
+        # the fixed hypothesis as written (axial=False): the plain model's accuracy
+        est, dt = timed(lambda: estimate_snapshot(SENSOR, y, spec, axial=False))
         times.append(dt)
         conv += bool(est.diagnostics["converged"])
         truth = lm.theta(sorted([ld for ld in loads if isinstance(ld, fg.PointLoad)],
@@ -201,7 +202,8 @@ def efficiency(name, loads, n, rng):
     u = fg.solve_static(ROD, loads, STATIONS).curvature[:, :2]
     est, sd = [], []
     for _ in range(n):
-        e = estimate_snapshot(SENSOR, u + SIGMA * rng.standard_normal(u.shape), spec)
+        e = estimate_snapshot(SENSOR, u + SIGMA * rng.standard_normal(u.shape), spec,
+                              axial=False)
         est.append(e.mean)
         sd.append(e.std)
     est, sd = np.array(est), np.array(sd)

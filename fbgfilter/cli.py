@@ -429,6 +429,8 @@ class EstimationOptions:
         Smoother lag of "fixed-lag", s.
     tune_frames : int
         Frames the process tuning scores.
+    axial : "auto", True or False
+        Point loads' axial forces (``axial`` of :func:`fbgfilter.track`).
     explicit : frozenset of str
         The options given on the command line: one that applies to none of the methods
         run is an error (a configuration key that does not apply is not used).
@@ -440,6 +442,7 @@ class EstimationOptions:
     gate: float | bool | None = None
     lag: float = DEFAULT_LAG
     tune_frames: int = DEFAULT_TUNE_FRAMES
+    axial: bool | str = "auto"
     explicit: frozenset = frozenset()
 
     def for_method(self, method: str) -> dict[str, Any]:
@@ -455,13 +458,14 @@ class EstimationOptions:
             kw["gate"] = self.gate
         if _applies("lag", method):
             kw["lag"] = self.lag
+        kw["axial"] = self.axial
         return kw
 
 
 #: the command-line option of each estimation option
 OPTION_FLAGS = {"process": "--process", "process_noise": "--process-noise",
                 "robust": "--robust", "gate": "--gate", "lag": "--lag",
-                "tune_frames": "--tune-frames"}
+                "tune_frames": "--tune-frames", "axial": "--axial"}
 #: the methods each option applies to, in words (for the messages)
 _APPLIES_TO = {
     "process": "the trackers (every method but snapshot)",
@@ -472,6 +476,7 @@ _APPLIES_TO = {
     "gate": "the Kalman filters (ekf, iekf, ukf and their -rts smoothers); the factor "
             "graphs and snapshot use --robust instead",
     "lag": "fixed-lag",
+    "axial": "every method",
 }
 
 
@@ -484,6 +489,8 @@ def _applies(option: str, method: str) -> bool:
         return method in GRAPH_METHODS or method == "snapshot"
     if option == "gate":
         return method in KALMAN_METHODS
+    if option == "axial":
+        return True
     return method == "fixed-lag"
 
 
@@ -544,7 +551,8 @@ def estimation_options(args: argparse.Namespace, config) -> EstimationOptions:
     from .io.config import check_estimation_option
 
     parsers = {"robust": parse_robust, "gate": parse_gate,
-               "process_noise": parse_process_noise}
+               "process_noise": parse_process_noise,
+               "axial": lambda t: {"on": True, "off": False}.get(str(t).strip().lower(), t)}
     values: dict[str, Any] = {}
     explicit = set()
     for name, flag in OPTION_FLAGS.items():
@@ -611,7 +619,7 @@ def _graph_robust(robust: float | bool | None) -> float | bool | None:
 
 def tune_process(sensor, data, loads: str, *, process: str = "auto",
                  process_noise: Any = "auto", gate: float | bool | None = None,
-                 tune_frames: int = DEFAULT_TUNE_FRAMES):
+                 tune_frames: int = DEFAULT_TUNE_FRAMES, axial: bool | str = "auto"):
     """The process model :func:`~fbgfilter.estimators.tracking.track` chooses and tunes on
     ``tune_frames`` frames spread over the recording (shared by every tracker in a
     comparison); ``process`` is "auto", "random_walk" or "constant_velocity",
@@ -636,7 +644,7 @@ def tune_process(sensor, data, loads: str, *, process: str = "auto",
     idx = tuning_frames(data.n_frames, k)
     series = track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
                    method="ekf", process=process, process_noise=process_noise, gate=gate,
-                   tune_frames=idx.size)
+                   tune_frames=idx.size, axial=axial)
     return series.diagnostics["process"], time.perf_counter() - start
 
 
@@ -661,7 +669,7 @@ def _choose_hypothesis(sensor, data, robust: float | None = None) -> tuple[str, 
 
 
 def _snapshot_series(sensor, data, spec: str, progress: Progress,
-                     robust: float | None = None):
+                     robust: float | None = None, axial: bool | str = "auto"):
     """Per-frame snapshot estimates, each warm-started from the previous one; frames that
     cannot be estimated (dropped, too few gratings, failed fit) are NaN and rejected.
     With ``robust`` (Huber threshold, σ) the diagnostics hold "downweighted" (T,), the
@@ -672,9 +680,9 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
     from .estimate import EstimateSeries
     from .estimators.initialisation import recording_axial_choice
 
-    lm = sensor.load_model(spec)
+    lm = sensor.load_model(spec, axial is True)
     choice = None
-    if lm.n_plain:
+    if lm.n_plain and axial == "auto":
         choice = recording_axial_choice(sensor.model(lm),
                                         sensor.model_measurements(np.asarray(data.data)))
         lm = sensor.load_model(choice.spec)
@@ -718,7 +726,8 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
                        process_noise: Any = "auto", robust: float | bool | None = None,
                        gate: float | bool | None = None, lag: float = DEFAULT_LAG,
                        tune_frames: int = DEFAULT_TUNE_FRAMES,
-                       progress: Progress | None = None) -> MethodRun:
+                       progress: Progress | None = None,
+                       axial: bool | str = "auto") -> MethodRun:
     """Run one estimation method over a recording.
 
     Parameters
@@ -750,6 +759,9 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     tune_frames : int
         Frames used when the process noise is tuned here.
     progress : Progress, optional
+    axial : "auto", True or False
+        Point loads' axial forces, as :func:`fbgfilter.track` (snapshot: decided once for
+        the recording too).
 
     Returns
     -------
@@ -769,7 +781,8 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
             loads, note = _choose_hypothesis(sensor, data, robust)
         start = time.perf_counter()
         with progress.stage("snapshot"):
-            series = _snapshot_series(sensor, data, loads, progress, robust=robust)
+            series = _snapshot_series(sensor, data, loads, progress, robust=robust,
+                                      axial=axial)
         return MethodRun(method, series, time.perf_counter() - start, note)
     if process is None or isinstance(process, str):
         process_kind = process or "auto"
@@ -777,7 +790,7 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
             process, tune_s = tune_process(sensor, data, loads, process=process or "auto",
                                            process_noise=process_noise,
                                            gate=gate if method in KALMAN_METHODS else None,
-                                           tune_frames=tune_frames)
+                                           tune_frames=tune_frames, axial=axial)
         note = process_note(process.kind, kind_given=process_kind, process_noise=process_noise,
                             span=_tuning_span(tune_frames, data.n_frames), seconds=tune_s)
     options: dict[str, Any] = {}
@@ -790,7 +803,7 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     start = time.perf_counter()
     with progress.stage(method):
         series = track(sensor, data.times, np.asarray(data.data), loads=loads,
-                       method=method, process=process, **options)
+                       method=method, process=process, axial=axial, **options)
     return MethodRun(method, series, time.perf_counter() - start, note)
 
 
@@ -883,7 +896,8 @@ def _run_methods(sensor, data, methods: Sequence[str], loads: str,
             with progress.stage("tuning the process noise"):
                 proc, tune_s = tune_process(sensor, data, loads, process=options.process,
                                             process_noise=options.process_noise,
-                                            gate=gate, tune_frames=options.tune_frames)
+                                            gate=gate, tune_frames=options.tune_frames,
+                                            axial=options.axial)
         except ESTIMATION_ERRORS as err:
             tune_error = f"process tuning failed: {_one_line(err)}"
     runs = []
@@ -1011,6 +1025,10 @@ def _add_estimation_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: 0.999)")
     g.add_argument("--lag", metavar="S", type=float, default=None,
                    help=f"fixed-lag: smoother lag, s (default: {DEFAULT_LAG})")
+    g.add_argument("--axial", choices=("auto", "on", "off"), default=None,
+                   help="point loads' axial force: auto: estimated when the recording calls "
+                        "for it (decided once from a few informative frames); on: every "
+                        "point load; off: only the loads written pointz (default: auto)")
     p.add_argument("--no-temperature", action="store_true",
                    help="wavelength recordings: do not track a uniform temperature "
                         "change dT (K)")

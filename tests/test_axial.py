@@ -336,3 +336,34 @@ def test_cli_snapshot_series_decides_the_axial_force_once():
     assert series.load_model.spec == "pointz:1" and series.diagnostics["axial"].axial
     assert series.theta.shape == (T, 4) and not series.rejected.any()
     assert np.max(np.abs(series.theta[:, 3] - f[2])) < 0.01 * 0.3
+
+
+def test_cli_axial_option_and_config_key(tmp_path):
+    """--axial auto|on|off over the configuration's [estimation] axial key; the
+    tracker and snapshot runs honour it."""
+    import argparse
+    import dataclasses
+
+    from fbgfilter import cli, io
+
+    opts = cli.estimation_options(argparse.Namespace(axial="off"), None)
+    assert opts.axial is False and "axial" in opts.explicit
+    assert cli.estimation_options(argparse.Namespace(axial="on"), None).axial is True
+    assert cli.estimation_options(argparse.Namespace(), None).axial == "auto"
+    cfg = dataclasses.replace(io.default_config(), axial=False)
+    path = io.write_config(cfg, tmp_path / "c.toml")
+    assert io.load_config(path).axial is False
+    assert cli.estimation_options(argparse.Namespace(axial=None), io.load_config(path)).axial \
+        is False
+    bad = path.read_text().replace("axial = false", "axial = \"yes\"")
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(Exception, match="axial"):
+        io.load_config(tmp_path / "bad.toml")
+    times, _, truth = _tip_recording(T=30)
+    rec = simulate_recording(ROD, DEFAULT_STATIONS, AXIAL, truth, times, SIGMA,
+                             np.random.default_rng(3))
+    off = cli.estimate_recording(SENSOR, rec, "snapshot", "point:1", axial=False)
+    assert off.series.load_model.spec == "point:1" and "axial" not in off.series.diagnostics
+    on = cli.estimate_recording(SENSOR, rec, "ekf", "point:1", axial=True,
+                                process=fg.ProcessModel("random_walk", np.full(4, 1e-4)))
+    assert on.series.load_model.spec == "pointz:1"

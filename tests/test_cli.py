@@ -555,10 +555,12 @@ def test_options_from_the_command_line_override_the_configuration(tmp_path):
         ["estimate", "r.csv", "--config", "c.toml", "--out", "e.csv"]), None)
     assert default == cli.EstimationOptions()
     # the applicable ones per method (a config key that does not apply is not used)
-    assert set(opts.for_method("ukf")) == {"process", "process_noise", "tune_frames", "gate"}
+    # (axial applies to every method)
+    assert set(opts.for_method("ukf")) == {"process", "process_noise", "tune_frames", "gate",
+                                           "axial"}
     assert set(opts.for_method("fixed-lag")) == {"process", "process_noise", "tune_frames",
-                                                 "robust", "lag"}
-    assert set(opts.for_method("snapshot")) == {"robust"}
+                                                 "robust", "lag", "axial"}
+    assert set(opts.for_method("snapshot")) == {"robust", "axial"}
 
 
 def test_compare_reports_a_failing_method_and_writes_the_others(recording, tmp_path,

@@ -78,6 +78,9 @@ class Config:
         Smoother lag of "fixed-lag", s (key ``lag_s``).
     tune_frames : int, optional
         Frames the process tuning scores (>= 3).
+    axial : "auto", bool, optional
+        Point loads' axial forces: "auto" (decided from the recording), true (every point
+        load axial) or false (only the spec's "pointz" loads).
 
     The estimation options are None when the file does not set them: the method's
     default applies (and a command-line option overrides the file).
@@ -96,6 +99,7 @@ class Config:
     gate: float | bool | None = None
     lag: float | None = None
     tune_frames: int | None = None
+    axial: bool | str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rod, Rod):
@@ -195,10 +199,11 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
               "temperature_sensitivity_1_k"),
     "noise": ("curvature_std_1_m", "wavelength_std_pm"),
     "estimation": ("loads", "method", "temperature", "process", "process_noise",
-                   "robust", "gate", "lag_s", "tune_frames"),
+                   "robust", "gate", "lag_s", "tune_frames", "axial"),
 }
 #: the estimation options of a Config (field names; the key of ``lag`` is ``lag_s``)
-ESTIMATION_OPTIONS = ("process", "process_noise", "robust", "gate", "lag", "tune_frames")
+ESTIMATION_OPTIONS = ("process", "process_noise", "robust", "gate", "lag", "tune_frames",
+                      "axial")
 _OPTION_KEY = {"lag": "lag_s"}
 PROCESS_KINDS = ("auto", "random_walk", "constant_velocity")
 
@@ -209,7 +214,8 @@ def check_estimation_option(name: str, value: Any) -> Any:
     ``process``: one of PROCESS_KINDS; ``process_noise``: "auto", "rod" or a non-empty
     sequence of non-negative finite numbers (a tuple); ``robust``: a positive finite
     threshold or False; ``gate``: a probability in (0, 1) or False; ``lag``: a
-    positive finite time, s; ``tune_frames``: an integer >= 3.
+    positive finite time, s; ``tune_frames``: an integer >= 3; ``axial``: "auto", True
+    or False.
 
     Raises
     ------
@@ -261,6 +267,12 @@ def check_estimation_option(name: str, value: Any) -> Any:
         if v is None or v != int(v) or v < 3:
             raise ValueError(f"must be an integer >= 3, got {_describe(value)}")
         return int(v)
+    if name == "axial":
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if isinstance(value, str) and value.strip().lower() == "auto":
+            return "auto"
+        raise ValueError(f"must be \"auto\", true or false, got {_describe(value)}")
     raise ValueError(f"unknown estimation option {name!r}")
 _STATION_TABLE_KEYS = ("n_gratings", "first_m", "last_m")
 
@@ -771,7 +783,8 @@ def write_config(config: Config, path: PathType) -> Path:
     comments = {"process_noise": "per θ component: θ²/s (random walk), θ²/s³ (constant "
                                  "velocity)",
                 "robust": "Huber threshold, σ (false: off)",
-                "gate": "NIS gate probability (false: off)"}
+                "gate": "NIS gate probability (false: off)",
+                "axial": "point loads' axial force: \"auto\", true or false"}
     for name in ESTIMATION_OPTIONS:
         value = getattr(config, name)
         if value is not None:
