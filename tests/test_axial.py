@@ -136,7 +136,8 @@ def test_oblique_load_on_an_independent_scipy_elastica():
         rng = np.random.default_rng(11)
         f_err, s_err = [], []
         for _ in range(4):
-            est = fg.estimate_snapshot(SENSOR, exact + SIGMA * rng.standard_normal(exact.shape))
+            y = exact + SIGMA * rng.standard_normal(exact.shape)
+            est = fg.estimate_snapshot(SENSOR, y)
             assert est.load_model.spec == "pointz:1"
             ferr, serr = _force_and_location_error(est, s, f)
             f_err.append(ferr ** 2)

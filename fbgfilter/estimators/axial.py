@@ -49,6 +49,7 @@ series.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import combinations
 from math import lgamma
 from typing import Callable, Mapping
 
@@ -62,7 +63,7 @@ from .snapshot_problem import Problem, weak_prior_information
 
 __all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES",
            "axial_variants", "check_axial", "score_test", "choose_axial_variant",
-           "choose_axial_recording"]
+           "choose_axial_recording", "informative_frames", "posterior_probabilities"]
 
 #: a base fit with a χ² p-value below this is refitted with its axial variants
 #: whatever the score test predicts (the linearisation at a fit that does not fit the
@@ -133,7 +134,7 @@ def axial_variants(lm: LoadModel) -> list[LoadModel]:
     return [lm.with_axial(j) for j in range(lm.n_axial + 1, lm.n_point + 1)]
 
 
-def _probabilities(score: Mapping[str, float], rejected: tuple[str, ...] = ()
+def posterior_probabilities(score: Mapping[str, float], rejected: tuple[str, ...] = ()
                    ) -> dict[str, float]:
     """Posterior probabilities from log scores (equal prior odds); rejected variants
     (which do not fit the frame) get 0."""
@@ -195,8 +196,6 @@ def score_test(prob_full: Problem, lm_base: LoadModel, theta: NDArray[np.float64
     out: dict[str, tuple[float, NDArray[np.float64]]] = {}
     tau2 = float(force_scale) ** 2
     n_m = max(m, 1)
-    from itertools import combinations
-
     for variant in axial_variants(lm_base):
         extra = variant.n_axial - lm_base.n_axial
         best = None
@@ -301,7 +300,7 @@ def choose_axial_variant(base: Estimate, prob_full: Problem, *,
             scores[s] = z0 + pred[s][0]
     fits = [e for e in fitted if _fits(e)]
     rejected = tuple(e.load_model.spec for e in fitted if not _fits(e))
-    probs = _probabilities(scores, rejected)
+    probs = posterior_probabilities(scores, rejected)
     fitted_scores = {lm0.spec: z0, **{e.load_model.spec: _score(e, criterion) for e in fits}}
     chosen_spec = max(fitted_scores, key=fitted_scores.get)
     chosen = base if chosen_spec == lm0.spec else \
@@ -344,7 +343,8 @@ def choose_axial_recording(frames: NDArray[np.int64],
     if not used:
         return AxialChoice(base.spec, base.spec, False, {}, {}, (), (), ())
     spec = max(total, key=total.get)
-    return AxialChoice(spec, base.spec, spec != base.spec, total, _probabilities(total),
+    return AxialChoice(spec, base.spec, spec != base.spec, total,
+                       posterior_probabilities(total),
                        tuple(s for s in total if s != base.spec), (), tuple(used))
 
 

@@ -49,8 +49,8 @@ from ..model import MeasurementModel
 from ..rod import DistributedLoad, PointLoad, Rod, SolverOptions
 from ..sensor import Sensor, sensor_first
 from ._frames import converted_cov, curvature_frame
-from .axial import AxialChoice, axial_variants, check_axial, choose_axial_variant
-from .axial import _probabilities
+from .axial import (AxialChoice, axial_variants, check_axial, choose_axial_variant,
+                    posterior_probabilities)
 from .hypotheses import Hypothesis, estimate_auto
 from .snapshot_posterior import make_estimate, log_evidence, robust_inverse
 from .snapshot_problem import FORCE_SCALE, prepare_frame
@@ -485,7 +485,7 @@ def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
     base_spec = chosen.load_model.with_axial(0).spec if chosen.load_model.n_point else \
         chosen.load_model.spec
     choice = AxialChoice(specs[k], base_spec, chosen.load_model.n_axial > 0, dict(scores),
-                         _probabilities(scores, tuple(rejected)), tuple(fitted_specs),
+                         posterior_probabilities(scores, tuple(rejected)), tuple(fitted_specs),
                          tuple(rejected))
     diag = dict(est.diagnostics) if k < len(hyps) else dict(chosen.diagnostics)
     if k >= len(hyps):
