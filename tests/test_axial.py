@@ -368,3 +368,20 @@ def test_cli_axial_option_and_config_key(tmp_path):
     on = cli.estimate_recording(SENSOR, rec, "ekf", "point:1", axial=True,
                                 process=fg.ProcessModel("random_walk", np.full(4, 1e-4)))
     assert on.series.load_model.spec == "pointz:1"
+
+
+def test_oblique_load_covariance_is_calibrated():
+    """100 independent seeded frames of the oblique load (25 per axial direction cosine
+    0.3, 0.6, −0.3, −0.6), defaults: the 95 % ellipsoid of (s, fx, fy, fz) covers the
+    truth in 88–100 % of the frames (±3 binomial σ at n = 100; measured 97)."""
+    q = chi2.ppf(0.95, 4)
+    rng = np.random.default_rng(99)
+    covered = 0
+    for cosine in (0.3, 0.6, -0.3, -0.6):
+        th = np.array([0.185, *_oblique(0.3, cosine, 0.4)])
+        for _ in range(25):
+            est = fg.estimate_snapshot(SENSOR, _frame(th, rng), "point:1")
+            assert est.load_model.spec == "pointz:1"
+            d = est.mean - th
+            covered += float(d @ np.linalg.solve(est.cov, d)) <= q
+    assert 88 <= covered <= 100, covered
