@@ -385,3 +385,20 @@ def test_oblique_load_covariance_is_calibrated():
             d = est.mean - th
             covered += float(d @ np.linalg.solve(est.cov, d)) <= q
     assert 88 <= covered <= 100, covered
+
+
+def test_recording_choice_is_not_swayed_by_gross_errors():
+    """2 % of the frames with a gross error (30 σ) and 10 % missing values: the recording
+    decision stays with the truth, axial for the compressed tip load, plain for a
+    transverse one (frames chosen by their median, not their norm)."""
+    times, _, truth = _tip_recording(T=80)
+    rec = simulate_recording(ROD, DEFAULT_STATIONS, AXIAL, truth, times, SIGMA,
+                             np.random.default_rng(21), outliers=0.02, missing=0.1)
+    model = SENSOR.model("point:1")
+    assert recording_axial_choice(model, SENSOR.model_measurements(rec.data)).axial
+    plain = fg.LoadModel(L, 1, 0)
+    flat = np.column_stack([np.full(80, 0.12), 0.1 + 0.05 * np.sin(times), np.full(80, 0.05)])
+    rec0 = simulate_recording(ROD, DEFAULT_STATIONS, plain, flat, times, SIGMA,
+                              np.random.default_rng(22), outliers=0.02, missing=0.1)
+    choice = recording_axial_choice(model, SENSOR.model_measurements(rec0.data))
+    assert not choice.axial and choice.probabilities["point:1"] > 0.99

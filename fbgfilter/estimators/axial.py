@@ -40,7 +40,7 @@ axial="auto")`` for a fixed spec and for every hypothesis of ``loads="auto"``):
 A recording (:func:`choose_axial_recording`, used by ``track(..., axial="auto")``)
 decides once: the same per-frame comparison on a few informative frames spread over the
 recording (``AXIAL_FRAMES``: in each of as many equal stretches the frame with the
-largest whitened curvature), their log evidences summed per variant — the evidence of a
+largest median whitened measurement), their log evidences summed per variant — the evidence of a
 model whose θ is free in each frame — and the variant with the largest sum is tracked.
 The decision is :class:`AxialChoice`, in ``diagnostics["axial"]`` of the estimate or the
 series.
@@ -351,12 +351,15 @@ def choose_axial_recording(frames: NDArray[np.int64],
 def informative_frames(Z: NDArray[np.float64], n: int = AXIAL_FRAMES,
                        scale: NDArray[np.float64] | None = None) -> NDArray[np.int64]:
     """Up to ``n`` frames of a recording (T, m) spread over it: in each of n equal
-    stretches the frame with the largest (scaled) measurement norm, NaN ignored."""
+    stretches the frame with the largest median |scaled measurement| (NaN ignored; the
+    median, so that a frame with a few gross errors does not look informative)."""
     Zs = np.asarray(Z, dtype=float)
     if scale is not None:
         Zs = Zs / scale
-    norm = np.sqrt(np.nansum(Zs ** 2, axis=1))
-    norm = np.where(np.all(np.isnan(Zs), axis=1), -np.inf, norm)
+    empty = np.all(np.isnan(Zs), axis=1)
+    norm = np.full(Zs.shape[0], -np.inf)
+    if (~empty).any():
+        norm[~empty] = np.nanmedian(np.abs(Zs[~empty]), axis=1)
     T = Zs.shape[0]
     out = []
     for chunk in np.array_split(np.arange(T), min(n, T)):

@@ -201,8 +201,9 @@ def recording_axial_choice(model: MeasurementModel, measurements: NDArray[np.flo
     The snapshot comparison of the load model and its axial variants (``axial="auto"``
     of :func:`~fbgfilter.estimators.snapshot.estimate_frame`) on ``n_frames``
     informative frames spread over the recording (in each of as many equal stretches
-    the frame with the largest measurement, whitened by the noise; at wavelength level
-    about each channel's median), their log evidences summed per variant.
+    the frame with the largest median |measurement|, whitened by the noise; at
+    wavelength level about each channel's median over time), their log evidences summed
+    per variant.
 
     Parameters
     ----------
