@@ -128,7 +128,7 @@ def test_unknown_noise_is_an_explicit_state():
 def test_load_model_is_built_on_the_sensor_rod():
     s = fg.Sensor(ROD, STATIONS, noise_std=0.02)
     lm = s.load_model("point:1+dist:1", axial=True)
-    assert lm.length == ROD.length and lm.axial and lm.spec == "point:1+dist:1"
+    assert lm.length == ROD.length and lm.axial and lm.spec == "pointz:1+dist:1"
     with pytest.raises(ValueError, match="rod of length"):
         s.load_model(fg.LoadModel.from_spec("point:1", 0.3))
 
