@@ -11,7 +11,10 @@ greedy starts only; if that fit is already far below the best log evidence
 refined (``diagnostics["pruned"]``), otherwise it gets all its starts. The starts with
 the forces scaled up are not used by "auto" (see ``AUTO_SCALED_START``). Warm (from
 the previous frame's estimate), the other hypotheses start from the chosen one's loads
-when the leading hypothesis changes.
+when the leading hypothesis changes. Hypotheses the frame cannot support (more
+parameters than valid measurements, loads that cannot be located from the valid
+stations: :mod:`.identifiability`) are not fitted; ``diagnostics["skipped_hypotheses"]``
+names them and ``diagnostics["skipped_reasons"]`` says why.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 
 from ..estimate import Estimate
 from ..loads import LoadModel
+from .identifiability import unsupported_reason
 from .segmentation import hypothesis_specs
 from .snapshot_posterior import make_estimate, log_evidence
 from .snapshot_problem import FrameData, Problem, fit_acceptable
@@ -100,11 +104,15 @@ def estimate_auto(runner: Runner, data: FrameData, L: float, *,
     specs = list(hypotheses) if hypotheses is not None else hypothesis_specs(k_max, kinds)
     specs = [LoadModel.from_spec(s, L, axial=axial).spec for s in specs]
     specs = list(dict.fromkeys(specs))
-    skipped = [s for s in specs if LoadModel.from_spec(s, L, axial=axial).n_params
-               > data.n_valid]
-    specs = [s for s in specs if s not in skipped]
+    # hypotheses this frame cannot support (too many parameters, loads that cannot be
+    # located from the valid stations) are not fitted; their reasons are reported
+    reasons = {s: unsupported_reason(LoadModel.from_spec(s, L, axial=axial), data.stations,
+                                     data.rows) for s in specs}
+    skipped = [s for s in specs if reasons[s] is not None]
+    specs = [s for s in specs if reasons[s] is None]
     if not specs:
-        raise ValueError("no hypothesis has fewer parameters than the valid measurements")
+        raise ValueError("no hypothesis can be supported by this frame: "
+                         + "; ".join(f"{s}: {reasons[s]}" for s in skipped))
 
     # hypotheses are compared at a looser tolerance (their log evidence to ~0.01); the
     # chosen one is then refined to ``tol``
@@ -223,6 +231,7 @@ def estimate_auto(runner: Runner, data: FrameData, L: float, *,
         "probabilities": {h.spec: h.probability for h in hyps},
         "criterion": criterion,
         "skipped_hypotheses": tuple(skipped),
+        "skipped_reasons": {s: reasons[s] for s in skipped},
         "refit": refit or diag.get("refit", False),
         "nfev_total": int(sum(h.estimate.diagnostics["nfev"] for h in hyps)),
     })

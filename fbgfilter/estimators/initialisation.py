@@ -128,14 +128,21 @@ def snapshot_frame(model: MeasurementModel, z: NDArray[np.float64], *,
 
 def _snapshot_prior(model: MeasurementModel, Z: NDArray[np.float64]
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict]:
-    """Snapshot estimate of the first frame with enough valid rows (tries up to five)."""
+    """Snapshot estimate of the first frame with enough valid rows (tries up to five):
+    at least twice as many rows as load parameters when a frame has that many, else at
+    least one more than the parameters (a sparse layout with a missing grating: 3
+    stations of which 2 remain give 4 rows for the 3 parameters of a point load)."""
     n = int(model.n_params)
     counts = np.sum(~np.isnan(Z), axis=1)
     need = max(n + 1, 2 * model.load_model.n_params)
     usable = np.flatnonzero(counts >= need)
     if usable.size == 0:
+        need = n + 1
+        usable = np.flatnonzero(counts >= need)
+    if usable.size == 0:
         raise ValueError(f"no frame has the {need} valid measurement rows needed to "
-                         f"initialise {n} parameters; pass a prior")
+                         f"initialise {n} parameters (at least one more than the "
+                         f"parameters); pass a prior")
     last_err: Exception | None = None
     for k in usable[:5]:
         try:
@@ -172,7 +179,9 @@ def snapshot_reinitialiser(model: MeasurementModel, *, gate: float | None = DEFA
     """
     if getattr(model, "noise_cov", None) is None:
         raise ValueError("snapshot_reinitialiser needs a model with noise_cov (R)")
-    need = max(int(model.n_params) + 1, 2 * model.load_model.n_params)
+    # one more row than parameters: the χ² test of the frame's fit then has a degree of
+    # freedom (a sparse layout with a missing grating may never give more)
+    need = int(model.n_params) + 1
     p_min = 1.0 - (DEFAULT_GATE if gate is None else float(gate))
 
     def reinitialise(t: float, z: NDArray[np.float64], theta_pred: NDArray[np.float64],

@@ -205,12 +205,17 @@ class StateConstraints:
         Their bounds (m).
     variance_cap : (k,)
         Largest variance allowed, (upper − lower)²/12 (uniform over the bounds).
+    rate_offset : int or None
+        In a constant-velocity state (θ, θ̇) of ``2 × rate_offset`` entries the rate of
+        component i is at i + ``rate_offset``; :meth:`clip` then also stops the rate of a
+        component at a bound from pointing out of it.
     """
 
     index: NDArray[np.int64]
     lower: NDArray[np.float64]
     upper: NDArray[np.float64]
     variance_cap: NDArray[np.float64]
+    rate_offset: int | None = None
 
     @classmethod
     def from_model(cls, model: Any) -> "StateConstraints":
@@ -222,17 +227,29 @@ class StateConstraints:
         lo, hi = lm.bounds()
         idx = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi))
         lo, hi = lo[idx], hi[idx]
-        return cls(idx, lo, hi, (hi - lo) ** 2 / 12.0)
+        n = getattr(model, "n_params", None)
+        return cls(idx, lo, hi, (hi - lo) ** 2 / 12.0,
+                   None if n is None else int(n))
 
     @property
     def active(self) -> bool:
         return self.index.size > 0
 
     def clip(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """x (..., n_state) with the constrained components clipped (new array)."""
+        """x (..., n_state) with the constrained components clipped (new array); in a
+        constant-velocity state the rate of a component at its bound no longer points
+        out of it (else every prediction would carry the location past the bound again
+        and the clipped mean would stick there: seen with a load near the tip and 3–4
+        stations, where the updates move a location by millimetres)."""
         x = np.array(x, dtype=float)
         if self.active:
-            x[..., self.index] = np.clip(x[..., self.index], self.lower, self.upper)
+            c = np.clip(x[..., self.index], self.lower, self.upper)
+            x[..., self.index] = c
+            n = self.rate_offset
+            if n is not None and x.shape[-1] == 2 * n:
+                r = self.index + n
+                rate = np.where(c >= self.upper, np.minimum(x[..., r], 0.0), x[..., r])
+                x[..., r] = np.where(c <= self.lower, np.maximum(rate, 0.0), rate)
         return x
 
     def cap(self, P: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -453,9 +470,13 @@ class SequentialTracker:
         self._predict(F, Q)
         x, P = self._get_state()
         Pc = self.constraints.cap(P)
-        if Pc is not P:
-            self._set_state(x, Pc)
-            P = Pc
+        # the predicted mean is projected onto the bounds too: a rate can carry a
+        # location past the tip, where the measurement no longer depends on it (the load
+        # model clips it to the rod), and the update could not pull it back
+        xc = self.constraints.clip(x)
+        if Pc is not P or not np.array_equal(xc, x):
+            self._set_state(xc, Pc)
+            x, P = xc, Pc
         x_pred, P_pred = x.copy(), P.copy()
         self._t = t
         rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "nis": np.nan,
