@@ -38,6 +38,7 @@ from scipy.special import chdtrc, ndtr
 
 from ..estimate import Estimate
 from ..rod import ConvergenceError
+from .snapshot_marginal import marginal_location_cov
 from .snapshot_problem import Fit, Problem, location_and_force_index, \
     weak_prior_information
 
@@ -188,8 +189,13 @@ def covariance(prob: Problem, fit: Fit, force_scale: float
     if prob.prior is None:
         # the weak prior's information bounds the variance of unresolved directions by
         # the prior spread (negligible wherever the data inform)
-        H = H + np.diag(weak_prior_information(prob, force_scale))
+        info = weak_prior_information(prob, force_scale)
+        H = H + np.diag(info)
     cov_phi, _ = robust_inverse(H)
+    if prob.prior is None:
+        # a point load close to a grating that carries much of its location's
+        # information: the location marginalised on a grid (sparse layouts)
+        cov_phi = marginal_location_cov(prob, fit, cov_phi, info)
     D = prob.dtheta(fit.phi)
     theta = prob.theta(fit.phi)
     cov = D @ cov_phi @ D.T
