@@ -214,3 +214,23 @@ def test_track_on_sparse_layouts(method, M):
     assert np.all(rmse < 1.5 * lim), (rmse, lim)
     # no divergence: the errors stay within 4 reported σ nearly everywhere
     assert np.mean(np.all(np.abs(th - truth) < 4.0 * sd, axis=1)) > 0.9
+
+
+@pytest.mark.parametrize("method, options", [("ekf", {}), ("smoother", {}),
+                                             ("ukf", {"alpha": 0.3})])
+def test_track_with_two_stations_throughout(method, options):
+    """3 areas, one lost for the whole recording: 4 rows for 3 parameters in every frame
+    (the tracker starts from a frame with one more row than parameters). The UKF's
+    default spread (±√3 σ) reaches deep into the nonlinearity of the broad first prior
+    here (force RMSE 3–7 × the EKF's, inside its own wide intervals); a narrower one
+    (alpha=0.3) tracks as the EKF does (docs/estimators.md, "Sparse layouts")."""
+    sensor, times, z, truth = _recording(3, np.random.default_rng(1))
+    z[:, 1] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        series = fg.track(sensor, times, z, method=method, **options)
+    assert series.diagnostics["initial"]["source"] == "snapshot"
+    reduced = fg.Sensor(ROD, np.delete(LAYOUTS[3], 1), noise_std=SIGMA)
+    lim = np.sqrt(np.diag(fg.crlb(reduced, [fg.PointLoad(0.18, (0.06, -0.04, 0.0))])))
+    rmse = np.sqrt(np.mean((series.theta - truth) ** 2, axis=0))
+    assert np.all(rmse < 1.5 * lim), (rmse, lim)
