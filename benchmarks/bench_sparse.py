@@ -15,7 +15,7 @@ force vector: RMS of the error divided by the bound's σ (1 = efficient), the fr
 draws inside the 95 % interval, and (``--auto``) how often ``loads="auto"`` chose one
 point load.
 
-Run:  python benchmarks/bench_sparse.py [--draws 2000] [--sigma 0.05] [--auto]
+Run:  python benchmarks/bench_sparse.py [--draws 2000] [--sigma 0.05] [--auto [--auto-draws 300]]
 """
 
 from __future__ import annotations
@@ -97,6 +97,8 @@ def main() -> None:
     ap.add_argument("--sigma", type=float, default=SIGMA)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--auto", action="store_true", help="also run loads='auto'")
+    ap.add_argument("--auto-draws", type=int, default=300,
+                    help="draws of the loads='auto' run (default: %(default)s)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     mc = monte_carlo(args.draws, args.seed, args.sigma)
@@ -112,7 +114,7 @@ def main() -> None:
     print(f"  force vector: RMS |Δf| / sqrt(tr CRLB) = {r['force_ratio']:.3f}, 95 % "
           f"ellipse coverage {100 * r['force_cover']:.1f} %")
     if args.auto:
-        n = min(args.draws, 500)
+        n = args.auto_draws
         mca = monte_carlo(n, args.seed, args.sigma, loads="auto")
         chose = np.mean([s == "point:1" for s in mca["spec"]])
         ra = summary(mca)

@@ -24,6 +24,8 @@ SIGMA = 0.05
 LAYOUTS = {3: np.array([0.04, 0.11, 0.155]), 4: np.array([0.050, 0.105, 0.145, 0.185])}
 TIP_LOAD = fg.PointLoad(0.18, (0.08, -0.05, 0.0))
 POINT = fg.LoadModel.from_spec("point:1", ROD.length)
+#: the hypotheses of loads="auto" with k_max = 2 (without axial variants)
+BASE_SPECS = {"none", "point:1", "point:2", "dist:1", "point:1+dist:1", "dist:2"}
 
 
 def _frame(stations, load, rng, missing=None):
@@ -95,13 +97,14 @@ def test_auto_on_sparse_layouts_reports_what_it_skips(M, missing):
     fitted = {h.spec for h in diag["hypotheses"]}
     skipped = set(diag["skipped_hypotheses"])
     assert set(diag["skipped_reasons"]) == skipped
-    assert fitted | skipped == {"none", "point:1", "point:2", "dist:1", "point:1+dist:1",
-                                "dist:2"}
+    assert BASE_SPECS <= fitted | skipped
     assert not fitted & skipped
     rows = _rows(M, () if missing is None else (missing,))
     for spec, reason in diag["skipped_reasons"].items():
         assert isinstance(reason, str) and reason
-        assert reason == unsupported_reason(fg.LoadModel.from_spec(spec, 0.2), st, rows)
+        if spec in BASE_SPECS:
+            assert reason == unsupported_reason(fg.LoadModel.from_spec(spec, 0.2), st,
+                                                rows)
     # every hypothesis with more parameters than valid measurements is skipped
     m = rows.size
     for spec in fitted:
