@@ -128,6 +128,16 @@ class EstimateSeries:
         when the sensor's noise is "auto".
     noise_level : NoiseLevel or None
         That measurement (:func:`fbgfilter.estimate_noise`), when the noise was "auto".
+    present : (T, K) bool or None
+        For a changing set of loads (``fg.track(..., loads="auto")``): which load slots
+        of ``load_model`` (padded to the largest hypothesis) are present in each frame.
+        The present loads of a kind fill the first slots of that kind; an absent load's
+        mean and covariance entries (and its rates') are NaN. None: every load of
+        ``load_model`` is present in every frame.
+    hypothesis_specs : tuple of str or None
+        The load hypotheses compared ("point:1", "point:2", ...), (H,).
+    hypothesis_probabilities : (T, H) or None
+        Posterior probability of each hypothesis per frame (smoothed for a smoother).
     """
 
     times: NDArray[np.float64]
@@ -146,6 +156,9 @@ class EstimateSeries:
     filtered_cov: NDArray[np.float64] | None = None
     noise: NDArray[np.float64] | None = None
     noise_level: Any = None
+    present: NDArray[np.bool_] | None = None
+    hypothesis_specs: tuple[str, ...] | None = None
+    hypothesis_probabilities: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         t = _readonly(self.times)
@@ -173,11 +186,74 @@ class EstimateSeries:
                                  f"have the shapes of mean {mean.shape} and cov {cov.shape}")
             object.__setattr__(self, "filtered_mean", fm)
             object.__setattr__(self, "filtered_cov", fc)
+        self._check_changing_set(T)
+
+    def _check_changing_set(self, T: int) -> None:
+        """Validate ``present`` and the hypothesis fields (a changing set of loads)."""
+        if (self.hypothesis_specs is None) != (self.hypothesis_probabilities is None):
+            raise ValueError("give hypothesis_specs and hypothesis_probabilities together")
+        if self.hypothesis_specs is not None:
+            specs = tuple(str(s) for s in self.hypothesis_specs)
+            prob = _readonly(self.hypothesis_probabilities)
+            if prob.shape != (T, len(specs)):
+                raise ValueError(f"hypothesis_probabilities must be ({T}, {len(specs)}), "
+                                 f"got {prob.shape}")
+            object.__setattr__(self, "hypothesis_specs", specs)
+            object.__setattr__(self, "hypothesis_probabilities", prob)
+        if self.present is None:
+            return
+        lm = self.load_model
+        pr = np.array(self.present, dtype=bool)
+        if pr.shape != (T, lm.n_loads):
+            raise ValueError(f"present must be ({T}, {lm.n_loads}) (frames, loads of "
+                             f"{lm.spec}), got {pr.shape}")
+        for part in (pr[:, : lm.n_point], pr[:, lm.n_point:]):
+            # the present loads of a kind fill its first slots
+            if part.shape[1] > 1 and np.any(part[:, 1:] & ~part[:, :-1]):
+                raise ValueError("present loads of a kind must fill the first slots of "
+                                 "that kind")
+        pr.setflags(write=False)
+        object.__setattr__(self, "present", pr)
+
+    def _present_index(self, k: int) -> NDArray[np.int64]:
+        """State indices of the loads present in frame k (and of the nuisance
+        parameters and rates that belong to no load)."""
+        labels = {b.label: bool(p) for b, p in zip(self.load_model.blocks, self.present[k])}
+        keep = [i for i, nm in enumerate(self.names) if labels.get(nm.split(".")[0], True)]
+        return np.asarray(keep, dtype=np.int64)
+
+    def frame_load_model(self, k: int) -> LoadModel:
+        """The load model of frame k: ``load_model`` itself, or for a changing set the
+        loads present in frame k."""
+        lm = self.load_model
+        if self.present is None:
+            return lm
+        pr = self.present[k]
+        return LoadModel(lm.length, int(pr[: lm.n_point].sum()),
+                         int(pr[lm.n_point:].sum()), lm.axial)
+
+    @property
+    def frame_specs(self) -> tuple[str, ...]:
+        """The load spec of every frame, (T,) ("point:2", "point:1", ...)."""
+        return tuple(self.frame_load_model(k).spec for k in range(len(self)))
+
+    @property
+    def n_loads(self) -> NDArray[np.int64]:
+        """(T,) number of loads present in each frame."""
+        if self.present is None:
+            return np.full(len(self), self.load_model.n_loads, dtype=np.int64)
+        return self.present.sum(axis=1).astype(np.int64)
 
     def __len__(self) -> int:
         return self.times.shape[0]
 
     def __getitem__(self, k: int) -> Estimate:
+        if self.present is not None:
+            # a changing set: the frame's own load model, names, mean and covariance
+            idx = self._present_index(k)
+            return Estimate(self.mean[k, idx], self.cov[k][np.ix_(idx, idx)],
+                            tuple(self.names[i] for i in idx), self.frame_load_model(k),
+                            float(self.times[k]))
         return Estimate(self.mean[k], self.cov[k], self.names, self.load_model,
                         float(self.times[k]))
 
@@ -186,7 +262,8 @@ class EstimateSeries:
         """The filtered series a smoother's estimates were smoothed from (same times,
         names, NIS and rejections), or None when the series is not a smoother's."""
         if self.filtered_mean is None:
-            return None
+            # a changing set's smoother keeps its filtered series (own layout) here
+            return self.diagnostics.get("filtered")
         return EstimateSeries(self.times, self.filtered_mean, self.filtered_cov, self.names,
                               self.load_model, nis=self.nis,
                               log_likelihood=self.log_likelihood, rejected=self.rejected,
@@ -205,7 +282,9 @@ class EstimateSeries:
         return self.mean[:, : self.load_model.n_params]
 
     def loads(self, k: int) -> list:
-        """Load objects at frame k."""
+        """Load objects at frame k (for a changing set, the loads present)."""
+        if self.present is not None:
+            return self[k].loads
         return self.load_model.loads(self.mean[k, : self.load_model.n_params])
 
     @property

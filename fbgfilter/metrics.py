@@ -50,12 +50,17 @@ class Accuracy:
         Frames scored: frames without an estimate (a NaN mean or σ, e.g. a dropped frame
         of the snapshot estimator) or without a finite truth are left out, so no RMSE or
         coverage is NaN because of them.
+    count_accuracy : float
+        For a changing set of loads (a series with ``present``): the fraction of the
+        scored frames whose number of estimated loads equals the number of true loads
+        (force at least ``min_force``); NaN for a fixed load model.
     """
 
     force_rmse: float
     location_rmse: float
     coverage: float
     n_frames: int
+    count_accuracy: float = float("nan")
 
 
 def intervals95(value: ArrayLike, std: ArrayLike, lower: float = -np.inf,
@@ -169,6 +174,8 @@ def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FO
     if tr.shape != (len(series), n):
         raise ValueError(f"truth must have shape ({len(series)}, {n}) for {lm.names}, "
                          f"got {tr.shape}")
+    if series.present is not None:
+        return _score_changing_set(series, tr, min_force)
     mean = np.asarray(series.mean[:, :n])
     std = np.asarray(series.std[:, :n])
     ok = (np.all(np.isfinite(mean), axis=1) & np.all(np.isfinite(std), axis=1)
@@ -196,3 +203,59 @@ def score(series: EstimateSeries, truth: ArrayLike, *, min_force: float = MIN_FO
                     else float("nan"),
                     coverage=coverage(mean, std, tr, scored),
                     n_frames=T)
+
+
+def _score_changing_set(series: EstimateSeries, tr: NDArray[np.float64], min_force: float
+                        ) -> Accuracy:
+    """:func:`score` of a series whose set of loads changes (``series.present``): the
+    truth is in the padded layout ``series.load_model`` with absent loads' forces below
+    ``min_force``. Per frame the estimated loads of each kind are matched to the true
+    ones (present to present by location; a load present on one side only costs L²).
+    Force errors count every load present in the truth or the estimate (an absent
+    load's force is 0); locations and coverage the loads present in both."""
+    lm = series.load_model
+    n = lm.n_params
+    mean = np.asarray(series.mean[:, :n])
+    std = np.asarray(series.std[:, :n])
+    est_on = np.asarray(series.present, bool)
+    true_on = np.linalg.norm(_resultants(lm, np.nan_to_num(tr)), axis=2) >= min_force
+    ok = np.all(np.isfinite(tr), axis=1)
+    T = int(ok.sum())
+    if T == 0 or lm.n_loads == 0:
+        return Accuracy(np.nan, np.nan, np.nan, T)
+    blocks = lm.blocks
+    L2 = lm.length ** 2
+    f_err, l_err, inside = [], [], []
+    for k in np.flatnonzero(ok):
+        assign = list(range(lm.n_loads))   # assign[true slot] = estimated slot
+        for kinds in (range(lm.n_point), range(lm.n_point, lm.n_loads)):
+            kinds = list(kinds)
+            best, best_cost = None, np.inf
+            for p in itertools.permutations(kinds):
+                cost = 0.0
+                for dst, src in zip(kinds, p):
+                    a, b = est_on[k, src], true_on[k, dst]
+                    if a and b:
+                        cost += (mean[k, blocks[src].location] - tr[k, blocks[dst].location]) ** 2
+                    elif a or b:
+                        cost += L2
+                if cost < best_cost:
+                    best, best_cost = p, cost
+            for dst, src in zip(kinds, best or ()):
+                assign[dst] = src
+        for dst, src in enumerate(assign):
+            a, b = est_on[k, src], true_on[k, dst]
+            if not (a or b):
+                continue
+            fe = mean[k, blocks[src].force] if a else np.zeros(2)
+            f_err.append(float(np.linalg.norm(fe - tr[k, blocks[dst].force])))
+            if a and b:
+                l_err.append(mean[k, blocks[src].location] - tr[k, blocks[dst].location])
+                i_s, i_t = blocks[src].index, blocks[dst].index
+                inside.extend((np.abs(mean[k, i_s] - tr[k, i_t]) <= Z95 * std[k, i_s]).tolist())
+    counts = est_on[ok].sum(axis=1) == true_on[ok].sum(axis=1)
+    return Accuracy(force_rmse=float(np.sqrt(np.mean(np.square(f_err)))) if f_err else np.nan,
+                    location_rmse=float(np.sqrt(np.mean(np.square(l_err)))) if l_err
+                    else float("nan"),
+                    coverage=float(np.mean(inside)) if inside else float("nan"),
+                    n_frames=T, count_accuracy=float(np.mean(counts)))

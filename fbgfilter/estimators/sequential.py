@@ -461,7 +461,7 @@ class SequentialTracker:
         rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "nis": np.nan,
                "log_likelihood": np.nan, "robust_log_likelihood": np.nan, "n_valid": 0,
                "dropped": meas is None, "gated": False, "solver_failed": False,
-               "reacquired": False}
+               "reacquired": False, "logdet": np.nan}
         if meas is None:
             return self._finish(rec)
         zv, rows, Rv = meas
@@ -489,6 +489,9 @@ class SequentialTracker:
             return self._finish(rec)
         # NIS and likelihood of the innovation against the track (before re-acquisition)
         rec["nis"] = stats.nis
+        rec["logdet"] = stats.logdet
+        if inn is not stats:  # re-acquired: the statistics of the update that was applied
+            rec["reacquired_nis"], rec["reacquired_logdet"] = inn.nis, inn.logdet
         rec["robust_log_likelihood"] = robust_log_likelihood(stats.nis, stats.logdet, dof, thr)
         if stats.nis > thr and not (ungated or rec["reacquired"]):
             self._set_state(x_pred, P_pred)

@@ -17,6 +17,7 @@ Every tracker is built the same way, ``Tracker(*, model, process, prior_mean, pr
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import warnings
 from typing import Any
@@ -30,6 +31,7 @@ from ..process import ProcessModel
 from ..sensor import Sensor, sensor_first
 from .._validate import check_times as _check_times
 from .initialisation import initial_state, snapshot_frame, snapshot_reinitialiser
+from .multiple_model import DEFAULT_HYPOTHESES, DEFAULT_SWITCH_RATE, MultipleModelTracker
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
                          Innovation, SequentialTracker, StateConstraints, guard_covariance,
                          nis_threshold, state_names)
@@ -280,6 +282,11 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     ValueError
         Unknown sensor noise, bad shapes, an option that does not apply to the method.
     """
+    if isinstance(loads, str) and loads.strip().lower() == "auto":
+        return _track_changing_set(sensor, times, z, method=method, process=process,
+                                   process_noise=process_noise, prior=prior, gate=gate,
+                                   robust=robust, lag=lag, tune_frames=tune_frames,
+                                   axial=axial, **tracker_kwargs)
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
     if not sensor.noise_auto:
@@ -326,3 +333,97 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                           tuning=choice.tuning, filtered_mean=series.filtered_mean,
                           filtered_cov=series.filtered_cov, noise=sensor.noise,
                           noise_level=noise_level)
+
+
+def _hypothesis_process(model: Any, kind: str, duration: float,
+                        factors: dict[str, float]) -> ProcessModel:
+    """The rod-scale process noise of a hypothesis with the tuned factors of the
+    largest hypothesis per kind of component ("loc": s and c, "width": w, "rest")."""
+    base = default_process_noise(model, kind, duration).spectral_density
+    kinds = [_component_kind(nm) for nm in model.names]
+    return ProcessModel(kind, base * np.array([factors.get(k, 1.0) for k in kinds]))
+
+
+def _component_kind(name: str) -> str:
+    part = name.split(".")[-1]
+    return {"s": "loc", "c": "loc", "w": "width"}.get(part, "rest")
+
+
+def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, method: str,
+                        process: str | ProcessModel, process_noise: str | ArrayLike,
+                        prior: Any, gate: float | bool | None, robust: Any, lag: Any,
+                        tune_frames: int | None, axial: bool,
+                        hypotheses: Any = None, switch_rate: float = DEFAULT_SWITCH_RATE,
+                        **tracker_kwargs: Any) -> EstimateSeries:
+    """``track(..., loads="auto")``: a bank of Kalman filters over load hypotheses
+    (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`)."""
+    method = _check_method(method)
+    if method not in KALMAN_METHODS:
+        raise ValueError(f"loads='auto' tracks with a bank of Kalman filters: method must "
+                         f"be one of {KALMAN_METHODS}, got {method!r}")
+    if prior is not None:
+        raise ValueError("prior does not apply to loads='auto': every hypothesis starts "
+                         "from a snapshot fit of the first usable frame")
+    if isinstance(process, ProcessModel) or not isinstance(process_noise, str) \
+            or process_noise not in ("auto", "rod"):
+        raise ValueError("loads='auto' takes process='auto', 'random_walk' or "
+                         "'constant_velocity' and process_noise='auto' or 'rod' (the "
+                         "hypotheses have different state sizes)")
+    # a single hypothesis' noise tuned on a recording whose loads come and go absorbs
+    # the jumps in its process noise (measured on the 1 -> 2 -> 1 test recording: the
+    # force factor ran to its bound 1e6, filter coverage 82 %, and the tuning took 80 %
+    # of the run); the bank absorbs jumps by re-acquisition, so "auto" here is the
+    # rod-scale random walk (see docs/estimators.md)
+    if process_noise == "auto":
+        process_noise = "rod"
+    if process == "auto":
+        process = "random_walk"
+    filt = method[:-4] if method.endswith("-rts") else method
+    options = _method_options(filt, gate, robust, lag, tracker_kwargs)
+    options.pop("smooth", None)
+    specs = DEFAULT_HYPOTHESES if hypotheses is None else hypotheses
+    if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
+        raise ValueError(f"hypotheses must be a sequence of load specs such as "
+                         f"('point:1', 'point:2'), got {hypotheses!r}")
+    if not sensor.noise_auto:
+        sensor.require_noise("track")
+    t = _check_times(times)
+    data = sensor.check_measurements(z, frames=True)
+    if data.shape[0] != t.size:
+        raise ValueError(f"z has {data.shape[0]} frames but times has {t.size}: one frame "
+                         f"per time stamp")
+    noise_level = None
+    if sensor.noise_auto:
+        sensor, noise_level = measured_noise(sensor, t, data)
+    Z = sensor.model_measurements(data)
+    models = [sensor.model(h, axial) for h in specs]
+    largest = max(models, key=lambda m: m.n_params)
+    gate_kf = _kalman_gate(gate)
+    choice = choose_process(largest, t, Z, process=process, process_noise=process_noise,
+                            gate=gate_kf, tune_frames=DEFAULT_TUNE_FRAMES
+                            if tune_frames is None else tune_frames)
+    kind = choice.process.kind
+    duration = float(t[-1] - t[0]) if t.size > 1 else 1.0
+    ref = default_process_noise(largest, kind, duration).spectral_density
+    ratio = choice.process.spectral_density[: ref.size] / ref
+    factors = {}
+    for nm, r in zip(largest.names, ratio):
+        factors.setdefault(_component_kind(nm), float(r))
+    trackers = []
+    for model in models:
+        proc = _hypothesis_process(model, kind, duration, factors)
+        x0, P0, _ = initial_state(model, Z, proc)
+        trackers.append(_tracker_class(filt)(
+            model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
+            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
+    bank = MultipleModelTracker(trackers=trackers, switch_rate=switch_rate,
+                                smooth=method.endswith("-rts"))
+    series = bank.run(t, Z)
+    diag = dict(series.diagnostics)
+    diag.update({"method": method, "process": choice.process, "tuning": choice.tuning,
+                 "hypothesis_processes": {h: tr.process for h, tr in zip(bank.specs,
+                                                                          trackers)},
+                 "noise_cov": largest.noise_cov})
+    return dataclasses.replace(series, diagnostics=diag, method=method,
+                               process=None, tuning=choice.tuning, noise=sensor.noise,
+                               noise_level=noise_level)
