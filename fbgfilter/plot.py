@@ -10,7 +10,7 @@ This module imports matplotlib; ``import fbgfilter`` does not import this module
 Sections: static rod (:func:`plot_rod_3d`, :func:`plot_curvature_profile`), figures
 (:func:`rod_figure`, :func:`save_figure`), estimates over time
 (:func:`plot_force_history`, :func:`plot_location_history`, :func:`tracking_figure`,
-:func:`frame_figure`) and method comparisons (:func:`plot_method_comparison`,
+:func:`frame_figure`, :func:`plot_load_count` for a changing set of loads) and method comparisons (:func:`plot_method_comparison`,
 :func:`comparison_figure`).
 
 Conventions (``docs/conventions.md``): SI units in the data; the plots show arc length
@@ -46,6 +46,7 @@ __all__ = [
     "tracking_figure",
     "comparison_figure",
     "frame_figure",
+    "plot_load_count",
 ]
 
 #: colours of u1 and u2 in every curvature plot
@@ -963,3 +964,57 @@ def comparison_figure(methods: Sequence[str], force_rmse: ArrayLike,
     if title:
         fig.suptitle(title)
     return fig
+
+
+def plot_load_count(series: "EstimateSeries", ax: "Axes | None" = None, *,
+                    truth_count: ArrayLike | None = None) -> "Axes":
+    """The number of loads and the probability of each load hypothesis over time (a
+    series of ``fg.track(..., loads="auto")``).
+
+    Parameters
+    ----------
+    series : EstimateSeries
+        With ``hypothesis_specs`` and ``hypothesis_probabilities`` (a changing set).
+    ax : matplotlib Axes, optional
+        Created when None. The probabilities are drawn on it (left axis, 0–1); the
+        estimated number of loads as a black step line on a twin axis (right).
+    truth_count : (T,) array_like, optional
+        The true number of loads per frame, drawn dashed on the count axis.
+
+    Returns
+    -------
+    Axes
+        The probability axes (the count axes is ``ax.count_axes``).
+    """
+    from .estimate import EstimateSeries
+
+    if not isinstance(series, EstimateSeries) or series.hypothesis_specs is None:
+        raise ValueError("series must be an EstimateSeries of a changing set of loads "
+                         "(fg.track(..., loads='auto')), with hypothesis probabilities")
+    t = series.times
+    if ax is None:
+        ax = _new_axes()
+    prob = series.hypothesis_probabilities
+    for h, spec in enumerate(series.hypothesis_specs):
+        ax.plot(t, prob[:, h], color=f"C{h}", lw=1.5, label=f"P({spec})")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("hypothesis probability")
+    counts = series.n_loads
+    top = int(max(counts.max(), 1))
+    twin = ax.twinx()
+    twin.step(t, counts, where="mid", color="k", lw=1.2, label="loads (estimate)")
+    if truth_count is not None:
+        tc = _array(truth_count, "truth_count")
+        if tc.shape != t.shape:
+            raise ValueError(f"truth_count must have shape {t.shape}, got {tc.shape}")
+        twin.step(t, tc, where="mid", color="0.4", lw=1.0, ls="--", label="loads (truth)")
+        top = max(top, int(np.nanmax(tc)))
+    twin.set_ylim(-0.1, top + 0.6)
+    twin.set_yticks(range(0, top + 1))
+    twin.set_ylabel("number of loads")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = twin.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize="small", framealpha=0.85, loc="center left")
+    ax.count_axes = twin
+    return ax

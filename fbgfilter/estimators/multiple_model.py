@@ -60,13 +60,21 @@ from ..loads import LoadModel
 from ..rod import ConvergenceError
 from .gaussian import robust_log_likelihood, rts_smooth
 from .initialisation import PRIOR_INFLATION
-from .sequential import DEFAULT_GATE, SequentialTracker, guard_covariance, nis_threshold
+from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, SequentialTracker,
+                         guard_covariance, nis_threshold)
 
 __all__ = ["DEFAULT_HYPOTHESES", "DEFAULT_SWITCH_RATE", "MultipleModelTracker",
            "padded_load_model", "slot_index", "switch_log_matrix"]
 
 #: hypotheses of ``track(..., loads="auto")`` unless given
 DEFAULT_HYPOTHESES = ("point:1", "point:2")
+#: a load whose force magnitude is below this many standard deviations is not
+#: detectable (the trackers' ``freeze_snr``)
+WEAK_SNR = DEFAULT_FREEZE_SNR
+#: two loads of a kind closer than this many standard deviations of their separation
+#: (or than ``RESOLUTION_FRACTION`` × L) cannot be told apart
+MERGE_SIGMAS = 3.0
+RESOLUTION_FRACTION = 0.005
 #: expected number of changes of the load set per second (the Markov chain's rate):
 #: at 100 Hz a switch between two frames has prior probability 0.005, so a change
 #: needs about 5.3 nats of evidence
@@ -132,6 +140,53 @@ def _sort_state(lm: LoadModel, n_params: int, n_state: int, x: NDArray[np.float6
     if n_state > n_params:
         perm[n_params: n_params + k] = n_params + order
     return perm
+
+
+def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64]) -> str | None:
+    """The kind ("point" or "dist") of a load that the estimate (x, P) of hypothesis
+    ``lm`` does not need, or None: a load whose force is not detectable (magnitude
+    below ``WEAK_SNR`` standard deviations), or two loads of a kind that cannot be told
+    apart (locations closer than ``MERGE_SIGMAS`` standard deviations of their
+    difference, or than ``RESOLUTION_FRACTION`` × L). Such an estimate is one of the
+    hypothesis with that load fewer (a zero force, or the two loads' resultant)."""
+    k = lm.n_params
+    mag, sd = lm.magnitudes(x[:k], P[:k, :k])
+    for b, m, s_ in zip(lm.blocks, mag, sd):
+        if m < WEAK_SNR * s_:
+            return b.kind
+    floor = RESOLUTION_FRACTION * lm.length
+    for group in (lm.point_blocks, lm.dist_blocks):
+        for a, b in itertools.combinations(group, 2):
+            i, j = a.location, b.location
+            var = P[i, i] + P[j, j] - 2.0 * P[i, j]
+            if abs(x[i] - x[j]) < max(MERGE_SIGMAS * np.sqrt(max(var, 0.0)), floor):
+                return a.kind
+    return None
+
+
+def reduce_probabilities(specs: Sequence[str], models: Sequence[LoadModel],
+                         prob: NDArray[np.float64], states: Sequence[tuple]
+                         ) -> NDArray[np.float64]:
+    """Hypothesis probabilities (H,) with the mass of every hypothesis whose estimate is
+    :func:`reducible` moved to the hypothesis with that load fewer (when it is among
+    ``specs``), the hypotheses with more loads first (so reductions cascade). The
+    result is the probability of each number of *distinguishable* loads."""
+    out = np.array(prob, dtype=float)
+    where = {sp: h for h, sp in enumerate(specs)}
+    for h in sorted(range(len(specs)), key=lambda i: -models[i].n_loads):
+        if out[h] == 0.0:
+            continue
+        lm = models[h]
+        kind = reducible(lm, *states[h])
+        if kind is None:
+            continue
+        fewer = LoadModel(lm.length, lm.n_point - (kind == "point"),
+                          lm.n_dist - (kind == "dist"), lm.axial).spec
+        g = where.get(fewer)
+        if g is not None:
+            out[g] += out[h]
+            out[h] = 0.0
+    return out
 
 
 class MultipleModelTracker:
@@ -337,8 +392,13 @@ class MultipleModelTracker:
         self._log_alpha = la - norm
         self._t = float(t)
         self._last = [(rec["x"], rec["P"]) for rec in recs]
+        reported = self._reduce(np.exp(self._log_alpha), self._last)
         return {"recs": recs, "ll": ll, "log_alpha": self._log_alpha.copy(),
-                "log_pi": log_pi, "log_norm": norm}
+                "log_pi": log_pi, "log_norm": norm, "reported": reported}
+
+    def _reduce(self, prob, states):
+        return reduce_probabilities(self.specs, [tr.load_model for tr in self.trackers],
+                                    prob, states)
 
     def _estimate(self, h: int, x: NDArray[np.float64], P: NDArray[np.float64],
                   t: float, diag: dict) -> Estimate:
@@ -359,7 +419,7 @@ class MultipleModelTracker:
             "rejected", "reacquired" of its tracker.
         """
         out = self._advance(t, z)
-        probs = np.exp(out["log_alpha"])
+        probs = out["reported"]
         h = int(np.argmax(probs))
         rec = out["recs"][h]
         diag = {"hypothesis": self.specs[h], "n_loads": self.trackers[h].load_model.n_loads,
@@ -398,11 +458,13 @@ class MultipleModelTracker:
                               "rejected")} for _ in range(H)]
         ll = np.empty((T, H))
         log_alpha = np.empty((T, H))
+        filt_prob = np.empty((T, H))
         log_pi = np.empty((T, H, H))
         total = 0.0
         for k in range(T):
             out = self._advance(t[k], Z[k])
             ll[k], log_alpha[k], log_pi[k] = out["ll"], out["log_alpha"], out["log_pi"]
+            filt_prob[k] = out["reported"]
             total += out["log_norm"]
             for h, rec in enumerate(out["recs"]):
                 d = fw[h]
@@ -410,8 +472,6 @@ class MultipleModelTracker:
                     d[key].append(rec[key])
                 d["rejected"].append(rec["dropped"] or rec["gated"] or rec["solver_failed"])
         arrays = [{k: np.asarray(v) for k, v in d.items()} for d in fw]
-        filt_prob = np.exp(log_alpha)
-        filt_prob /= filt_prob.sum(axis=1, keepdims=True)
         own = {}
         for h, (tr, d) in enumerate(zip(self.trackers, arrays)):
             xs, Ps = d["x"], d["P"]
@@ -426,6 +486,7 @@ class MultipleModelTracker:
                                                 process=tr.process)
         diag: dict[str, Any] = {"hypothesis_log_likelihood": ll,
                                 "filtered_probabilities": filt_prob,
+                                "chain_log_probabilities": log_alpha,
                                 "hypothesis_series": own, "switch_rate": self.switch_rate,
                                 "smoothed": self.smooth}
         filtered = self._layout(t, filt_prob, arrays, "x", "P", total, dict(diag))
@@ -437,7 +498,9 @@ class MultipleModelTracker:
             log_beta[k] = logsumexp(log_pi[k + 1] + (ll[k + 1] + log_beta[k + 1])[None, :],
                                     axis=1)
         lg = log_alpha + log_beta
-        prob = np.exp(lg - logsumexp(lg, axis=1, keepdims=True))
+        chain = np.exp(lg - logsumexp(lg, axis=1, keepdims=True))
+        prob = np.stack([self._reduce(chain[k], [(d["xs"][k], d["Ps"][k]) for d in arrays])
+                         for k in range(T)])
         diag["filtered"] = filtered
         return self._layout(t, prob, arrays, "xs", "Ps", total, diag)
 

@@ -385,6 +385,10 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
         raise ValueError(f"hypotheses must be a sequence of load specs such as "
                          f"('point:1', 'point:2'), got {hypotheses!r}")
+    for h in specs:
+        if LoadModel.from_spec(h, sensor.rod.length).n_loads == 0:
+            raise ValueError("the hypothesis 'none' (no load) is not supported by "
+                             "loads='auto' yet; give hypotheses with loads")
     if not sensor.noise_auto:
         sensor.require_noise("track")
     t = _check_times(times)

@@ -129,6 +129,12 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
     ``process_noise_cov`` (m, m) it was tuned with, which :func:`read_process` reads back
     (so a live session can start tuned). Other diagnostics are not stored.
 
+    A changing set of loads (``fg.track(..., loads="auto")``, a series with ``present``)
+    is padded to its largest hypothesis: absent loads' columns are ``nan``, and the CSV
+    gains ``n_loads`` and ``p_<spec>`` (the probability of each hypothesis) before
+    ``nis``; the ``.npz`` gains ``present`` (T, K), ``hypothesis_specs`` (H,) and
+    ``hypothesis_probabilities`` (T, H).
+
     Parameters
     ----------
     path : str or path-like
@@ -154,6 +160,19 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
     header = estimate_columns(names, lm)
     table = estimate_rows(series.times, series.mean, series.cov, series.nis,
                           series.rejected, lm)
+    changing = {}
+    if series.hypothesis_specs is not None:
+        # a changing set of loads: the count and the hypothesis probabilities before
+        # nis/rejected; absent loads' columns are nan
+        cols = ["n_loads"] + [f"p_{h}" for h in series.hypothesis_specs]
+        extra = np.column_stack([series.n_loads.astype(float),
+                                 series.hypothesis_probabilities])
+        header = header[:-2] + cols + header[-2:]
+        table = np.hstack([table[:, :-2], extra, table[:, -2:]])
+        changing = {"hypothesis_specs": np.array(series.hypothesis_specs, dtype=str),
+                    "hypothesis_probabilities": series.hypothesis_probabilities}
+    if series.present is not None:
+        changing["present"] = series.present
     out = Path(csv_path)
     with open(out, "w", encoding="utf-8", newline="") as fh:
         fh.write(f"# fbgfilter estimates (docs/file-formats.md): loads {lm.spec} on a "
@@ -173,7 +192,7 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
              names=np.array(names, dtype=str), load_spec=np.array(lm.spec),
              rod_length=np.float64(lm.length), axial=np.bool_(lm.axial),
              nis=series.nis, rejected=series.rejected,
-             log_likelihood=np.float64(series.log_likelihood), **extra)
+             log_likelihood=np.float64(series.log_likelihood), **extra, **changing)
     return out, npz_path
 
 
@@ -218,9 +237,14 @@ def read_estimates(path: PathType) -> EstimateSeries:
             raise ValueError(f"names {names[: lm.n_params]} do not start with the load "
                              f"model's {lm.names}")
         process = _process_of(d)
+        specs = d.get("hypothesis_specs")
         return EstimateSeries(times=d["times"], mean=d["mean"], cov=d["cov"], names=names,
                               load_model=lm, nis=d["nis"], rejected=d["rejected"],
-                              log_likelihood=float(d["log_likelihood"]), process=process)
+                              log_likelihood=float(d["log_likelihood"]), process=process,
+                              present=d.get("present"),
+                              hypothesis_specs=None if specs is None
+                              else tuple(str(h) for h in specs),
+                              hypothesis_probabilities=d.get("hypothesis_probabilities"))
     except ValueError as err:
         raise FileFormatError(f"{npz_path}: {err}") from None
 

@@ -1,0 +1,279 @@
+"""The number of loads over time: ``fg.track(sensor, times, z, loads="auto")`` (issue 10
+item 3) — a bank of Kalman filters over load hypotheses with a Markov chain of switches
+(fbgfilter/estimators/multiple_model.py) and the padded result layout of a changing set."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+import fbgfilter as fg
+from fbgfilter.estimators.multiple_model import (padded_load_model, slot_index,
+                                                 switch_log_matrix)
+from fbgfilter.metrics import score
+from fbgfilter.scenarios import DEFAULT_ROD, DEFAULT_STATIONS
+from fbgfilter.simulate import simulate_recording
+
+L = DEFAULT_ROD.length
+SIGMA = 0.02          # 1/m, the target's curvature noise
+RATE = 100.0          # Hz
+DURATION = 10.0       # s
+CHANGES = (3.0, 7.0)  # s: the second load touches at 3 s and leaves at 7 s
+RAMP = 0.1            # s: contact force builds (and is released) over 0.1 s
+EXCLUDE = 0.3         # s either side of a change not scored for the count
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def one_two_one(times, second_at, angle):
+    """θ (T, 6) of "point:2": a steady contact at 0.65 L (0.20 N ± 0.03 N, turning
+    slowly) and a second one at ``second_at`` × L of 0.15 N that is present between
+    the changes (force exactly 0 elsewhere: absent)."""
+    t = np.asarray(times)
+    ang = 0.3 + 0.2 * np.sin(2 * np.pi * t / 10)
+    fa = 0.20 + 0.03 * np.sin(2 * np.pi * t / 7)
+    on = _smoothstep((t - CHANGES[0] + RAMP / 2) / RAMP) * \
+        (1 - _smoothstep((t - CHANGES[1] + RAMP / 2) / RAMP))
+    fb = 0.15 * on
+    sb = second_at * L + 0.01 * np.sin(2 * np.pi * t / 8)
+    return np.stack([np.full_like(t, 0.65 * L), fa * np.cos(ang), fa * np.sin(ang),
+                     sb, fb * np.cos(angle), fb * np.sin(angle)], axis=1)
+
+
+def recording(seed, second_at, angle):
+    times = np.arange(int(DURATION * RATE)) / RATE
+    truth = one_two_one(times, second_at, angle)
+    lm = fg.LoadModel.from_spec("point:2", L)
+    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, times, SIGMA,
+                             np.random.default_rng(seed))
+    return rec, truth
+
+
+#: two seeded recordings: the second load nearer the base than the first, and beyond it
+CASES = ((11, 0.30, 2.0), (12, 0.88, -1.2))
+
+
+@pytest.fixture(scope="module")
+def tracked():
+    """Smoothed ("ekf-rts") tracks of the recordings; each carries its filtered series
+    (the online filter's output) in ``series.filtered``."""
+    out = []
+    for seed, at, angle in CASES:
+        rec, truth = recording(seed, at, angle)
+        series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method="ekf-rts")
+        out.append((rec, truth, series))
+    return out
+
+
+def _true_count(truth):
+    return 1 + (np.hypot(truth[:, 4], truth[:, 5]) >= fg.metrics.MIN_FORCE)
+
+
+def _far_from_changes(times):
+    far = np.ones(times.size, bool)
+    for c in CHANGES:
+        far &= np.abs(times - c) > EXCLUDE
+    return far
+
+
+def _subset(series, rows):
+    return dataclasses.replace(series, times=series.times[rows], mean=series.mean[rows],
+                               cov=series.cov[rows], nis=series.nis[rows],
+                               rejected=series.rejected[rows],
+                               present=series.present[rows],
+                               hypothesis_probabilities=series.hypothesis_probabilities[rows],
+                               diagnostics={})
+
+
+@pytest.mark.parametrize("which", ["filtered", "smoothed"])
+def test_target_count_accuracy_and_absent_loads(tracked, which):
+    """Issue 10 target: the number of loads right in >= 95 % of the frames outside
+    ±0.3 s of a change; force RMSE <= 2 % of the largest force, location RMSE <= 2 mm;
+    an absent load has no location (NaN), and each frame is an Estimate of its own
+    load model."""
+    for rec, truth, smoothed in tracked:
+        series = smoothed.filtered if which == "filtered" else smoothed
+        assert series.hypothesis_specs == ("point:1", "point:2")
+        assert series.hypothesis_probabilities.shape == (len(series), 2)
+        np.testing.assert_allclose(series.hypothesis_probabilities.sum(axis=1), 1.0)
+        far = _far_from_changes(series.times)
+        right = series.n_loads == _true_count(truth)
+        assert np.mean(right[far]) >= 0.95, np.mean(right[far])
+        acc = score(series, truth)
+        f_max = float(np.max(np.hypot(truth[:, [1, 4]], truth[:, [2, 5]])))
+        assert acc.force_rmse <= 0.02 * f_max, (acc, f_max)
+        assert acc.location_rmse <= 2e-3, acc
+        # absent: NaN, never a number; the frame's Estimate has only the present loads
+        one = np.flatnonzero(series.n_loads == 1)
+        assert one.size > 0
+        assert np.all(np.isnan(series.locations[one, 1]))
+        assert np.all(np.isnan(series.magnitudes[one, 1]))
+        assert np.all(np.isfinite(series.locations[one, 0]))
+        est = series[int(one[0])]
+        assert est.load_model.spec == "point:1" and est.names == ("p0.s", "p0.fx", "p0.fy")
+        assert len(est.loads) == 1 and np.all(np.isfinite(est.cov))
+        two = int(np.flatnonzero(series.n_loads == 2)[0])
+        assert series[two].load_model.spec == "point:2" and len(series.loads(two)) == 2
+
+
+@pytest.mark.parametrize("which", ["filtered", "smoothed"])
+def test_target_coverage(tracked, which):
+    """95 % intervals of the present loads' parameters cover the truth in 90–98 % of
+    the draws.
+
+    Draws: every 10th frame (0.1 s apart) of the two recordings, every θ component of
+    each load present in truth and estimate: 2 × 100 frames × (3 or 6) ≈ 840 nominal
+    draws. They are not all independent: the components of one load in one frame are
+    correlated, and the tracking errors have a correlation time of a few tenths of a
+    second (random walk at the rod-scale density), so the effective number is smaller,
+    about 200–300 (±3 binomial σ at 250 draws: ±4.1 %). The band 90–98 % is the
+    issue's; it is about −3.6/+2.2 σ at 250 independent draws."""
+    inside = []
+    for rec, truth, smoothed in tracked:
+        series = smoothed.filtered if which == "filtered" else smoothed
+        rows = np.arange(0, len(series), 10)
+        acc = score(_subset(series, rows), truth[rows])
+        n = int(np.sum(series.n_loads[rows])) * 3
+        inside.append((acc.coverage, n))
+    cov = sum(c * n for c, n in inside) / sum(n for _, n in inside)
+    assert 0.90 <= cov <= 0.98, inside
+
+
+def test_smoothed_probabilities_are_sharper_at_a_change(tracked):
+    """The forward–backward probabilities decide a change no later than the filter."""
+    for rec, truth, smoothed in tracked:
+        filt = smoothed.filtered
+        right_s = smoothed.n_loads == _true_count(truth)
+        right_f = filt.n_loads == _true_count(truth)
+        assert right_s.sum() >= right_f.sum() - 2
+        assert smoothed.diagnostics["smoothed"] and not filt.diagnostics["smoothed"]
+
+
+def test_online_step_equals_run():
+    """step() frame by frame gives the filtered estimates of run() (same bank)."""
+    from fbgfilter.estimators.tracking import _tracker_class
+    from fbgfilter.estimators.initialisation import initial_state, snapshot_reinitialiser
+    from fbgfilter.estimators.multiple_model import MultipleModelTracker
+    from fbgfilter.estimators.tuning import default_process_noise
+
+    times = np.arange(60) / RATE + 2.7      # through the first change (3 s)
+    truth = one_two_one(times, 0.3, 2.0)
+    lm = fg.LoadModel.from_spec("point:2", L)
+    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, times, SIGMA,
+                             np.random.default_rng(3))
+    Z = rec.sensor.model_measurements(rec.data)
+
+    def bank():
+        trs = []
+        for spec in ("point:1", "point:2"):
+            model = rec.sensor.model(spec)
+            proc = default_process_noise(model, "random_walk", 10.0)
+            x0, P0, _ = initial_state(model, Z, proc)
+            trs.append(_tracker_class("ekf")(model=model, process=proc, prior_mean=x0,
+                                             prior_cov=P0,
+                                             reinitialise=snapshot_reinitialiser(model)))
+        return MultipleModelTracker(trackers=trs)
+
+    series = bank().run(times, Z)
+    online = bank()
+    for k in range(times.size):
+        est = online.step(times[k], Z[k])
+        ref = series[k]
+        assert est.load_model.spec == ref.load_model.spec
+        np.testing.assert_allclose(est.mean, ref.mean, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(est.cov, ref.cov, rtol=1e-10, atol=1e-20)
+        p = np.array(list(est.diagnostics["hypothesis_probabilities"].values()))
+        np.testing.assert_allclose(p, series.hypothesis_probabilities[k], rtol=1e-10)
+    assert series.n_loads[-1] == 2 and series.n_loads[0] == 1
+
+
+def test_switch_matrix_is_a_markov_chain():
+    for n in (1, 2, 4):
+        lp = switch_log_matrix(0.01, 0.5, n)
+        np.testing.assert_allclose(np.exp(logsumexp(lp, axis=1)), 1.0)
+    lp = switch_log_matrix(0.01, 0.5, 2)
+    np.testing.assert_allclose(np.exp(lp[0, 1]), -np.expm1(-0.005))   # 1 − e^{−rate dt}
+
+
+def test_padded_layout_and_slots():
+    lms = [fg.LoadModel.from_spec(s, L) for s in ("point:1", "point:2", "point:1+dist:1")]
+    pad = padded_load_model(lms)
+    assert pad.spec == "point:2+dist:1"
+    np.testing.assert_array_equal(slot_index(lms[2], pad), [0, 1, 2, 6, 7, 8, 9])
+    with pytest.raises(ValueError, match="does not fit"):
+        slot_index(fg.LoadModel.from_spec("point:3", L), pad)
+
+
+def _toy_series(present):
+    lm = fg.LoadModel.from_spec("point:2", L)
+    T = len(present)
+    mean = np.tile([0.05, 0.1, 0.0, 0.15, 0.0, 0.2], (T, 1)).astype(float)
+    cov = np.tile(np.eye(6) * 1e-6, (T, 1, 1))
+    pr = np.array(present, bool)
+    mean[~pr[:, 1], 3:] = np.nan
+    cov[~pr[:, 1], 3:, :] = np.nan
+    cov[~pr[:, 1], :, 3:] = np.nan
+    return fg.EstimateSeries(np.arange(T, dtype=float), mean, cov, lm.names, lm,
+                             present=pr, hypothesis_specs=("point:1", "point:2"),
+                             hypothesis_probabilities=np.tile([0.5, 0.5], (T, 1)))
+
+
+def test_changing_set_series_layout():
+    s = _toy_series([[True, False], [True, True]])
+    assert s.frame_specs == ("point:1", "point:2")
+    np.testing.assert_array_equal(s.n_loads, [1, 2])
+    assert s[0].names == ("p0.s", "p0.fx", "p0.fy") and s[0].mean.shape == (3,)
+    assert s[1].load_model.spec == "point:2"
+    assert np.isnan(s.locations[0, 1]) and s.locations[1, 1] == 0.15
+    # a fixed load model keeps its behaviour
+    lm = fg.LoadModel.from_spec("point:1", L)
+    fixed = fg.EstimateSeries([0.0], np.zeros((1, 3)), np.eye(3)[None], lm.names, lm)
+    assert fixed.present is None and fixed[0].load_model is lm
+    np.testing.assert_array_equal(fixed.n_loads, [1])
+
+
+def test_changing_set_series_rejects_bad_layout():
+    with pytest.raises(ValueError, match="first slots"):
+        _toy_series([[False, True]])
+    lm = fg.LoadModel.from_spec("point:2", L)
+    with pytest.raises(ValueError, match="present must be"):
+        fg.EstimateSeries([0.0], np.zeros((1, 6)), np.eye(6)[None], lm.names, lm,
+                          present=np.ones((1, 3), bool))
+    with pytest.raises(ValueError, match="together"):
+        fg.EstimateSeries([0.0], np.zeros((1, 6)), np.eye(6)[None], lm.names, lm,
+                          hypothesis_specs=("point:2",))
+
+
+def test_score_of_a_changing_set_counts_and_ignores_absent_locations():
+    s = _toy_series([[True, False], [True, True], [True, True]])
+    truth = np.array([[0.05, 0.1, 0.0, 0.15, 0.0, 0.0],      # one load: right
+                      [0.05, 0.1, 0.0, 0.15, 0.0, 0.2],      # two loads: right
+                      [0.05, 0.1, 0.0, 0.15, 0.0, 0.0]])     # one load, two estimated
+    acc = score(s, truth)
+    assert acc.count_accuracy == pytest.approx(2 / 3)
+    assert acc.location_rmse == pytest.approx(0.0)
+    # force errors: the spurious 0.2 N load of frame 2 against a true 0 (3 loads x 1
+    # frame... 5 present load-frames, one with a 0.2 N error)
+    assert acc.force_rmse == pytest.approx(np.sqrt(0.2 ** 2 / 5))
+
+
+def test_auto_refuses_what_does_not_apply():
+    rec, _ = recording(0, 0.3, 2.0)
+    sl = slice(0, 5)
+    with pytest.raises(ValueError, match="bank of Kalman filters"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto", method="smoother")
+    with pytest.raises(ValueError, match="prior does not apply"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
+                 prior=(np.zeros(3), np.eye(3)))
+    with pytest.raises(ValueError, match="'none'"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
+                 hypotheses=("none", "point:1"))
+    with pytest.raises(ValueError, match="hypotheses must be"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
+                 hypotheses="point:1")
+    with pytest.raises(ValueError, match="switch_rate"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto", switch_rate=0.0)
