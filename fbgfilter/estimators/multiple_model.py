@@ -478,6 +478,10 @@ class MultipleModelTracker:
             if self.smooth:
                 xs, Ps = rts_smooth(d["x"], d["P"], d["x_pred"], d["P_pred"], d["F"],
                                     breaks=d["reacquired"].astype(bool))
+                # a hypothesis' track where it is wrong (lost, widened again and again)
+                # can smooth to overflow: keep the filtered moments there
+                bad = ~(np.all(np.isfinite(xs), axis=1) & np.all(np.isfinite(Ps), axis=(1, 2)))
+                xs[bad], Ps[bad] = d["x"][bad], d["P"][bad]
                 xs = tr.constraints.clip(xs)
                 Ps = np.stack([tr.constraints.cap(guard_covariance(P)) for P in Ps])
             d["xs"], d["Ps"] = xs, Ps
@@ -489,7 +493,8 @@ class MultipleModelTracker:
                                 "chain_log_probabilities": log_alpha,
                                 "hypothesis_series": own, "switch_rate": self.switch_rate,
                                 "smoothed": self.smooth}
-        filtered = self._layout(t, filt_prob, arrays, "x", "P", total, dict(diag))
+        filtered = self._layout(t, filt_prob, arrays, "x", "P", total,
+                                dict(diag, smoothed=False))
         if not self.smooth:
             return filtered
         # backward recursion of the chain: log β_k = logsumexp_j(π_kj + ℓ_{k+1,j} + β_{k+1,j})

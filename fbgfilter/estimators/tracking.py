@@ -23,7 +23,7 @@ import warnings
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..estimate import Estimate, EstimateSeries
 from ..loads import LoadModel
@@ -55,6 +55,9 @@ KALMAN_METHODS = METHODS[:6]
 GRAPH_METHODS = METHODS[6:]
 #: :func:`track` warns when more than this fraction of the frames was re-acquired
 REACQUIRE_WARN_FRACTION = 0.1
+#: ``loads="auto"`` with tuned noise: the first pass (which finds where the set of loads
+#: holds still) runs on every this-many-th frame
+PASS_STRIDE = 4
 #: iterations of the iterated EKF ("iekf", "iekf-rts") unless given
 IEKF_ITERATIONS = 5
 
@@ -211,7 +214,16 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         station, or Bragg wavelengths in nm per frame, station and core (a fiber or
         calibration sensor). NaN for a missing value; an all-NaN frame is dropped.
     loads : str or LoadModel
-        Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1".
+        Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1"; or "auto":
+        loads that appear and leave, followed by a bank of Kalman filters over the
+        hypotheses ``hypotheses=`` (default ("point:1", "point:2")) with a Markov chain
+        of switches at ``switch_rate=`` changes per second (default 0.5)
+        (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`; Kalman
+        methods only, no ``prior``, process noise "rod" for "auto"). The series is then
+        padded to the largest hypothesis with ``present``, ``n_loads``,
+        ``hypothesis_specs`` and ``hypothesis_probabilities``; ``series[k]`` is the
+        frame's own Estimate and an absent load's entries are NaN
+        (docs/estimators.md, "A changing set of loads").
     method : str
         "ekf", "iekf" (iterated EKF), "ukf", "ekf-rts", "iekf-rts", "ukf-rts" (filter +
         Rauch–Tung–Striebel smoother), or the factor graphs "smoother" (gtsam batch),
@@ -369,15 +381,6 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
         raise ValueError("loads='auto' takes process='auto', 'random_walk' or "
                          "'constant_velocity' and process_noise='auto' or 'rod' (the "
                          "hypotheses have different state sizes)")
-    # a single hypothesis' noise tuned on a recording whose loads come and go absorbs
-    # the jumps in its process noise (measured on the 1 -> 2 -> 1 test recording: the
-    # force factor ran to its bound 1e6, filter coverage 82 %, and the tuning took 80 %
-    # of the run); the bank absorbs jumps by re-acquisition, so "auto" here is the
-    # rod-scale random walk (see docs/estimators.md)
-    if process_noise == "auto":
-        process_noise = "rod"
-    if process == "auto":
-        process = "random_walk"
     filt = method[:-4] if method.endswith("-rts") else method
     options = _method_options(filt, gate, robust, lag, tracker_kwargs)
     options.pop("smooth", None)
@@ -403,31 +406,69 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     models = [sensor.model(h, axial) for h in specs]
     largest = max(models, key=lambda m: m.n_params)
     gate_kf = _kalman_gate(gate)
-    choice = choose_process(largest, t, Z, process=process, process_noise=process_noise,
-                            gate=gate_kf, tune_frames=DEFAULT_TUNE_FRAMES
-                            if tune_frames is None else tune_frames)
-    kind = choice.process.kind
+    kind = "random_walk" if process == "auto" else str(process)
+    if kind not in ("random_walk", "constant_velocity"):
+        raise ValueError(f"process must be 'auto', 'random_walk' or 'constant_velocity', "
+                         f"got {process!r}")
     duration = float(t[-1] - t[0]) if t.size > 1 else 1.0
-    ref = default_process_noise(largest, kind, duration).spectral_density
-    ratio = choice.process.spectral_density[: ref.size] / ref
-    factors = {}
-    for nm, r in zip(largest.names, ratio):
-        factors.setdefault(_component_kind(nm), float(r))
-    trackers = []
-    for model in models:
-        proc = _hypothesis_process(model, kind, duration, factors)
-        x0, P0, _ = initial_state(model, Z, proc)
-        trackers.append(_tracker_class(filt)(
-            model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
-            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
-    bank = MultipleModelTracker(trackers=trackers, switch_rate=switch_rate,
-                                smooth=method.endswith("-rts"))
+    smooth = method.endswith("-rts")
+
+    def bank_of(factors: dict[str, float], smoothed: bool) -> MultipleModelTracker:
+        trackers = []
+        for model in models:
+            proc = _hypothesis_process(model, kind, duration, factors)
+            x0, P0, _ = initial_state(model, Z, proc)
+            trackers.append(_tracker_class(filt)(
+                model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
+                reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
+        return MultipleModelTracker(trackers=trackers, switch_rate=switch_rate,
+                                    smooth=smoothed)
+
+    factors: dict[str, float] = {}
+    tuning, tuned_on = None, None
+    if process_noise == "auto" and t.size > 2:
+        # tune where the set of loads holds still: a first (filter) pass with the
+        # rod-scale noise finds the hypothesis of each frame; the noise is tuned on the
+        # longest run of one hypothesis (its ends trimmed) and its factors per kind of
+        # component (locations, widths, forces) used by every hypothesis
+        # (every PASS_STRIDE-th frame: the runs only need to be found)
+        sub = np.arange(0, t.size, PASS_STRIDE)
+        first = bank_of({}, False).run(t[sub], Z[sub])
+        h, rows = _longest_run(first.diagnostics["hypothesis_index"])
+        trim = max(1, rows.size // 10)
+        rows = rows[trim:-trim]
+        rows = np.arange(sub[rows[0]], sub[rows[-1]] + 1) if rows.size else rows
+        if rows.size >= 20:
+            model = models[h]
+            choice = choose_process(model, t[rows], Z[rows], process=kind,
+                                    process_noise="auto", gate=gate_kf,
+                                    tune_frames=DEFAULT_TUNE_FRAMES
+                                    if tune_frames is None else tune_frames)
+            tuning = choice.tuning
+            ref = default_process_noise(model, kind, duration).spectral_density
+            ratio = choice.process.spectral_density[: ref.size] / ref
+            for nm, r in zip(model.names, ratio):
+                factors.setdefault(_component_kind(nm), float(r))
+            tuned_on = {"hypothesis": specs[h], "frames": (int(rows[0]), int(rows[-1]))}
+    bank = bank_of(factors, smooth)
+    trackers = bank.trackers
     series = bank.run(t, Z)
     diag = dict(series.diagnostics)
-    diag.update({"method": method, "process": choice.process, "tuning": choice.tuning,
+    diag.update({"method": method, "tuning": tuning, "tuned_on": tuned_on,
+                 "process_factors": factors,
                  "hypothesis_processes": {h: tr.process for h, tr in zip(bank.specs,
                                                                           trackers)},
                  "noise_cov": largest.noise_cov})
     return dataclasses.replace(series, diagnostics=diag, method=method,
-                               process=None, tuning=choice.tuning, noise=sensor.noise,
+                               process=None, tuning=tuning, noise=sensor.noise,
                                noise_level=noise_level)
+
+
+def _longest_run(labels) -> tuple[int, NDArray]:
+    """The label and the frame indices of the longest run of equal labels."""
+    lab = np.asarray(labels)
+    edges = np.flatnonzero(np.diff(lab)) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [lab.size]])
+    i = int(np.argmax(ends - starts))
+    return int(lab[starts[i]]), np.arange(starts[i], ends[i])
