@@ -169,9 +169,7 @@ def test_smoothed_probabilities_are_sharper_at_a_change(tracked):
 
 def test_online_step_equals_run():
     """step() frame by frame gives the filtered estimates of run() (same bank)."""
-    from fbgfilter.estimators.tracking import _tracker_class
-    from fbgfilter.estimators.initialisation import initial_state, snapshot_reinitialiser
-    from fbgfilter.estimators.multiple_model import MultipleModelTracker
+    from fbgfilter.estimators.tracking import make_multiple_model_tracker
     from fbgfilter.estimators.tuning import default_process_noise
 
     times = np.arange(60) / RATE + 2.7      # through the first change (3 s)
@@ -180,17 +178,11 @@ def test_online_step_equals_run():
     rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, times, SIGMA,
                              np.random.default_rng(3))
     Z = rec.sensor.model_measurements(rec.data)
+    models = [rec.sensor.model(spec) for spec in ("point:1", "point:2")]
+    procs = [default_process_noise(m, "random_walk", 10.0) for m in models]
 
     def bank():
-        trs = []
-        for spec in ("point:1", "point:2"):
-            model = rec.sensor.model(spec)
-            proc = default_process_noise(model, "random_walk", 10.0)
-            x0, P0, _ = initial_state(model, Z, proc)
-            trs.append(_tracker_class("ekf")(model=model, process=proc, prior_mean=x0,
-                                             prior_cov=P0,
-                                             reinitialise=snapshot_reinitialiser(model)))
-        return MultipleModelTracker(trackers=trs)
+        return make_multiple_model_tracker(models, Z, procs)
 
     series = bank().run(times, Z)
     online = bank()
@@ -291,6 +283,8 @@ def test_auto_refuses_what_does_not_apply():
                  hypotheses="point:1")
     with pytest.raises(ValueError, match="switch_rate"):
         fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto", switch_rate=0.0)
+    with pytest.raises(ValueError, match="does not take"):
+        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto", nonsense=1)
 
 
 def test_estimates_file_round_trip_of_a_changing_set(tmp_path):

@@ -38,7 +38,7 @@ from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTION
 from .tuning import (DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice, choose_process,
                      default_process_noise, rod_scales, tune_noise, tuning_frames)
 
-__all__ = ["METHODS", "make_tracker", "track"]
+__all__ = ["METHODS", "make_multiple_model_tracker", "make_tracker", "track"]
 
 # names that moved to the modules below, still importable from here (old import paths
 # such as ``from fbgfilter.estimators.tracking import choose_process`` keep working)
@@ -176,6 +176,64 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
     opts = _method_options(method, gate, robust, lag, method_kwargs)
     return _tracker_class(method)(model=model, process=process, prior_mean=prior_mean,
                                   prior_cov=prior_cov, **opts)
+
+
+def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes: Any, *,
+                                method: str = "ekf", gate: float | bool | None = None,
+                                switch_rate: float = DEFAULT_SWITCH_RATE,
+                                smooth: bool = False, **method_kwargs: Any
+                                ) -> MultipleModelTracker:
+    """The bank of :func:`track` with ``loads="auto"``, for online use (``step``).
+
+    ``bank = make_multiple_model_tracker([sensor.model(h) for h in ("point:1",
+    "point:2")], Z_first, processes)``, then ``bank.step(t, z)`` per frame.
+
+    Parameters
+    ----------
+    models : sequence of MeasurementModel
+        One per load hypothesis (``sensor.model(spec)``), each with at least one load.
+    measurements : (T0, m) array_like
+        Model-space frames (``sensor.model_measurements``) of which the first usable
+        one starts every hypothesis (its snapshot fit, covariance × 100).
+    processes : sequence of ProcessModel
+        The process model of each hypothesis (one kind for all).
+    method : {"ekf", "iekf", "ukf"}
+        The filter of every hypothesis.
+    gate : float, False or None
+        NIS gate probability (None: 0.999; False: none).
+    switch_rate : float
+        Expected changes of the load set per second.
+    smooth : bool
+        ``run`` smooths (forward–backward and RTS per hypothesis).
+    **method_kwargs
+        Further options of the filter (e.g. ``iterations``, ``alpha``).
+
+    Returns
+    -------
+    MultipleModelTracker
+    """
+    m = _check_method(method)
+    if m not in ("ekf", "iekf", "ukf"):
+        raise ValueError(f"method must be 'ekf', 'iekf' or 'ukf' (the filter of each "
+                         f"hypothesis; smooth=True smooths), got {method!r}")
+    models, processes = list(models), list(processes)
+    if len(models) != len(processes):
+        raise ValueError(f"give one process per model: {len(models)} models, "
+                         f"{len(processes)} processes")
+    options = _method_options(m, gate, None, None, method_kwargs)
+    options.pop("smooth", None)
+    gate_kf = _kalman_gate(gate)
+    Z = np.asarray(measurements, dtype=float)
+    trackers = []
+    for model, proc in zip(models, processes):
+        if model.load_model.n_loads == 0:
+            raise ValueError("the hypothesis 'none' (no load) is not supported by the "
+                             "multiple-model tracker yet; give hypotheses with loads")
+        x0, P0, _ = initial_state(model, Z, proc)
+        trackers.append(_tracker_class(m)(
+            model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
+            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
+    return MultipleModelTracker(trackers=trackers, switch_rate=switch_rate, smooth=smooth)
 
 
 def measured_noise(sensor: Sensor, times: ArrayLike, frames: ArrayLike):
@@ -382,8 +440,7 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
                          "'constant_velocity' and process_noise='auto' or 'rod' (the "
                          "hypotheses have different state sizes)")
     filt = method[:-4] if method.endswith("-rts") else method
-    options = _method_options(filt, gate, robust, lag, tracker_kwargs)
-    options.pop("smooth", None)
+    _method_options(filt, gate, robust, lag, tracker_kwargs)   # fail early
     specs = DEFAULT_HYPOTHESES if hypotheses is None else hypotheses
     if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
         raise ValueError(f"hypotheses must be a sequence of load specs such as "
@@ -414,15 +471,10 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     smooth = method.endswith("-rts")
 
     def bank_of(factors: dict[str, float], smoothed: bool) -> MultipleModelTracker:
-        trackers = []
-        for model in models:
-            proc = _hypothesis_process(model, kind, duration, factors)
-            x0, P0, _ = initial_state(model, Z, proc)
-            trackers.append(_tracker_class(filt)(
-                model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
-                reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
-        return MultipleModelTracker(trackers=trackers, switch_rate=switch_rate,
-                                    smooth=smoothed)
+        procs = [_hypothesis_process(model, kind, duration, factors) for model in models]
+        return make_multiple_model_tracker(models, Z, procs, method=filt, gate=gate,
+                                           switch_rate=switch_rate, smooth=smoothed,
+                                           **tracker_kwargs)
 
     factors: dict[str, float] = {}
     tuning, tuned_on = None, None
