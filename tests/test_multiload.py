@@ -320,3 +320,22 @@ def test_plot_load_count(tmp_path):
         plot_load_count(fixed)
     with pytest.raises(ValueError, match="truth_count"):
         plot_load_count(s, fig.add_subplot(), truth_count=[1, 2])
+
+
+def test_faults_are_data():
+    """Dropped frames, missing gratings and gross-error frames through loads="auto": no
+    crash, the count right outside ±0.3 s of the change, forces within 2 % of the max
+    (measured: 100 %, 1.8 mN filtered and 1.7 mN smoothed on this seed)."""
+    times = 1.5 + np.arange(400) / RATE               # 1.5–5.5 s: the change at 3 s
+    truth = one_two_one(times, 0.3, 2.0)
+    lm = fg.LoadModel.from_spec("point:2", L)
+    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, times, SIGMA,
+                             np.random.default_rng(5), dropout=0.05, missing=0.1,
+                             outliers=0.02)
+    series = fg.track(rec.sensor, times, rec.data, loads="auto", method="ekf-rts")
+    far = np.abs(times - CHANGES[0]) > EXCLUDE
+    f_max = float(np.max(np.hypot(truth[:, [1, 4]], truth[:, [2, 5]])))
+    for s in (series.filtered, series):
+        assert np.all(s.rejected[rec.dropped])
+        assert np.mean((s.n_loads == _true_count(truth))[far]) >= 0.95
+        assert score(s, truth).force_rmse <= 0.02 * f_max
