@@ -169,7 +169,8 @@ class MeasurementModel:
         jac = None
         if jacobian:
             g = fib.wavelength_jacobian()  # (M, C, 2)
-            jl = np.einsum("mck,bmkn->bmcn", g, dcurv).reshape(b, -1, lm.n_params)
+            # explicit rows: with no load parameters ("none") -1 would be ambiguous
+            jl = np.einsum("mck,bmkn->bmcn", g, dcurv).reshape(b, z.shape[1], lm.n_params)
             if self.temperature:
                 lam0 = np.broadcast_to(np.asarray(fib.bragg_wavelength, dtype=float),
                                        (M, fib.n_cores))

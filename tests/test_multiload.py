@@ -97,8 +97,8 @@ def test_target_count_accuracy_and_absent_loads(tracked, which):
     load model."""
     for rec, truth, smoothed in tracked:
         series = smoothed.filtered if which == "filtered" else smoothed
-        assert series.hypothesis_specs == ("point:1", "point:2")
-        assert series.hypothesis_probabilities.shape == (len(series), 2)
+        assert series.hypothesis_specs == ("none", "point:1", "point:2")
+        assert series.hypothesis_probabilities.shape == (len(series), 3)
         np.testing.assert_allclose(series.hypothesis_probabilities.sum(axis=1), 1.0)
         far = _far_from_changes(series.times)
         right = series.n_loads == _true_count(truth)
@@ -275,9 +275,6 @@ def test_auto_refuses_what_does_not_apply():
     with pytest.raises(ValueError, match="prior does not apply"):
         fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
                  prior=(np.zeros(3), np.eye(3)))
-    with pytest.raises(ValueError, match="'none'"):
-        fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
-                 hypotheses=("none", "point:1"))
     with pytest.raises(ValueError, match="hypotheses must be"):
         fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto",
                  hypotheses="point:1")
@@ -339,3 +336,24 @@ def test_faults_are_data():
         assert np.all(s.rejected[rec.dropped])
         assert np.mean((s.n_loads == _true_count(truth))[far]) >= 0.95
         assert score(s, truth).force_rmse <= 0.02 * f_max
+
+
+@pytest.mark.parametrize("level", ["curvature", "wavelength"])
+def test_no_load_between_contacts(level):
+    """1 → 0 → 1 (the "appear-disappear" scenario, 300 frames at 100 Hz): the default
+    hypotheses include "none"; a frame without a load is an Estimate with no parameters
+    (at wavelength level only the temperature change dT) and no loads. Measured: the
+    count right in 100 % of the frames at both levels."""
+    from fbgfilter.scenarios import simulate_scenario
+
+    rec = simulate_scenario("appear-disappear", rng=np.random.default_rng(2), frames=300,
+                            level=level)
+    series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method="ekf")
+    truth = np.column_stack([rec.truth, np.zeros((300, 3))])
+    acc = score(series, truth)
+    assert acc.count_accuracy >= 0.95, acc
+    k = int(np.flatnonzero(series.n_loads == 0)[0])
+    est = series[k]
+    assert est.load_model.spec == "none" and est.loads == []
+    assert est.names == (() if level == "curvature" else ("dT",))
+    assert np.all(np.isnan(series.mean[k, : series.load_model.n_params]))

@@ -67,7 +67,7 @@ __all__ = ["DEFAULT_HYPOTHESES", "DEFAULT_SWITCH_RATE", "MultipleModelTracker",
            "padded_load_model", "slot_index", "switch_log_matrix"]
 
 #: hypotheses of ``track(..., loads="auto")`` unless given
-DEFAULT_HYPOTHESES = ("point:1", "point:2")
+DEFAULT_HYPOTHESES = ("none", "point:1", "point:2")
 #: a load whose force magnitude is below this many standard deviations is not
 #: detectable (the trackers' ``freeze_snr``)
 WEAK_SNR = DEFAULT_FREEZE_SNR
@@ -196,8 +196,9 @@ class MultipleModelTracker:
     Parameters
     ----------
     trackers : sequence of SequentialTracker
-        One per hypothesis (distinct load models of one rod, each with at least one
-        load, one process kind and the same nuisance parameters), e.g. built by
+        One per hypothesis (distinct load models of one rod — "none", a tracker of the
+        nuisance parameters alone, included — one process kind and the same nuisance
+        parameters), e.g. built by
         :func:`fbgfilter.estimators.tracking.make_tracker`. Their ``reinitialise`` hooks
         are kept as the "birth" re-initialisers and wrapped with the death proposals.
     switch_rate : float
@@ -221,9 +222,6 @@ class MultipleModelTracker:
             if not isinstance(tr, SequentialTracker) or tr.load_model is None:
                 raise ValueError("every tracker must be a SequentialTracker with a load "
                                  "model (a Kalman filter: ekf, iekf, ukf)")
-            if tr.load_model.n_loads == 0:
-                raise ValueError("the hypothesis 'none' (no load) is not supported by the "
-                                 "multiple-model tracker; give hypotheses with loads")
         specs = tuple(tr.load_model.spec for tr in trs)
         if len(set(specs)) != len(specs):
             raise ValueError(f"hypotheses must be distinct, got {specs}")

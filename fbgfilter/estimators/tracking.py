@@ -226,13 +226,16 @@ def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes:
     Z = np.asarray(measurements, dtype=float)
     trackers = []
     for model, proc in zip(models, processes):
-        if model.load_model.n_loads == 0:
-            raise ValueError("the hypothesis 'none' (no load) is not supported by the "
-                             "multiple-model tracker yet; give hypotheses with loads")
         x0, P0, _ = initial_state(model, Z, proc)
-        trackers.append(_tracker_class(m)(
+        # "none" of a curvature sensor has no state: nothing to linearise or to spread
+        # sigma points over, so its exact filter is the EKF's update (z against h(∅))
+        cls, opts = _tracker_class(m), options
+        if proc.n_state == 0 and m != "ekf":
+            cls = _tracker_class("ekf")
+            opts = {k: v for k, v in options.items() if k in ("gate",)}
+        trackers.append(cls(
             model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
-            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **options))
+            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **opts))
     return MultipleModelTracker(trackers=trackers, switch_rate=switch_rate, smooth=smooth)
 
 
@@ -274,7 +277,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     loads : str or LoadModel
         Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1"; or "auto":
         loads that appear and leave, followed by a bank of Kalman filters over the
-        hypotheses ``hypotheses=`` (default ("point:1", "point:2")) with a Markov chain
+        hypotheses ``hypotheses=`` (default ("none", "point:1", "point:2")) with a Markov chain
         of switches at ``switch_rate=`` changes per second (default 0.5)
         (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`; Kalman
         methods only, no ``prior``, process noise "rod" for "auto"). The series is then
@@ -445,10 +448,6 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
         raise ValueError(f"hypotheses must be a sequence of load specs such as "
                          f"('point:1', 'point:2'), got {hypotheses!r}")
-    for h in specs:
-        if LoadModel.from_spec(h, sensor.rod.length).n_loads == 0:
-            raise ValueError("the hypothesis 'none' (no load) is not supported by "
-                             "loads='auto' yet; give hypotheses with loads")
     if not sensor.noise_auto:
         sensor.require_noise("track")
     t = _check_times(times)
@@ -486,7 +485,8 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
         # (every PASS_STRIDE-th frame: the runs only need to be found)
         sub = np.arange(0, t.size, PASS_STRIDE)
         first = bank_of({}, False).run(t[sub], Z[sub])
-        h, rows = _longest_run(first.diagnostics["hypothesis_index"])
+        h, rows = _longest_run(first.diagnostics["hypothesis_index"],
+                               [m.load_model.n_loads > 0 for m in models])
         trim = max(1, rows.size // 10)
         rows = rows[trim:-trim]
         rows = np.arange(sub[rows[0]], sub[rows[-1]] + 1) if rows.size else rows
@@ -516,11 +516,16 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
                                noise_level=noise_level)
 
 
-def _longest_run(labels) -> tuple[int, NDArray]:
-    """The label and the frame indices of the longest run of equal labels."""
+def _longest_run(labels, eligible) -> tuple[int, NDArray]:
+    """The label and the frame indices of the longest run of equal labels among the
+    ``eligible`` labels (a hypothesis with loads: "none" has no noise to tune); no
+    frames when none is eligible."""
     lab = np.asarray(labels)
     edges = np.flatnonzero(np.diff(lab)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [lab.size]])
-    i = int(np.argmax(ends - starts))
+    length = np.where([eligible[int(lab[a])] for a in starts], ends - starts, -1)
+    i = int(np.argmax(length))
+    if length[i] < 0:
+        return int(lab[0]), np.zeros(0, dtype=int)
     return int(lab[starts[i]]), np.arange(starts[i], ends[i])
