@@ -140,7 +140,7 @@ def _thinned_coverage(tracked, which):
 
 def test_target_coverage_filtered(tracked):
     """95 % intervals of the online filter's present loads cover the truth in 90–98 %
-    of the draws (measured 96.2 % and 91.7 % on the two recordings)."""
+    of the draws (measured 96.2 % and 91.0 % on the two recordings, 93.6 % together)."""
     cov, parts = _thinned_coverage(tracked, "filtered")
     assert 0.90 <= cov <= 0.98, parts
 
