@@ -260,7 +260,9 @@ class EstimateSeries:
     @property
     def filtered(self) -> "EstimateSeries | None":
         """The filtered series a smoother's estimates were smoothed from (same times,
-        names, NIS and rejections), or None when the series is not a smoother's."""
+        names, NIS and rejections), or None when the series is not a smoother's. For a
+        changing set of loads, the filter's own series in the same padded layout (its
+        most probable hypothesis per frame may differ from the smoother's)."""
         if self.filtered_mean is None:
             # a changing set's smoother keeps its filtered series (own layout) here
             return self.diagnostics.get("filtered")

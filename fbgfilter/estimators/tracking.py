@@ -9,7 +9,9 @@ The pieces live below this module, imports running one way:
   (gtsam) — the trackers, imported here only when a method asks for them;
 * :mod:`~fbgfilter.estimators.initialisation` — the prior and re-acquisition from
   snapshots;
-* :mod:`~fbgfilter.estimators.tuning` — process noise and process choice.
+* :mod:`~fbgfilter.estimators.tuning` — process noise and process choice;
+* :mod:`~fbgfilter.estimators.multiple_model` — a changing set of loads
+  (``loads="auto"``): a bank of the Kalman trackers over load hypotheses.
 
 Every tracker is built the same way, ``Tracker(*, model, process, prior_mean, prior_cov,
 <method options>)`` with R from ``model.noise_cov``.
