@@ -359,3 +359,30 @@ def test_no_load_between_contacts(level):
     assert est.load_model.spec == "none" and est.loads == []
     assert est.names == (() if level == "curvature" else ("dT",))
     assert np.all(np.isnan(series.mean[k, : series.load_model.n_params]))
+
+
+def test_reduction_of_nested_estimates():
+    """A two-load estimate with an undetectable force, or with two loads at one place,
+    is one load: its probability goes to "point:1" (and a weak single load to
+    "none"); a clear two-load estimate keeps its probability."""
+    from fbgfilter.estimators.multiple_model import reduce_probabilities, reducible
+
+    lm1, lm2 = (fg.LoadModel.from_spec(s, L) for s in ("point:1", "point:2"))
+    P2 = np.diag([1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6])
+    clear = np.array([0.06, 0.1, 0.0, 0.14, 0.0, 0.1])
+    weak = np.array([0.06, 0.1, 0.0, 0.14, 0.001, 0.001])     # 1.4 mN at σ = 1 mN
+    split = np.array([0.10, 0.1, 0.0, 0.1002, 0.05, 0.0])     # 0.2 mm apart
+    assert reducible(lm2, clear, P2) is None
+    assert reducible(lm2, weak, P2) == "point" and reducible(lm2, split, P2) == "point"
+    one = (np.array([0.06, 0.1, 0.0]), np.eye(3) * 1e-6)
+    specs, models = ("none", "point:1", "point:2"), [fg.LoadModel.from_spec("none", L),
+                                                      lm1, lm2]
+    none = (np.zeros(0), np.zeros((0, 0)))
+    p = np.array([0.1, 0.3, 0.6])
+    np.testing.assert_allclose(reduce_probabilities(specs, models, p, [none, one, (clear, P2)]),
+                               p)
+    np.testing.assert_allclose(reduce_probabilities(specs, models, p, [none, one, (weak, P2)]),
+                               [0.1, 0.9, 0.0])
+    faint = (np.array([0.06, 0.001, 0.0]), np.eye(3) * 1e-6)
+    np.testing.assert_allclose(reduce_probabilities(specs, models, p, [none, faint, (weak, P2)]),
+                               [1.0, 0.0, 0.0])

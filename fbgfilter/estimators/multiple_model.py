@@ -64,7 +64,8 @@ from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, SequentialTracker,
                          guard_covariance, nis_threshold)
 
 __all__ = ["DEFAULT_HYPOTHESES", "DEFAULT_SWITCH_RATE", "MultipleModelTracker",
-           "padded_load_model", "slot_index", "switch_log_matrix"]
+           "padded_load_model", "reduce_probabilities", "reducible", "slot_index",
+           "switch_log_matrix"]
 
 #: hypotheses of ``track(..., loads="auto")`` unless given
 DEFAULT_HYPOTHESES = ("none", "point:1", "point:2")
@@ -443,7 +444,10 @@ class MultipleModelTracker:
             ``hypothesis_specs`` (H,) and ``hypothesis_probabilities`` (T, H) —
             smoothed (forward–backward) with ``smooth``, else filtered — and per frame
             the estimate of the most probable hypothesis (RTS-smoothed with
-            ``smooth``); absent loads' entries NaN. ``log_likelihood`` is the chain's
+            ``smooth``); absent loads' entries NaN. The probabilities are those of
+            the distinguishable loads (:func:`reduce_probabilities`); the chain's own
+            are in diagnostics "chain_log_probabilities" (filtered, log) and
+            "chain_probabilities" (smoothed). ``log_likelihood`` is the chain's
             total log marginal likelihood. Diagnostics: "hypothesis_log_likelihood"
             (T, H) emissions, "filtered_probabilities" (T, H), "hypothesis_series"
             (spec -> that hypothesis' own EstimateSeries over the whole recording),
@@ -505,6 +509,7 @@ class MultipleModelTracker:
         prob = np.stack([self._reduce(chain[k], [(d["xs"][k], d["Ps"][k]) for d in arrays])
                          for k in range(T)])
         diag["filtered"] = filtered
+        diag["chain_probabilities"] = chain
         return self._layout(t, prob, arrays, "xs", "Ps", total, diag)
 
     def _layout(self, t, prob, arrays, xkey, Pkey, total, diag) -> EstimateSeries:
