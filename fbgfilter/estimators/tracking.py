@@ -9,7 +9,9 @@ The pieces live below this module, imports running one way:
   (gtsam) — the trackers, imported here only when a method asks for them;
 * :mod:`~fbgfilter.estimators.initialisation` — the prior and re-acquisition from
   snapshots;
-* :mod:`~fbgfilter.estimators.tuning` — process noise and process choice.
+* :mod:`~fbgfilter.estimators.tuning` — process noise and process choice;
+* :mod:`~fbgfilter.estimators.multiple_model` — a changing set of loads
+  (``loads="auto"``): a bank of the Kalman trackers over load hypotheses.
 
 Every tracker is built the same way, ``Tracker(*, model, process, prior_mean, prior_cov,
 <method options>)`` with R from ``model.noise_cov``.
@@ -36,13 +38,14 @@ from .._validate import check_times as _check_times
 from .axial import axial_variants, check_axial
 from .initialisation import (initial_state, recording_axial_choice, snapshot_frame,
                              snapshot_reinitialiser)
+from .multiple_model import DEFAULT_HYPOTHESES, DEFAULT_SWITCH_RATE, MultipleModelTracker
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
                          Innovation, SequentialTracker, StateConstraints, guard_covariance,
                          nis_threshold, state_names)
 from .tuning import (DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice, choose_process,
                      default_process_noise, rod_scales, tune_noise, tuning_frames)
 
-__all__ = ["METHODS", "make_tracker", "track"]
+__all__ = ["METHODS", "make_multiple_model_tracker", "make_tracker", "track"]
 
 # names that moved to the modules below, still importable from here (old import paths
 # such as ``from fbgfilter.estimators.tracking import choose_process`` keep working)
@@ -59,6 +62,9 @@ KALMAN_METHODS = METHODS[:6]
 GRAPH_METHODS = METHODS[6:]
 #: :func:`track` warns when more than this fraction of the frames was re-acquired
 REACQUIRE_WARN_FRACTION = 0.1
+#: ``loads="auto"`` with tuned noise: the first pass (which finds where the set of loads
+#: holds still) runs on every this-many-th frame
+PASS_STRIDE = 4
 #: iterations of the iterated EKF ("iekf", "iekf-rts") unless given
 IEKF_ITERATIONS = 5
 
@@ -179,6 +185,67 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
                                   prior_cov=prior_cov, **opts)
 
 
+def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes: Any, *,
+                                method: str = "ekf", gate: float | bool | None = None,
+                                switch_rate: float = DEFAULT_SWITCH_RATE,
+                                smooth: bool = False, **method_kwargs: Any
+                                ) -> MultipleModelTracker:
+    """The bank of :func:`track` with ``loads="auto"``, for online use (``step``).
+
+    ``bank = make_multiple_model_tracker([sensor.model(h) for h in ("point:1",
+    "point:2")], Z_first, processes)``, then ``bank.step(t, z)`` per frame.
+
+    Parameters
+    ----------
+    models : sequence of MeasurementModel
+        One per load hypothesis (``sensor.model(spec)``), each with at least one load.
+    measurements : (T0, m) array_like
+        Model-space frames (``sensor.model_measurements``) of which the first usable
+        one starts every hypothesis (its snapshot fit, covariance × 100).
+    processes : sequence of ProcessModel
+        The process model of each hypothesis (one kind for all).
+    method : {"ekf", "iekf", "ukf"}
+        The filter of every hypothesis.
+    gate : float, False or None
+        NIS gate probability (None: 0.999; False: none).
+    switch_rate : float
+        Expected changes of the load set per second.
+    smooth : bool
+        ``run`` smooths (forward–backward and RTS per hypothesis).
+    **method_kwargs
+        Further options of the filter (e.g. ``iterations``, ``alpha``).
+
+    Returns
+    -------
+    MultipleModelTracker
+    """
+    m = _check_method(method)
+    if m not in ("ekf", "iekf", "ukf"):
+        raise ValueError(f"method must be 'ekf', 'iekf' or 'ukf' (the filter of each "
+                         f"hypothesis; smooth=True smooths), got {method!r}")
+    models, processes = list(models), list(processes)
+    if len(models) != len(processes):
+        raise ValueError(f"give one process per model: {len(models)} models, "
+                         f"{len(processes)} processes")
+    options = _method_options(m, gate, None, None, method_kwargs)
+    options.pop("smooth", None)
+    gate_kf = _kalman_gate(gate)
+    Z = np.asarray(measurements, dtype=float)
+    trackers = []
+    for model, proc in zip(models, processes):
+        x0, P0, _ = initial_state(model, Z, proc)
+        # "none" of a curvature sensor has no state: nothing to linearise or to spread
+        # sigma points over, so its exact filter is the EKF's update (z against h(∅))
+        cls, opts = _tracker_class(m), options
+        if proc.n_state == 0 and m != "ekf":
+            cls = _tracker_class("ekf")
+            opts = {k: v for k, v in options.items() if k in ("gate",)}
+        trackers.append(cls(
+            model=model, process=proc, prior_mean=x0, prior_cov=P0, smooth=False,
+            reinitialise=snapshot_reinitialiser(model, gate=gate_kf), **opts))
+    return MultipleModelTracker(trackers=trackers, switch_rate=switch_rate, smooth=smooth)
+
+
 def measured_noise(sensor: Sensor, times: ArrayLike, frames: ArrayLike):
     """The sensor with its noise measured from a recording (model-free,
     :func:`fbgfilter.estimate_noise` on the frames in the sensor's units), and that
@@ -252,7 +319,16 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         calibration sensor). NaN for a missing value; an all-NaN frame is dropped.
     loads : str or LoadModel
         Load hypothesis tracked, e.g. "point:1", "point:2", "point:1+dist:1",
-        "pointz:1" (a point load with its axial force).
+        "pointz:1" (a point load with its axial force); or "auto":
+        loads that appear and leave, followed by a bank of Kalman filters over the
+        hypotheses ``hypotheses=`` (default ("none", "point:1", "point:2")) with a Markov chain
+        of switches at ``switch_rate=`` changes per second (default 0.5)
+        (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`; Kalman
+        methods only, no ``prior``, process noise "rod" for "auto"). The series is then
+        padded to the largest hypothesis with ``present``, ``n_loads``,
+        ``hypothesis_specs`` and ``hypothesis_probabilities``; ``series[k]`` is the
+        frame's own Estimate and an absent load's entries are NaN
+        (docs/estimators.md, "A changing set of loads").
     method : str
         "ekf", "iekf" (iterated EKF), "ukf", "ekf-rts", "iekf-rts", "ukf-rts" (filter +
         Rauch–Tung–Striebel smoother), or the factor graphs "smoother" (gtsam batch),
@@ -357,6 +433,23 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     ElasticRangeError
         (a ValueError) Every frame bends the rod beyond its elastic range.
     """
+    if isinstance(loads, str) and loads.strip().lower() == "auto":
+        # the hypotheses are tracked as named ("pointz" for an axial load): "auto" adds
+        # no axial variants to the bank, True makes every point load axial
+        series = _track_changing_set(sensor, times, z, method=method, process=process,
+                                     process_noise=process_noise, prior=prior, gate=gate,
+                                     robust=robust, lag=lag, tune_frames=tune_frames,
+                                     axial=check_axial(axial) is True, **tracker_kwargs)
+        Z = series.sensor.model_measurements(series.sensor.check_measurements(z, frames=True))
+        fit = track_fit(series, Z)
+        cov, fcov = series.cov, series.filtered_cov
+        if inflate:
+            sc = inflation(fit)
+            fit = dataclasses.replace(fit, scale=sc)
+            cov = cov * sc
+            fcov = None if fcov is None else fcov * sc
+        warn_misfit(fit, f"track ({series.method}, loads='auto')", stacklevel=3)
+        return dataclasses.replace(series, cov=cov, filtered_cov=fcov, fit=fit)
     method = _check_method(method)
     options = _method_options(method, gate, robust, lag, tracker_kwargs)  # fail early
     if not sensor.noise_auto:
@@ -467,3 +560,126 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     # no per-frame statistic: no count of implausible frames
     return GoodnessOfFit(chi2, dof, p, converged, int(use.sum()), 0, int(not converged),
                          int(beyond_elastic))
+
+
+def _hypothesis_process(model: Any, kind: str, duration: float,
+                        factors: dict[str, float]) -> ProcessModel:
+    """The rod-scale process noise of a hypothesis with the tuned factors of the
+    largest hypothesis per kind of component ("loc": s and c, "width": w, "rest")."""
+    base = default_process_noise(model, kind, duration).spectral_density
+    kinds = [_component_kind(nm) for nm in model.names]
+    return ProcessModel(kind, base * np.array([factors.get(k, 1.0) for k in kinds]))
+
+
+def _component_kind(name: str) -> str:
+    part = name.split(".")[-1]
+    return {"s": "loc", "c": "loc", "w": "width"}.get(part, "rest")
+
+
+def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, method: str,
+                        process: str | ProcessModel, process_noise: str | ArrayLike,
+                        prior: Any, gate: float | bool | None, robust: Any, lag: Any,
+                        tune_frames: int | None, axial: bool,
+                        hypotheses: Any = None, switch_rate: float = DEFAULT_SWITCH_RATE,
+                        **tracker_kwargs: Any) -> EstimateSeries:
+    """``track(..., loads="auto")``: a bank of Kalman filters over load hypotheses
+    (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`)."""
+    method = _check_method(method)
+    if method not in KALMAN_METHODS:
+        raise ValueError(f"loads='auto' tracks with a bank of Kalman filters: method must "
+                         f"be one of {KALMAN_METHODS}, got {method!r}")
+    if prior is not None:
+        raise ValueError("prior does not apply to loads='auto': every hypothesis starts "
+                         "from a snapshot fit of the first usable frame")
+    if isinstance(process, ProcessModel) or not isinstance(process_noise, str) \
+            or process_noise not in ("auto", "rod"):
+        raise ValueError("loads='auto' takes process='auto', 'random_walk' or "
+                         "'constant_velocity' and process_noise='auto' or 'rod' (the "
+                         "hypotheses have different state sizes)")
+    filt = method[:-4] if method.endswith("-rts") else method
+    _method_options(filt, gate, robust, lag, tracker_kwargs)   # fail early
+    specs = DEFAULT_HYPOTHESES if hypotheses is None else hypotheses
+    if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
+        raise ValueError(f"hypotheses must be a sequence of load specs such as "
+                         f"('point:1', 'point:2'), got {hypotheses!r}")
+    if not sensor.noise_auto:
+        sensor.require_noise("track")
+    t = _check_times(times)
+    data = sensor.check_measurements(z, frames=True)
+    if data.shape[0] != t.size:
+        raise ValueError(f"z has {data.shape[0]} frames but times has {t.size}: one frame "
+                         f"per time stamp")
+    noise_level = None
+    if sensor.noise_auto:
+        sensor, noise_level = measured_noise(sensor, t, data)
+    Z = sensor.model_measurements(data)
+    models = [sensor.model(h, axial) for h in specs]
+    largest = max(models, key=lambda m: m.n_params)
+    gate_kf = _kalman_gate(gate)
+    kind = "random_walk" if process == "auto" else str(process)
+    if kind not in ("random_walk", "constant_velocity"):
+        raise ValueError(f"process must be 'auto', 'random_walk' or 'constant_velocity', "
+                         f"got {process!r}")
+    duration = float(t[-1] - t[0]) if t.size > 1 else 1.0
+    smooth = method.endswith("-rts")
+
+    def bank_of(factors: dict[str, float], smoothed: bool) -> MultipleModelTracker:
+        procs = [_hypothesis_process(model, kind, duration, factors) for model in models]
+        return make_multiple_model_tracker(models, Z, procs, method=filt, gate=gate,
+                                           switch_rate=switch_rate, smooth=smoothed,
+                                           **tracker_kwargs)
+
+    factors: dict[str, float] = {}
+    tuning, tuned_on = None, None
+    if process_noise == "auto" and t.size > 2:
+        # tune where the set of loads holds still: a first (filter) pass with the
+        # rod-scale noise finds the hypothesis of each frame; the noise is tuned on the
+        # longest run of one hypothesis (its ends trimmed) and its factors per kind of
+        # component (locations, widths, forces) used by every hypothesis
+        # (every PASS_STRIDE-th frame: the runs only need to be found)
+        sub = np.arange(0, t.size, PASS_STRIDE)
+        first = bank_of({}, False).run(t[sub], Z[sub])
+        h, rows = _longest_run(first.diagnostics["hypothesis_index"],
+                               [m.load_model.n_loads > 0 for m in models])
+        trim = max(1, rows.size // 10)
+        rows = rows[trim:-trim]
+        rows = np.arange(sub[rows[0]], sub[rows[-1]] + 1) if rows.size else rows
+        if rows.size >= 20:
+            model = models[h]
+            choice = choose_process(model, t[rows], Z[rows], process=kind,
+                                    process_noise="auto", gate=gate_kf,
+                                    tune_frames=DEFAULT_TUNE_FRAMES
+                                    if tune_frames is None else tune_frames)
+            tuning = choice.tuning
+            ref = default_process_noise(model, kind, duration).spectral_density
+            ratio = choice.process.spectral_density[: ref.size] / ref
+            for nm, r in zip(model.names, ratio):
+                factors.setdefault(_component_kind(nm), float(r))
+            tuned_on = {"hypothesis": specs[h], "frames": (int(rows[0]), int(rows[-1]))}
+    bank = bank_of(factors, smooth)
+    trackers = bank.trackers
+    series = bank.run(t, Z)
+    diag = dict(series.diagnostics)
+    diag.update({"method": method, "tuning": tuning, "tuned_on": tuned_on,
+                 "process_factors": factors,
+                 "hypothesis_processes": {h: tr.process for h, tr in zip(bank.specs,
+                                                                          trackers)},
+                 "noise_cov": largest.noise_cov})
+    return dataclasses.replace(series, diagnostics=diag, method=method,
+                               process=None, tuning=tuning, noise=sensor.noise,
+                               noise_level=noise_level, sensor=sensor)
+
+
+def _longest_run(labels, eligible) -> tuple[int, NDArray]:
+    """The label and the frame indices of the longest run of equal labels among the
+    ``eligible`` labels (a hypothesis with loads: "none" has no noise to tune); no
+    frames when none is eligible."""
+    lab = np.asarray(labels)
+    edges = np.flatnonzero(np.diff(lab)) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [lab.size]])
+    length = np.where([eligible[int(lab[a])] for a in starts], ends - starts, -1)
+    i = int(np.argmax(length))
+    if length[i] < 0:
+        return int(lab[0]), np.zeros(0, dtype=int)
+    return int(lab[starts[i]]), np.arange(starts[i], ends[i])
