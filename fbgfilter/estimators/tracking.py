@@ -441,7 +441,13 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                                      robust=robust, lag=lag, tune_frames=tune_frames,
                                      axial=check_axial(axial) is True, **tracker_kwargs)
         Z = series.sensor.model_measurements(series.sensor.check_measurements(z, frames=True))
-        fit = track_fit(series, Z)
+        # a frame where the chosen hypothesis was (re)started — a load came or left, the
+        # change the bank models — is not a test of the model: its NIS is against the
+        # previous set of loads
+        restarted = np.asarray(series.diagnostics.get("reacquired", np.zeros(len(series))),
+                               dtype=bool)
+        fit = innovation_fit(np.where(restarted, np.nan, series.nis),
+                             np.sum(np.isfinite(Z), axis=1), ~series.rejected & ~restarted)
         cov, fcov = series.cov, series.filtered_cov
         if inflate:
             sc = inflation(fit)
