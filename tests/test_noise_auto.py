@@ -57,7 +57,9 @@ def test_intervals_from_the_measured_noise_are_calibrated(recording):
         z = clean + rng.normal(0.0, 0.03, clean.shape)
         est = fg.estimate_snapshot(sensor, z, "point:1", initial=prev)
         prev = est
-        inside += np.abs(est.mean - theta) <= 1.959963984540054 * est.std
+        # (s, fx, fy) by name: with the default axial="auto" a frame may carry p0.fz too
+        idx = [est.names.index(nm) for nm in ("p0.s", "p0.fx", "p0.fy")]
+        inside += np.abs(est.mean[idx] - theta) <= 1.959963984540054 * est.std[idx]
     coverage = inside / n
     assert np.all((0.93 <= coverage) & (coverage <= 0.97)), coverage
 

@@ -143,7 +143,10 @@ def test_point_snapshot_and_crlb_on_sparse_layouts(M, missing):
     assert np.all(sd >= np.sqrt(np.diag(fg.crlb(sensor, [TIP_LOAD]))) * (1 - 1e-9))
     rng = np.random.default_rng(3 + M)
     est = fg.estimate_snapshot(sensor, _frame(st, TIP_LOAD, rng, missing), loads="point:1")
-    err = est.mean - POINT.theta([TIP_LOAD])
+    # (s, fx, fy) by name: with the default axial="auto" the estimate may carry p0.fz
+    # (on 3-4 stations the evidence for or against it is weak: 5-40 % posterior mass)
+    idx = [est.names.index(nm) for nm in POINT.names]
+    err = est.mean[idx] - POINT.theta([TIP_LOAD])
     assert np.all(np.abs(err) < 4.0 * sd)
     assert est.diagnostics["n_valid"] == 2 * (M - (missing is not None))
 

@@ -62,6 +62,7 @@ from ..rod import ConvergenceError
 from .snapshot_problem import Problem, weak_prior_information
 
 __all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES",
+           "AXIAL_DECISIVE_LOG_BF", "AXIAL_ROWS_PER_PARAMETER", "axial_unsupported_reason",
            "axial_variants", "check_axial", "score_test", "choose_axial_variant",
            "choose_axial_recording", "informative_frames", "posterior_probabilities"]
 
@@ -79,6 +80,28 @@ AXIAL_SCREEN_LOG_BF = -3.0
 AXIAL_PREDICTION_SLACK = 0.5
 #: frames of a recording compared by ``track(..., axial="auto")``
 AXIAL_FRAMES = 8
+#: an axial variant is chosen over its base only when its log Bayes factor exceeds this
+#: (Jeffreys' "strong" evidence, a factor of 10). On 3-4 gratings under a transverse load
+#: fz is weakly determined, its Laplace evidence pays almost no Occam factor and noise
+#: alone gives it log Bayes factors of 1-1.5 against the base in a few frames of ten;
+#: a real axial force scores in the tens to thousands (tests/test_axial.py). With
+#: weaker evidence the simpler model is kept; the posterior probabilities are reported
+#: as they are
+AXIAL_DECISIVE_LOG_BF = float(np.log(10.0))
+#: axial variants are compared only on frames with at least this many valid rows per
+#: parameter of the variant: on fewer (e.g. 3 gratings, 6 rows, for "pointz:1") a tip
+#: load with a large axial force and a larger transverse one mimics a transverse load
+#: and the Laplace evidence, at the location's bound, cannot tell them apart
+AXIAL_ROWS_PER_PARAMETER = 2
+
+
+def axial_unsupported_reason(n_params: int, n_valid: int) -> str | None:
+    """Why a frame with ``n_valid`` rows cannot compare an axial variant of
+    ``n_params`` parameters (None when it can)."""
+    if AXIAL_ROWS_PER_PARAMETER * n_params > n_valid:
+        return (f"axial variant not compared: {n_valid} valid rows for {n_params} "
+                f"parameters (fewer than {AXIAL_ROWS_PER_PARAMETER} per parameter)")
+    return None
 
 
 @dataclass(frozen=True)
@@ -303,6 +326,8 @@ def choose_axial_variant(base: Estimate, prob_full: Problem, *,
     probs = posterior_probabilities(scores, rejected)
     fitted_scores = {lm0.spec: z0, **{e.load_model.spec: _score(e, criterion) for e in fits}}
     chosen_spec = max(fitted_scores, key=fitted_scores.get)
+    if fitted_scores[chosen_spec] - z0 < AXIAL_DECISIVE_LOG_BF:
+        chosen_spec = lm0.spec  # not decisive: keep the simpler model
     chosen = base if chosen_spec == lm0.spec else \
         next(e for e in fits if e.load_model.spec == chosen_spec)
     choice = AxialChoice(chosen_spec, lm0.spec, chosen_spec != lm0.spec, scores, probs,
@@ -343,6 +368,8 @@ def choose_axial_recording(frames: NDArray[np.int64],
     if not used:
         return AxialChoice(base.spec, base.spec, False, {}, {}, (), (), ())
     spec = max(total, key=total.get)
+    if total[spec] - total[base.spec] < AXIAL_DECISIVE_LOG_BF:
+        spec = base.spec  # not decisive: keep the simpler model
     return AxialChoice(spec, base.spec, spec != base.spec, total,
                        posterior_probabilities(total),
                        tuple(s for s in total if s != base.spec), (), tuple(used))

@@ -52,7 +52,8 @@ from ..misfit import goodness_of_fit, inflation, warn_misfit
 from ..rod import DistributedLoad, ElasticRangeError, PointLoad, Rod, SolverOptions
 from ..sensor import Sensor, sensor_first
 from ._frames import converted_cov, curvature_frame
-from .axial import (AxialChoice, axial_variants, check_axial, choose_axial_variant,
+from .axial import (AXIAL_DECISIVE_LOG_BF, AxialChoice, axial_unsupported_reason,
+                    axial_variants, check_axial, choose_axial_variant,
                     posterior_probabilities)
 from .hypotheses import Hypothesis, estimate_auto
 from .snapshot_posterior import make_estimate, log_evidence, robust_inverse
@@ -425,9 +426,11 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                                         "solver": solver})
 
         base = fit_fixed(spec, _warm_base(initial, lm))
-        if axial != "auto" or lm.n_plain == 0 or \
-                lm.with_axial(lm.n_point).n_params > data.n_valid:
+        if axial != "auto" or lm.n_plain == 0:
             return inflated(base, inflate)
+        why = axial_unsupported_reason(lm.with_axial(lm.n_point).n_params, data.n_valid)
+        if why is not None:
+            return inflated(_with_diagnostics(base, axial_skipped=why), inflate)
         full = runner.problem(lm.with_axial(lm.n_point).spec)
         chosen, choice, _ = choose_axial_variant(
             base, full, force_scale=force_scale, criterion=criterion,
@@ -505,7 +508,7 @@ def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
     for h in hyps:
         lm = h.estimate.load_model
         full = lm.with_axial(lm.n_point)
-        if lm.n_plain == 0 or full.n_params > data.n_valid:
+        if lm.n_plain == 0 or axial_unsupported_reason(full.n_params, data.n_valid):
             continue
 
         def fit_variant(spec: str, th) -> Estimate:
@@ -543,7 +546,10 @@ def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
         Hypothesis(s, e.load_model.n_params, float(e.diagnostics["log_evidence"]),
                    float(e.diagnostics["bic"]), float(pk), e)
         for s, e, pk in zip(specs, all_est, p))
-    k = int(np.argmax(p))
+    # an axial variant wins only by a decisive margin over its base (AXIAL_DECISIVE_LOG_BF)
+    axial_extra = np.array([e.load_model.n_axial for e in all_est]) > 0
+    axial_extra[: len(hyps)] = False
+    k = int(np.argmax(z - AXIAL_DECISIVE_LOG_BF * axial_extra))
     chosen = all_est[k]
     for h in hyps:
         scores.setdefault(h.spec, score(h.estimate))
@@ -554,7 +560,8 @@ def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
                          tuple(rejected))
     diag = dict(est.diagnostics) if k < len(hyps) else dict(chosen.diagnostics)
     if k >= len(hyps):
-        for key in ("criterion", "skipped_hypotheses", "refit", "nfev_total"):
+        for key in ("criterion", "skipped_hypotheses", "skipped_reasons", "refit",
+                    "nfev_total"):
             if key in est.diagnostics:
                 diag[key] = est.diagnostics[key]
     diag.update({"hypotheses": hyps_out, "probabilities": dict(zip(specs, map(float, p))),
