@@ -418,12 +418,8 @@ def _fit_frame(rod: Rod, stations: NDArray[np.float64], options: SolverOptions,
                 fit, refit = runner.escape(prob, runner.finish(prob, fit)), False
             else:
                 fit, refit = runner.fit(prob, warm, warm_check)
-            fit, modes = runner.explore(prob, fit, force_scale)
-            logz, bic, _ = log_evidence(prob, fit, force_scale)
-            return make_estimate(prob, fit, time=time, force_scale=force_scale,
-                                 modes=modes,
-                                 extra={"log_evidence": logz, "bic": bic, "refit": refit,
-                                        "solver": solver})
+            return _explored_estimate(runner, prob, fit, refit, force_scale=force_scale,
+                                      solver=solver, time=time)
 
         base = fit_fixed(spec, _warm_base(initial, lm))
         if axial != "auto" or lm.n_plain == 0:
@@ -485,6 +481,17 @@ def _warm_base(initial, lm: LoadModel):
     return None
 
 
+def _explored_estimate(runner: Runner, prob, fit, refit: bool, *, force_scale: float,
+                       solver: str, time) -> Estimate:
+    """The Estimate of a fitted hypothesis after exploring its other optima, with its
+    Laplace evidence and BIC."""
+    fit, modes = runner.explore(prob, fit, force_scale)
+    logz, bic, _ = log_evidence(prob, fit, force_scale)
+    return make_estimate(prob, fit, time=time, force_scale=force_scale, modes=modes,
+                         extra={"log_evidence": logz, "bic": bic, "refit": refit,
+                                "solver": solver})
+
+
 def _with_diagnostics(est: Estimate, **extra: Any) -> Estimate:
     diag = dict(est.diagnostics)
     diag.update(extra)
@@ -521,12 +528,8 @@ def _auto_with_axial_variants(runner: Runner, data, est: Estimate, *, initial,
                 fit = runner.race(prob, [th] + cold[0], ["axial:score"] + cold[1], None,
                                   RACE_ITERATIONS)
                 fit, refit = runner.escape(prob, runner.finish(prob, fit)), False
-            fit, modes = runner.explore(prob, fit, force_scale)
-            logz, bic, _ = log_evidence(prob, fit, force_scale)
-            return make_estimate(prob, fit, time=time, force_scale=force_scale,
-                                 modes=modes,
-                                 extra={"log_evidence": logz, "bic": bic, "refit": refit,
-                                        "solver": solver})
+            return _explored_estimate(runner, prob, fit, refit, force_scale=force_scale,
+                                      solver=solver, time=time)
 
         _, choice, fitted = choose_axial_variant(
             h.estimate, runner.problem(full.spec), fit_variant=fit_variant,

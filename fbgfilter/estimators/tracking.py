@@ -448,12 +448,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                                dtype=bool)
         fit = innovation_fit(np.where(restarted, np.nan, series.nis),
                              np.sum(np.isfinite(Z), axis=1), ~series.rejected & ~restarted)
-        cov, fcov = series.cov, series.filtered_cov
-        if inflate:
-            sc = inflation(fit)
-            fit = dataclasses.replace(fit, scale=sc)
-            cov = cov * sc
-            fcov = None if fcov is None else fcov * sc
+        fit, cov, fcov = _inflated(fit, series.cov, series.filtered_cov, inflate)
         warn_misfit(fit, f"track ({series.method}, loads='auto')", stacklevel=3)
         return dataclasses.replace(series, cov=cov, filtered_cov=fcov, fit=fit)
     method = _check_method(method)
@@ -507,12 +502,7 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                  "tuning_passes": choice.n_evaluations, "model": model,
                  "beyond_elastic_range": beyond})
     fit = track_fit(series, Z, int(beyond.sum()))
-    cov, fcov = series.cov, series.filtered_cov
-    if inflate:
-        s = inflation(fit)
-        fit = dataclasses.replace(fit, scale=s)
-        cov = cov * s
-        fcov = None if fcov is None else fcov * s
+    fit, cov, fcov = _inflated(fit, series.cov, series.filtered_cov, inflate)
     if axial_choice is not False:
         diag["axial"] = axial_choice
     # stacklevel: warn_misfit, here, the sensor_first wrapper, the caller
@@ -526,6 +516,17 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
                           filtered_cov=fcov, noise=sensor.noise,
                           noise_level=noise_level, fit=fit,
                           sensor=sensor)
+
+
+def _inflated(fit: GoodnessOfFit, cov: NDArray[np.float64], fcov: NDArray[np.float64] | None,
+              inflate: bool):
+    """(fit, cov, filtered cov), the covariances scaled by the run's χ²/dof when
+    ``inflate`` (the factor recorded as ``fit.scale``)."""
+    if not inflate:
+        return fit, cov, fcov
+    s = inflation(fit)
+    return (dataclasses.replace(fit, scale=s), cov * s,
+            None if fcov is None else fcov * s)
 
 
 def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: int = 0
