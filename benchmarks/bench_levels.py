@@ -33,7 +33,8 @@ def main() -> None:
     T = args.frames
     recs = {lvl: simulate_scenario("moving-contact", rng=np.random.default_rng(1), frames=T,
                                    level=lvl) for lvl in ("curvature", "wavelength")}
-    procs = {lvl: fg.track(r.sensor, r.times, r.data, loads="point:1", method="ekf").process
+    procs = {lvl: fg.track(r.sensor, r.times, r.data, loads="point:1", method="ekf",
+                           axial=False).process
              for lvl, r in recs.items()}
     configs = [("curvature", "curvature", True), ("wavelength, reduced", "wavelength", True),
                ("wavelength, full rows", "wavelength", False)]
@@ -45,7 +46,7 @@ def main() -> None:
             for method in ("ekf", "ukf"):
                 t0 = time.perf_counter()
                 fg.track(rec.sensor, rec.times, rec.data, loads="point:1", method=method,
-                         process=procs[lvl])
+                         process=procs[lvl], axial=False)
                 times.setdefault((name, method), []).append((time.perf_counter() - t0) / T)
     EKFTracker.reduce_readout = UKFTracker.reduce_readout = True
     print(f"fg.track, fixed process, one point load, {T} frames, median of {args.runs}")
