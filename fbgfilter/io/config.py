@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
@@ -29,7 +28,7 @@ from ..loads import LoadModel, parse_load_spec
 from ..needle import read_needle_json
 from ..rod import DEFAULT_STRAIN_LIMIT, Rod
 from ..sensor import Sensor
-from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt
+from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, ConfigError, _fmt, read_toml
 from .instrument_sections import (PeakMap, calibration_lines, noise_lines, peaks_lines,
                                   read_calibration_tables, read_noise_values,
                                   read_peaks_table)
@@ -506,14 +505,7 @@ def load_config(path: PathType) -> Config:
         The file cannot be read.
     """
     p = str(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        doc = tomllib.loads(raw.decode("utf-8-sig"))
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: not a UTF-8 text file ({err.reason})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: not valid TOML: {err}") from None
+    doc = read_toml(p)
     return _config_from_dict(doc, p)
 
 
@@ -642,14 +634,7 @@ def read_instrument_file(path: PathType) -> InstrumentParts:
     if Path(p).suffix.lower() == ".json":
         sensor = read_needle_json(p)
         return InstrumentParts(sensor)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        doc = tomllib.loads(raw.decode("utf-8-sig"))
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: not a UTF-8 text file ({err.reason})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: not valid TOML: {err}") from None
+    doc = read_toml(p)
     if "instrument" in doc or "estimation" in doc:
         # a configuration: the instrument it points at or embeds ([estimation] is not
         # part of the instrument)

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..recording import Recording
 from ..sensor import Sensor
-from ._common import WAVELENGTH_RANGE_NM, FileFormatError, _fmt, _list
+from ._common import WAVELENGTH_RANGE_NM, FileFormatError, _fmt, _list, read_text
 from .config import read_instrument_file
 from .instrument_sections import PeakMap
 
@@ -160,12 +160,7 @@ def read_peak_log(path: PathType, instrument: Any, *, peak_map: PeakMap | None =
                          "give reference= (M, C) nm, e.g. the mean of an unloaded stretch, "
                          "or add reference_nm to its [[calibration.station]] tables")
     p = str(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise FileFormatError(f"{p}: not a UTF-8 text file ({err.reason})") from None
+    text = read_text(p)
     if "\r" in text:
         text = text.replace("\r\n", "\n").replace("\r", "\n")
     # header: the first line that is neither blank nor a comment

@@ -24,7 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 from ..recording import Recording
 from ..sensor import Sensor
 from .._validate import check_times as _check_times
-from ._common import CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, FileFormatError, _fmt, _list
+from ._common import (CURVATURE_LIMIT, WAVELENGTH_RANGE_NM, FileFormatError, _fmt, _list,
+                      read_text)
 
 __all__ = ["RecordingColumns", "classify_columns", "read_recording", "write_recording"]
 
@@ -43,12 +44,7 @@ def _read_table(path: PathType, what: str) -> tuple[list[str], list[list[str]], 
     the header has none and has ';' or tabs.
     """
     p = str(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise FileFormatError(f"{p}: not a UTF-8 text file ({err.reason})") from None
+    text = read_text(p)
     lines = text.splitlines()
     content = [(i + 1, ln) for i, ln in enumerate(lines)
                if ln.strip() and not ln.lstrip().startswith("#")]
