@@ -147,6 +147,40 @@ def test_oblique_load_on_an_independent_scipy_elastica():
             assert limit == 0.01 * F
 
 
+def test_oblique_load_in_tension_tracked_with_the_defaults():
+    """The issue's target "force ≤ 1 % of its magnitude, location ≤ 1 mm" at the
+    direction cosine +0.6 (tension), where one frame cannot reach it (its Cramér–Rao
+    bound is 1.16 %): a held contact recorded for 0.5 s at 100 Hz, frames from the
+    independent scipy elastica (tests/analytic.py) plus noise, tracked by ``fg.track``
+    with every default (process chosen and tuned, axial="auto"). The axial variant is
+    chosen for the recording and the RMS 3-D force error over the frames after the
+    first 0.1 s is ≤ 1 % of the magnitude, the location ≤ 1 mm; the 95 % intervals of
+    the last frame contain the truth in every component (3-σ check of the scale: the
+    errors are at most 3 reported σ)."""
+    s, F, cosine = 0.185, 0.3, 0.6
+    f = _oblique(F, cosine)
+    u2 = an.inclined_point_load_curvature(DEFAULT_STATIONS, s, f[0], f[2], ROD.EI)
+    exact = np.column_stack([np.zeros_like(u2), u2])
+    T = 50
+    times = np.arange(T) / 100.0
+    rng = np.random.default_rng(5)
+    z = exact[None] + SIGMA * rng.standard_normal((T, *exact.shape))
+    series = fg.track(SENSOR, times, z, loads="point:1")
+    assert series.load_model.spec == "pointz:1"
+    truth = np.array([s, *f])
+    d = series.theta[10:] - truth
+    f_rms = float(np.sqrt(np.mean(np.sum(d[:, 1:] ** 2, axis=1))))
+    s_rms = float(np.sqrt(np.mean(d[:, 0] ** 2)))
+    crlb_one = float(np.sqrt(np.trace(fg.crlb(SENSOR, theta=truth,
+                                              load_model=AXIAL)[1:, 1:])))
+    assert crlb_one > 0.01 * F                  # one frame cannot reach the target
+    assert f_rms <= 0.01 * F, (f_rms, crlb_one)
+    assert s_rms <= 1e-3, s_rms
+    last = series[T - 1]
+    assert np.all(np.abs(last.mean - truth) <= 3.0 * last.std), (last.mean - truth,
+                                                                   last.std)
+
+
 def test_without_axial_the_same_frame_is_wrong_and_implausible():
     """The motivation: the model without the axial force misses by centimetres."""
     s, F = 0.185, 0.3
