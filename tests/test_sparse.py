@@ -240,3 +240,45 @@ def test_track_with_two_stations_throughout(method, options):
     lim = np.sqrt(np.diag(fg.crlb(reduced, [fg.PointLoad(0.18, (0.06, -0.04, 0.0))])))
     rmse = np.sqrt(np.mean((series.theta - truth) ** 2, axis=0))
     assert np.all(rmse < 1.5 * lim), (rmse, lim)
+
+
+@pytest.mark.parametrize("M", [3, 4])
+def test_smoother_location_is_not_pulled_to_the_middle(M):
+    """The batch factor graph on a sparse layout with a tip-region load: its weak
+    location prior (uniform over the rod) is added only to frames whose location is
+    unobserved. On every frame it pulled the location towards the middle of the rod
+    by (σ₁ / (L/√12))² of its offset — 2–3 mm on 3 gratings — and added rows the fit
+    did not count: measured before the change (4 seeded recordings) a mean
+    standardised location error of −1.45 (M = 3) and −1.77 (M = 4), 95 % coverage of
+    the location 0.63 / 0.59, and fit p-values of 0 (a false misfit warning); after:
+    −0.10 / −0.39, 0.98 / 0.97, p 0.28–0.77. Three recordings (frames of one track are
+    correlated, so the bounds are loose: no coverage claim is made here)."""
+    z_loc, cover = [], []
+    for seed in range(3):
+        sensor, times, z, truth = _recording(M, np.random.default_rng(100 + seed))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # a tuning factor at its bound
+            series = fg.track(sensor, times, z, method="smoother", axial=False)
+        sd = np.sqrt(np.array([np.diag(c)[:3] for c in series.cov]))
+        e = (series.theta - truth) / sd
+        z_loc.append(e[:, 0])
+        cover.append(np.mean(np.abs(e) < 1.96, axis=0))
+        assert series.fit.p_value > 1e-3, series.fit       # no false misfit
+        assert series.diagnostics["location_prior_rows"] == 0   # the load is always seen
+    assert abs(np.mean(np.concatenate(z_loc))) < 0.8, np.mean(np.concatenate(z_loc))
+    assert np.all(np.mean(cover, axis=0) > 0.85), cover
+
+
+def test_location_prior_only_where_the_location_is_unobserved():
+    """``needs_location_prior``: a location known to 5 mm does not get the prior; one
+    known to no better than a third of the prior's σ (L/√12) does."""
+    from fbgfilter.estimators.graph import LOCATION_PRIOR_FRACTION, _GraphProblem
+    model = fg.Sensor(ROD, LAYOUTS[4], noise_std=SIGMA).model("point:1", False)
+    proc = fg.ProcessModel("random_walk", np.ones(3))
+    p = _GraphProblem(model, proc, np.array([0.1, 0.0, 0.0]), np.eye(3), None)
+    sd_prior = ROD.length / np.sqrt(12.0)
+    assert not p.needs_location_prior(np.diag([5e-3 ** 2, 1.0, 1.0]))
+    assert p.needs_location_prior(np.diag([(1.01 * LOCATION_PRIOR_FRACTION * sd_prior) ** 2,
+                                           1e-6, 1e-6]))
+    assert not p.needs_location_prior(np.diag([(0.99 * LOCATION_PRIOR_FRACTION
+                                                * sd_prior) ** 2, 1.0, 1.0]))

@@ -106,6 +106,13 @@ LOST_FRAMES = DEFAULT_MAX_REJECTIONS
 DOWNWEIGHT = 0.25
 
 
+#: a frame gets the weak location prior (``_GraphProblem.location_factor``) when a
+#: load's filtered location σ exceeds this fraction of the prior's σ (L/√12): there the
+#: prior carries at least 1/9 of the location's information, elsewhere it would only
+#: bias an observed location towards the middle of the rod
+LOCATION_PRIOR_FRACTION = 1.0 / 3.0
+
+
 def robust_threshold(robust: float | bool | None) -> float | None:
     """The Huber threshold of a factor graph from its ``robust`` option.
 
@@ -354,6 +361,16 @@ class _GraphProblem:
         return gtsam.PriorFactorVector(_key(0), self.prior_mean,
                                        gtsam.noiseModel.Gaussian.Covariance(self.prior_cov))
 
+    def needs_location_prior(self, P: NDArray[np.float64]) -> bool:
+        """Whether a frame whose filtered covariance is P (n_state, n_state) gets the
+        weak location prior of :meth:`location_factor`: where some load's location is
+        known to no better than ``LOCATION_PRIOR_FRACTION`` of the prior's own standard
+        deviation (its force is too small to locate it)."""
+        if self._loc.size == 0:
+            return False
+        sd = np.sqrt(np.maximum(np.diag(P)[self._loc], 0.0))
+        return bool(np.any(~np.isfinite(sd) | (sd > LOCATION_PRIOR_FRACTION * self._loc_std)))
+
     def location_factor(self, k: int) -> gtsam.NonlinearFactor | None:
         """A weak prior on frame k's load locations: the mean and standard deviation of
         a location uniform over the rod (L/2, L/√12), or None without locations.
@@ -361,8 +378,12 @@ class _GraphProblem:
         While a load's force is zero its location is unobservable and, with a tuned
         (loose) process noise, free to drift to the base, where the measurement's
         Jacobian vanishes: the track could not come back when the load reappears. The
-        prior holds it near the middle of the rod instead; where the location is
-        observed it weighs (σ / (L/√12))² ≈ 1e-4 of one frame's information."""
+        prior holds it near the middle of the rod instead. It is added only to frames
+        where the location is that poorly known (:meth:`needs_location_prior`, decided
+        on the filtered covariance): on every frame it would pull an observed location
+        towards the middle by (σ₁ / (L/√12))² of its offset, σ₁ one frame's location
+        σ (2–3 mm on a 3-grating needle with a tip load, several reported σ of the
+        smoothed track), and add rows the fit's χ² does not expect."""
         if self._loc.size == 0:
             return None
         A = np.zeros((self._loc.size, self.n_state))
@@ -644,7 +665,8 @@ class GraphSmoother:
                     x, P = xp[k], Pp[k]
             xf[k], Pf[k] = x, P
         xs, _ = rts_smooth(xf, Pf, xp, Pp, Fs)
-        return p.clip_mean(xs), off, gated
+        prior = np.array([p.needs_location_prior(Pf[k]) for k in range(T)], dtype=bool)
+        return p.clip_mean(xs), off, gated, prior
 
     def run(self, times: ArrayLike, measurements: ArrayLike,
             initial: ArrayLike | None = None) -> EstimateSeries:
@@ -680,17 +702,18 @@ class GraphSmoother:
         start = _time.perf_counter()
         ev = _Evaluator(p.model, p.lo, p.hi, batch=True)
         if initial is None:
-            x0, off, gated = self._initial_trajectory(ev, t, Z)
+            x0, off, gated, loc_prior = self._initial_trajectory(ev, t, Z)
         else:
             x0 = _finite_array("initial", initial, (T, p.n_state))
             off, gated = np.zeros(T, bool), np.zeros(T, bool)
+            loc_prior = np.ones(T, bool)   # no filtered pass to tell where it is needed
         graph = gtsam.NonlinearFactorGraph()
         graph.add(p.prior_factor())
         meas: dict[int, tuple] = {}
         for k in range(T):
             if k:
                 graph.add(p.process_factor(k, t[k] - t[k - 1]))
-            lf = p.location_factor(k)
+            lf = p.location_factor(k) if loc_prior[k] else None
             if lf is not None:
                 graph.add(lf)
             mf = None if gated[k] else p.measurement_factor(ev, k, Z[k], robust=not off[k])
@@ -724,6 +747,7 @@ class GraphSmoother:
                        "robust": p.robust, "downweighted": int(down.sum()),
                        "downweighted_rows": down, "robust_off": off, "gated": gated,
                        "initial_error": float(initial_error), "final_error": float(final_error),
+                       "location_prior_rows": int(loc_prior.sum()) * int(p._loc.size),
                        "n_evaluations": ev.n_evaluations, "robust_weight": weight,
                        "seconds": _time.perf_counter() - start,
                        "seconds_initial": t_init - start, "seconds_optimize": t_lm - t_init,
@@ -856,9 +880,6 @@ class _IncrementalTracker:
             x_pred, P_pred = predict(self._x, self._P, p.process.transition(dt),
                                      p.process.noise(dt))
             graph.add(p.process_factor(k, dt))
-        lf = p.location_factor(k)
-        if lf is not None:
-            graph.add(lf)
         nis = loglik = np.nan
         inn = p.innovation(self._ev, k, zv, x_pred, P_pred)  # caches h, H at the prediction
         mf = None
@@ -866,7 +887,9 @@ class _IncrementalTracker:
         # one iSAM2 update normally suffices
         args = (self._ev, k, zv, x_pred, P_pred, self.relinearize_threshold,
                 self.max_relinearizations + 1)
-        x_lin, x_upd, _ = p.iterated_update(*args)
+        x_lin, x_upd, P_upd = p.iterated_update(*args)
+        if p.needs_location_prior(P_upd):
+            graph.add(p.location_factor(k))
         robust, gated = True, False
         if np.any(np.isfinite(zv)):
             self._disagreeing = self._disagreeing + 1 if p.disagrees(self._ev, k, zv, x_upd) else 0

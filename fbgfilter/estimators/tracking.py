@@ -539,8 +539,8 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     failed (diagnostics "solver_failed") count as fits that did not converge. The batch "smoother" has
     none: its χ² is twice its final cost (whitened measurement, process and prior rows;
     with the Huber loss at most the Gaussian χ², so the test is conservative) on as many
-    dof as it has measurement rows in the frames it did not gate (the process and
-    prior rows are as many as its unknowns).
+    dof as it has measurement rows in the frames it did not gate, plus its weak location
+    prior's rows (the process and prior rows are as many as its unknowns).
     """
     rows = np.sum(np.isfinite(Z), axis=1)
     diag = series.diagnostics
@@ -562,7 +562,9 @@ def track_fit(series: EstimateSeries, Z: NDArray[np.float64], beyond_elastic: in
     gated = np.asarray(diag.get("gated", np.zeros(rows.size, bool)), bool)
     use = (rows > 0) & ~gated
     chi2 = 2.0 * float(diag.get("final_error", np.nan))
-    dof = int(rows[use].sum())
+    # the weak location prior's rows (frames whose location is unobserved) are rows of
+    # the cost beyond the measurement rows
+    dof = int(rows[use].sum()) + int(diag.get("location_prior_rows", 0))
     p = float(chdtrc(dof, chi2)) if dof > 0 and np.isfinite(chi2) else float("nan")
     # no per-frame statistic: no count of implausible frames
     return GoodnessOfFit(chi2, dof, p, converged, int(use.sum()), 0, int(not converged),
