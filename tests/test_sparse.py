@@ -282,3 +282,48 @@ def test_location_prior_only_where_the_location_is_unobserved():
                                            1e-6, 1e-6]))
     assert not p.needs_location_prior(np.diag([(0.99 * LOCATION_PRIOR_FRACTION
                                                 * sd_prior) ** 2, 1.0, 1.0]))
+
+
+# --------------------------------------------------- the axial force on sparse layouts
+def test_axial_auto_does_not_invent_an_axial_force_on_four_gratings():
+    """A transverse tip-region load on the 4-grating needle, one frame each, the default
+    axial="auto": the axial variant must not be chosen. With the evidence alone it was
+    in 11 of 300 seeded frames (3.7 %: tensions of 1–3 N, |fz| / σ 1.4–2.9, transverse
+    forces 2–3 × too large, by log Bayes factors just above ln 10); with the Wald test
+    of ``AXIAL_MIN_SIGNIFICANCE`` 1 of 300. 100 independent frames here; at most 2
+    allowed (at 3.7 % the expected count is 3.7)."""
+    rng = np.random.default_rng(0)
+    sensor = fg.Sensor(ROD, LAYOUTS[4], noise_std=SIGMA)
+    chosen = 0
+    for _ in range(100):
+        a, f = rng.uniform(0, 2 * np.pi), rng.uniform(0.03, 0.2)
+        load = fg.PointLoad(rng.uniform(0.15, 0.2), (f * np.cos(a), f * np.sin(a), 0.0))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            est = fg.estimate_snapshot(sensor, _frame(LAYOUTS[4], load, rng), "point:1")
+        chosen += est.load_model.spec != "point:1"
+    assert chosen <= 2, chosen
+
+
+def test_axial_variant_beyond_buckling_is_rejected():
+    """A recording of a transverse tip-region load on 4 gratings (one lost half-way)
+    where one of the 8 frames of the recording's axial decision fits a buckled branch
+    (fz = −0.96 N, 1.5 × the buckling load of the column, fx, fy ≈ 0 ± 0.1 mN, log
+    Bayes factor +320): the variant is rejected, the plain model tracked."""
+    from fbgfilter.estimators.axial import AXIAL_BUCKLING_FRACTION, beyond_buckling
+    sensor, times, z, truth = _recording(4, np.random.default_rng(101))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        series = fg.track(sensor, times, z, method="ekf")
+    assert series.load_model.spec == "point:1", series.diagnostics["axial"]
+    assert "pointz:1" in series.diagnostics["axial"].fitted
+    # the criterion itself: the clamped column up to s buckles at π² EI / (4 s²)
+    lm = fg.LoadModel(ROD.length, 1, 0, axial=True)
+    s = 0.18
+    p_cr = np.pi ** 2 * ROD.EI / (4 * s ** 2)
+    for fz, beyond in ((-0.95 * AXIAL_BUCKLING_FRACTION * p_cr, False),
+                       (-1.01 * AXIAL_BUCKLING_FRACTION * p_cr, True),
+                       (+3.0 * p_cr, False)):                    # tension never buckles
+        est = fg.Estimate(np.array([s, 0.05, 0.0, fz]), np.eye(4) * 1e-6,
+                          lm.names, lm)
+        assert beyond_buckling(est, ROD) is beyond, fz

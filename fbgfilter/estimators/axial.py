@@ -35,7 +35,12 @@ axial="auto")`` for a fixed spec and for every hypothesis of ``loads="auto"``):
    p-value ≥ ``AXIAL_P_VALUE``): an axial force that does not make the model fit the
    frame is absorbing something else (gross errors, a load the spec lacks) and would be
    a confident wrong value, so such a variant is "rejected" and the misfit stays the
-   base's to report.
+   base's to report. So is one that compresses a load to near its Euler buckling load
+   (:func:`beyond_buckling`: the equilibrium is not unique there and the Laplace
+   evidence diverges), and a variant is chosen only when the axial forces it adds are
+   significant in its own posterior (|fz| / σ ≥ ``AXIAL_MIN_SIGNIFICANCE``): the
+   Laplace evidence of a weakly identified fz (3–4 gratings) is not to be trusted
+   alone.
 
 A recording (:func:`choose_axial_recording`, used by ``track(..., axial="auto")``)
 decides once: the same per-frame comparison on a few informative frames spread over the
@@ -51,7 +56,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import combinations
 from math import lgamma
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,8 +66,8 @@ from ..loads import LoadModel
 from ..rod import ConvergenceError
 from .snapshot_problem import Problem, weak_prior_information
 
-__all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES",
-           "AXIAL_DECISIVE_LOG_BF", "AXIAL_ROWS_PER_PARAMETER", "axial_unsupported_reason",
+__all__ = ["AxialChoice", "AXIAL_BUCKLING_FRACTION", "AXIAL_MIN_SIGNIFICANCE", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF",
+           "AXIAL_FRAMES", "AXIAL_DECISIVE_LOG_BF", "AXIAL_ROWS_PER_PARAMETER", "axial_unsupported_reason",
            "axial_variants", "check_axial", "score_test", "choose_axial_variant",
            "choose_axial_recording", "informative_frames", "posterior_probabilities"]
 
@@ -70,6 +75,15 @@ __all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES"
 #: whatever the score test predicts (the linearisation at a fit that does not fit the
 #: data is not to be trusted)
 AXIAL_P_VALUE = 1e-3
+#: a fitted axial variant that compresses a point load to this fraction of the Euler
+#: buckling load of the clamped column up to it is rejected (:func:`beyond_buckling`)
+AXIAL_BUCKLING_FRACTION = 0.9
+#: an axial variant is chosen only when each axial force it adds is at least this many
+#: of its own σ from zero (a Wald test beside the evidence): on a 4-grating needle
+#: with a transverse tip load, 3.7 % of 300 frames otherwise "found" a tension of
+#: 1–3 N (|fz| / σ 1.4–2.9) by a Laplace log Bayes factor just above ln 10 — the
+#: posterior of a weakly identified fz is far from Gaussian there
+AXIAL_MIN_SIGNIFICANCE = 3.0
 #: a variant whose predicted log Bayes factor against the base is below this (posterior
 #: probability below ~5 %) is not fitted when the base fits
 AXIAL_SCREEN_LOG_BF = -3.0
@@ -130,6 +144,10 @@ class AxialChoice:
         ``AXIAL_P_VALUE``): never chosen.
     frames : tuple of int
         For a recording: the frames compared (empty for one frame).
+    insignificant : tuple of str
+        Fitted variants that fit but whose added axial forces are within
+        ``AXIAL_MIN_SIGNIFICANCE`` of their own σ from zero: never chosen, whatever their
+        evidence (their probabilities are the evidence's).
     """
 
     spec: str
@@ -140,6 +158,7 @@ class AxialChoice:
     fitted: tuple[str, ...] = ()
     rejected: tuple[str, ...] = ()
     frames: tuple[int, ...] = ()
+    insignificant: tuple[str, ...] = ()
 
 
 def check_axial(axial) -> bool | str:
@@ -321,8 +340,11 @@ def choose_axial_variant(base: Estimate, prob_full: Problem, *,
             scores[s] = _score(est, criterion)
         elif s in pred:
             scores[s] = z0 + pred[s][0]
-    fits = [e for e in fitted if _fits(e)]
-    rejected = tuple(e.load_model.spec for e in fitted if not _fits(e))
+    rod = prob_full.model.rod
+    valid = [e for e in fitted if _fits(e) and not beyond_buckling(e, rod)]
+    rejected = tuple(e.load_model.spec for e in fitted if e not in valid)
+    fits = [e for e in valid if axial_significance(e, lm0) >= AXIAL_MIN_SIGNIFICANCE]
+    insignificant = tuple(e.load_model.spec for e in valid if e not in fits)
     probs = posterior_probabilities(scores, rejected)
     fitted_scores = {lm0.spec: z0, **{e.load_model.spec: _score(e, criterion) for e in fits}}
     chosen_spec = max(fitted_scores, key=fitted_scores.get)
@@ -331,8 +353,51 @@ def choose_axial_variant(base: Estimate, prob_full: Problem, *,
     chosen = base if chosen_spec == lm0.spec else \
         next(e for e in fits if e.load_model.spec == chosen_spec)
     choice = AxialChoice(chosen_spec, lm0.spec, chosen_spec != lm0.spec, scores, probs,
-                         tuple(e.load_model.spec for e in fitted), rejected)
+                         tuple(e.load_model.spec for e in fitted), rejected,
+                         insignificant=insignificant)
     return chosen, choice, fits
+
+
+def axial_significance(est: Estimate, base: LoadModel) -> float:
+    """How far from zero, in its own σ, the weakest of the axial forces a variant adds
+    to its base is: the k-th largest |fz| / σ_fz of the variant, k the number of axial
+    point loads it adds (inf when it adds none)."""
+    lm = est.load_model
+    k = lm.n_axial - base.n_axial
+    if k <= 0:
+        return float("inf")
+    th = np.asarray(est.mean, dtype=float)
+    sd = np.sqrt(np.maximum(np.diag(np.asarray(est.cov, dtype=float)), 0.0))
+    z = sorted((abs(th[b.axial]) / sd[b.axial] if sd[b.axial] > 0 else np.inf
+                for b in lm.point_blocks if b.axial is not None), reverse=True)
+    return float(z[k - 1]) if len(z) >= k else 0.0
+
+
+def beyond_buckling(est: Estimate, rod: Any) -> bool:
+    """Does a fitted variant compress a point load to ``AXIAL_BUCKLING_FRACTION`` or
+    more of the Euler buckling load of the clamped column up to it, π² EI / (4 s²)?
+
+    The compression at a point load at s is −Σ fz of the axial point loads at or
+    beyond s (fz < 0 pushes towards the base, docs/conventions.md). Near and beyond
+    buckling the rod's equilibrium is not unique: a buckled branch with almost no
+    transverse force explains a bent rod, the curvature's sensitivity to the
+    transverse force diverges and the Laplace evidence with it (seen: a transverse
+    0.09 N tip load on a 4-grating needle "found" as fz = −0.96 N, 1.5 × the buckling
+    load, with fx, fy ≈ 0 ± 0.1 mN and a log Bayes factor of +320). Such a variant is
+    rejected like one that does not fit."""
+    lm = est.load_model
+    blocks = [b for b in lm.point_blocks if b.axial is not None]
+    if not blocks:
+        return False
+    th = np.asarray(est.mean, dtype=float)
+    loc = np.array([th[b.location] for b in blocks])
+    fz = np.array([th[b.axial] for b in blocks])
+    for s_i in loc:
+        compression = -float(np.sum(fz[loc >= s_i]))
+        critical = np.pi ** 2 * float(rod.EI) / (4.0 * max(float(s_i), 1e-12) ** 2)
+        if compression >= AXIAL_BUCKLING_FRACTION * critical:
+            return True
+    return False
 
 
 def _fits(est: Estimate) -> bool:
@@ -363,7 +428,8 @@ def choose_axial_recording(frames: NDArray[np.int64],
         z0 = float(ch.log_evidence[base.spec])
         for s in total:
             z = float(ch.log_evidence.get(s, lo))
-            total[s] += (min(z, z0) if s in ch.rejected else z) - z0
+            unsupported = s in ch.rejected or s in ch.insignificant
+            total[s] += (min(z, z0) if unsupported else z) - z0
         used.append(int(k))
     if not used:
         return AxialChoice(base.spec, base.spec, False, {}, {}, (), (), ())
