@@ -90,8 +90,11 @@ DEFAULT_SEED = 1
 METHODS = ("snapshot",) + tuple(TRACK_METHODS)
 #: default smoother lag of "fixed-lag", s
 DEFAULT_LAG = 0.1
-#: frames sampled by --loads auto (snapshot) to choose the load hypothesis
+#: frames sampled by --loads auto-fixed to choose the one load hypothesis of a recording
 AUTO_SAMPLES = 10
+#: --loads auto: the loads present are estimated per frame (a changing set);
+#: --loads auto-fixed: one hypothesis, the most probable over AUTO_SAMPLES frames
+AUTO_LOADS = ("auto", "auto-fixed")
 
 
 class UsageError(Exception):
@@ -324,14 +327,19 @@ def _check_method(method: str) -> str:
 
 
 def _check_loads(spec: str, method: str) -> str:
+    from .estimators.tracking import KALMAN_METHODS
     from .loads import parse_load_spec
 
     text = str(spec).strip().lower()
+    if text == "auto-fixed":
+        return text
     if text == "auto":
-        if method != "snapshot":
-            raise ValueError(f"--loads auto (the load model chosen from the data) is only "
-                             f"available with --method snapshot, not {method}; give a fixed "
-                             f"load model such as point:1")
+        if method != "snapshot" and method not in KALMAN_METHODS:
+            raise ValueError(f"--loads auto (a changing set of loads: a bank of Kalman "
+                             f"filters over the load hypotheses) needs snapshot or a Kalman "
+                             f"method ({', '.join(KALMAN_METHODS)}), not {method}; "
+                             f"--loads auto-fixed chooses one hypothesis for the whole "
+                             f"recording and works with every method")
         return text
     try:
         n_point, n_dist = parse_load_spec(text)
@@ -584,6 +592,11 @@ def saved_process(path: Path | None, args: argparse.Namespace, sensor, loads: st
     --tune-frames is given too (they would be ignored)."""
     if path is None:
         return None
+    if str(loads).strip().lower() == "auto":
+        raise ValueError("--process-from does not apply to --loads auto: the changing set "
+                         "tracks a bank of load hypotheses, each with its own process model "
+                         "tuned on the recording, and the file holds one load model's; drop "
+                         "--process-from, or give that load model (--loads SPEC)")
     clash = [flag for name, flag in (("process", "--process"),
                                      ("process_noise", "--process-noise"),
                                      ("tune_frames", "--tune-frames"))
@@ -593,7 +606,8 @@ def saved_process(path: Path | None, args: argparse.Namespace, sensor, loads: st
                          f"or the other")
     from .io.estimates import read_process
 
-    return read_process(path, sensor=sensor, loads=loads)
+    fixed = None if str(loads).strip().lower() in AUTO_LOADS else loads
+    return read_process(path, sensor=sensor, loads=fixed)
 
 
 def _check_process_noise(q, sensor, loads: str) -> Any:
@@ -650,9 +664,13 @@ def tune_process(sensor, data, loads: str, *, process: str = "auto",
     start = time.perf_counter()
     # the frames track() itself would tune on; one EKF pass over them afterwards
     idx = tuning_frames(data.n_frames, k)
-    series = track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
-                   method="ekf", process=process, process_noise=process_noise, gate=gate,
-                   tune_frames=idx.size, axial=axial)
+    with warnings.catch_warnings():
+        # the run with the tuned process says how the track fits, once
+        warnings.simplefilter("ignore", MisfitWarning)
+        warnings.filterwarnings("ignore", "the track was re-acquired", RuntimeWarning)
+        series = track(sensor, data.times[idx], np.asarray(data.data)[idx], loads=loads,
+                       method="ekf", process=process, process_noise=process_noise,
+                       gate=gate, tune_frames=idx.size, axial=axial)
     return series.diagnostics["process"], time.perf_counter() - start
 
 
@@ -672,10 +690,11 @@ def _choose_hypothesis(sensor, data, robust: float | None = None) -> tuple[str, 
         if spec != "none":
             votes[spec] += 1
     if not votes:
-        raise ValueError("--loads auto: no sampled frame shows a load; give a fixed load "
-                         "model such as point:1")
+        raise ValueError("--loads auto-fixed: no sampled frame shows a load; give a fixed "
+                         "load model such as point:1, or --loads auto (a changing set)")
     spec, n = votes.most_common(1)[0]
-    return spec, f"loads auto: {spec} (most probable in {n} of {len(frames)} sampled frames)"
+    return spec, (f"loads auto-fixed: {spec} (most probable in {n} of {len(frames)} "
+                  f"sampled frames)")
 
 
 def _snapshot_series(sensor, data, spec: str, progress: Progress,
@@ -743,6 +762,124 @@ def _snapshot_series(sensor, data, spec: str, progress: Progress,
                           diagnostics=diag, sensor=sensor, fit=fit)
 
 
+def _snapshot_changing_series(sensor, data, progress: Progress, robust: float | None = None,
+                              axial: bool | str = "auto"):
+    """Per-frame snapshot estimates with the hypothesis chosen per frame among the
+    changing set's (:data:`~fbgfilter.estimators.multiple_model.DEFAULT_HYPOTHESES`),
+    in the padded layout of ``fg.track(..., loads="auto")`` (``present``,
+    ``hypothesis_specs``, ``hypothesis_probabilities``; absent loads NaN). Each frame
+    is warm-started from the previous one; ``axial=True`` makes every point load axial
+    (else none: a layout of one axial flag)."""
+    from .estimate import EstimateSeries
+    from .estimators.multiple_model import DEFAULT_HYPOTHESES, padded_load_model, slot_index
+
+    flag = axial is True
+    specs = tuple(DEFAULT_HYPOTHESES)
+    models = [sensor.load_model(h, flag) for h in specs]
+    padded = padded_load_model(models)
+    T, H = data.n_frames, len(specs)
+    prob = np.full((T, H), np.nan)
+    present = np.zeros((T, padded.n_loads), bool)
+    rejected = np.ones(T, bool)
+    rows: list[tuple[int, Any]] = []
+    fits, prev = [], None
+    beyond = np.zeros(T, bool)
+    counts = {(lm.n_point, lm.n_dist): i for i, lm in enumerate(models)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MisfitWarning)   # one line for the run (below)
+        for k in range(T):
+            frame = data.data[k]
+            if np.all(np.isnan(frame)):
+                progress.count(k + 1, T)
+                continue
+            try:
+                est = estimate_snapshot(sensor, frame, "auto", hypotheses=specs,
+                                        initial=prev, robust=robust,
+                                        time=float(data.times[k]), axial=flag)
+            except ElasticRangeError:
+                beyond[k], prev = True, None
+            except (ValueError, ConvergenceError):
+                prev = None
+            else:
+                rows.append((k, est))
+                for hyp in est.diagnostics.get("hypotheses", ()):
+                    lm = sensor.load_model(hyp.spec, flag)
+                    i = counts.get((lm.n_point, lm.n_dist))
+                    if i is not None:
+                        prob[k, i] = np.nansum([prob[k, i], hyp.probability])
+                rejected[k] = False
+                fits.append(est.fit)
+                prev = est
+            progress.count(k + 1, T)
+    extra = list(rows[0][1].names[rows[0][1].load_model.n_params:]) if rows else []
+    names = tuple(padded.names) + tuple(extra)
+    n = len(names)
+    mean = np.full((T, n), np.nan)
+    cov = np.full((T, n, n), np.nan)
+    for k, est in rows:
+        lm = est.load_model
+        idx = np.r_[slot_index(lm, padded), padded.n_params + np.arange(len(extra))]
+        idx = idx.astype(int)
+        mean[k, idx] = est.mean
+        cov[k][np.ix_(idx, idx)] = est.cov
+        present[k, :lm.n_point] = True
+        present[k, padded.n_point:padded.n_point + lm.n_dist] = True
+    # frames without an estimate: no hypothesis is preferred
+    prob[rejected] = 1.0 / H
+    prob = np.nan_to_num(prob, nan=0.0)
+    fit = combine_fits(fits, beyond_elastic=int(beyond.sum()))
+    warn_misfit(fit, "snapshot (loads auto)")
+    diag: dict[str, Any] = {"method": "snapshot", "beyond_elastic_range": beyond}
+    return EstimateSeries(data.times, mean, cov, names, padded, rejected=rejected,
+                          diagnostics=diag, sensor=sensor, fit=fit, present=present,
+                          hypothesis_specs=specs, hypothesis_probabilities=prob)
+
+
+def changing_set_note(series) -> str:
+    """One line on a changing set of loads: the hypotheses, the share of the frames
+    (with an estimate) per number of loads, the changes of that number and, for a
+    tracker, where its process noise was tuned."""
+    n = np.asarray(series.n_loads)
+    valid = ~np.asarray(series.rejected, bool)
+    counts = np.bincount(n[valid], minlength=series.load_model.n_loads + 1) \
+        if valid.any() else np.zeros(series.load_model.n_loads + 1, int)
+    share = ", ".join(f"{_plural(c, 'load')} {100 * m / max(1, valid.sum()):.1f} %"
+                      for c, m in enumerate(counts))
+    changes = int(np.sum(np.diff(n[valid]) != 0)) if valid.sum() > 1 else 0
+    text = (f"loads auto: hypotheses {', '.join(series.hypothesis_specs)}; frames per "
+            f"count: {share} (of {_plural(int(valid.sum()), 'frame')} with an estimate); "
+            f"{_plural(changes, 'change')} of the count")
+    tuned = series.diagnostics.get("tuned_on")
+    if tuned:
+        a, b = tuned["frames"]
+        text += f"; process noise tuned on frames {a}-{b} ({tuned['hypothesis']})"
+    elif series.diagnostics.get("method", series.method) != "snapshot":
+        text += "; rod-scale process noise (not tuned)"
+    return text
+
+
+def _changing_set_run(sensor, data, method: str, *, process, process_noise, gate,
+                      tune_frames: int, axial, progress: Progress) -> MethodRun:
+    """``fg.track(..., loads="auto")`` over a recording (a bank of Kalman filters over
+    load hypotheses, each tuned on the recording)."""
+    if not (process is None or isinstance(process, str)):
+        raise ValueError("--loads auto tracks a bank of load hypotheses, each with its own "
+                         "process model tuned on the recording: a saved process model "
+                         "(--process-from) is of one load model; drop --process-from, or "
+                         "give a fixed --loads")
+    if not isinstance(process_noise, str):
+        raise ValueError("--loads auto takes --process-noise auto or rod (the hypotheses "
+                         "have different numbers of θ components); give a fixed --loads "
+                         "to set the densities")
+    start = time.perf_counter()
+    with progress.stage(f"{method}, loads auto"):
+        series = track(sensor, data.times, np.asarray(data.data), loads="auto",
+                       method=method, process=process or "auto",
+                       process_noise=process_noise, gate=gate, tune_frames=tune_frames,
+                       axial=axial)
+    return MethodRun(method, series, time.perf_counter() - start, changing_set_note(series))
+
+
 def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
                        process_noise: Any = "auto", robust: float | bool | None = None,
                        gate: float | bool | None = None, lag: float = DEFAULT_LAG,
@@ -761,7 +898,10 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     method : str
         One of ``METHODS``.
     loads : str
-        Load-model spec ("point:1", ...); "auto" only with "snapshot".
+        Load-model spec ("point:1", ...), "auto" (snapshot: the hypothesis chosen per
+        frame; Kalman methods: ``fg.track(..., loads="auto")``, a changing set of loads)
+        or "auto-fixed" (one hypothesis, the most probable over AUTO_SAMPLES frames, for
+        the whole recording; every method).
     process : ProcessModel or str, optional
         Trackers: a tuned process model (e.g. from :func:`tune_process`), or the kind
         ("auto", "random_walk", "constant_velocity") to tune here. Default: "auto" (as
@@ -796,15 +936,26 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
     note = ""
     if method == "fixed-lag" and not (np.isfinite(lag) and lag > 0):
         raise ValueError(f"--lag must be positive (s), got {lag}")
+    if loads == "auto-fixed":
+        loads, note = _choose_hypothesis(sensor, data, robust if method == "snapshot"
+                                         and robust else None)
     if method == "snapshot":
         robust = robust if robust else None   # False (off) and None (default): Gaussian
-        if loads == "auto":
-            loads, note = _choose_hypothesis(sensor, data, robust)
         start = time.perf_counter()
         with progress.stage("snapshot"):
-            series = _snapshot_series(sensor, data, loads, progress, robust=robust,
-                                      axial=axial)
+            if loads == "auto":
+                series = _snapshot_changing_series(sensor, data, progress, robust=robust,
+                                                   axial=axial)
+            else:
+                series = _snapshot_series(sensor, data, loads, progress, robust=robust,
+                                          axial=axial)
+        if loads == "auto":
+            note = changing_set_note(series)
         return MethodRun(method, series, time.perf_counter() - start, note)
+    if loads == "auto":
+        return _changing_set_run(sensor, data, method, process=process,
+                                 process_noise=process_noise, gate=gate,
+                                 tune_frames=tune_frames, axial=axial, progress=progress)
     if process is None or isinstance(process, str):
         process_kind = process or "auto"
         with progress.stage("tuning the process noise"):
@@ -909,9 +1060,15 @@ def _run_methods(sensor, data, methods: Sequence[str], loads: str,
     for m in methods:
         _check_loads(loads, m)
     check_applicable(options, methods)
+    loads = str(loads).strip().lower() if str(loads).strip().lower() in AUTO_LOADS \
+        else loads
+    if loads == "auto-fixed":   # one choice for every method
+        loads, note = _choose_hypothesis(sensor, data, None)
+        print(note)
     proc, tune_s, tune_error = process, 0.0, ""
     trackers = [m for m in methods if m != "snapshot"]
-    if trackers and proc is None:
+    # loads auto: each method's bank tunes its own hypotheses' process noise
+    if trackers and proc is None and loads != "auto":
         gate = options.gate if any(_applies("gate", m) for m in trackers) else None
         try:
             with progress.stage("tuning the process noise"):
@@ -927,10 +1084,10 @@ def _run_methods(sensor, data, methods: Sequence[str], loads: str,
             runs.append(MethodRun(m, None, 0.0, error=tune_error))
             continue
         kw = options.for_method(m)
-        kw.pop("process", None)
+        if loads != "auto" or proc is not None:
+            kw["process"] = proc
         try:
-            runs.append(estimate_recording(sensor, data, m, loads, process=proc,
-                                           progress=progress, **kw))
+            runs.append(estimate_recording(sensor, data, m, loads, progress=progress, **kw))
         except ESTIMATION_ERRORS as err:
             runs.append(MethodRun(m, None, 0.0, error=_one_line(err)))
     return runs, tune_s
@@ -977,7 +1134,10 @@ def _run_summary(run: MethodRun, data) -> str:
     rejected = int(np.sum(np.asarray(run.series.rejected, bool) & ~dropped))
     what = ("without an estimate (the fit failed or too few gratings)"
             if run.method == "snapshot" else "rejected as outliers")
-    text = (f"{run.method}: {data.n_frames} frames, loads {run.series.load_model.spec}, "
+    spec = run.series.load_model.spec
+    if run.series.hypothesis_specs is not None:
+        spec = f"auto (up to {spec})"
+    text = (f"{run.method}: {data.n_frames} frames, loads {spec}, "
             f"{run.seconds:.2f} s ({run.rate:.0f} frames/s); "
             f"{_plural(rejected, 'frame')} {what}")
     if dropped.any():
@@ -1093,6 +1253,18 @@ def check_folder(folder: Path, flag: str = "--out") -> None:
             return
 
 
+#: the help of --loads (estimate, compare, batch)
+LOADS_HELP = ("load model: point:1, point:2, dist:1, point:1+dist:1, ...; auto: the loads "
+              "present are estimated in every frame, a changing set (snapshot: the most "
+              "probable of none, point:1, point:2 per frame; ekf, iekf, ukf and their -rts "
+              "smoothers: a bank of Kalman filters over those hypotheses, fg.track(..., "
+              "loads='auto'), writing n_loads and p_<spec> columns; not with --process-from "
+              "or explicit --process-noise densities); auto-fixed: one hypothesis, the most "
+              "probable over 10 sampled frames, for the whole recording: for the factor "
+              "graphs, a saved process (--process-from), or a count known not to change "
+              "(default: the configuration's [estimation] loads)")
+
+
 def _recording_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", metavar="RECORDING.csv", type=Path,
                    help="recording: t (s) and u1_<j>, u2_<j> (1/m) or wl_<j>_<k> (nm) "
@@ -1100,10 +1272,7 @@ def _recording_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="CONFIG.toml", type=Path, required=True,
                    help="rod, fiber (grating stations in m), noise (1/m, pm) and "
                         "estimation settings")
-    p.add_argument("--loads", metavar="SPEC", default=None,
-                   help="load model: point:1, point:2, dist:1, point:1+dist:1, ...; auto "
-                        "(snapshot only) takes the hypothesis most probable over 10 sampled "
-                        "frames (default: the configuration's [estimation] loads)")
+    p.add_argument("--loads", metavar="SPEC", default=None, help=LOADS_HELP)
 
 
 # ---------------------------------------------------------------------------
@@ -1369,7 +1538,7 @@ def _run_estimate(args: argparse.Namespace) -> int:
     loads = args.loads or config.loads
     progress = Progress(quiet=args.quiet)
     sensor = recording_sensor(config, data, args.no_temperature)
-    if method != "snapshot":
+    if method != "snapshot" and str(loads).strip().lower() not in AUTO_LOADS:
         _check_process_noise(options.process_noise, sensor, loads)
     for line in _recording_report(data):
         print(line)
@@ -1452,7 +1621,8 @@ def _run_compare(args: argparse.Namespace) -> int:
     progress = Progress(quiet=args.quiet)
     sensor = recording_sensor(config, data, args.no_temperature)
     if any(m != "snapshot" for m in methods):
-        _check_process_noise(options.process_noise, sensor, loads)
+        if str(loads).strip().lower() not in AUTO_LOADS:
+            _check_process_noise(options.process_noise, sensor, loads)
     print(f"{args.recording}: {data.n_frames} frames, {data.level} level, loads {loads}")
     for line in _recording_report(data):
         print(line)
@@ -1562,8 +1732,7 @@ def _batch_arguments(p: argparse.ArgumentParser) -> None:
                    help="the configuration of all the recordings")
     p.add_argument("--method", metavar="METHOD", default=None,
                    help=f"one of {', '.join(METHODS)} (default: the configuration's)")
-    p.add_argument("--loads", metavar="SPEC", default=None,
-                   help="load model, e.g. point:1 (default: the configuration's)")
+    p.add_argument("--loads", metavar="SPEC", default=None, help=LOADS_HELP)
     p.add_argument("--out", metavar="DIR", type=Path, required=True,
                    help="folder of the estimates (<recording>_<method>.csv + .npz) and "
                         "of batch_summary.csv")
@@ -1724,7 +1893,11 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
                    help="online method: ekf, iekf, ukf, isam2 or fixed-lag (default: the "
                         "configuration's; fixed-lag streams its filtered estimates)")
     p.add_argument("--loads", metavar="SPEC", default=None,
-                   help="load model, e.g. point:1 (default: the configuration's)")
+                   help="load model, e.g. point:1, or auto: a changing set of loads (a "
+                        "bank of Kalman filters over none, point:1, point:2 stepping "
+                        "online; ekf, iekf, ukf; rod-scale process noise over "
+                        "--timescale, no warm-up tuning; rows gain n_loads and p_<spec> "
+                        "columns) (default: the configuration's)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--connect", metavar="HOST:PORT", default=None,
                      help="read frames from this TCP server (default: stdin)")
@@ -1741,10 +1914,10 @@ def _live_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", metavar="S", type=float, default=10.0,
                    help="give up when a TCP stream sends nothing for this long, s "
                         "(default: %(default)s)")
-    p.add_argument("--warmup", metavar="N", type=int, default=LIVE_WARMUP,
-                   help="tune the process noise on the first N frames (held back, then "
-                        "emitted together); 0: no tuning, see --timescale "
-                        "(default: %(default)s)")
+    p.add_argument("--warmup", metavar="N", type=int, default=None,
+                   help=f"tune the process noise on the first N frames (held back, then "
+                        f"emitted together); 0: no tuning, see --timescale (default: "
+                        f"{LIVE_WARMUP}; --loads auto: 0, the only choice)")
     p.add_argument("--process-from", metavar="ESTIMATES.csv", type=Path, default=None,
                    help="start tuned: use the process model saved with earlier estimates "
                         "(fbgfilter estimate --out ...) instead of a warm-up (--warmup is "
@@ -1773,17 +1946,33 @@ def _run_live(args: argparse.Namespace) -> int:
         raise ValueError(f"--timeout must be positive (s), got {args.timeout}")
     from .loads import LoadModel
 
-    lm = LoadModel.from_spec(loads, config.rod.length)
+    if loads == "auto-fixed":
+        raise ValueError("--loads auto-fixed chooses one hypothesis from a recording's "
+                         "frames; a live stream has none in advance: use --loads auto (a "
+                         "changing set, stepped online) or a fixed load model")
+    changing = loads == "auto"
+    if changing:
+        if args.process_from is not None:
+            saved_process(args.process_from, args, None, loads)   # refuses, with why
+        if args.warmup:
+            raise ValueError("--warmup does not apply to --loads auto: the bank's "
+                             "hypotheses use the rod-scale process noise over --timescale "
+                             "(no warm-up tuning); drop --warmup")
+    warmup = LIVE_WARMUP if args.warmup is None else args.warmup
+    lm = None if changing else LoadModel.from_spec(loads, config.rod.length)
 
     def estimator_for(level: str) -> "live.LiveEstimator":
         sensor = config.sensor(level, temperature=False if args.no_temperature else None)
+        if changing:
+            return live.LiveEstimator(sensor, method, loads="auto", warmup=0,
+                                      timescale=args.timescale)
         if args.process_from is not None:
             from .io.estimates import read_process
 
             saved = read_process(args.process_from, sensor=sensor, loads=lm)
             return live.LiveEstimator(sensor, method, loads=lm, process=saved, warmup=0,
                                       lag=args.lag)
-        return live.LiveEstimator(sensor, method, loads=lm, warmup=args.warmup,
+        return live.LiveEstimator(sensor, method, loads=lm, warmup=warmup,
                                   timescale=args.timescale, lag=args.lag)
 
     # the level comes from --level, else from --columns or the stream's header line
@@ -1805,11 +1994,11 @@ def _run_live(args: argparse.Namespace) -> int:
                                            n_cores=config.n_cores)
     # load the compiled rod solver before the first frame arrives
     model = ready.model
-    lo, hi = lm.bounds()
+    lo, hi = model.load_model.bounds()
     finite = np.isfinite(lo) & np.isfinite(hi)
     theta = np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)),
                      0.01)
-    model.evaluate(np.concatenate([theta, np.zeros(model.n_params - lm.n_params)]),
+    model.evaluate(np.concatenate([theta, np.zeros(model.n_params - theta.size)]),
                    jacobian=True)
     if args.connect is not None:
         lines = live.socket_lines(live.connect(args.connect, args.timeout), args.timeout)
@@ -1824,8 +2013,7 @@ def _run_live(args: argparse.Namespace) -> int:
     summary = live.run_stream(lines, estimator_of, sys.stdout, sys.stderr, frame_format=fmt,
                               prog=PROG)
     if not args.quiet:
-        print(f"{PROG} live: {summary.frames} frames, {summary.skipped} lines skipped, "
-              f"{summary.estimates} estimates in {summary.seconds:.2f} s", file=sys.stderr)
+        print(summary.line(PROG), file=sys.stderr)
     return 0
 
 

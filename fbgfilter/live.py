@@ -268,7 +268,15 @@ class LiveEstimator:
     method : str
         One of ``ONLINE_METHODS``.
     loads : str or LoadModel
-        The load model ("point:1", ...).
+        The load model ("point:1", ...), or "auto": a changing set of loads — the bank
+        of :func:`~fbgfilter.estimators.tracking.make_multiple_model_tracker` over
+        ``hypotheses`` steps online (methods ekf, iekf, ukf; each hypothesis with the
+        rod-scale process noise over ``timescale``, so ``warmup`` must be 0), and each
+        estimate is written padded to the largest hypothesis with ``n_loads`` and
+        ``p_<spec>`` columns, as ``fg.track(..., loads="auto")`` is.
+    hypotheses : sequence of str, optional
+        With ``loads="auto"``: the load hypotheses (default: those of ``fg.track``,
+        :data:`~fbgfilter.estimators.multiple_model.DEFAULT_HYPOTHESES`).
     process : {"random_walk", "constant_velocity"} or ProcessModel
         The motion model; a ProcessModel (e.g. ``fg.read_process("run1.csv")``, chosen
         and tuned on an earlier recording) is used as it is, and the session starts
@@ -290,7 +298,7 @@ class LiveEstimator:
     def __init__(self, sensor: Sensor, method: str = "ukf", *,
                  loads: str | LoadModel = "point:1", process: str = "random_walk",
                  warmup: int = 0, timescale: float = 1.0, lag: float = 0.1,
-                 **tracker_kwargs: Any) -> None:
+                 hypotheses: Sequence[str] | None = None, **tracker_kwargs: Any) -> None:
         if not isinstance(sensor, Sensor):
             raise TypeError(f"LiveEstimator takes a fbgfilter.Sensor first, got "
                             f"{type(sensor).__name__}: sensor = fg.Sensor(rod, stations, "
@@ -314,7 +322,33 @@ class LiveEstimator:
             raise ValueError(f"timescale must be positive (s), got {timescale}")
         sensor.require_noise("live estimation")
         self.sensor = sensor
-        self.model = sensor.model(loads)
+        changing = isinstance(loads, str) and loads.strip().lower() == "auto"
+        if hypotheses is not None and not changing:
+            raise ValueError("hypotheses apply to loads='auto' only")
+        #: the hypotheses of a changing set of loads (loads="auto"), else None
+        self.hypotheses: tuple[str, ...] | None = None
+        if changing:
+            from .estimators.multiple_model import DEFAULT_HYPOTHESES, padded_load_model
+
+            if method not in ("ekf", "iekf", "ukf"):
+                raise ValueError(f"loads='auto' steps a bank of Kalman filters: method must "
+                                 f"be ekf, iekf or ukf, got {method!r}")
+            if isinstance(process, ProcessModel) or warmup:
+                raise ValueError("loads='auto' uses the rod-scale process noise of every "
+                                 "hypothesis over timescale: give no process model and "
+                                 "warmup=0")
+            specs = DEFAULT_HYPOTHESES if hypotheses is None else hypotheses
+            if isinstance(specs, str) or not all(isinstance(h, str) for h in specs):
+                raise ValueError(f"hypotheses must be a sequence of load specs such as "
+                                 f"('point:1', 'point:2'), got {hypotheses!r}")
+            self.hypotheses = tuple(specs)
+            self.models = [sensor.model(h) for h in self.hypotheses]
+            self.padding = padded_load_model([m.load_model for m in self.models])
+            # the largest hypothesis: the compiled solver and the usable-frame test
+            self.model = max(self.models, key=lambda m: m.n_params)
+        else:
+            self.model = sensor.model(loads)
+            self.padding = self.model.load_model
         self.method = method
         self.process_model = process if isinstance(process, ProcessModel) else None
         self.process_kind = process.kind if self.process_model is not None else process
@@ -332,6 +366,11 @@ class LiveEstimator:
         self._held: list[tuple[float, NDArray[np.float64]]] = []
         self._last_t: float | None = None
         self._n_usable = 0
+        # per estimate emitted: NIS, measurement rows, rejected, restarted (for fit)
+        self._nis: list[float] = []
+        self._rows: list[int] = []
+        self._rejected: list[bool] = []
+        self._restarted: list[bool] = []
 
     @property
     def level(self) -> str:
@@ -340,15 +379,68 @@ class LiveEstimator:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """State names of the estimates (θ names, "dT", "<name>.rate")."""
-        names = tuple(self.model.names)
+        """State names of the estimates (θ names, "dT", "<name>.rate"); for a changing
+        set, of the padded layout."""
+        lm = self.model.load_model
+        names = tuple(self.padding.names) + tuple(self.model.names[lm.n_params:])
         if self.process_kind == "constant_velocity":
             names += tuple(f"{n}.rate" for n in names)
         return names
 
     @property
     def columns(self) -> list[str]:
-        return estimate_columns(self.names, self.model.load_model)
+        return estimate_columns(self.names, self.padding, self.hypotheses)
+
+    def format_estimate(self, est: Estimate) -> str:
+        """One CSV line for an estimate of this estimator (:func:`format_estimate`; for a
+        changing set the estimate of the most probable hypothesis is padded to the
+        largest one, absent loads NaN, with ``n_loads`` and ``p_<spec>``)."""
+        if self.hypotheses is None:
+            return format_estimate(est)
+        d = est.diagnostics
+        names = self.names
+        idx = [names.index(n) for n in est.names]
+        n = len(names)
+        mean = np.full(n, np.nan)
+        cov = np.full((n, n), np.nan)
+        mean[idx] = est.mean
+        cov[np.ix_(idx, idx)] = est.cov
+        probs = d["hypothesis_probabilities"]
+        row = estimate_rows([float(est.time)], mean[None], cov[None],
+                            [float(d.get("nis", np.nan))], [bool(d.get("rejected", False))],
+                            self.padding, n_loads=[int(d["n_loads"])],
+                            hypothesis_probabilities=[[probs[h] for h in self.hypotheses]]
+                            )[0]
+        return format_estimate_row(row)
+
+    @property
+    def fit(self):
+        """The goodness of fit of the frames estimated so far
+        (:func:`fbgfilter.misfit.innovation_fit` of their NIS; frames where a changing
+        set restarted its hypothesis are left out, as ``fg.track`` does), or None before
+        the first estimate."""
+        from .misfit import innovation_fit
+
+        if not self._nis:
+            return None
+        nis = np.where(self._restarted, np.nan, self._nis)
+        return innovation_fit(nis, self._rows, ~np.asarray(self._rejected, bool)
+                              & ~np.asarray(self._restarted, bool))
+
+    @property
+    def rejected_frames(self) -> int:
+        """Estimates so far that the tracker rejected (gated, dropped or failed)."""
+        return int(np.sum(self._rejected))
+
+    def _record(self, estimates: list[Estimate], rows: list[int]) -> list[Estimate]:
+        for est, r in zip(estimates, rows):
+            d = est.diagnostics
+            self._nis.append(float(d.get("nis", np.nan)))
+            self._rows.append(int(r))
+            self._rejected.append(bool(d.get("rejected", False)))
+            self._restarted.append(self.hypotheses is not None
+                                   and bool(d.get("reacquired", False)))
+        return estimates
 
     def offline_tracker(self, times: Sequence[float], measurements: NDArray[np.float64]):
         """A new tracker in the state the live one starts from, given the first frames.
@@ -366,6 +458,13 @@ class LiveEstimator:
         Z = np.asarray(measurements, dtype=float)
         from .estimators.tuning import choose_process, default_process_noise
 
+        if self.hypotheses is not None:
+            from .estimators.tracking import make_multiple_model_tracker
+
+            procs = [default_process_noise(m, self.process_kind, self.timescale)
+                     for m in self.models]
+            return make_multiple_model_tracker(self.models, Z, procs, method=self.method,
+                                               **self.tracker_kwargs)
         if self.process_model is not None:
             if self.process_model.n_params != self.model.n_params:
                 raise ValueError(f"the given process model has {self.process_model.n_params} "
@@ -410,9 +509,10 @@ class LiveEstimator:
             Z = np.array([h[1] for h in self._held])
             self.tracker = self.offline_tracker(ts, Z)
             held, self._held = self._held, []
-            return [self.tracker.step(tk, zk) for tk, zk in held]
+            return self._record([self.tracker.step(tk, zk) for tk, zk in held],
+                                [int(np.count_nonzero(~np.isnan(zk))) for _, zk in held])
         self._last_t = t
-        return [self.tracker.step(t, z)]
+        return self._record([self.tracker.step(t, z)], [int(np.count_nonzero(~np.isnan(z)))])
 
 
 # The calls into the estimators, each in one place: the switch to the Sensor forms of
@@ -433,12 +533,38 @@ def _start_tracker(model, method: str, process, Z: NDArray[np.float64], lag: flo
 # =========================================================================== streams
 @dataclass(frozen=True)
 class StreamSummary:
-    """What :func:`run_stream` did: frames read, lines skipped, estimates written."""
+    """What :func:`run_stream` did: frames read, lines skipped, estimates written, the
+    seconds it took, the estimates the tracker rejected (gated, dropped or failed) and
+    the run's goodness of fit (:attr:`LiveEstimator.fit`; None without estimates)."""
 
     frames: int
     skipped: int
     estimates: int
     seconds: float
+    rejected: int = 0
+    fit: Any = None
+
+    @property
+    def rate(self) -> float:
+        """Frames per second over the whole stream (waiting for input included)."""
+        return self.frames / self.seconds if self.seconds > 0 else float("inf")
+
+    def line(self, prog: str = "fbgfilter") -> str:
+        """The run in one line: ``<prog> live: F frames, S lines skipped, E estimates in
+        X s (R frames/s); N rejected`` and the goodness of fit — with the misfit
+        warning's text (:func:`fbgfilter.misfit.misfit_message`) when it does not fit."""
+        from .misfit import misfit_message
+
+        text = (f"{prog} live: {self.frames} frames, {self.skipped} lines skipped, "
+                f"{self.estimates} estimates in {self.seconds:.2f} s ({self.rate:.0f} "
+                f"frames/s); {self.rejected} rejected (gated, dropped or failed)")
+        fit = self.fit
+        if fit is not None and fit.dof > 0:
+            text += f"; fit χ²/dof {fit.reduced_chi2:.3g} (p {fit.p_value:.2g})"
+        msg = misfit_message(fit, "misfit") if fit is not None else None
+        if msg is not None:
+            text += f"; {msg}"
+        return text
 
 
 def run_stream(lines: Iterable[str],
@@ -528,13 +654,14 @@ def run_stream(lines: Iterable[str],
             continue
         frames += 1
         for estimate in estimates:
-            out.write(format_estimate(estimate) + "\n")
+            out.write(est.format_estimate(estimate) + "\n")
             out.flush()
             written += 1
     if est is None:
         raise FrameError("the stream ended before its header line: no frames, and no "
                          "measurement level to estimate at")
-    return StreamSummary(frames, skipped, written, _time.perf_counter() - start)
+    return StreamSummary(frames, skipped, written, _time.perf_counter() - start,
+                         est.rejected_frames, est.fit)
 
 
 def _is_number(cell: str) -> bool:

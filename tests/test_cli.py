@@ -303,16 +303,16 @@ def test_estimate_equals_track_with_defaults(recording, ukf_estimates):
     np.testing.assert_allclose(got.cov, ref.cov, rtol=1e-9, atol=1e-20)
 
 
-def test_estimate_snapshot_auto_chooses_point_load(recording, tmp_path, capsys):
+def test_estimate_snapshot_auto_fixed_chooses_point_load(recording, tmp_path, capsys):
     from fbgfilter import io
     from fbgfilter.estimators.snapshot import estimate_snapshot
 
     rec, cfg = recording
     out = tmp_path / "snap.csv"
     assert cli.main(["estimate", str(rec), "--config", str(cfg), "--method", "snapshot",
-                     "--loads", "auto", "--out", str(out)]) == 0
+                     "--loads", "auto-fixed", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "loads auto: point:1" in printed
+    assert "loads auto-fixed: point:1" in printed
     got = io.read_estimates(out)
     assert got.names == ("p0.s", "p0.fx", "p0.fy")
     data, config = io.read_recording(rec), io.load_config(cfg)
@@ -430,7 +430,12 @@ def _bad_cases(rec: Path, cfg: Path, est: Path, tmp: Path):
         (e + ["--loads", "point:x"], "--loads: bad load count"),
         (e + ["--loads", "banana:1"], "unknown load kind 'banana'"),
         (e + ["--loads", "none"], "no loads to estimate"),
-        (e + ["--method", "ukf", "--loads", "auto"], "only available with --method snapshot"),
+        (e + ["--method", "smoother", "--loads", "auto"],
+         "needs snapshot or a Kalman method"),
+        (e + ["--method", "ukf", "--loads", "auto", "--process-noise", "1,1,1"],
+         "--loads auto takes --process-noise auto or rod"),
+        (e + ["--method", "ukf", "--loads", "auto", "--process-from", str(est)],
+         "--process-from does not apply to --loads auto"),
         (["estimate", str(rec), "--config", str(tmp / "ten.toml"), "--out",
           str(tmp / "e.csv")], "has 20 stations but the configuration"),
         (e + ["--method", "fixed-lag", "--lag", "0"], "--lag: must be a positive time in s"),
@@ -457,8 +462,14 @@ def _bad_cases(rec: Path, cfg: Path, est: Path, tmp: Path):
           str(tmp / "e.csv")], "'abc' is not a number"),
         (["compare", str(rec), "--config", str(cfg), "--methods", "ukf,ukf"],
          "names a method twice"),
-        (["compare", str(rec), "--config", str(cfg), "--methods", "ekf", "--loads", "auto"],
-         "only available with --method snapshot"),
+        (["compare", str(rec), "--config", str(cfg), "--methods", "ekf,isam2", "--loads",
+          "auto"], "needs snapshot or a Kalman method"),
+        (["live", "--config", str(cfg), "--loads", "auto", "--method", "fixed-lag"],
+         "needs snapshot or a Kalman method"),
+        (["live", "--config", str(cfg), "--loads", "auto", "--warmup", "50"],
+         "--warmup does not apply to --loads auto"),
+        (["live", "--config", str(cfg), "--loads", "auto-fixed"],
+         "a live stream has none in advance"),
         (["plot", str(tmp / "missing.csv")], "read_estimates needs the .npz"),
         (["plot", str(est), "--recording", str(short), "--out", str(tmp)],
          "10 frames but the estimates have 60"),

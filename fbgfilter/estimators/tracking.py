@@ -30,7 +30,8 @@ from scipy.special import chdtrc
 
 from ..estimate import Estimate, EstimateSeries
 from ..loads import LoadModel
-from ..misfit import GoodnessOfFit, innovation_fit, inflation, warn_misfit
+from ..misfit import (GoodnessOfFit, MisfitWarning, innovation_fit, inflation,
+                      misfit_message, warn_misfit)
 from ..process import ProcessModel
 from ..rod import ElasticRangeError
 from ..sensor import Sensor, sensor_first
@@ -67,6 +68,12 @@ REACQUIRE_WARN_FRACTION = 0.1
 PASS_STRIDE = 4
 #: iterations of the iterated EKF ("iekf", "iekf-rts") unless given
 IEKF_ITERATIONS = 5
+
+
+class ReacquiredMisfitWarning(MisfitWarning, RuntimeWarning):
+    """The misfit of a track that also kept being re-acquired from snapshots, in one
+    line: a :class:`~fbgfilter.misfit.MisfitWarning` and the RuntimeWarning a
+    re-acquiring track raises alone."""
 
 
 def _check_method(method: str) -> str:
@@ -490,12 +497,13 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     series = tracker.run(t, Z)
     diag = dict(series.diagnostics)
     n_reacq = int(np.sum(diag.get("reacquired", 0)))
+    reacquired = None
     if n_reacq > max(5, REACQUIRE_WARN_FRACTION * T):
-        warnings.warn(f"the track was re-acquired from a snapshot in {n_reacq} of {T} frames: "
-                      f"the frames keep disagreeing with the prediction (a load model with "
-                      f"too few loads, too little process noise, or a sensor noise too "
-                      f"small); the estimates are then close to per-frame snapshots",
-                      RuntimeWarning, stacklevel=2)
+        reacquired = (f"the track was re-acquired from a snapshot in {n_reacq} of {T} "
+                      f"frames: the frames keep disagreeing with the prediction (a load "
+                      f"model with too few loads, too little process noise, or a sensor "
+                      f"noise too small); the estimates are then close to per-frame "
+                      f"snapshots")
     diag.update({"method": method, "process": proc, "noise_cov": model.noise_cov,
                  "initial": choice.initial, "tuning": choice.tuning,
                  "process_log_likelihood": dict(choice.log_likelihood),
@@ -505,8 +513,15 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     fit, cov, fcov = _inflated(fit, series.cov, series.filtered_cov, inflate)
     if axial_choice is not False:
         diag["axial"] = axial_choice
-    # stacklevel: warn_misfit, here, the sensor_first wrapper, the caller
-    warn_misfit(fit, f"track ({method})", stacklevel=3)
+    # one line per run: the re-acquisitions join the misfit warning when there is one
+    # (stacklevel: here, the sensor_first wrapper, the caller)
+    msg = misfit_message(fit, f"track ({method})")
+    if msg is not None and reacquired is not None:
+        warnings.warn(f"{msg}; {reacquired}", ReacquiredMisfitWarning, stacklevel=3)
+    elif msg is not None:
+        warnings.warn(msg, MisfitWarning, stacklevel=3)
+    elif reacquired is not None:
+        warnings.warn(reacquired, RuntimeWarning, stacklevel=3)
     return EstimateSeries(series.times, series.mean, cov, series.names,
                           series.load_model, nis=series.nis,
                           log_likelihood=series.log_likelihood,

@@ -33,12 +33,26 @@ from .instrument_sections import (PeakMap, calibration_lines, noise_lines, peaks
                                   read_calibration_tables, read_noise_values,
                                   read_peaks_table)
 
-__all__ = ["Config", "ESTIMATION_OPTIONS", "check_estimation_option", "default_config",
-           "load_config", "write_config", "read_rod_section", "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
+__all__ = ["AUTO_LOADS", "Config", "check_loads_spec", "ESTIMATION_OPTIONS",
+           "check_estimation_option", "default_config", "load_config", "write_config",
+           "read_rod_section", "read_fiber_section", "read_noise_section", "DEFAULT_NOISE_STD",
            "DEFAULT_NOISE_PM", "INSTRUMENT_SECTIONS", "InstrumentParts", "instrument_lines",
            "read_instrument_document", "read_instrument_file"]
 
 PathType = str | PathLike
+
+#: the ``loads`` values that let the data choose the load model: "auto" (a changing set
+#: of loads, per frame) and "auto-fixed" (one hypothesis for the whole recording)
+AUTO_LOADS = ("auto", "auto-fixed")
+
+
+def check_loads_spec(spec: str) -> str:
+    """``spec`` (a load-model spec or one of :data:`AUTO_LOADS`), or ValueError."""
+    if isinstance(spec, str) and spec.strip().lower() in AUTO_LOADS:
+        return spec.strip().lower()
+    parse_load_spec(spec)
+    return spec
+
 
 #: curvature noise of a configuration without [noise] curvature_std_1_m, 1/m
 DEFAULT_NOISE_STD = 0.02
@@ -62,7 +76,9 @@ class Config:
         Wavelength noise standard deviation per grating and core, pm (wavelength level).
     loads : str
         Load-model spec, e.g. ``"point:1"``, ``"point:1+dist:1"`` (see
-        :func:`fbgfilter.parse_load_spec`).
+        :func:`fbgfilter.parse_load_spec`), or one of :data:`AUTO_LOADS`: ``"auto"`` (the
+        loads present are estimated per frame: a changing set) or ``"auto-fixed"`` (one
+        hypothesis chosen from sampled frames for the whole recording).
     method : str
         Estimation method name, passed on to the estimator (which validates it).
     temperature : bool, optional
@@ -134,7 +150,7 @@ class Config:
                     not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
-        parse_load_spec(self.loads)
+        check_loads_spec(self.loads)
         if not isinstance(self.method, str) or not self.method.strip():
             raise ValueError(f"method must be a non-empty string, got {self.method!r}")
         object.__setattr__(self, "method", self.method.strip().lower())
@@ -169,7 +185,11 @@ class Config:
 
     @property
     def load_model(self) -> LoadModel:
-        """The load model of ``loads`` on this rod."""
+        """The load model of ``loads`` on this rod (a fixed spec; not for
+        :data:`AUTO_LOADS`)."""
+        if self.loads in AUTO_LOADS:
+            raise ValueError(f"loads = {self.loads!r} names no fixed load model: the loads "
+                             f"are chosen from the data")
         return LoadModel.from_spec(self.loads, self.rod.length)
 
     def sensor(self, level: str, *, temperature: bool | None = None) -> Sensor:
@@ -546,7 +566,7 @@ def _config_from_dict(doc: dict, p: str) -> Config:
     if not isinstance(loads, str):
         raise est.error("loads", f"must be a string such as \"point:1\", got {_describe(loads)}")
     try:
-        parse_load_spec(loads)
+        check_loads_spec(loads)
     except ValueError as err:
         raise est.error("loads", str(err)) from None
     method = est.table.get("method", "ukf")
@@ -565,7 +585,7 @@ def _config_from_dict(doc: dict, p: str) -> Config:
             except ValueError as err:
                 raise est.error(key, str(err)) from None
     return Config(rod=rod, fiber=fiber, noise_std=noise_std, noise_pm=noise_pm,
-                  loads=loads.strip(), method=method, temperature=temperature, **options,
+                  loads=check_loads_spec(loads.strip()), method=method, temperature=temperature, **options,
                   instrument=None if instrument is None else instrument.sensor)
 
 

@@ -9,6 +9,7 @@ for :func:`write_estimates` and the live stream of :mod:`fbgfilter.live`. The fo
 
 from __future__ import annotations
 
+import dataclasses
 from os import PathLike
 from pathlib import Path
 from typing import Sequence
@@ -19,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..estimate import EstimateSeries
 from ..loads import LoadModel
 from ..metrics import intervals95
+from ..misfit import GoodnessOfFit
 from ..process import ProcessModel
 from ..sensor import Sensor
 from ._common import FileFormatError, _fmt, _list
@@ -32,12 +34,14 @@ PathType = str | PathLike
 ESTIMATES_FORMAT_VERSION = 1
 
 
-def estimate_columns(names: Sequence[str], load_model: LoadModel) -> list[str]:
+def estimate_columns(names: Sequence[str], load_model: LoadModel,
+                     hypothesis_specs: Sequence[str] | None = None) -> list[str]:
     """Column names of an estimate row.
 
     ``t``, then ``<name>, <name>_std`` for every state name, then per load ``k``:
     ``load<k>_magnitude, load<k>_magnitude_lo95, load<k>_magnitude_hi95,
-    load<k>_location, load<k>_location_lo95, load<k>_location_hi95``, then ``nis`` and
+    load<k>_location, load<k>_location_lo95, load<k>_location_hi95``, then for a
+    changing set of loads ``n_loads`` and ``p_<spec>`` per hypothesis, then ``nis`` and
     ``rejected``.
 
     Parameters
@@ -45,6 +49,9 @@ def estimate_columns(names: Sequence[str], load_model: LoadModel) -> list[str]:
     names : sequence of str, (n,)
         State names (θ names first, then e.g. "dT", "<name>.rate").
     load_model : LoadModel
+        Padded to the largest hypothesis for a changing set.
+    hypothesis_specs : sequence of str, optional
+        The hypotheses of a changing set of loads (``fg.track(..., loads="auto")``).
     """
     cols = ["t"]
     for n in names:
@@ -52,15 +59,19 @@ def estimate_columns(names: Sequence[str], load_model: LoadModel) -> list[str]:
     for k in range(load_model.n_loads):
         cols += [f"load{k}_{q}{s}" for q in ("magnitude", "location")
                  for s in ("", "_lo95", "_hi95")]
+    if hypothesis_specs is not None:
+        cols += ["n_loads"] + [f"p_{h}" for h in hypothesis_specs]
     return cols + ["nis", "rejected"]
 
 
 def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayLike,
-                  rejected: ArrayLike, load_model: LoadModel) -> NDArray[np.float64]:
+                  rejected: ArrayLike, load_model: LoadModel,
+                  n_loads: ArrayLike | None = None,
+                  hypothesis_probabilities: ArrayLike | None = None) -> NDArray[np.float64]:
     """The values of estimate rows, in the columns of :func:`estimate_columns`.
 
     Intervals are Gaussian, mean ± 1.96 std (delta method for the magnitude), the
-    magnitude's clipped at 0 and the location's to [0, L].
+    magnitude's clipped at 0 and the location's to [0, L]; an absent load's are NaN.
 
     Parameters
     ----------
@@ -71,10 +82,15 @@ def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayL
     rejected : (T,) bool
     load_model : LoadModel
         Of the first ``load_model.n_params`` state entries.
+    n_loads : (T,) int, optional
+        A changing set of loads: the loads present per frame (with
+        ``hypothesis_probabilities``).
+    hypothesis_probabilities : (T, H), optional
+        A changing set of loads: the probability of each hypothesis per frame.
 
     Returns
     -------
-    (T, 1 + 2 n + 6 K + 2) array
+    (T, 1 + 2 n + 6 K [+ 1 + H] + 2) array
         ``rejected`` as 0.0 / 1.0.
     """
     t = np.asarray(times, dtype=float)
@@ -87,7 +103,9 @@ def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayL
     lm = load_model
     if lm.n_loads:
         k_par = lm.n_params
-        mag, mag_std = lm.magnitudes(mu[:, :k_par], P[:, :k_par, :k_par])
+        # an absent load's entries (a changing set) are NaN: zeros in its covariance
+        # keep them out of the present loads' delta-method σ (its magnitude stays NaN)
+        mag, mag_std = lm.magnitudes(mu[:, :k_par], np.nan_to_num(P[:, :k_par, :k_par]))
         loc_idx = lm.location_index()
         loc, loc_std = mu[:, loc_idx], std[:, loc_idx]
         mag_lo, mag_hi = intervals95(mag, mag_std, lower=0.0)
@@ -95,6 +113,12 @@ def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayL
         for k in range(lm.n_loads):
             blocks.append(np.column_stack([mag[:, k], mag_lo[:, k], mag_hi[:, k],
                                            loc[:, k], loc_lo[:, k], loc_hi[:, k]]))
+    if (n_loads is None) != (hypothesis_probabilities is None):
+        raise ValueError("give n_loads and hypothesis_probabilities together (a changing "
+                         "set of loads) or neither")
+    if n_loads is not None:
+        blocks += [np.asarray(n_loads, dtype=float).reshape(-1, 1),
+                   np.atleast_2d(np.asarray(hypothesis_probabilities, dtype=float))]
     blocks += [np.asarray(nis, dtype=float)[:, None],
                np.asarray(rejected, dtype=bool).astype(float)[:, None]]
     return np.hstack(blocks)
@@ -124,7 +148,11 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
     The ``.npz`` next to it (same name, suffix ``.npz``) holds ``times`` (T,), ``mean``
     (T, n), ``cov`` (T, n, n), ``names`` (n,), ``load_spec``, ``rod_length`` (m),
     ``axial``, ``nis`` (T,), ``rejected`` (T,), ``log_likelihood`` and
-    ``format_version``; when the series has a process model (the trackers' output), also
+    ``format_version``; with a goodness of fit (``series.fit``) also ``fit_<field>`` for
+    every field of :class:`~fbgfilter.GoodnessOfFit` (``fit_chi2``, ``fit_dof``,
+    ``fit_p_value``, ``fit_frames``, ``fit_implausible_frames``, ...), which the CSV's
+    comment line repeats (``; fit chi2=... dof=... p_value=...``); when the series has a
+    process model (the trackers' output), also
     ``process_kind``, ``process_density`` (n,) and the measurement noise covariance
     ``process_noise_cov`` (m, m) it was tuned with, which :func:`read_process` reads back
     (so a live session can start tuned). Other diagnostics are not stored.
@@ -157,26 +185,26 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
     for n in names:
         if any(ch in n for ch in ",\n\r\""):
             raise ValueError(f"parameter name {n!r} must not contain separators")
-    header = estimate_columns(names, lm)
+    # a changing set of loads: the count and the hypothesis probabilities before
+    # nis/rejected; absent loads' columns are nan
+    specs = series.hypothesis_specs
+    header = estimate_columns(names, lm, specs)
     table = estimate_rows(series.times, series.mean, series.cov, series.nis,
-                          series.rejected, lm)
+                          series.rejected, lm,
+                          n_loads=None if specs is None else series.n_loads,
+                          hypothesis_probabilities=None if specs is None
+                          else series.hypothesis_probabilities)
     changing = {}
-    if series.hypothesis_specs is not None:
-        # a changing set of loads: the count and the hypothesis probabilities before
-        # nis/rejected; absent loads' columns are nan
-        cols = ["n_loads"] + [f"p_{h}" for h in series.hypothesis_specs]
-        extra = np.column_stack([series.n_loads.astype(float),
-                                 series.hypothesis_probabilities])
-        header = header[:-2] + cols + header[-2:]
-        table = np.hstack([table[:, :-2], extra, table[:, -2:]])
-        changing = {"hypothesis_specs": np.array(series.hypothesis_specs, dtype=str),
+    if specs is not None:
+        changing = {"hypothesis_specs": np.array(specs, dtype=str),
                     "hypothesis_probabilities": series.hypothesis_probabilities}
     if series.present is not None:
         changing["present"] = series.present
     out = Path(csv_path)
     with open(out, "w", encoding="utf-8", newline="") as fh:
         fh.write(f"# fbgfilter estimates (docs/file-formats.md): loads {lm.spec} on a "
-                 f"{_fmt(lm.length)} m rod; full covariances in {npz_path.name}\n")
+                 f"{_fmt(lm.length)} m rod; full covariances in {npz_path.name}"
+                 f"{fit_comment(series.fit)}\n")
         fh.write(",".join(header) + "\n")
         for row in table:
             fh.write(format_estimate_row(row) + "\n")
@@ -192,8 +220,48 @@ def write_estimates(path: PathType, series: EstimateSeries) -> tuple[Path, Path]
              names=np.array(names, dtype=str), load_spec=np.array(lm.spec),
              rod_length=np.float64(lm.length), axial=np.bool_(lm.axial),
              nis=series.nis, rejected=series.rejected,
-             log_likelihood=np.float64(series.log_likelihood), **extra, **changing)
+             log_likelihood=np.float64(series.log_likelihood), **extra, **changing,
+             **_fit_arrays(series.fit))
     return out, npz_path
+
+
+#: the GoodnessOfFit fields stored in an estimates .npz (as ``fit_<field>``) and their
+#: types
+_FIT_FIELDS = {f.name: f.type for f in dataclasses.fields(GoodnessOfFit)}
+_FIT_TYPES = {"float": float, "int": int, "bool": bool}
+
+
+def fit_comment(fit: GoodnessOfFit | None) -> str:
+    """The goodness of fit as the end of the CSV's comment line: ``; fit chi2=...
+    dof=... p_value=... frames=... implausible_frames=... ...`` (every field of
+    :class:`~fbgfilter.GoodnessOfFit`, ``name=value``), empty without a fit."""
+    if fit is None:
+        return ""
+    cells = []
+    for name in _FIT_FIELDS:
+        v = getattr(fit, name)
+        cells.append(f"{name}={repr(float(v)) if isinstance(v, float) else str(v).lower()}")
+    return "; fit " + " ".join(cells)
+
+
+def _fit_arrays(fit: GoodnessOfFit | None) -> dict:
+    if fit is None:
+        return {}
+    return {f"fit_{name}": np.asarray(getattr(fit, name)) for name in _FIT_FIELDS}
+
+
+def _fit_of(d: dict) -> GoodnessOfFit | None:
+    """The GoodnessOfFit of an estimates .npz (None when it has none: a file written
+    before the fit was stored, or a series without one)."""
+    if "fit_chi2" not in d:
+        return None
+    values = {}
+    for name, typ in _FIT_FIELDS.items():
+        key = f"fit_{name}"
+        if key not in d:
+            raise ValueError(f"the goodness of fit lacks {key}")
+        values[name] = _FIT_TYPES[str(typ)](d[key].item())
+    return GoodnessOfFit(**values)
 
 
 #: keys every estimates .npz has (a tracker's adds process_kind, process_density,
@@ -214,7 +282,8 @@ def read_estimates(path: PathType) -> EstimateSeries:
     Returns
     -------
     EstimateSeries
-        ``diagnostics`` is empty.
+        ``diagnostics`` is empty; ``fit`` the run's goodness of fit when the file has
+        one.
 
     Raises
     ------
@@ -241,7 +310,7 @@ def read_estimates(path: PathType) -> EstimateSeries:
         return EstimateSeries(times=d["times"], mean=d["mean"], cov=d["cov"], names=names,
                               load_model=lm, nis=d["nis"], rejected=d["rejected"],
                               log_likelihood=float(d["log_likelihood"]), process=process,
-                              present=d.get("present"),
+                              fit=_fit_of(d), present=d.get("present"),
                               hypothesis_specs=None if specs is None
                               else tuple(str(h) for h in specs),
                               hypothesis_probabilities=d.get("hypothesis_probabilities"))
