@@ -1562,13 +1562,41 @@ def _run_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _absent_as_zero_force(series):
+    """A changing set's series with every absent load as a load of zero force (and no
+    variance) at a valid place: the rod it bends is that of the present loads alone, so
+    the shape of the padded layout is the frame's own. Other series are returned as
+    they are."""
+    if series.present is None:
+        return series
+    lm = series.load_model
+    lo, hi = lm.bounds()
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    place = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0) + np.where(bounded, hi, 0.0)),
+                     0.0)
+    mean, cov = series.mean.copy(), series.cov.copy()
+    finite = np.all(np.isfinite(mean), axis=1)
+    for k, block in enumerate(lm.blocks):
+        absent = ~series.present[:, k] & ~series.rejected
+        idx = block.index
+        rows = np.flatnonzero(absent)
+        mean[np.ix_(rows, idx)] = place[idx]
+        cov[rows[:, None], idx[None, :], :] = 0.0
+        cov[rows[:, None], :, idx[None, :]] = 0.0
+    # a frame is valid when its present loads (and nuisance entries) are finite
+    keep = np.all(np.isfinite(mean), axis=1) | finite
+    mean[~keep] = np.nan
+    return replace(series, mean=mean, cov=cov, present=None, hypothesis_specs=None,
+                   hypothesis_probabilities=None)
+
+
 def _write_tip_track(path: Path, sensor, series) -> None:
     """The tip position ± σ of every frame (``--tip-track``)."""
     from .io.tip_track import write_tip_track
     from .shape import shapes
 
     created = ensure_folder(path.parent)
-    track = shapes(sensor, series, [sensor.rod.length])
+    track = shapes(sensor, _absent_as_zero_force(series), [sensor.rod.length])
     write_tip_track(path, track)
     bad = int(np.sum(~track.valid))
     note = f" ({_plural(bad, 'frame')} without a shape: NaN)" if bad else ""
@@ -1637,7 +1665,9 @@ def _run_compare(args: argparse.Namespace) -> int:
     truth_of = lambda s: _truth_for(data, s)  # noqa: E731
     for r in ok:
         if r.note:
-            print(r.note)
+            # a changing set's line is each method's own
+            print(f"{r.method}: {r.note}" if r.series.hypothesis_specs is not None
+                  else r.note)
     if tune_s:
         kind = next((r.series.diagnostics["process"].kind for r in ok
                      if "process" in r.series.diagnostics), "")

@@ -154,11 +154,12 @@ def test_estimate_snapshot_loads_auto_chooses_per_frame(recording, tmp_path, cap
     short = tmp_path / "short.csv"
     keep = np.r_[40:60]   # the contact fades out (τ = 0.30-0.35) and is absent
     io.write_recording(short, data.times[keep], curvature=data.data[keep])
-    out = tmp_path / "snap.csv"
+    out, tip = tmp_path / "snap.csv", tmp_path / "tip.csv"
     assert cli.main(["estimate", str(short), "--config", str(cfg), "--method", "snapshot",
-                     "--loads", "auto", "--out", str(out)]) == 0
+                     "--loads", "auto", "--out", str(out), "--tip-track", str(tip)]) == 0
     printed = capsys.readouterr().out
     assert "loads auto: hypotheses none, point:1, point:2" in printed
+    assert "without a shape" not in printed
     got = io.read_estimates(out)
     assert got.hypothesis_specs == ("none", "point:1", "point:2")
     assert set(got.n_loads) == {0, 1}   # both counts occur in these frames
@@ -174,6 +175,21 @@ def test_estimate_snapshot_loads_auto_chooses_per_frame(recording, tmp_path, cap
                                    [probs.get(h, 0.0) for h in got.hypothesis_specs],
                                    atol=1e-3)
     assert np.all(np.isnan(got.mean[got.n_loads == 0, :3]))   # absent: no location
+    # the tip track of a frame is the shape of that frame's own estimate (its present
+    # loads only): a frame of each count
+    with open(tip, encoding="utf-8") as fh:
+        fh.readline()
+        header = fh.readline().strip().split(",")
+    table = np.loadtxt(tip, delimiter=",", skiprows=2)
+    col = {name: table[:, i] for i, name in enumerate(header)}
+    assert np.all(col["valid"] == 1)
+    for k in (int(np.argmax(got.n_loads == 1)), int(np.argmax(got.n_loads == 0))):
+        own = fg.shape(sensor, got[k], [sensor.rod.length])
+        xyz = [col["tip_x"][k], col["tip_y"][k], col["tip_z"][k]]
+        np.testing.assert_allclose(xyz, own.positions[0], rtol=1e-9, atol=1e-12)
+        std = [col["tip_x_std"][k], col["tip_y_std"][k], col["tip_z_std"][k]]
+        np.testing.assert_allclose(std, np.sqrt(np.diag(own.cov[0])), rtol=1e-6,
+                                   atol=1e-12)
 
 
 def test_batch_with_loads_auto_in_the_configuration_is_estimate(recording, ekf_auto,
