@@ -44,6 +44,9 @@ from . import __version__
 # the trackers' method names and tuning default (no filterpy or gtsam behind them)
 from .estimators.snapshot import ROBUST_REJECT, estimate_snapshot
 from .misfit import MisfitWarning, combine_fits, warn_misfit
+# --loads auto: the loads present are estimated per frame (a changing set); --loads
+# auto-fixed: one hypothesis, the most probable over AUTO_SAMPLES frames
+from .io.config import AUTO_LOADS
 from .estimators.tracking import DEFAULT_TUNE_FRAMES, METHODS as TRACK_METHODS, track
 from .rod import (ConvergenceError, DistributedLoad, ElasticRangeError, Load, PointLoad, Rod, RodSolution,
                   solve_static)
@@ -92,9 +95,6 @@ METHODS = ("snapshot",) + tuple(TRACK_METHODS)
 DEFAULT_LAG = 0.1
 #: frames sampled by --loads auto-fixed to choose the one load hypothesis of a recording
 AUTO_SAMPLES = 10
-#: --loads auto: the loads present are estimated per frame (a changing set);
-#: --loads auto-fixed: one hypothesis, the most probable over AUTO_SAMPLES frames
-AUTO_LOADS = ("auto", "auto-fixed")
 
 
 class UsageError(Exception):
