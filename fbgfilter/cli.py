@@ -956,16 +956,27 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
         return _changing_set_run(sensor, data, method, process=process,
                                  process_noise=process_noise, gate=gate,
                                  tune_frames=tune_frames, axial=axial, progress=progress)
+    options: dict[str, Any] = {}
     if process is None or isinstance(process, str):
         process_kind = process or "auto"
-        with progress.stage("tuning the process noise"):
-            process, tune_s = tune_process(sensor, data, loads, process=process or "auto",
-                                           process_noise=process_noise,
-                                           gate=gate if method in KALMAN_METHODS else None,
-                                           tune_frames=tune_frames, axial=axial)
-        note = process_note(process.kind, kind_given=process_kind, process_noise=process_noise,
-                            span=_tuning_span(tune_frames, data.n_frames), seconds=tune_s)
-    options: dict[str, Any] = {}
+        if process_kind == "auto" or isinstance(process_noise, str) and process_noise == "auto":
+            with progress.stage("tuning the process noise"):
+                process, tune_s = tune_process(sensor, data, loads, process=process_kind,
+                                               process_noise=process_noise,
+                                               gate=gate if method in KALMAN_METHODS
+                                               else None, tune_frames=tune_frames,
+                                               axial=axial)
+            note = process_note(process.kind, kind_given=process_kind,
+                                process_noise=process_noise,
+                                span=_tuning_span(tune_frames, data.n_frames),
+                                seconds=tune_s)
+        else:
+            # nothing to choose or tune: the run builds the process model of the given
+            # kind and noise itself (no separate pass over the recording)
+            process = process_kind
+            options["process_noise"] = _check_process_noise(process_noise, sensor, loads)
+            note = process_note(process_kind, kind_given=process_kind,
+                                process_noise=process_noise, span="", seconds=0.0)
     if method in KALMAN_METHODS:
         options["gate"] = gate
     if method in GRAPH_METHODS:
