@@ -904,8 +904,9 @@ def estimate_recording(sensor, data, method: str, loads: str, *, process=None,
         the whole recording; every method).
     process : ProcessModel or str, optional
         Trackers: a tuned process model (e.g. from :func:`tune_process`), or the kind
-        ("auto", "random_walk", "constant_velocity") to tune here. Default: "auto" (as
-        :func:`~fbgfilter.estimators.tracking.track`).
+        ("auto", "random_walk", "constant_velocity") to tune here (a given kind with
+        ``process_noise`` "rod" or densities has nothing to tune: the run builds it).
+        Default: "auto" (as :func:`~fbgfilter.estimators.tracking.track`).
     process_noise : "auto", "rod" or (n,) array
         Trackers, when the process is tuned here: the densities per θ component (θ²/s
         random walk, θ²/s³ constant velocity) or how to find them.
