@@ -289,16 +289,35 @@ class MultipleModelTracker:
             if death:
                 src = self._death_source(i)
                 if src is not None:
-                    new = self._death_proposal(i, src, z)
+                    new = self._death_proposal(i, src, t, z)
                     if new is not None:
                         return new
                     if self.probabilities[src] >= 0.5:
                         # the most probable hypothesis explains the frame only with all
                         # its loads: this one cannot (no snapshot fit needed to say so)
                         return None
-            return None if birth is None else birth(t, z, theta_pred, n_gated)
+            if birth is None:
+                return None
+            return self._with_rates(i, birth(t, z, theta_pred, n_gated))
 
         return reinitialise
+
+    def _with_rates(self, i: int, new):
+        """A birth's θ (mean, cov) as the full state of tracker i: with constant
+        velocity, rates of mean zero and the tracker's prior rate covariance — its own
+        predicted rates belong to the loads it tracked before (possibly lost, or other
+        loads in another order), not to the fitted ones."""
+        tr = self.trackers[i]
+        n = tr.n_params
+        if new is None or tr.n_state == n:
+            return new
+        x = np.zeros(tr.n_state)
+        x[:n] = new[0]
+        P = np.array(tr.prior_cov, dtype=float)
+        P[:n, :] = 0.0
+        P[:, :n] = 0.0
+        P[:n, :n] = new[1]
+        return x, P
 
     def _death_source(self, i: int) -> int | None:
         """The most probable hypothesis (at the previous frame) that holds every load of
@@ -315,13 +334,16 @@ class MultipleModelTracker:
                 best, p_best = j, probs[j]
         return best
 
-    def _death_proposal(self, i: int, j: int, z: NDArray[np.float64]):
-        """θ of hypothesis i from hypothesis j's last estimate with loads dropped, with
-        the kept loads' covariance × PRIOR_INFLATION; the best choice of dropped loads
-        by χ², or None when it does not fit the frame (p-value below 1 − gate)."""
+    def _death_proposal(self, i: int, j: int, t: float, z: NDArray[np.float64]):
+        """The state of hypothesis i from hypothesis j's last estimate, predicted to the
+        frame, with loads dropped (θ and, with constant velocity, the kept loads' rates),
+        its covariance × PRIOR_INFLATION; the best choice of dropped loads by χ², or
+        None when it does not fit the frame (p-value below 1 − gate)."""
         tr, src = self.trackers[i], self.trackers[j]
         lm, lj = tr.load_model, src.load_model
         x, P = self._last[j]
+        F, Q = src._transition(max(float(t) - self._t, 0.0))
+        x, P = F @ x, F @ P @ F.T + Q
         n_extra = self.n_extra
         extra = lj.n_params + np.arange(n_extra)
         ok = ~np.isnan(z)
@@ -350,8 +372,10 @@ class MultipleModelTracker:
         if not chdtrc(dof, best[0]) >= 1.0 - gate:
             return None
         idx = best[1]
+        if self.rates:
+            idx = np.concatenate([idx, src.n_params + idx])
         cov = guard_covariance(P[np.ix_(idx, idx)] * PRIOR_INFLATION)
-        return x[idx], cov
+        return tr.constraints.clip(x[idx]), cov
 
     # ------------------------------------------------------------------ stepping
     def _frame_log_likelihood(self, recs: list[dict]) -> NDArray[np.float64]:

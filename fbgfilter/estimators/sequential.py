@@ -319,7 +319,8 @@ class SequentialTracker:
         base, where no force is seen). Default 3. None disables.
     reinitialise : callable, optional
         ``reinitialise(t, z, theta_pred, n_gated) -> (mean (n,), cov (n, n)) or None``:
-        θ from the frame alone (e.g.
+        θ from the frame alone (or the full state, (n_state,) and (n_state, n_state),
+        rates included; with θ alone the rates are kept) (e.g.
         :func:`fbgfilter.estimators.initialisation.snapshot_reinitialiser`), called on a frame
         beyond the gate (``n_gated``: consecutive gated frames including this one). A
         result means the frame fits the load model on its own — the load really changed
@@ -541,7 +542,12 @@ class SequentialTracker:
         kept and the prior's rate covariance, or (``new`` None) the prediction widened by
         the prior covariance."""
         n = self.n_params
-        if new is not None:
+        if new is not None and np.size(new[0]) == self.n_state > n:
+            # a full state (θ and rates) from the hook: a re-acquisition that knows the
+            # rates (e.g. a load kept from another hypothesis' track)
+            x = np.array(new[0], dtype=float)
+            P = np.array(new[1], dtype=float)
+        elif new is not None:
             x = x_pred.copy()
             x[:n] = np.asarray(new[0], dtype=float)
             P = np.array(self.prior_cov, dtype=float)

@@ -188,8 +188,8 @@ def make_tracker(method: str, *, model: Any, process: ProcessModel, prior_mean: 
 def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes: Any, *,
                                 method: str = "ekf", gate: float | bool | None = None,
                                 switch_rate: float = DEFAULT_SWITCH_RATE,
-                                smooth: bool = False, **method_kwargs: Any
-                                ) -> MultipleModelTracker:
+                                smooth: bool = False, rate_horizon: float | None = None,
+                                **method_kwargs: Any) -> MultipleModelTracker:
     """The bank of :func:`track` with ``loads="auto"``, for online use (``step``).
 
     ``bank = make_multiple_model_tracker([sensor.model(h) for h in ("point:1",
@@ -212,6 +212,12 @@ def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes:
         Expected changes of the load set per second.
     smooth : bool
         ``run`` smooths (forward–backward and RTS per hypothesis).
+    rate_horizon : float, optional
+        Constant velocity: the prior of the rates (at the start, and of a load born by
+        re-acquisition) has mean zero and the spread the process itself gives a rate
+        over this time, s: standard deviation sqrt(q · rate_horizon) per component
+        (:func:`track` uses the recording's duration). Default: that of
+        :func:`~fbgfilter.estimators.initialisation.initial_state` (10 × rod scale / s).
     **method_kwargs
         Further options of the filter (e.g. ``iterations``, ``alpha``).
 
@@ -232,8 +238,12 @@ def make_multiple_model_tracker(models: Any, measurements: ArrayLike, processes:
     gate_kf = _kalman_gate(gate)
     Z = np.asarray(measurements, dtype=float)
     trackers = []
+    if rate_horizon is not None and not (np.isfinite(rate_horizon) and rate_horizon > 0):
+        raise ValueError(f"rate_horizon must be a positive time (s), got {rate_horizon!r}")
     for model, proc in zip(models, processes):
-        x0, P0, _ = initial_state(model, Z, proc)
+        rate_std = None if rate_horizon is None else \
+            np.sqrt(proc.spectral_density * float(rate_horizon))
+        x0, P0, _ = initial_state(model, Z, proc, rate_std=rate_std)
         # "none" of a curvature sensor has no state: nothing to linearise or to spread
         # sigma points over, so its exact filter is the EKF's update (z against h(∅))
         cls, opts = _tracker_class(m), options
@@ -634,7 +644,7 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
         procs = [_hypothesis_process(model, kind, duration, factors) for model in models]
         return make_multiple_model_tracker(models, Z, procs, method=filt, gate=gate,
                                            switch_rate=switch_rate, smooth=smoothed,
-                                           **tracker_kwargs)
+                                           rate_horizon=duration, **tracker_kwargs)
 
     factors: dict[str, float] = {}
     tuning, tuned_on = None, None
