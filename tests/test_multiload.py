@@ -286,6 +286,47 @@ def test_auto_refuses_what_does_not_apply():
         fg.track(rec.sensor, rec.times[sl], rec.data[sl], loads="auto", nonsense=1)
 
 
+def test_explicit_process_models():
+    """Process noise given for loads="auto": the densities of the largest hypothesis
+    (point load i of every hypothesis takes those of its point load i), or a dict
+    {spec: ProcessModel}; both give the same bank, untuned, and track the change. One
+    ProcessModel for all is refused with what to pass instead."""
+    from fbgfilter.estimators.tuning import default_process_noise
+
+    times = 2.6 + np.arange(100) / RATE                # the change at 3 s
+    truth = one_two_one(times, 0.3, 2.0)
+    lm = fg.LoadModel.from_spec("point:2", L)
+    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, times, SIGMA,
+                             np.random.default_rng(4))
+    big = rec.sensor.model("point:2", False)
+    q = default_process_noise(big, "constant_velocity", 10.0).spectral_density * \
+        np.array([10.0, 500.0, 400.0, 20.0, 300.0, 200.0])     # distinct per component
+    common = dict(loads="auto", method="ekf", process="constant_velocity")
+    by_array = fg.track(rec.sensor, times, rec.data, process_noise=q, **common)
+    procs = by_array.diagnostics["hypothesis_processes"]
+    np.testing.assert_array_equal(procs["point:2"].spectral_density, q)
+    np.testing.assert_array_equal(procs["point:1"].spectral_density, q[:3])
+    assert procs["none"].n_params == 0 and by_array.tuning is None
+    assert {p.kind for p in procs.values()} == {"constant_velocity"}
+    far = np.abs(times - CHANGES[0]) > EXCLUDE
+    assert np.mean((by_array.n_loads == _true_count(truth))[far]) >= 0.95
+    by_dict = fg.track(rec.sensor, times, rec.data, loads="auto", method="ekf",
+                       process={"point:1": procs["point:1"], "point:2": procs["point:2"]})
+    np.testing.assert_array_equal(by_dict.n_loads, by_array.n_loads)
+    np.testing.assert_allclose(by_dict.mean, by_array.mean, rtol=1e-12, atol=1e-15)
+    sl = slice(0, 5)
+    with pytest.raises(ValueError, match=r"process=\{spec: ProcessModel\}"):
+        fg.track(rec.sensor, times[sl], rec.data[sl], loads="auto", process=procs["point:2"])
+    with pytest.raises(ValueError, match="6 densities of the largest"):
+        fg.track(rec.sensor, times[sl], rec.data[sl], loads="auto", process_noise=q[:3])
+    with pytest.raises(ValueError, match="no ProcessModel for the hypothesis 'point:1'"):
+        fg.track(rec.sensor, times[sl], rec.data[sl], loads="auto",
+                 process={"point:2": procs["point:2"]})
+    with pytest.raises(ValueError, match="has 3 parameters"):
+        fg.track(rec.sensor, times[sl], rec.data[sl], loads="auto",
+                 process={"point:1": procs["point:1"], "point:2": procs["point:1"]})
+
+
 def test_estimates_file_round_trip_of_a_changing_set(tmp_path):
     from fbgfilter.io.estimates import read_estimates, write_estimates
 

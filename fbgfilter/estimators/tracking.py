@@ -38,7 +38,8 @@ from .._validate import check_times as _check_times
 from .axial import axial_variants, check_axial
 from .initialisation import (initial_state, recording_axial_choice, snapshot_frame,
                              snapshot_reinitialiser)
-from .multiple_model import DEFAULT_HYPOTHESES, DEFAULT_SWITCH_RATE, MultipleModelTracker
+from .multiple_model import (DEFAULT_HYPOTHESES, DEFAULT_SWITCH_RATE, MultipleModelTracker,
+                             padded_load_model, slot_index)
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
                          Innovation, SequentialTracker, StateConstraints, guard_covariance,
                          nis_threshold, state_names)
@@ -305,7 +306,8 @@ def _axial_model(sensor: Sensor, loads: str | LoadModel, axial, Z, process, proc
 @sensor_first("track", "fg.track(sensor, times, z, loads='point:1')")
 def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
           loads: str | LoadModel = "point:1", method: str = "ukf",
-          process: str | ProcessModel = "auto", process_noise: str | ArrayLike = "auto",
+          process: str | ProcessModel | dict = "auto",
+          process_noise: str | ArrayLike = "auto",
           prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
           gate: float | bool | None = None, robust: float | bool | None = None,
           lag: float | None = None, tune_frames: int | None = None,
@@ -334,7 +336,11 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         hypotheses ``hypotheses=`` (default ("none", "point:1", "point:2")) with a Markov chain
         of switches at ``switch_rate=`` changes per second (default 0.5)
         (:class:`~fbgfilter.estimators.multiple_model.MultipleModelTracker`; Kalman
-        methods only, no ``prior``, process noise "rod" for "auto"). The series is then
+        methods only, no ``prior``; ``process="auto"`` chooses the kind by likelihood
+        on the run of one hypothesis the noise is tuned on; an explicit process noise is
+        ``process={spec: ProcessModel}`` for every hypothesis or ``process_noise`` the
+        densities of the largest hypothesis, whose point load i gives those of point
+        load i of every other). The series is then
         padded to the largest hypothesis with ``present``, ``n_loads``,
         ``hypothesis_specs`` and ``hypothesis_probabilities``; ``series[k]`` is the
         frame's own Estimate and an absent load's entries are NaN
@@ -588,6 +594,76 @@ def _hypothesis_process(model: Any, kind: str, duration: float,
     return ProcessModel(kind, base * np.array([factors.get(k, 1.0) for k in kinds]))
 
 
+def _given_processes(models: Any, process: Any, process_noise: Any
+                     ) -> list[ProcessModel] | None:
+    """The process models of the hypotheses of ``loads="auto"`` when the user gives
+    them (None when they are to be tuned or the rod-scale ones): ``process`` a dict
+    {spec: ProcessModel}, or ``process_noise`` the densities of the largest hypothesis,
+    point load i (distributed load j) of every hypothesis taking those of the largest
+    one's point load i (distributed load j), the nuisance parameters (dT) theirs."""
+    specs = [m.load_model.spec for m in models]
+    largest = max(models, key=lambda m: m.n_params)
+    if isinstance(process, ProcessModel):
+        raise ValueError(
+            f"loads='auto' tracks hypotheses of different state sizes ({', '.join(specs)}): "
+            f"one ProcessModel cannot serve them all; give process={{spec: ProcessModel}} "
+            f"for each hypothesis, or process_noise as the {largest.n_params} densities of "
+            f"the largest hypothesis {largest.load_model.spec!r} ({', '.join(largest.names)}) "
+            f"with process='random_walk' or 'constant_velocity'")
+    if isinstance(process, dict):
+        if not isinstance(process_noise, str) or process_noise != "auto":
+            raise ValueError("give the process noise either in process={spec: ProcessModel} "
+                             "or as process_noise, not both")
+        unknown = sorted(set(process) - set(specs))
+        if unknown:
+            raise ValueError(f"process names hypotheses {unknown} that are not among "
+                             f"{tuple(specs)}")
+        if not all(isinstance(p, ProcessModel) for p in process.values()):
+            raise ValueError("process={spec: ProcessModel}: every value must be a "
+                             "ProcessModel")
+        kinds = {p.kind for p in process.values()}
+        if len(kinds) > 1:
+            raise ValueError(f"the hypotheses' process models must be of one kind, got "
+                             f"{sorted(kinds)}")
+        kind = kinds.pop() if kinds else "random_walk"
+        out = []
+        for spec, m in zip(specs, models):
+            p = process.get(spec)
+            if p is None and m.n_params == 0:
+                p = ProcessModel(kind, np.zeros(0))   # "none" of a curvature sensor
+            if p is None:
+                raise ValueError(f"process has no ProcessModel for the hypothesis {spec!r} "
+                                 f"({m.n_params} parameters: {', '.join(m.names)})")
+            if p.n_params != m.n_params:
+                raise ValueError(f"the process of {spec!r} has {p.n_params} parameters, the "
+                                 f"hypothesis {m.n_params} ({', '.join(m.names)})")
+            out.append(p)
+        return out
+    if isinstance(process_noise, str):
+        return None
+    kind = "random_walk" if process == "auto" else str(process)
+    if kind not in ("random_walk", "constant_velocity"):
+        raise ValueError(f"process must be 'auto', 'random_walk', 'constant_velocity' or a "
+                         f"dict {{spec: ProcessModel}}, got {process!r}")
+    padding = padded_load_model([m.load_model for m in models])
+    if largest.load_model.spec != padding.spec:
+        raise ValueError(f"process_noise as an array needs one hypothesis that holds all "
+                         f"the others' loads ({padding.spec!r} is not among "
+                         f"{tuple(specs)}): give process={{spec: ProcessModel}} instead")
+    q = np.asarray(process_noise, dtype=float)
+    if q.shape != (largest.n_params,):
+        raise ValueError(f"process_noise must hold the {largest.n_params} densities of the "
+                         f"largest hypothesis {largest.load_model.spec!r} "
+                         f"({', '.join(largest.names)}), got shape {q.shape}")
+    n_pad = padding.n_params
+    out = []
+    for m in models:
+        n_extra = m.n_params - m.load_model.n_params
+        idx = np.concatenate([slot_index(m.load_model, padding), n_pad + np.arange(n_extra)])
+        out.append(ProcessModel(kind, q[idx.astype(int)]))
+    return out
+
+
 def _component_kind(name: str) -> str:
     part = name.split(".")[-1]
     return {"s": "loc", "c": "loc", "w": "width"}.get(part, "rest")
@@ -608,11 +684,9 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     if prior is not None:
         raise ValueError("prior does not apply to loads='auto': every hypothesis starts "
                          "from a snapshot fit of the first usable frame")
-    if isinstance(process, ProcessModel) or not isinstance(process_noise, str) \
-            or process_noise not in ("auto", "rod"):
-        raise ValueError("loads='auto' takes process='auto', 'random_walk' or "
-                         "'constant_velocity' and process_noise='auto' or 'rod' (the "
-                         "hypotheses have different state sizes)")
+    if isinstance(process_noise, str) and process_noise not in ("auto", "rod"):
+        raise ValueError(f"process_noise must be 'auto', 'rod' or an array of densities of "
+                         f"the largest hypothesis, got {process_noise!r}")
     filt = method[:-4] if method.endswith("-rts") else method
     _method_options(filt, gate, robust, lag, tracker_kwargs)   # fail early
     specs = DEFAULT_HYPOTHESES if hypotheses is None else hypotheses
@@ -633,6 +707,11 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     models = [sensor.model(h, axial) for h in specs]
     largest = max(models, key=lambda m: m.n_params)
     gate_kf = _kalman_gate(gate)
+    given = _given_processes(models, process, process_noise)
+    if given is not None:
+        process = given[0].kind if given else "random_walk"
+    # "auto": the first pass (which finds the runs) is a random walk; the kind is chosen
+    # with the noise on the tuned run, as track() chooses it for a fixed set of loads
     kind = "random_walk" if process == "auto" else str(process)
     if kind not in ("random_walk", "constant_velocity"):
         raise ValueError(f"process must be 'auto', 'random_walk' or 'constant_velocity', "
@@ -641,14 +720,15 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     smooth = method.endswith("-rts")
 
     def bank_of(factors: dict[str, float], smoothed: bool) -> MultipleModelTracker:
-        procs = [_hypothesis_process(model, kind, duration, factors) for model in models]
+        procs = given if given is not None else \
+            [_hypothesis_process(model, kind, duration, factors) for model in models]
         return make_multiple_model_tracker(models, Z, procs, method=filt, gate=gate,
                                            switch_rate=switch_rate, smooth=smoothed,
                                            rate_horizon=duration, **tracker_kwargs)
 
     factors: dict[str, float] = {}
-    tuning, tuned_on = None, None
-    if process_noise == "auto" and t.size > 2:
+    tuning, tuned_on, process_ll = None, None, {}
+    if given is None and process_noise == "auto" and t.size > 2:
         # tune where the set of loads holds still: a first (filter) pass with the
         # rod-scale noise finds the hypothesis of each frame; the noise is tuned on the
         # longest run of one hypothesis (its ends trimmed) and its factors per kind of
@@ -663,11 +743,12 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
         rows = np.arange(sub[rows[0]], sub[rows[-1]] + 1) if rows.size else rows
         if rows.size >= 20:
             model = models[h]
-            choice = choose_process(model, t[rows], Z[rows], process=kind,
+            choice = choose_process(model, t[rows], Z[rows], process=process,
                                     process_noise="auto", gate=gate_kf,
                                     tune_frames=DEFAULT_TUNE_FRAMES
                                     if tune_frames is None else tune_frames)
-            tuning = choice.tuning
+            tuning, process_ll = choice.tuning, dict(choice.log_likelihood)
+            kind = choice.process.kind
             ref = default_process_noise(model, kind, duration).spectral_density
             ratio = choice.process.spectral_density[: ref.size] / ref
             for nm, r in zip(model.names, ratio):
@@ -678,7 +759,8 @@ def _track_changing_set(sensor: Sensor, times: ArrayLike, z: ArrayLike, *, metho
     series = bank.run(t, Z)
     diag = dict(series.diagnostics)
     diag.update({"method": method, "tuning": tuning, "tuned_on": tuned_on,
-                 "process_factors": factors,
+                 "process_factors": factors, "process_kind": kind,
+                 "process_log_likelihood": process_ll,
                  "hypothesis_processes": {h: tr.process for h, tr in zip(bank.specs,
                                                                           trackers)},
                  "noise_cov": largest.noise_cov})
