@@ -114,7 +114,8 @@ def test_target_count_accuracy_and_absent_loads(tracked, which):
         assert np.all(np.isnan(series.magnitudes[one, 1]))
         assert np.all(np.isfinite(series.locations[one, 0]))
         est = series[int(one[0])]
-        assert est.load_model.spec == "point:1" and est.names == ("p0.s", "p0.fx", "p0.fy")
+        assert est.load_model.spec == "point:1"
+        assert est.names[:3] == ("p0.s", "p0.fx", "p0.fy")     # then rates (CV chosen)
         assert len(est.loads) == 1 and np.all(np.isfinite(est.cov))
         two = int(np.flatnonzero(series.n_loads == 2)[0])
         assert series[two].load_model.spec == "point:2" and len(series.loads(two)) == 2
@@ -142,21 +143,29 @@ def _thinned_coverage(tracked, which):
 
 def test_target_coverage_filtered(tracked):
     """95 % intervals of the online filter's present loads cover the truth in 90–98 %
-    of the draws (measured 96.2 % and 91.0 % on the two recordings, 93.6 % together)."""
+    of the draws (measured with process="auto", which chooses constant velocity here:
+    93.4 % and 92.2 % on the two recordings, 92.8 % together; 93.6 % with a random
+    walk)."""
     cov, parts = _thinned_coverage(tracked, "filtered")
     assert 0.90 <= cov <= 0.98, parts
 
 
 def test_target_coverage_smoothed(tracked):
-    """The smoother's 95 % intervals cover the truth in at least 90 % of the draws.
+    """The smoother's 95 % intervals cover the truth in 90–99 % of the draws.
 
-    NOT the issue's upper bound of 98 %: measured 99.8 % and 98.6 % on the two
-    recordings — the RTS intervals of a random walk are conservative on these smooth
-    (sinusoidal, constant-location) truths, whose errors after smoothing are smaller
-    than a random walk's would be; the noise is tuned on the filter's innovations. The
-    upper bound asserted is 99.5 % (known defect, in the report)."""
+    NOT the issue's upper bound of 98 %: measured 98.1 % and 99.3 % (98.7 % together)
+    with constant velocity, which process="auto" chooses here by ~300–400 nats of
+    likelihood (a random walk: 99.8 % and 98.6 %). The truths are deterministic and
+    smooth (sinusoids, a constant location): any process driven by white noise, tuned
+    by likelihood on the filter's innovations, then gives RTS intervals that allow
+    random motion between frames the truth does not have (the filter's lag error,
+    which the tuning balances, is what the smoother removes), and one density per kind
+    of component is shared by components that hold still and ones that move. The
+    fixed-load track shows the same (smoothed RMS standardised errors 0.7–0.9 on
+    stretches of these recordings). On truths drawn from a constant-velocity process
+    the bank's smoother covers 95.3 % and 97.2 % (benchmarks/bench_multiload.py)."""
     cov, parts = _thinned_coverage(tracked, "smoothed")
-    assert 0.90 <= cov <= 0.995, parts
+    assert 0.90 <= cov <= 0.99, parts
 
 
 def test_smoothed_probabilities_are_sharper_at_a_change(tracked):

@@ -292,9 +292,13 @@ class MultipleModelTracker:
                     new = self._death_proposal(i, src, t, z)
                     if new is not None:
                         return new
-                    if self.probabilities[src] >= 0.5:
+                    if self.probabilities[src] >= 0.5 and \
+                            reducible(self.trackers[src].load_model, *self._last[src]) is None:
                         # the most probable hypothesis explains the frame only with all
-                        # its loads: this one cannot (no snapshot fit needed to say so)
+                        # its loads, all of them distinguishable: this one cannot (no
+                        # snapshot fit needed to say so). Two loads at one place (or one
+                        # without a detectable force) are one load that dropping either
+                        # does not give: the snapshot fit below finds it
                         return None
             if birth is None:
                 return None
