@@ -163,7 +163,7 @@ def test_target_coverage_smoothed(tracked):
     of component is shared by components that hold still and ones that move. The
     fixed-load track shows the same (smoothed RMS standardised errors 0.7–0.9 on
     stretches of these recordings). On truths drawn from a constant-velocity process
-    the bank's smoother covers 95.3 % and 97.2 % (benchmarks/bench_multiload.py)."""
+    the bank's smoother covers 95.5 % and 96.7 % (benchmarks/bench_multiload.py)."""
     cov, parts = _thinned_coverage(tracked, "smoothed")
     assert 0.90 <= cov <= 0.99, parts
 
@@ -390,20 +390,36 @@ def test_faults_are_data():
         assert score(s, truth).force_rmse <= 0.02 * f_max
 
 
-@pytest.mark.parametrize("level", ["curvature", "wavelength"])
-def test_no_load_between_contacts(level):
+IEKF_WEAK = pytest.mark.xfail(
+    strict=True, reason="known defect (docs/estimators.md): on this 1 -> 0 -> 1 "
+    "recording the iterated update of 'point:2' moves its weak second load onto the "
+    "first with the opposite force during the fast fade-out and ramp-in: count 96 %, "
+    "force RMSE 45 mN filtered")
+
+
+@pytest.mark.parametrize("level,method", [
+    ("curvature", "ekf-rts"), ("curvature", "ukf-rts"),
+    pytest.param("curvature", "iekf-rts", marks=IEKF_WEAK), ("wavelength", "ekf")])
+def test_no_load_between_contacts(level, method):
     """1 → 0 → 1 (the "appear-disappear" scenario, 300 frames at 100 Hz): the default
     hypotheses include "none"; a frame without a load is an Estimate with no parameters
-    (at wavelength level only the temperature change dT) and no loads. Measured: the
-    count right in 100 % of the frames at both levels."""
+    (at wavelength level only the temperature change dT) and no loads. Measured
+    (filtered; the smoother's the same to 0.1 mN): ekf-rts count 100 %, force RMSE
+    0.52 mN, location 0.19 mm; ukf-rts 100 %, 0.56 mN, 1.6 mm; ekf at wavelength level
+    count 100 %. Targets: count >= 95 % of the frames, force RMSE <= 2 % of the max,
+    location <= 2 mm, filtered and (for a smoother) smoothed."""
     from fbgfilter.scenarios import simulate_scenario
 
     rec = simulate_scenario("appear-disappear", rng=np.random.default_rng(2), frames=300,
                             level=level)
-    series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method="ekf")
+    series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method=method)
     truth = np.column_stack([rec.truth, np.zeros((300, 3))])
-    acc = score(series, truth)
-    assert acc.count_accuracy >= 0.95, acc
+    f_max = float(np.max(np.hypot(rec.truth[:, 1], rec.truth[:, 2])))
+    for s in [series] + ([series.filtered] if series.filtered is not None else []):
+        acc = score(s, truth)
+        assert acc.count_accuracy >= 0.95, acc
+        if level == "curvature":
+            assert acc.force_rmse <= 0.02 * f_max and acc.location_rmse <= 2e-3, acc
     k = int(np.flatnonzero(series.n_loads == 0)[0])
     est = series[k]
     assert est.load_model.spec == "none" and est.loads == []
