@@ -134,11 +134,13 @@ def _thinned_coverage(tracked, which):
 # Draws of the coverage tests: every 10th frame (0.1 s apart) of the two recordings,
 # every θ component of each load present in truth and estimate: 2 × 100 frames × (3 or
 # 6) ≈ 846 nominal draws. They are not all independent: the components of one load in
-# one frame are correlated, and the tracking errors are correlated in time (measured
-# autocorrelation of the standardised errors at a lag of 10 frames: 0.0–0.3 filtered,
-# 0.05–0.5 smoothed; at 1 frame 0.8–0.98), so the effective number is smaller, about
-# 250 (±3 binomial σ at 250 draws: ±4.1 %). The band 90–98 % is the issue's
-# (−3.6/+2.2 σ at 250 draws).
+# one frame are correlated, and the tracking errors are correlated in time. Measured
+# autocorrelation of the first load's standardised errors with constant velocity (which
+# process="auto" chooses here) at a lag of 10 frames: 0.3–0.7 filtered, 0.5–0.8
+# smoothed (at 1 frame 0.9–0.97; with a random walk 0.0–0.3 and 0.05–0.5). With
+# n (1 − ρ)/(1 + ρ) and the components' correlation, the effective number is about 250
+# filtered (ρ ≈ 0.45) and about 100 smoothed (ρ ≈ 0.7): ±3 binomial σ at 95 % is ±4.1 %
+# and ±6.5 %. The band 90–98 % is the issue's (−3.6/+2.2 σ at 250 draws).
 
 
 def test_target_coverage_filtered(tracked):

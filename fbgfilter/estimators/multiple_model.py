@@ -26,12 +26,17 @@ Design (why this and not an IMM with padded states or birth/death in a factor gr
   of the load set is absorbed by re-acquisition instead of a mixing step.
 * **Re-initialisation.** A tracker whose frames leave its gate is re-acquired. A
   hypothesis with fewer loads than the currently most probable one is re-acquired from
-  that one's estimate with loads dropped (a "death" proposal; every choice of the
-  dropped loads is tried and the best kept if its χ² p-value is at least
-  1 − gate): cheap, no snapshot fit, and it leaves a hypothesis that cannot explain
-  the frame rejected at the cost of one rod solve per choice. Otherwise the snapshot
-  re-initialiser of :mod:`fbgfilter.estimators.initialisation` fits the frame (a
-  "birth": the new load's location is unknown).
+  that one's estimate, predicted to the frame, with loads dropped (a "death" proposal;
+  every choice of the dropped loads is tried and the best kept if its χ² p-value is at
+  least 1 − gate; with constant velocity the kept loads keep their rates): cheap, no
+  snapshot fit, and it leaves a hypothesis that cannot explain the frame rejected at
+  the cost of one rod solve per choice — unless the most probable hypothesis is itself
+  reducible to fewer loads (two at one place: dropping either is not their
+  resultant). Otherwise the snapshot re-initialiser of
+  :mod:`fbgfilter.estimators.initialisation` fits the frame (a "birth": the new load's
+  location is unknown), with rates (constant velocity) of mean zero and the tracker's
+  prior rate covariance: the tracker's own predicted rates belong to the loads it
+  followed before.
 * **Nested hypotheses.** "point:2" contains "point:1" (a second load of zero force).
   While one load acts, the two-load tracker fits as well as the one-load tracker but
   predicts with the extra load's uncertainty (its force variance and the process noise
