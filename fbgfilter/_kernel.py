@@ -818,3 +818,111 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
                 st_u[b, k, c] = us[c] + (st_y[b, k, o] * st_y[b, k, 12]
                                          + st_y[b, k, o + 1] * st_y[b, k, 13]
                                          + st_y[b, k, o + 2] * st_y[b, k, 14]) / kk[c]
+
+
+@njit(cache=True)
+def _mirror_of(theta, b):
+    """Index j in [1, b) with theta_j - theta_0 = -(theta_b - theta_0) (a sigma point's
+    mirror image about the mean), 0 when theta_b equals theta_0, else -1."""
+    n = theta.shape[1]
+    big = 0.0
+    for c in range(n):
+        big = max(big, abs(theta[b, c] - theta[0, c]))
+    if big == 0.0:
+        return 0
+    for j in range(1, b):
+        ok = True
+        for c in range(n):
+            if abs((theta[j, c] - theta[0, c]) + (theta[b, c] - theta[0, c])) > 1e-12 * big:
+                ok = False
+                break
+        if ok:
+            return j
+    return -1
+
+
+@njit(cache=True)
+def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
+                      st_n, status, nint):
+    """Solve the sigma points of an unscented transform: set 0 is the mean.
+
+    Set 0 is solved as :func:`solve_batch` solves a set (from m0[0] when ints[4],
+    to the relative tolerance props[10]). Every later set b starts from the mean's
+    shooting Jacobian and a predicted base moment, and iterates to the tolerance
+    max(rtol * scale, tol_abs) on the tip moment (N·m):
+
+    * theta_b == theta_0 (a rate direction of the state): the mean's solution is
+      copied, no integration;
+    * theta_b - theta_0 == -(theta_j - theta_0) for an earlier set j (the mirror of a
+      sigma point): m0_b = 2 m0_0 - m0_j, the second-order accurate reflection
+      (m0(theta) is smooth, so the odd terms cancel and the error is O(|dtheta|^2));
+    * otherwise m0_0 (the first integration gives the chord step).
+
+    A set whose iteration fails falls back to solve_one's load continuation; its
+    status is reported as by solve_batch. theta (B, n) are the load parameters that
+    define the mirror relation (any smooth parameterisation of the raw loads).
+    Outputs as solve_batch's (no Jacobian).
+    """
+    L = props[0]
+    k1 = props[1]
+    k2 = props[2]
+    k3 = props[3]
+    us = props[4:7].copy()
+    fsw = props[7:10].copy()
+    rtol = props[10]
+    nbase = ints[0]
+    maxiter = ints[1]
+    trust = ints[4] != 0
+    no = ints[2] != ints[2]  # runtime-typed False (see _newton)
+    a = np.empty((3, 3))
+    a0 = np.empty((3, 3))
+    kk = (k1, k2, k3)
+    m = stations.shape[0]
+    dummy_du = np.empty((m, 3, 1))
+    lin = np.empty(3)
+    for b in range(pf.shape[0]):
+        have = False
+        if b == 0:
+            if not trust:
+                initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
+        elif status[0] == STATUS_OK:
+            j = _mirror_of(theta, b)
+            if j == 0:
+                # the mean's load: its solution
+                for c in range(3):
+                    m0[b, c] = m0[0, c]
+                st_y[b, :, :] = st_y[0]
+                st_n[b, :, :] = st_n[0]
+                st_u[b, :, :] = st_u[0]
+                status[b] = STATUS_OK
+                nint[b] = 0
+                continue
+            if j > 0 and status[j] == STATUS_OK:
+                for c in range(3):
+                    m0[b, c] = 2.0 * m0[0, c] - m0[j, c]
+            else:
+                for c in range(3):
+                    m0[b, c] = m0[0, c]
+            a[:, :] = a0
+            have = True
+        else:
+            initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
+        linear_base_moment(L, pf[b], pm[b], dl[b], fsw, lin)
+        scale = max(np.sqrt(lin[0] ** 2 + lin[1] ** 2 + lin[2] ** 2),
+                    np.sqrt(m0[b, 0] ** 2 + m0[b, 1] ** 2 + m0[b, 2] ** 2), 1e-3 * k1 / L)
+        tol = rtol * scale
+        if b > 0:
+            tol = max(tol, tol_abs)
+        st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
+                                nbase, m0[b], a, have, tol, maxiter, no, st_y[b],
+                                st_n[b], dummy_du, trust or have)
+        status[b] = st
+        nint[b] = ni
+        if b == 0:
+            a0[:, :] = a
+        for k in range(m):
+            for c in range(3):
+                o = 3 + 3 * c
+                st_u[b, k, c] = us[c] + (st_y[b, k, o] * st_y[b, k, 12]
+                                         + st_y[b, k, o + 1] * st_y[b, k, 13]
+                                         + st_y[b, k, o + 2] * st_y[b, k, 14]) / kk[c]

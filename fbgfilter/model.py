@@ -17,9 +17,21 @@ from numpy.typing import ArrayLike, NDArray
 
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, check_stations, solve_batch
+from .rod import Rod, SolverOptions, check_stations, solve_batch, solve_sigma_points
 
-__all__ = ["MeasurementModel", "ModelEvaluation"]
+__all__ = ["MeasurementModel", "ModelEvaluation", "SIGMA_POINT_ACCURACY"]
+
+#: curvature accuracy of :meth:`MeasurementModel.evaluate_sigma_points` by default, as a
+#: fraction of the smallest curvature noise standard deviation (curvature level with a
+#: known ``noise_cov``): the sigma points after the mean are solved to a tip-moment
+#: residual that leaves at most this curvature error (tests/test_sigma_points.py)
+SIGMA_POINT_ACCURACY = 1e-3
+
+#: tip-moment residual allowed per unit of curvature error, in units of min(EI1, EI2):
+#: the curvature error a residual r leaves is |G A⁻¹ r| (G = du/dm0 at the stations, A
+#: the shooting Jacobian); it stays below |r| / EI in the tested range up to 0.45 of
+#: the buckling load, and the factor 1/4 keeps a margin (tests/test_sigma_points.py)
+_RESIDUAL_PER_CURVATURE = 0.25
 
 
 @dataclass(frozen=True)
@@ -179,6 +191,67 @@ class MeasurementModel:
                                                          (b, dz_dT.size, 1))], axis=2)
             jac = jl
         return ModelEvaluation(z, jac, m0)
+
+    def evaluate_sigma_points(self, theta: ArrayLike, *,
+                              initial_moment: ArrayLike | None = None,
+                              curvature_tol: float | None = None) -> ModelEvaluation:
+        """h at the sigma points of an unscented transform, θ[0] the mean, in one call.
+
+        Same values as :meth:`evaluate` (``jacobian=False``) to within ``curvature_tol``,
+        cheaper for points spread symmetrically about θ[0] (see
+        :func:`fbgfilter.rod.solve_sigma_points`): a point equal to the mean is not
+        solved again, the mirror image of an earlier point starts from the reflected base
+        moment, every point after the mean from the mean's shooting Jacobian, and those
+        points are solved only as accurately as the curvature noise needs.
+
+        Parameters
+        ----------
+        theta : (B, n)
+            Sigma points (rows), θ[0] the mean.
+        initial_moment : (3,), optional
+            Warm start of the mean's base moment (e.g. the previous frame's).
+        curvature_tol : float, optional
+            Curvature accuracy (1/m) of the points after the mean. Default:
+            ``SIGMA_POINT_ACCURACY`` (1e-3) × the smallest curvature noise standard
+            deviation of ``noise_cov`` at curvature level; else (wavelength level or no
+            ``noise_cov``) the solver's own tolerance for every point. The mean is
+            always solved to the solver's tolerance.
+
+        Returns
+        -------
+        ModelEvaluation
+            z (B, m), jacobian None, base_moment (B, 3).
+        """
+        th = np.asarray(theta, dtype=float)
+        if th.ndim != 2 or th.shape[1] != self.n_params:
+            raise ValueError(f"theta must have shape (B, {self.n_params}) with names "
+                             f"{self.names}, got {np.shape(theta)}")
+        lm = self.load_model
+        if lm.n_loads == 0:
+            return self.evaluate(th, initial_moment=initial_moment)
+        if curvature_tol is None:
+            tol_u = 0.0
+            if self.level == "curvature" and self.noise_cov is not None:
+                tol_u = SIGMA_POINT_ACCURACY * float(np.sqrt(np.diag(self.noise_cov).min()))
+        else:
+            tol_u = float(curvature_tol)
+            if not (np.isfinite(tol_u) and tol_u > 0.0):
+                raise ValueError(f"curvature_tol must be positive and finite, got "
+                                 f"{curvature_tol!r}")
+        th_loads, dT = self._split_theta(th)
+        raw, _ = lm.raw(th_loads)
+        sol = solve_sigma_points(self.rod, lm.structure, raw, self.stations,
+                                 theta=th_loads, options=self.options,
+                                 initial_moment=initial_moment,
+                                 moment_tol=_RESIDUAL_PER_CURVATURE * tol_u * self.rod.EI,
+                                 _checked=True)
+        b = th.shape[0]
+        curv2 = sol.curvature[:, :, :2]
+        if self.level == "curvature":
+            return ModelEvaluation(curv2.reshape(b, -1), None, sol.base_moment)
+        temp = 0.0 if dT is None else dT[:, None]
+        z = self.fiber.wavelengths(curv2, temperature_change=temp).reshape(b, -1)
+        return ModelEvaluation(z, None, sol.base_moment)
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""

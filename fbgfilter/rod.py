@@ -42,6 +42,7 @@ __all__ = [
     "solve_static",
     "LoadStructure",
     "solve_batch",
+    "solve_sigma_points",
     "BatchSolution",
 ]
 
@@ -596,6 +597,19 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     ints[4] = int(guess)
     _kernel.solve_batch(props, ints, pf, pm, dl, st, m0, st_y, st_u, st_n, st_du, status,
                         nint)
+    _raise_failed(status, b)
+    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
+    mom = st_y[:, :, 12:15]
+    curv = st_u
+    jac = None
+    if jacobian:
+        jac = np.empty((b, m, 3, npar))
+        jac[..., perm] = st_du
+    return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def _raise_failed(status: NDArray[np.int64], b: int) -> None:
+    """ConvergenceError naming the first load set whose solve failed (if any)."""
     if status.any():
         bad = np.flatnonzero(status != _kernel.STATUS_OK)
         why = {_kernel.STATUS_MAXITER: "Newton shooting did not reach the tolerance "
@@ -605,14 +619,91 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
         raise ConvergenceError(
             f"rod solve failed for load set {bad[0]} of {b}: {why[int(status[bad[0]])]}; "
             f"loads may be beyond the model's range (e.g. a buckling compressive load)")
-    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
-    mom = st_y[:, :, 12:15]
-    curv = st_u
-    jac = None
-    if jacobian:
-        jac = np.empty((b, m, 3, npar))
-        jac[..., perm] = st_du
-    return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def solve_sigma_points(rod: Rod, structure: LoadStructure, params: ArrayLike,
+                       stations: ArrayLike, *, theta: ArrayLike | None = None,
+                       options: SolverOptions = SolverOptions(),
+                       initial_moment: ArrayLike | None = None,
+                       moment_tol: float = 0.0, _checked: bool = False) -> BatchSolution:
+    """Solve the sigma points of an unscented transform (set 0 the mean) in one call.
+
+    Cheaper than :func:`solve_batch` for points spread symmetrically about the first
+    set: set 0 is solved as ``solve_batch`` solves it; a set equal to it is not solved
+    again; a set that is the mirror image of an earlier one about set 0 starts from the
+    reflected base moment 2 m0(mean) − m0(mirror), which is exact to second order in
+    the spread; every set after the first starts from the mean's shooting Jacobian.
+
+    Parameters
+    ----------
+    rod, structure, params, stations, options
+        As for :func:`solve_batch`; params (B, P), set 0 the mean.
+    theta : (B, n) array_like, optional
+        The parameters in which the points are symmetric (e.g. a load model's θ, of
+        which ``params`` is a smooth function); default ``params``.
+    initial_moment : (3,) array_like, optional
+        Guess of the mean's base moment m(0), N·m (e.g. the previous frame's).
+    moment_tol : float
+        Absolute shooting tolerance on the tip moment |m(L⁺)|, N·m, for the sets after
+        the first (the larger of it and ``options.tol`` × the moment scale is used;
+        the mean always gets ``options.tol``). A residual r leaves a curvature error of
+        about |r| / EI; ``MeasurementModel.evaluate_sigma_points`` derives it from the
+        curvature noise. 0: ``options.tol`` for every set (the results then equal
+        ``solve_batch``'s to that tolerance).
+
+    Returns
+    -------
+    BatchSolution
+        ``curvature_jacobian`` is None.
+
+    Raises
+    ------
+    ValueError
+        Invalid input as for :func:`solve_batch`, or a negative ``moment_tol``.
+    ConvergenceError
+        When the shooting iteration fails for any set, naming it.
+    """
+    p = np.asarray(params, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != structure.n_params:
+        raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
+                         f"{structure.kinds}, got {np.shape(params)}")
+    b = p.shape[0]
+    th = p if theta is None else np.asarray(theta, dtype=float)
+    if th.ndim != 2 or th.shape[0] != b:
+        raise ValueError(f"theta must have shape ({b}, n), got {th.shape}")
+    th = np.ascontiguousarray(th)
+    if not th.flags.writeable:
+        th = th.copy()
+    tol_abs = float(moment_tol)
+    if not (np.isfinite(tol_abs) and tol_abs >= 0.0):
+        raise ValueError(f"moment_tol must be finite and >= 0, got {moment_tol!r}")
+    st = stations if _checked else check_stations(rod, stations)
+    if not st.flags.writeable:
+        st = st.copy()
+    _check_params(rod, structure, p)
+    m = st.size
+    pf, pm, dl, _ = structure._split(p)
+    m0 = np.empty((b, 3))
+    guess = initial_moment is not None
+    if guess:
+        g = np.asarray(initial_moment, dtype=float)
+        if g.shape != (3,) or not np.isfinite(g).all():
+            raise ValueError(f"initial_moment must be a finite (3,) array, got {g!r}")
+        m0[0] = g
+    st_y = np.empty((b, m, 15))
+    st_u = np.empty((b, m, 3))
+    st_n = np.empty((b, m, 3))
+    status = np.zeros(b, dtype=np.int64)
+    nint = np.zeros(b, dtype=np.int64)
+    props, ints = rod._kernel_props(options)
+    ints[4] = int(guess)
+    _kernel.solve_sigma_batch(props, ints, pf, pm, dl, th, st, m0, tol_abs, st_y, st_u,
+                              st_n, status, nint)
+    _raise_failed(status, b)
+    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)
+    return BatchSolution(st_y[:, :, 0:3], rot, st_u, st_n, st_y[:, :, 12:15], None, m0, nint)
 
 
 @dataclass(frozen=True)
