@@ -21,7 +21,7 @@ discretisation error.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
@@ -39,6 +39,7 @@ __all__ = [
     "ConvergenceError",
     "ElasticRangeError",
     "DEFAULT_STRAIN_LIMIT",
+    "COARSE_GRID_STEPS",
     "solve_static",
     "LoadStructure",
     "solve_batch",
@@ -297,6 +298,14 @@ PARAMETERS = {
 _KIND_OF = {PointLoad: "point", PointMoment: "moment", DistributedLoad: "dist"}
 
 
+#: the coarsest uniform grid whose curvature error stays below 1 % of a precise
+#: instrument's curvature noise (σ = 0.005 1/m: 5e-5 1/m) over the demo's load range
+#: (point forces up to 0.45 N at 0.4 L … L, axial compression up to 0.45 of buckling,
+#: 3 to 20 gratings; tests/test_grid.py). ``SolverOptions(steps=COARSE_GRID_STEPS)``
+#: roughly halves a solve with 20 gratings (21 RK4 steps instead of 41)
+COARSE_GRID_STEPS = 20
+
+
 @dataclass(frozen=True)
 class SolverOptions:
     """Discretisation and convergence settings of the rod solve.
@@ -308,6 +317,9 @@ class SolverOptions:
         boundaries are added as extra knots, so the step never exceeds L/steps.
         The default 32 gives curvature within ~1e-7 relative for loads up to
         FL²/EI ≈ 5 (see ``tests/test_rod.py::test_convergence_with_step_size``).
+        ``COARSE_GRID_STEPS`` (20) keeps the curvature error below 5e-5 1/m (1 % of
+        the noise of a precise instrument) over the demo's load range, at about half
+        the cost with 20 gratings (``tests/test_grid.py``).
     tol : float
         Shooting tolerance on the tip moment m(L⁺), relative to the loads' moment scale
         max(|straight-rod base moment|, |guess|, EI/L · 1e-3). The curvature error it
@@ -569,7 +581,6 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     b = p.shape[0]
     m = st.size
     pf, pm, dl, perm = structure._split(p)
-    L = rod.length
     guess = initial_moment is not None
     if guess:
         m0 = np.asarray(initial_moment, dtype=float)
