@@ -9,7 +9,11 @@ moment m(0) is unknown. It is found by Newton shooting on the tip condition
 m(L+) = 0 with the exact variational Jacobian.
 
 State layout (15 floats): p (0:3), d1 (3:6), d2 (6:9), d3 (9:12), m (12:15).
-Variation layout (12 floats per direction): dd1, dd2, dd3, dm.
+Variation layout (6 floats per direction): the small rotation w (0:3) with
+dd_i = w x d_i, and dm (3:6). (The frame's variation is a rotation, so 3 numbers
+carry it; the variational equations are then w' = R du, du = K^-1 R^T (dm - w x m),
+dm' = -(w x d3) x n - d3 x dn. RK4 on them gives the derivative of the continuous
+problem to the RK4 discretisation error, about half the work of the 9 + 3 layout.)
 
 Load arrays (one load set):
     pf (Kp, 4)  point forces   [s, fx, fy, fz]
@@ -27,6 +31,9 @@ from numba import njit
 
 # event kinds; the order fixes how coincident events are processed
 _GRID, _STATION, _PFORCE, _PMOMENT, _DSTART, _DEND = 0, 1, 2, 3, 4, 5
+
+#: floats per variational direction (rotation w, moment dm)
+NV = 6
 
 STATUS_OK = 0
 STATUS_MAXITER = 1
@@ -198,59 +205,75 @@ def build_events(L, pf, pm, dl, fsw, stations, nbase, with_params):
     return pos, kind, index, h, n0, dn, pn0, pdn
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(y, v, nd, n, pn, k1, k2, k3, us, dy, dv):
-    """Right-hand side of the rod equations and of nd variations."""
-    u0 = us[0] + (y[3] * y[12] + y[4] * y[13] + y[5] * y[14]) / k1
-    u1 = us[1] + (y[6] * y[12] + y[7] * y[13] + y[8] * y[14]) / k2
-    u2 = us[2] + (y[9] * y[12] + y[10] * y[13] + y[11] * y[14]) / k3
+    """Right-hand side of the rod equations and of nd variations.
+
+    Everything read is loaded into locals first: a store to dv could alias y or v for
+    the compiler, which would otherwise reload them after every store.
+    """
+    # multiply by the compliances: one division each per call, not per direction
+    c1 = 1.0 / k1
+    c2 = 1.0 / k2
+    c3 = 1.0 / k3
+    d10, d11, d12 = y[3], y[4], y[5]
+    d20, d21, d22 = y[6], y[7], y[8]
+    d30, d31, d32 = y[9], y[10], y[11]
+    m0_, m1_, m2_ = y[12], y[13], y[14]
+    n0_, n1_, n2_ = n[0], n[1], n[2]
+    u0 = us[0] + (d10 * m0_ + d11 * m1_ + d12 * m2_) * c1
+    u1 = us[1] + (d20 * m0_ + d21 * m1_ + d22 * m2_) * c2
+    u2 = us[2] + (d30 * m0_ + d31 * m1_ + d32 * m2_) * c3
     # angular velocity in the world frame w = u1 d1 + u2 d2 + u3 d3
-    w0 = u0 * y[3] + u1 * y[6] + u2 * y[9]
-    w1 = u0 * y[4] + u1 * y[7] + u2 * y[10]
-    w2 = u0 * y[5] + u1 * y[8] + u2 * y[11]
-    dy[0] = y[9]
-    dy[1] = y[10]
-    dy[2] = y[11]
-    for i in range(3):
-        o = 3 + 3 * i
-        dy[o] = w1 * y[o + 2] - w2 * y[o + 1]
-        dy[o + 1] = w2 * y[o] - w0 * y[o + 2]
-        dy[o + 2] = w0 * y[o + 1] - w1 * y[o]
-    dy[12] = -(y[10] * n[2] - y[11] * n[1])
-    dy[13] = -(y[11] * n[0] - y[9] * n[2])
-    dy[14] = -(y[9] * n[1] - y[10] * n[0])
+    w0 = u0 * d10 + u1 * d20 + u2 * d30
+    w1 = u0 * d11 + u1 * d21 + u2 * d31
+    w2 = u0 * d12 + u1 * d22 + u2 * d32
+    dy[0] = d30
+    dy[1] = d31
+    dy[2] = d32
+    dy[3] = w1 * d12 - w2 * d11
+    dy[4] = w2 * d10 - w0 * d12
+    dy[5] = w0 * d11 - w1 * d10
+    dy[6] = w1 * d22 - w2 * d21
+    dy[7] = w2 * d20 - w0 * d22
+    dy[8] = w0 * d21 - w1 * d20
+    dy[9] = w1 * d32 - w2 * d31
+    dy[10] = w2 * d30 - w0 * d32
+    dy[11] = w0 * d31 - w1 * d30
+    dy[12] = -(d31 * n2_ - d32 * n1_)
+    dy[13] = -(d32 * n0_ - d30 * n2_)
+    dy[14] = -(d30 * n1_ - d31 * n0_)
     for d in range(nd):
-        # du = K^-1 (dR^T m + R^T dm)
-        du0 = (v[d, 0] * y[12] + v[d, 1] * y[13] + v[d, 2] * y[14]
-               + y[3] * v[d, 9] + y[4] * v[d, 10] + y[5] * v[d, 11]) / k1
-        du1 = (v[d, 3] * y[12] + v[d, 4] * y[13] + v[d, 5] * y[14]
-               + y[6] * v[d, 9] + y[7] * v[d, 10] + y[8] * v[d, 11]) / k2
-        du2 = (v[d, 6] * y[12] + v[d, 7] * y[13] + v[d, 8] * y[14]
-               + y[9] * v[d, 9] + y[10] * v[d, 10] + y[11] * v[d, 11]) / k3
-        # dw = du_i d_i + u_i dd_i
-        x0 = du0 * y[3] + du1 * y[6] + du2 * y[9] + u0 * v[d, 0] + u1 * v[d, 3] + u2 * v[d, 6]
-        x1 = du0 * y[4] + du1 * y[7] + du2 * y[10] + u0 * v[d, 1] + u1 * v[d, 4] + u2 * v[d, 7]
-        x2 = du0 * y[5] + du1 * y[8] + du2 * y[11] + u0 * v[d, 2] + u1 * v[d, 5] + u2 * v[d, 8]
-        for i in range(3):
-            o = 3 * i
-            a0 = y[3 + o]
-            a1 = y[4 + o]
-            a2 = y[5 + o]
-            b0 = v[d, o]
-            b1 = v[d, o + 1]
-            b2 = v[d, o + 2]
-            dv[d, o] = x1 * a2 - x2 * a1 + w1 * b2 - w2 * b1
-            dv[d, o + 1] = x2 * a0 - x0 * a2 + w2 * b0 - w0 * b2
-            dv[d, o + 2] = x0 * a1 - x1 * a0 + w0 * b1 - w1 * b0
-        # dm' = -dd3 x n - d3 x dn
-        dv[d, 9] = -(v[d, 7] * n[2] - v[d, 8] * n[1])
-        dv[d, 10] = -(v[d, 8] * n[0] - v[d, 6] * n[2])
-        dv[d, 11] = -(v[d, 6] * n[1] - v[d, 7] * n[0])
+        om0 = v[d, 0]
+        om1 = v[d, 1]
+        om2 = v[d, 2]
+        # a = dm - w x m; du_i = d_i . a / K_i
+        a0 = v[d, 3] - (om1 * m2_ - om2 * m1_)
+        a1 = v[d, 4] - (om2 * m0_ - om0 * m2_)
+        a2 = v[d, 5] - (om0 * m1_ - om1 * m0_)
+        du0 = (d10 * a0 + d11 * a1 + d12 * a2) * c1
+        du1 = (d20 * a0 + d21 * a1 + d22 * a2) * c2
+        du2 = (d30 * a0 + d31 * a1 + d32 * a2) * c3
+        # dm' = -dd3 x n - d3 x dn, dd3 = w x d3
+        e0 = om1 * d32 - om2 * d31
+        e1 = om2 * d30 - om0 * d32
+        e2 = om0 * d31 - om1 * d30
+        r3 = -(e1 * n2_ - e2 * n1_)
+        r4 = -(e2 * n0_ - e0 * n2_)
+        r5 = -(e0 * n1_ - e1 * n0_)
         if d >= 3:
             q = d - 3
-            dv[d, 9] -= y[10] * pn[q, 2] - y[11] * pn[q, 1]
-            dv[d, 10] -= y[11] * pn[q, 0] - y[9] * pn[q, 2]
-            dv[d, 11] -= y[9] * pn[q, 1] - y[10] * pn[q, 0]
+            p0, p1, p2 = pn[q, 0], pn[q, 1], pn[q, 2]
+            r3 -= d31 * p2 - d32 * p1
+            r4 -= d32 * p0 - d30 * p2
+            r5 -= d30 * p1 - d31 * p0
+        # w' = R du
+        dv[d, 0] = du0 * d10 + du1 * d20 + du2 * d30
+        dv[d, 1] = du0 * d11 + du1 * d21 + du2 * d31
+        dv[d, 2] = du0 * d12 + du1 * d22 + du2 * d32
+        dv[d, 3] = r3
+        dv[d, 4] = r4
+        dv[d, 5] = r5
 
 
 @njit(cache=True)
@@ -272,13 +295,13 @@ def _rk4(y, v, nd, h, n0a, dna, pn0a, pdna, e, npar, k1, k2, k3, us, w):
     for i in range(15):
         yt[i] = y[i] + hh * ky1[i]
     for d in range(nd):
-        for i in range(12):
+        for i in range(NV):
             vt[d, i] = v[d, i] + hh * kv1[d, i]
     _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky2, kv2)
     for i in range(15):
         yt[i] = y[i] + hh * ky2[i]
     for d in range(nd):
-        for i in range(12):
+        for i in range(NV):
             vt[d, i] = v[d, i] + hh * kv2[d, i]
     _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky3, kv3)
     for c in range(3):
@@ -289,24 +312,25 @@ def _rk4(y, v, nd, h, n0a, dna, pn0a, pdna, e, npar, k1, k2, k3, us, w):
     for i in range(15):
         yt[i] = y[i] + h * ky3[i]
     for d in range(nd):
-        for i in range(12):
+        for i in range(NV):
             vt[d, i] = v[d, i] + h * kv3[d, i]
     _rhs(yt, vt, nd, n, pn, k1, k2, k3, us, ky4, kv4)
     h6 = h / 6.0
     for i in range(15):
         y[i] += h6 * (ky1[i] + 2.0 * (ky2[i] + ky3[i]) + ky4[i])
     for d in range(nd):
-        for i in range(12):
+        for i in range(NV):
             v[d, i] += h6 * (kv1[d, i] + 2.0 * (kv2[d, i] + kv3[d, i]) + kv4[d, i])
 
 
 @njit(cache=True, inline="always")
 def _f_base(d10, d11, d12, d20, d21, d22, d30, d31, d32, m0_, m1_, m2_, n0_, n1_, n2_,
-            k1, k2, k3, us0, us1, us2):
-    """Scalar right-hand side of the rod equations (no variations): registers only."""
-    u0 = us0 + (d10 * m0_ + d11 * m1_ + d12 * m2_) / k1
-    u1 = us1 + (d20 * m0_ + d21 * m1_ + d22 * m2_) / k2
-    u2 = us2 + (d30 * m0_ + d31 * m1_ + d32 * m2_) / k3
+            c1, c2, c3, us0, us1, us2):
+    """Scalar right-hand side of the rod equations (no variations): registers only.
+    c1, c2, c3 are the compliances 1/EI1, 1/EI2, 1/GJ."""
+    u0 = us0 + (d10 * m0_ + d11 * m1_ + d12 * m2_) * c1
+    u1 = us1 + (d20 * m0_ + d21 * m1_ + d22 * m2_) * c2
+    u2 = us2 + (d30 * m0_ + d31 * m1_ + d32 * m2_) * c3
     w0 = u0 * d10 + u1 * d20 + u2 * d30
     w1 = u0 * d11 + u1 * d21 + u2 * d31
     w2 = u0 * d12 + u1 * d22 + u2 * d32
@@ -319,6 +343,7 @@ def _f_base(d10, d11, d12, d20, d21, d22, d30, d31, d32, m0_, m1_, m2_, n0_, n1_
 @njit(cache=True, inline="always")
 def _rk4_base(y, h, n0a, dna, e, k1, k2, k3, us0, us1, us2):
     """One RK4 step of the rod state alone (the Newton trial path), in place."""
+    c1, c2, c3 = 1.0 / k1, 1.0 / k2, 1.0 / k3
     p0, p1, p2 = y[0], y[1], y[2]
     a = (y[3], y[4], y[5], y[6], y[7], y[8], y[9], y[10], y[11], y[12], y[13], y[14])
     na0, na1, na2 = n0a[e, 0], n0a[e, 1], n0a[e, 2]
@@ -326,22 +351,22 @@ def _rk4_base(y, h, n0a, dna, e, k1, k2, k3, us0, us1, us2):
     nb0, nb1, nb2 = na0 + hh * dna[e, 0], na1 + hh * dna[e, 1], na2 + hh * dna[e, 2]
     nc0, nc1, nc2 = na0 + h * dna[e, 0], na1 + h * dna[e, 1], na2 + h * dna[e, 2]
     f1 = _f_base(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11],
-                 na0, na1, na2, k1, k2, k3, us0, us1, us2)
+                 na0, na1, na2, c1, c2, c3, us0, us1, us2)
     b = (a[0] + hh * f1[0], a[1] + hh * f1[1], a[2] + hh * f1[2], a[3] + hh * f1[3],
          a[4] + hh * f1[4], a[5] + hh * f1[5], a[6] + hh * f1[6], a[7] + hh * f1[7],
          a[8] + hh * f1[8], a[9] + hh * f1[9], a[10] + hh * f1[10], a[11] + hh * f1[11])
     f2 = _f_base(b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9], b[10], b[11],
-                 nb0, nb1, nb2, k1, k2, k3, us0, us1, us2)
+                 nb0, nb1, nb2, c1, c2, c3, us0, us1, us2)
     c = (a[0] + hh * f2[0], a[1] + hh * f2[1], a[2] + hh * f2[2], a[3] + hh * f2[3],
          a[4] + hh * f2[4], a[5] + hh * f2[5], a[6] + hh * f2[6], a[7] + hh * f2[7],
          a[8] + hh * f2[8], a[9] + hh * f2[9], a[10] + hh * f2[10], a[11] + hh * f2[11])
     f3 = _f_base(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11],
-                 nb0, nb1, nb2, k1, k2, k3, us0, us1, us2)
+                 nb0, nb1, nb2, c1, c2, c3, us0, us1, us2)
     d = (a[0] + h * f3[0], a[1] + h * f3[1], a[2] + h * f3[2], a[3] + h * f3[3],
          a[4] + h * f3[4], a[5] + h * f3[5], a[6] + h * f3[6], a[7] + h * f3[7],
          a[8] + h * f3[8], a[9] + h * f3[9], a[10] + h * f3[10], a[11] + h * f3[11])
     f4 = _f_base(d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11],
-                 nc0, nc1, nc2, k1, k2, k3, us0, us1, us2)
+                 nc0, nc1, nc2, c1, c2, c3, us0, us1, us2)
     h6 = h / 6.0
     # p' = d3 at each stage
     y[0] = p0 + h6 * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
@@ -359,7 +384,7 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
     On return y holds the state at L+ (after the tip events), so y[12:15] is the
     shooting residual m(L+), and v the variations there. With ``record`` the state
     and variations at each station (proximal limit) are stored in st_y (M, 15) and
-    st_v (M, nd, 12).
+    st_v (M, nd, NV).
     """
     pos, kind, index, h, n0, dn, pn0, pdn = ev
     kp = pf.shape[0]
@@ -372,10 +397,10 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
     y[13] = m0[1]
     y[14] = m0[2]
     for d in range(nd):
-        for i in range(12):
+        for i in range(NV):
             v[d, i] = 0.0
     for d in range(min(nd, 3)):
-        v[d, 9 + d] = 1.0
+        v[d, 3 + d] = 1.0
     ne = pos.shape[0]
     for e in range(ne):
         if h[e] > 0.0:
@@ -390,7 +415,7 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
                 for i in range(15):
                     st_y[idx, i] = y[i]
                 for d in range(nd):
-                    for i in range(12):
+                    for i in range(NV):
                         st_v[idx, d, i] = v[d, i]
         elif kd == _PFORCE:
             if npar > 0:
@@ -400,9 +425,9 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
                 f0 = pf[idx, 1]
                 f1 = pf[idx, 2]
                 f2 = pf[idx, 3]
-                v[col, 9] -= y[10] * f2 - y[11] * f1
-                v[col, 10] -= y[11] * f0 - y[9] * f2
-                v[col, 11] -= y[9] * f1 - y[10] * f0
+                v[col, 3] -= y[10] * f2 - y[11] * f1
+                v[col, 4] -= y[11] * f0 - y[9] * f2
+                v[col, 5] -= y[9] * f1 - y[10] * f0
         elif kd == _PMOMENT:
             mx = pm[idx, 1]
             my = pm[idx, 2]
@@ -416,16 +441,12 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
                 o0 = b0 * y[3] + b1 * y[6] + b2 * y[9]
                 o1 = b0 * y[4] + b1 * y[7] + b2 * y[10]
                 o2 = b0 * y[5] + b1 * y[8] + b2 * y[11]
-                for i in range(3):
-                    o = 3 * i
-                    a0 = y[3 + o]
-                    a1 = y[4 + o]
-                    a2 = y[5 + o]
-                    v[col, o] += o1 * a2 - o2 * a1
-                    v[col, o + 1] += o2 * a0 - o0 * a2
-                    v[col, o + 2] += o0 * a1 - o1 * a0
+                # the frame turns by it: w += R K^-1 R^T M
+                v[col, 0] += o0
+                v[col, 1] += o1
+                v[col, 2] += o2
                 for c in range(3):
-                    v[col + 1 + c, 9 + c] -= 1.0
+                    v[col + 1 + c, 3 + c] -= 1.0
             y[12] -= mx
             y[13] -= my
             y[14] -= mz
@@ -434,8 +455,8 @@ def _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, record,
 @njit(cache=True)
 def _work(nd, npar):
     return (np.empty(15), np.empty(15), np.empty(15), np.empty(15), np.empty(15),
-            np.empty((nd, 12)), np.empty((nd, 12)), np.empty((nd, 12)), np.empty((nd, 12)),
-            np.empty((nd, 12)), np.empty(3), np.empty((max(npar, 1), 3)))
+            np.empty((nd, NV)), np.empty((nd, NV)), np.empty((nd, NV)), np.empty((nd, NV)),
+            np.empty((nd, NV)), np.empty(3), np.empty((max(npar, 1), 3)))
 
 
 @njit(cache=True)
@@ -494,8 +515,8 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
     yes = three > zero
     w = _work(three, zero)
     y = np.empty(15)
-    v = np.empty((3, 12))
-    st_v = np.empty((stations.shape[0], 3, 12))
+    v = np.empty((3, NV))
+    st_v = np.empty((stations.shape[0], 3, NV))
     r = np.empty((3, 1))
     step = np.empty((3, 1))
     trial = np.empty(3)
@@ -507,7 +528,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
     if nd == 3:
         for i in range(3):
             for j in range(3):
-                a[i, j] = v[j, 9 + i]
+                a[i, j] = v[j, 3 + i]
     res = np.sqrt(y[12] ** 2 + y[13] ** 2 + y[14] ** 2)
     for it in range(maxiter):
         if not np.isfinite(res):
@@ -540,7 +561,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             nint += 1
             for i in range(3):
                 for j in range(3):
-                    a[i, j] = v[j, 9 + i]
+                    a[i, j] = v[j, 3 + i]
             exact = True
             continue
         # Broyden update with the secant pair (t*step, r_new - r_old)
@@ -564,7 +585,7 @@ def _newton(m0, a, have_a, ev, pfs, pms, k1, k2, k3, us, stations, tol, maxiter,
             nint += 1
             for i in range(3):
                 for j in range(3):
-                    a[i, j] = v[j, 9 + i]
+                    a[i, j] = v[j, 3 + i]
             exact = True
         res = rn
     if res <= tol:
@@ -667,15 +688,15 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
             evc = build_events(L, pf, pm, dl, fsw, stations[:0], COARSE_STEPS + 0 * nbase, no)
             wc = _work(nbase - nbase + 3, nbase - nbase)
             yc = np.empty(15)
-            vc = np.empty((3, 12))
+            vc = np.empty((3, NV))
             dummy = np.empty((0, 15))
-            dummy_v = np.empty((0, 3, 12))
+            dummy_v = np.empty((0, 3, NV))
             zero = nbase - nbase  # runtime-typed ints (see _newton)
             _integrate(m0, zero + 3, zero, evc, pf, pm, k1, k2, k3, us, wc, yc, vc, no,
                        dummy, dummy_v)
             for i in range(3):
                 for j in range(3):
-                    a[i, j] = vc[j, 9 + i]
+                    a[i, j] = vc[j, 3 + i]
             have = not no
             nint = 1
         status, its = _newton(m0, a, have, ev, pf, pm, k1, k2, k3, us, stations, tol,
@@ -727,36 +748,38 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     nd = 3 + npar
     w = _work(nd, npar)
     y = np.empty(15)
-    v = np.empty((nd, 12))
-    st_v = np.empty((m, nd, 12))
+    v = np.empty((nd, NV))
+    st_v = np.empty((m, nd, NV))
     _integrate(m0, nd, npar, ev, pf, pm, k1, k2, k3, us, w, y, v, nd > 0, st_y, st_v)
     nint += 1
     # implicit function theorem on m(L+; m0, theta) = 0
     b = np.empty((3, npar))
     for i in range(3):
         for j in range(3):
-            a[i, j] = v[j, 9 + i]
+            a[i, j] = v[j, 3 + i]
         for q in range(npar):
-            b[i, q] = -v[3 + q, 9 + i]
+            b[i, q] = -v[3 + q, 3 + i]
     dm0 = np.empty((3, npar))
     det = _solve3(a, b, dm0)
     if det == 0.0 or not np.isfinite(det):
         return STATUS_SINGULAR, nint, nsteps
     kk = (k1, k2, k3)
-    dv = np.empty(12)
+    dv = np.empty(NV)
     for k in range(m):
         yk = st_y[k]
         for q in range(npar):
             # total variation of parameter q at the station
-            for i in range(12):
+            for i in range(NV):
                 dv[i] = st_v[k, 3 + q, i] + (st_v[k, 0, i] * dm0[0, q]
                                              + st_v[k, 1, i] * dm0[1, q]
                                              + st_v[k, 2, i] * dm0[2, q])
+            # du_c = d_c . (dm - w x m) / K_c
+            a0 = dv[3] - (dv[1] * yk[14] - dv[2] * yk[13])
+            a1 = dv[4] - (dv[2] * yk[12] - dv[0] * yk[14])
+            a2 = dv[5] - (dv[0] * yk[13] - dv[1] * yk[12])
             for c in range(3):
-                o = 3 * c
-                st_du[k, c, q] = (dv[o] * yk[12] + dv[o + 1] * yk[13] + dv[o + 2] * yk[14]
-                                  + yk[3 + o] * dv[9] + yk[4 + o] * dv[10]
-                                  + yk[5 + o] * dv[11]) / kk[c]
+                o = 3 + 3 * c
+                st_du[k, c, q] = (yk[o] * a0 + yk[o + 1] * a1 + yk[o + 2] * a2) / kk[c]
     return STATUS_OK, nint, nsteps
 
 
