@@ -19,7 +19,8 @@ Rows (µs per call, and the kernel-only bound in frames/s = 1 / time):
 
 Variants are timed in interleaved rounds (each round every variant, ``--calls`` calls),
 and the median over ``--rounds`` rounds is printed, so that the machine's load affects
-them alike. Also printed: rod integrations per call and the largest curvature difference
+them alike; wall time (µs/call and the kernel-only bound 1/time) and the process's CPU
+time (less sensitive to other processes on a shared machine). Also printed: rod integrations per call and the largest curvature difference
 to a tight (1e-13) full solve, in units of σ.
 
 Run: ``python benchmarks/bench_kernel.py [--rounds 9] [--calls 200] [--frames 40]``.
@@ -117,21 +118,26 @@ def main() -> None:
     for fn in variants.values():  # warm-up (compilation)
         fn(*cases[0])
     times = {name: [] for name in variants}
+    cpu = {name: [] for name in variants}
     for _ in range(args.rounds):
         for name, fn in variants.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for i in range(args.calls):
                 fn(*cases[i % len(cases)])
             times[name].append((time.perf_counter() - t0) / args.calls)
+            cpu[name].append((time.process_time() - c0) / args.calls)
     print(f"{len(cases)} frames of the moving-contact UKF, 20 gratings, σ = {sigma} 1/m; "
           f"median of {args.rounds} interleaved rounds of {args.calls} calls")
-    print(f"{'variant':<38}{'µs/call':>9}{'kernel f/s':>12}{'integr.':>9}"
-          f"{'max err/σ':>11}")
+    print(f"{'variant':<38}{'µs/call':>9}{'kernel f/s':>12}{'CPU µs':>8}{'CPU f/s':>9}"
+          f"{'integr.':>9}{'max err/σ':>11}")
     med = {name: float(np.median(t)) for name, t in times.items()}
+    medc = {name: float(np.median(t)) for name, t in cpu.items()}
     for name, t in med.items():
         n, e = info[name]
         err = "" if np.isnan(e) else f"{e:.1e}"
-        print(f"{name:<38}{t * 1e6:>9.0f}{1 / t:>12.0f}{n:>9.1f}{err:>11}")
+        c = medc[name]
+        print(f"{name:<38}{t * 1e6:>9.0f}{1 / t:>12.0f}{c * 1e6:>8.0f}{1 / c:>9.0f}"
+              f"{n:>9.1f}{err:>11}")
     old_u, old_e = med["UKF sigma points, old (32 steps)"], med["EKF solve + Jacobian (32 steps)"]
     for steps in (32, 20):
         print(f"speed-up vs old at 32 steps, {steps} steps: UKF "

@@ -733,8 +733,8 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     if status != STATUS_OK:
         return status, nint, nsteps
     m = stations.shape[0]
+    nk = np.empty(3)
     for k in range(m):
-        nk = np.empty(3)
         _n_left(stations[k], L, pf, dl, fsw, nk)
         for c in range(3):
             st_n[k, c] = nk[c]
