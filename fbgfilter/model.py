@@ -165,12 +165,13 @@ class MeasurementModel:
             raw, draw = lm.raw(th_loads)
             sol = solve_batch(self.rod, lm.structure, raw, self.stations, jacobian=jacobian,
                               options=self.options, initial_moment=initial_moment,
-                              _checked=True)
+                              _checked=True, _valid_params=True)
             curv2 = sol.curvature[:, :, :2]
             m0 = sol.base_moment
             dcurv = None
             if jacobian:
-                dcurv = np.einsum("bmcp,bpn->bmcn", sol.curvature_jacobian[:, :, :2, :], draw)
+                # (B, M, 2, P) @ (B, 1, P, n): matmul is cheaper than einsum here
+                dcurv = sol.curvature_jacobian[:, :, :2, :] @ draw[:, None, :, :]
         if self.level == "curvature":
             z = curv2.reshape(b, 2 * M)
             jac = dcurv.reshape(b, 2 * M, lm.n_params) if jacobian else None
@@ -244,7 +245,7 @@ class MeasurementModel:
                                  theta=th_loads, options=self.options,
                                  initial_moment=initial_moment,
                                  moment_tol=_RESIDUAL_PER_CURVATURE * tol_u * self.rod.EI,
-                                 _checked=True)
+                                 _checked=True, _valid_params=True)
         b = th.shape[0]
         curv2 = sol.curvature[:, :, :2]
         if self.level == "curvature":

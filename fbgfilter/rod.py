@@ -530,7 +530,8 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
                 stations: ArrayLike, *, jacobian: bool = False,
                 options: SolverOptions = SolverOptions(),
                 initial_moment: ArrayLike | None = None,
-                warm: bool = True, _checked: bool = False) -> BatchSolution:
+                warm: bool = True, _checked: bool = False,
+                _valid_params: bool = False) -> BatchSolution:
     """Solve the rod for B load sets of one structure in one compiled call.
 
     Parameters
@@ -562,11 +563,11 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
         When the shooting iteration fails for any set, naming it.
     """
     return BatchSolution(*_solve_arrays(rod, structure, params, stations, jacobian, options,
-                                        initial_moment, warm, _checked))
+                                        initial_moment, warm, _checked, _valid_params))
 
 
 def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_moment,
-                  warm, _checked):
+                  warm, _checked, _valid_params=False):
     """solve_batch without the result object: the fields of BatchSolution in order."""
     p = np.asarray(params, dtype=float)
     if p.ndim == 1:
@@ -577,7 +578,8 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     st = stations if _checked else check_stations(rod, stations)
     if not st.flags.writeable:
         st = st.copy()  # a read-only array would compile a second numba signature
-    _check_params(rod, structure, p)
+    if not _valid_params:  # a LoadModel's raw() is valid by construction (clipped)
+        _check_params(rod, structure, p)
     b = p.shape[0]
     m = st.size
     pf, pm, dl, perm = structure._split(p)
@@ -599,7 +601,7 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     st_y = np.empty((b, m, 15))
     st_u = np.empty((b, m, 3))
     st_n = np.empty((b, m, 3))
-    st_du = np.zeros((b, m, 3, max(npar, 1)))
+    st_du = np.empty((b, m, 3, max(npar, 1)))  # filled by the kernel when jacobian
     status = np.zeros(b, dtype=np.int64)
     nint = np.zeros(b, dtype=np.int64)
     props, ints = rod._kernel_props(options)
@@ -614,9 +616,18 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     curv = st_u
     jac = None
     if jacobian:
-        jac = np.empty((b, m, 3, npar))
-        jac[..., perm] = st_du
+        if npar and _is_identity(perm):
+            jac = st_du
+        else:
+            jac = np.empty((b, m, 3, npar))
+            jac[..., perm] = st_du
     return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def _is_identity(perm: NDArray[np.int64]) -> bool:
+    """Whether a column permutation keeps the order (one kind of load, or kinds in the
+    kernel's order point, moment, dist)."""
+    return bool(perm.size > 0 and perm[0] == 0 and (np.diff(perm) == 1).all())
 
 
 def _raise_failed(status: NDArray[np.int64], b: int) -> None:
@@ -636,7 +647,8 @@ def solve_sigma_points(rod: Rod, structure: LoadStructure, params: ArrayLike,
                        stations: ArrayLike, *, theta: ArrayLike | None = None,
                        options: SolverOptions = SolverOptions(),
                        initial_moment: ArrayLike | None = None,
-                       moment_tol: float = 0.0, _checked: bool = False) -> BatchSolution:
+                       moment_tol: float = 0.0, _checked: bool = False,
+                       _valid_params: bool = False) -> BatchSolution:
     """Solve the sigma points of an unscented transform (set 0 the mean) in one call.
 
     Cheaper than :func:`solve_batch` for points spread symmetrically about the first
@@ -693,7 +705,8 @@ def solve_sigma_points(rod: Rod, structure: LoadStructure, params: ArrayLike,
     st = stations if _checked else check_stations(rod, stations)
     if not st.flags.writeable:
         st = st.copy()
-    _check_params(rod, structure, p)
+    if not _valid_params:
+        _check_params(rod, structure, p)
     m = st.size
     pf, pm, dl, _ = structure._split(p)
     m0 = np.empty((b, 3))
