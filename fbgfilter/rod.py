@@ -21,7 +21,7 @@ discretisation error.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
@@ -39,9 +39,11 @@ __all__ = [
     "ConvergenceError",
     "ElasticRangeError",
     "DEFAULT_STRAIN_LIMIT",
+    "COARSE_GRID_STEPS",
     "solve_static",
     "LoadStructure",
     "solve_batch",
+    "solve_sigma_points",
     "BatchSolution",
 ]
 
@@ -296,6 +298,14 @@ PARAMETERS = {
 _KIND_OF = {PointLoad: "point", PointMoment: "moment", DistributedLoad: "dist"}
 
 
+#: the coarsest uniform grid whose curvature error stays below 1 % of a precise
+#: instrument's curvature noise (σ = 0.005 1/m: 5e-5 1/m) over the demo's load range
+#: (point forces up to 0.45 N at 0.4 L … L, axial compression up to 0.45 of buckling,
+#: 3 to 20 gratings; tests/test_grid.py). ``SolverOptions(steps=COARSE_GRID_STEPS)``
+#: roughly halves a solve with 20 gratings (21 RK4 steps instead of 41)
+COARSE_GRID_STEPS = 20
+
+
 @dataclass(frozen=True)
 class SolverOptions:
     """Discretisation and convergence settings of the rod solve.
@@ -307,6 +317,9 @@ class SolverOptions:
         boundaries are added as extra knots, so the step never exceeds L/steps.
         The default 32 gives curvature within ~1e-7 relative for loads up to
         FL²/EI ≈ 5 (see ``tests/test_rod.py::test_convergence_with_step_size``).
+        ``COARSE_GRID_STEPS`` (20) keeps the curvature error below 5e-5 1/m (1 % of
+        the noise of a precise instrument) over the demo's load range, at about half
+        the cost with 20 gratings (``tests/test_grid.py``).
     tol : float
         Shooting tolerance on the tip moment m(L⁺), relative to the loads' moment scale
         max(|straight-rod base moment|, |guess|, EI/L · 1e-3). The curvature error it
@@ -517,7 +530,8 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
                 stations: ArrayLike, *, jacobian: bool = False,
                 options: SolverOptions = SolverOptions(),
                 initial_moment: ArrayLike | None = None,
-                warm: bool = True, _checked: bool = False) -> BatchSolution:
+                warm: bool = True, _checked: bool = False,
+                _valid_params: bool = False) -> BatchSolution:
     """Solve the rod for B load sets of one structure in one compiled call.
 
     Parameters
@@ -549,11 +563,11 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
         When the shooting iteration fails for any set, naming it.
     """
     return BatchSolution(*_solve_arrays(rod, structure, params, stations, jacobian, options,
-                                        initial_moment, warm, _checked))
+                                        initial_moment, warm, _checked, _valid_params))
 
 
 def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_moment,
-                  warm, _checked):
+                  warm, _checked, _valid_params=False):
     """solve_batch without the result object: the fields of BatchSolution in order."""
     p = np.asarray(params, dtype=float)
     if p.ndim == 1:
@@ -564,11 +578,11 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     st = stations if _checked else check_stations(rod, stations)
     if not st.flags.writeable:
         st = st.copy()  # a read-only array would compile a second numba signature
-    _check_params(rod, structure, p)
+    if not _valid_params:  # a LoadModel's raw() is valid by construction (clipped)
+        _check_params(rod, structure, p)
     b = p.shape[0]
     m = st.size
     pf, pm, dl, perm = structure._split(p)
-    L = rod.length
     guess = initial_moment is not None
     if guess:
         m0 = np.asarray(initial_moment, dtype=float)
@@ -587,7 +601,7 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     st_y = np.empty((b, m, 15))
     st_u = np.empty((b, m, 3))
     st_n = np.empty((b, m, 3))
-    st_du = np.zeros((b, m, 3, max(npar, 1)))
+    st_du = np.empty((b, m, 3, max(npar, 1)))  # filled by the kernel when jacobian
     status = np.zeros(b, dtype=np.int64)
     nint = np.zeros(b, dtype=np.int64)
     props, ints = rod._kernel_props(options)
@@ -596,6 +610,28 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     ints[4] = int(guess)
     _kernel.solve_batch(props, ints, pf, pm, dl, st, m0, st_y, st_u, st_n, st_du, status,
                         nint)
+    _raise_failed(status, b)
+    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
+    mom = st_y[:, :, 12:15]
+    curv = st_u
+    jac = None
+    if jacobian:
+        if npar and _is_identity(perm):
+            jac = st_du
+        else:
+            jac = np.empty((b, m, 3, npar))
+            jac[..., perm] = st_du
+    return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def _is_identity(perm: NDArray[np.int64]) -> bool:
+    """Whether a column permutation keeps the order (one kind of load, or kinds in the
+    kernel's order point, moment, dist)."""
+    return bool(perm.size > 0 and perm[0] == 0 and (np.diff(perm) == 1).all())
+
+
+def _raise_failed(status: NDArray[np.int64], b: int) -> None:
+    """ConvergenceError naming the first load set whose solve failed (if any)."""
     if status.any():
         bad = np.flatnonzero(status != _kernel.STATUS_OK)
         why = {_kernel.STATUS_MAXITER: "Newton shooting did not reach the tolerance "
@@ -605,14 +641,93 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
         raise ConvergenceError(
             f"rod solve failed for load set {bad[0]} of {b}: {why[int(status[bad[0]])]}; "
             f"loads may be beyond the model's range (e.g. a buckling compressive load)")
-    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)  # columns d_i
-    mom = st_y[:, :, 12:15]
-    curv = st_u
-    jac = None
-    if jacobian:
-        jac = np.empty((b, m, 3, npar))
-        jac[..., perm] = st_du
-    return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def solve_sigma_points(rod: Rod, structure: LoadStructure, params: ArrayLike,
+                       stations: ArrayLike, *, theta: ArrayLike | None = None,
+                       options: SolverOptions = SolverOptions(),
+                       initial_moment: ArrayLike | None = None,
+                       moment_tol: float = 0.0, _checked: bool = False,
+                       _valid_params: bool = False) -> BatchSolution:
+    """Solve the sigma points of an unscented transform (set 0 the mean) in one call.
+
+    Cheaper than :func:`solve_batch` for points spread symmetrically about the first
+    set: set 0 is solved as ``solve_batch`` solves it; a set equal to it is not solved
+    again; a set that is the mirror image of an earlier one about set 0 starts from the
+    reflected base moment 2 m0(mean) − m0(mirror), which is exact to second order in
+    the spread; every set after the first starts from the mean's shooting Jacobian.
+
+    Parameters
+    ----------
+    rod, structure, params, stations, options
+        As for :func:`solve_batch`; params (B, P), set 0 the mean.
+    theta : (B, n) array_like, optional
+        The parameters in which the points are symmetric (e.g. a load model's θ, of
+        which ``params`` is a smooth function); default ``params``.
+    initial_moment : (3,) array_like, optional
+        Guess of the mean's base moment m(0), N·m (e.g. the previous frame's).
+    moment_tol : float
+        Absolute shooting tolerance on the tip moment |m(L⁺)|, N·m, for the sets after
+        the first (the larger of it and ``options.tol`` × the moment scale is used;
+        the mean always gets ``options.tol``). A residual r leaves a curvature error of
+        about |r| / EI; ``MeasurementModel.evaluate_sigma_points`` derives it from the
+        curvature noise. 0: ``options.tol`` for every set (the results then equal
+        ``solve_batch``'s to that tolerance).
+
+    Returns
+    -------
+    BatchSolution
+        ``curvature_jacobian`` is None.
+
+    Raises
+    ------
+    ValueError
+        Invalid input as for :func:`solve_batch`, or a negative ``moment_tol``.
+    ConvergenceError
+        When the shooting iteration fails for any set, naming it.
+    """
+    p = np.asarray(params, dtype=float)
+    if p.ndim == 1:
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != structure.n_params:
+        raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
+                         f"{structure.kinds}, got {np.shape(params)}")
+    b = p.shape[0]
+    th = p if theta is None else np.asarray(theta, dtype=float)
+    if th.ndim != 2 or th.shape[0] != b:
+        raise ValueError(f"theta must have shape ({b}, n), got {th.shape}")
+    th = np.ascontiguousarray(th)
+    if not th.flags.writeable:
+        th = th.copy()
+    tol_abs = float(moment_tol)
+    if not (np.isfinite(tol_abs) and tol_abs >= 0.0):
+        raise ValueError(f"moment_tol must be finite and >= 0, got {moment_tol!r}")
+    st = stations if _checked else check_stations(rod, stations)
+    if not st.flags.writeable:
+        st = st.copy()
+    if not _valid_params:
+        _check_params(rod, structure, p)
+    m = st.size
+    pf, pm, dl, _ = structure._split(p)
+    m0 = np.empty((b, 3))
+    guess = initial_moment is not None
+    if guess:
+        g = np.asarray(initial_moment, dtype=float)
+        if g.shape != (3,) or not np.isfinite(g).all():
+            raise ValueError(f"initial_moment must be a finite (3,) array, got {g!r}")
+        m0[0] = g
+    st_y = np.empty((b, m, 15))
+    st_u = np.empty((b, m, 3))
+    st_n = np.empty((b, m, 3))
+    status = np.zeros(b, dtype=np.int64)
+    nint = np.zeros(b, dtype=np.int64)
+    props, ints = rod._kernel_props(options)
+    ints[4] = int(guess)
+    _kernel.solve_sigma_batch(props, ints, pf, pm, dl, th, st, m0, tol_abs, st_y, st_u,
+                              st_n, status, nint)
+    _raise_failed(status, b)
+    rot = st_y[:, :, 3:12].reshape(b, m, 3, 3).transpose(0, 1, 3, 2)
+    return BatchSolution(st_y[:, :, 0:3], rot, st_u, st_n, st_y[:, :, 12:15], None, m0, nint)
 
 
 @dataclass(frozen=True)
