@@ -245,9 +245,10 @@ def speed(runs: int, steps: int = 400) -> None:
             per_step.append((time.perf_counter() - t0) / steps)
         step_s = float(np.median(per_step))
         # baseline: the rod evaluations of one step, same warm starts, same run
-        x = trk._kf.x[: model.n_params]
+        x_state, P_state = trk._get_state()
+        x = x_state[: model.n_params]
         if cls is UKFTracker:
-            sig = trk._kf.points_fn.sigma_points(trk._kf.x, trk._kf.P)[:, : model.n_params]
+            sig = trk._kf.points_fn.sigma_points(x_state, P_state)[:, : model.n_params]
             rod_s = median_time(lambda: model.evaluate(sig), 200)
         else:
             m0 = model.evaluate(x).base_moment[0]

@@ -41,14 +41,33 @@ from ..estimate import EstimateSeries
 from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
+from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linear,
+                                unscented_update)
 from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
                          SequentialTracker, guard_covariance)
 
-__all__ = ["EKFTracker", "UKFTracker", "rts_smooth"]
+__all__ = ["ALGEBRAS", "EKFTracker", "UKFTracker", "rts_smooth"]
 
 #: iterations of the update used to compute the nonlinear NIS of a frame beyond the gate
 RESCUE_ITERATIONS = 5
+#: where a filter's per-frame Gaussian algebra runs: "compiled" (the default,
+#: :mod:`fbgfilter.estimators.gaussian_compiled`) or "filterpy" (filterpy's predict, and
+#: for the UKF its update: the reference the compiled algebra is tested against)
+ALGEBRAS = ("compiled", "filterpy")
+
+
+def _check_algebra(algebra: str) -> str:
+    if algebra not in ALGEBRAS:
+        raise ValueError(f"algebra must be one of {ALGEBRAS}, got {algebra!r}")
+    return algebra
+
+
+def _all_rows(cache: dict[int, NDArray[np.int64]], k: int) -> NDArray[np.int64]:
+    rows = cache.get(k)
+    if rows is None:
+        rows = cache[k] = np.arange(k)
+    return rows
 
 
 # --------------------------------------------------------------------------- helpers
@@ -90,9 +109,12 @@ class _KalmanTracker(SequentialTracker):
     #: :mod:`fbgfilter.estimators.readout`); False: on the wavelength rows themselves
     reduce_readout: bool = True
 
-    def __init__(self, *, smooth: bool, **kwargs: Any) -> None:
+    def __init__(self, *, smooth: bool, algebra: str, **kwargs: Any) -> None:
+        self.algebra = _check_algebra(algebra)
         super().__init__(**kwargs)
         self.smooth = bool(smooth)
+        self._compiled = self.algebra == "compiled"
+        self._row_index: dict[int, NDArray[np.int64]] = {}
         self._eval = self._eval_full = _WarmEvaluator(self.model)
         readout = linear_readout(self.model) if self.reduce_readout else None
         self._reducer = None
@@ -185,6 +207,13 @@ class EKFTracker(_KalmanTracker):
     max_rejections, freeze_snr, reinitialise, t0
         Track-loss handling, locations of weak loads, time of the prior: see
         :class:`~fbgfilter.estimators.sequential.SequentialTracker`.
+    algebra : {"compiled", "filterpy"}
+        Where the prediction and the first linearised update of a frame run: compiled
+        (:func:`~fbgfilter.estimators.gaussian_compiled.predict_linear` and
+        :func:`~fbgfilter.estimators.gaussian_compiled.linear_update`, the default) or
+        filterpy's ``ExtendedKalmanFilter.predict`` and the numpy
+        :func:`~fbgfilter.estimators.gaussian.condition` (the reference; the results
+        agree to rounding).
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
@@ -192,7 +221,8 @@ class EKFTracker(_KalmanTracker):
                  iterations: int = 1, step_tol: float = 1e-3, smooth: bool = False,
                  max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
                  freeze_snr: float | None = DEFAULT_FREEZE_SNR,
-                 reinitialise: Callable | None = None, t0: float | None = None) -> None:
+                 reinitialise: Callable | None = None, t0: float | None = None,
+                 algebra: str = "compiled") -> None:
         if int(iterations) != iterations or iterations < 1:
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
         if not (np.isfinite(step_tol) and step_tol > 0):
@@ -200,7 +230,7 @@ class EKFTracker(_KalmanTracker):
         super().__init__(model=model, process=process, prior_mean=prior_mean,
                          prior_cov=prior_cov, gate=gate,
                          max_rejections=max_rejections, freeze_snr=freeze_snr,
-                         reinitialise=reinitialise, t0=t0, smooth=smooth)
+                         reinitialise=reinitialise, t0=t0, smooth=smooth, algebra=algebra)
         self.iterations = int(iterations)
         self.step_tol = float(step_tol)
         # filterpy's EKF does the prediction; the update is the Gaussian core's
@@ -209,15 +239,24 @@ class EKFTracker(_KalmanTracker):
         kf.P = self.prior_cov.copy()
         kf.R = self.noise_cov
         self._kf = kf
+        self._x, self._P = kf.x, kf.P  # the compiled algebra's state
 
     def _get_state(self):
+        if self._compiled:
+            return self._x, self._P
         return self._kf.x, self._kf.P
 
     def _set_state(self, x, P) -> None:
-        self._kf.x = x
-        self._kf.P = P
+        if self._compiled:
+            self._x, self._P = x, P
+        else:
+            self._kf.x = x
+            self._kf.P = P
 
     def _predict(self, F, Q) -> None:
+        if self._compiled:
+            self._x, self._P = predict_linear(self._x, self._P, F, Q)
+            return
         self._kf.F = F
         self._kf.Q = Q
         self._kf.predict()
@@ -235,11 +274,24 @@ class EKFTracker(_KalmanTracker):
         H[:, :p] = J
         return h, H
 
+    def _first_update(self, x_pred, P_pred, z, rows, R):
+        """The update linearised at the prediction, and the (h, H) it used (None when
+        the compiled update did not build them)."""
+        if not self._compiled:
+            h, H = self._linearise(x_pred, rows)
+            return condition(x_pred, P_pred, z, h, H, R), (h, H)
+        ev = self._eval(x_pred[None, : self.n_params], True)
+        idx = _all_rows(self._row_index, z.size) if rows is None else rows
+        mean, cov, K, S, y, nis, logdet, ok = linear_update(
+            x_pred, P_pred, z, ev.z[0], ev.jacobian[0], idx, R)
+        if not ok:
+            raise np.linalg.LinAlgError("innovation covariance is not positive definite "
+                                        "or the innovation is not finite")
+        return Update(mean, cov, K, S, y, float(nis), float(logdet)), None
+
     def _condition(self, z, rows, R, limit):
-        kf = self._kf
-        x_pred, P_pred = kf.x, kf.P
-        h, H = self._linearise(x_pred, rows)
-        first = condition(x_pred, P_pred, z, h, H, R)
+        x_pred, P_pred = self._get_state()
+        first, hH = self._first_update(x_pred, P_pred, z, rows, R)
         # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
         # linearisation at the prediction, which can be poor when the prediction is
         # uncertain (e.g. the curvature profile's kink at the load after a gap)
@@ -250,7 +302,9 @@ class EKFTracker(_KalmanTracker):
             tol = self.step_tol
 
             def linearise(x):
-                return (h, H) if x is x_pred else self._linearise(x, rows)
+                if x is x_pred and hH is not None:
+                    return hH
+                return self._linearise(x, rows)
 
             def converged(x_lin, upd: Update) -> bool:
                 # the EKF relinearises at least once: never converged at the prediction
@@ -260,7 +314,7 @@ class EKFTracker(_KalmanTracker):
             _, last, _, _ = iterated_condition(x_pred, P_pred, z, linearise, R,
                                                max_iter=n_iter, converged=converged,
                                                project=self.constraints.clip, first=first)
-        kf.x, kf.P = last.mean, last.cov
+        self._set_state(last.mean, last.cov)
         nis = first.nis
         if rescue:
             nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(last.mean))
@@ -319,6 +373,15 @@ class UKFTracker(_KalmanTracker):
         (alpha = 1) reaches far into the rod's nonlinearity for larger states — e.g.
         ±3.5 σ for two point loads with rates, where the broad prior of the first frames
         then gave innovations far beyond the gate and repeated re-acquisition.
+    algebra : {"compiled", "filterpy"}
+        Where a frame's prediction and update run: compiled
+        (:func:`~fbgfilter.estimators.gaussian_compiled.predict_linear`,
+        :func:`~fbgfilter.estimators.gaussian_compiled.merwe_sigma_points` and
+        :func:`~fbgfilter.estimators.gaussian_compiled.unscented_update`, with filterpy's
+        sigma-point weights; the default) or filterpy's ``UnscentedKalmanFilter``
+        ``predict`` and ``update`` (the reference; the results agree to rounding). The
+        process is linear, so the compiled prediction is F P Fᵀ + Q, which the unscented
+        transform of the process reproduces exactly.
     """
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
@@ -326,11 +389,12 @@ class UKFTracker(_KalmanTracker):
                  alpha: float | None = None, beta: float = 2.0, kappa: float = 0.0,
                  smooth: bool = False, max_rejections: int | None = DEFAULT_MAX_REJECTIONS,
                  freeze_snr: float | None = DEFAULT_FREEZE_SNR,
-                 reinitialise: Callable | None = None, t0: float | None = None) -> None:
+                 reinitialise: Callable | None = None, t0: float | None = None,
+                 algebra: str = "compiled") -> None:
         super().__init__(model=model, process=process, prior_mean=prior_mean,
                          prior_cov=prior_cov, gate=gate,
                          max_rejections=max_rejections, freeze_snr=freeze_snr,
-                         reinitialise=reinitialise, t0=t0, smooth=smooth)
+                         reinitialise=reinitialise, t0=t0, smooth=smooth, algebra=algebra)
         if alpha is None:
             alpha = min(1.0, float(np.sqrt(3.0 / self.n_state)))
         if not (np.isfinite(alpha) and alpha > 0):
@@ -347,16 +411,35 @@ class UKFTracker(_KalmanTracker):
         kf.F = np.eye(self.n_state)
         self._kf = kf
         self._stale = True  # sigma points no longer match (x, P)
+        # the compiled algebra: its state, filterpy's weights, and which sigma points
+        # need a rod solve (θ first: the lower Cholesky factor's columns p..n-1 do not
+        # move θ, so those points share the mean's measurement)
+        self._x, self._P = kf.x, kf.P
+        self._scale = float(points.alpha ** 2 * (self.n_state + points.kappa))  # λ + n
+        n, p = self.n_state, self.n_params
+        self._solved = np.concatenate([[0], np.arange(1, p + 1), np.arange(n + 1, n + p + 1)])
+        src = np.zeros(2 * n + 1, dtype=np.int64)
+        src[1:p + 1] = np.arange(1, p + 1)
+        src[n + 1:n + p + 1] = np.arange(p + 1, 2 * p + 1)
+        self._source = src
 
     def _get_state(self):
+        if self._compiled:
+            return self._x, self._P
         return self._kf.x, self._kf.P
 
     def _set_state(self, x, P) -> None:
+        if self._compiled:
+            self._x, self._P = x, P
+            return
         self._kf.x = x
         self._kf.P = P
         self._stale = True
 
     def _predict(self, F, Q) -> None:
+        if self._compiled:
+            self._x, self._P = predict_linear(self._x, self._P, F, Q)
+            return
         kf = self._kf
         kf.F = F
         kf.Q = Q
@@ -376,7 +459,30 @@ class UKFTracker(_KalmanTracker):
         out[moved] = zs[1:]
         return out
 
+    def _sigma_points(self) -> NDArray[np.float64]:
+        """Sigma points of the current state (2n+1, n); a covariance that is not
+        positive definite is guarded first (as filterpy's prediction here)."""
+        sig, ok = merwe_sigma_points(self._x, self._P, self._scale)
+        if not ok:
+            self._P = guard_covariance(self._P)
+            sig, ok = merwe_sigma_points(self._x, self._P, self._scale)
+            if not ok:
+                raise np.linalg.LinAlgError("state covariance is not positive definite")
+        return sig
+
     def _condition(self, z, rows, R, limit):
+        if self._compiled:
+            sig = self._sigma_points()
+            Zu = self._eval(sig[self._solved, : self.n_params], False).z
+            idx = _all_rows(self._row_index, z.size) if rows is None else rows
+            mean, cov, K, S, y, nis, logdet, ok = unscented_update(
+                self._x, self._P, sig, Zu, self._source, idx, z, R, self._kf.Wm,
+                self._kf.Wc)
+            if not ok:
+                raise np.linalg.LinAlgError("innovation covariance is not positive "
+                                            "definite or the innovation is not finite")
+            self._x, self._P = mean, cov
+            return Innovation(float(nis), float(logdet), K, S, y)
         kf = self._kf
         if self._stale:
             kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)

@@ -56,6 +56,7 @@ from ..process import ProcessModel
 from .._validate import check_covariance as _check_covariance
 from .._validate import check_times as _check_times
 from .gaussian import log_likelihood, robust_log_likelihood
+from .gaussian_compiled import force_significant, symmetric_positive_definite
 
 __all__ = [
     "DEFAULT_FREEZE_SNR",
@@ -113,16 +114,14 @@ def nis_threshold(gate: float | None, dof: int) -> float:
 def guard_covariance(P: NDArray[np.float64], floor: float = EIG_FLOOR) -> NDArray[np.float64]:
     """Symmetrise P and, if it is not positive definite, floor its eigenvalues at
     ``floor`` × the largest one. Returns a new array."""
-    P = 0.5 * (P + P.T)
-    try:
-        np.linalg.cholesky(P)
-        return P
-    except np.linalg.LinAlgError:
+    P, ok = symmetric_positive_definite(np.asarray(P, dtype=float))
+    if not ok:
         w, V = np.linalg.eigh(P)
         top = max(float(w.max()), np.finfo(float).tiny)
         w = np.maximum(w, floor * top)
         P = (V * w) @ V.T
-        return 0.5 * (P + P.T)  # exactly symmetric (the product is not, in rounding)
+        P = 0.5 * (P + P.T)  # exactly symmetric (the product is not, in rounding)
+    return P
 
 
 def model_noise_cov(model: Any) -> NDArray[np.float64]:
@@ -175,12 +174,7 @@ def _significant(x: NDArray[np.float64], P: NDArray[np.float64], fi: NDArray[np.
                  snr: float) -> bool:
     """Is the load's force magnitude |f| (a distributed load's resultant) at least
     ``snr`` standard deviations (delta method, as ``LoadModel.magnitudes``)?"""
-    f = x[fi]
-    norm = float(np.sqrt(f @ f))
-    if norm == 0.0:
-        return False
-    g = f / norm
-    return norm * norm >= snr * snr * float(g @ P[np.ix_(fi, fi)] @ g)
+    return bool(force_significant(x, P, fi, float(snr)))
 
 
 def check_vector(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
@@ -231,9 +225,25 @@ class StateConstraints:
         return cls(idx, lo, hi, (hi - lo) ** 2 / 12.0,
                    None if n is None else int(n))
 
+    def __post_init__(self) -> None:
+        # the same bounds as plain floats, for the per-frame test of :meth:`binding`
+        object.__setattr__(self, "_bounds", tuple(zip(
+            self.index.tolist(), self.lower.tolist(), self.upper.tolist(),
+            self.variance_cap.tolist())))
+
     @property
     def active(self) -> bool:
         return self.index.size > 0
+
+    def binding(self, x: NDArray[np.float64], P: NDArray[np.float64]) -> bool:
+        """Could :meth:`clip` or :meth:`cap` change (x, P)? False when every constrained
+        component lies strictly inside its bounds with a variance within its cap (the
+        common case, tested without numpy calls); True also for a NaN."""
+        for i, lo, hi, cap in self._bounds:
+            v = x[i]
+            if not (lo < v < hi) or not (P[i, i] <= cap):
+                return True
+        return False
 
     def clip(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """x (..., n_state) with the constrained components clipped (new array); in a
@@ -434,6 +444,8 @@ class SequentialTracker:
         zz = np.asarray(z, dtype=float)
         if zz.shape != (self.n_meas,):
             raise ValueError(f"z must have shape ({self.n_meas},), got {zz.shape}")
+        if np.isfinite(zz).all():  # the common case: every row present
+            return zz, None, self.noise_cov
         ok = ~np.isnan(zz)
         if not np.all(np.isfinite(zz[ok])):
             raise ValueError("z must not contain inf (use NaN for missing rows)")
@@ -469,14 +481,15 @@ class SequentialTracker:
         F, Q = self._transition(dt)
         self._predict(F, Q)
         x, P = self._get_state()
-        Pc = self.constraints.cap(P)
-        # the predicted mean is projected onto the bounds too: a rate can carry a
-        # location past the tip, where the measurement no longer depends on it (the load
-        # model clips it to the rod), and the update could not pull it back
-        xc = self.constraints.clip(x)
-        if Pc is not P or not np.array_equal(xc, x):
-            self._set_state(xc, Pc)
-            x, P = xc, Pc
+        if self.constraints.binding(x, P):
+            Pc = self.constraints.cap(P)
+            # the predicted mean is projected onto the bounds too: a rate can carry a
+            # location past the tip, where the measurement no longer depends on it (the
+            # load model clips it to the rod), and the update could not pull it back
+            xc = self.constraints.clip(x)
+            if Pc is not P or not np.array_equal(xc, x):
+                self._set_state(xc, Pc)
+                x, P = xc, Pc
         x_pred, P_pred = x.copy(), P.copy()
         self._t = t
         rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "nis": np.nan,
@@ -575,8 +588,10 @@ class SequentialTracker:
 
     def _finish(self, rec: dict) -> dict:
         x, P = self._get_state()
-        x = self.constraints.clip(x)
-        P = self.constraints.cap(guard_covariance(P))
+        P = guard_covariance(P)
+        if self.constraints.binding(x, P):
+            x = self.constraints.clip(x)
+            P = self.constraints.cap(P)
         self._set_state(x, P)
         rec["x"], rec["P"] = x, P
         return rec

@@ -1,0 +1,345 @@
+"""The Gaussian core's per-frame algebra compiled with numba (the trackers' hot path).
+
+The same operations as :mod:`fbgfilter.estimators.gaussian` and filterpy's UKF, written
+as explicit loops over small dense matrices (state n ≤ ~12, measurement rows ≤ ~100) so
+that one frame costs a few compiled calls instead of dozens of numpy calls, each of
+which costs microseconds of interpreter overhead:
+
+* :func:`predict_linear` — x' = F x, P' = F P Fᵀ + Q (exactly symmetric);
+* :func:`merwe_sigma_points` — Merwe's scaled sigma points x, x ± columns of the lower
+  Cholesky factor of (λ + n) P (filterpy's ``MerweScaledSigmaPoints.sigma_points``);
+* :func:`linear_update` — the EKF update of :func:`~fbgfilter.estimators.gaussian.condition`
+  (Joseph form) for a Jacobian with respect to the first p state components;
+* :func:`unscented_update` — filterpy's ``UnscentedKalmanFilter.update`` (unscented
+  transform of the measurement sigma points, cross-covariance, gain, P − K S Kᵀ);
+* :func:`symmetric_positive_definite` — the test of ``guard_covariance``;
+* :func:`force_significant` — the tracker's test of a load's force magnitude against
+  ``freeze_snr`` (delta method).
+
+S is factorised once by Cholesky: the gain, the NIS and log|S| all come from that
+factor (filterpy inverts S and the core solves it by LU; the results agree to rounding,
+which tests/test_kalman.py checks frame by frame). A function returns ``ok = False``
+where the numpy code raises ``LinAlgError`` (S not positive definite, a NIS that is not
+finite); the caller raises. Nothing here imports filterpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["force_significant", "linear_update", "merwe_sigma_points", "predict_linear",
+           "symmetric_positive_definite", "unscented_update"]
+
+
+@njit(cache=True)
+def _cholesky(A, L):
+    """Lower Cholesky factor of A into L (zeros above the diagonal); False when A is
+    not positive definite (or not finite)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:  # also NaN
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _forward(L, B):
+    """L⁻¹ B for lower-triangular L (k, k) and B (k, r), in place in B."""
+    k, r = B.shape
+    for c in range(r):
+        for i in range(k):
+            t = B[i, c]
+            for j in range(i):
+                t -= L[i, j] * B[j, c]
+            B[i, c] = t / L[i, i]
+
+
+@njit(cache=True)
+def _backward(L, B):
+    """L⁻ᵀ B for lower-triangular L (k, k) and B (k, r), in place in B."""
+    k, r = B.shape
+    for c in range(r):
+        for i in range(k - 1, -1, -1):
+            t = B[i, c]
+            for j in range(i + 1, k):
+                t -= L[j, i] * B[j, c]
+            B[i, c] = t / L[i, i]
+
+
+@njit(cache=True)
+def symmetric_positive_definite(P):
+    """(½(P + Pᵀ), is it positive definite): the test of ``guard_covariance``."""
+    n = P.shape[0]
+    Ps = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Ps[i, j] = 0.5 * (P[i, j] + P[j, i])
+    L = np.empty((n, n))
+    return Ps, _cholesky(Ps, L)
+
+
+@njit(cache=True)
+def predict_linear(x, P, F, Q):
+    """Prediction through x' = F x + w, w ~ N(0, Q): (F x, F P Fᵀ + Q symmetrised)."""
+    n = x.size
+    xp = np.zeros(n)
+    FP = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            f = F[i, k]
+            if f != 0.0:
+                xp[i] += f * x[k]
+                for j in range(n):
+                    FP[i, j] += f * P[k, j]
+    Pp = np.empty((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(n):
+                s += FP[i, k] * F[j, k]
+            Pp[i, j] = s
+    for i in range(n):
+        for j in range(i + 1):
+            v = Pp[i, j] + 0.5 * (Q[i, j] + Q[j, i])
+            Pp[i, j] = v
+            Pp[j, i] = v
+    return xp, Pp
+
+
+@njit(cache=True)
+def merwe_sigma_points(x, P, scale):
+    """Sigma points (2n + 1, n): x, x + L[:, k], x − L[:, k] with L the lower Cholesky
+    factor of ``scale`` · P (scale = λ + n); ok False when that is not positive
+    definite. The θ part of column k of a lower factor is zero for k ≥ p, so with θ
+    first the points 1..p and n+1..n+p are the only ones whose θ differs from x's."""
+    n = x.size
+    A = scale * P
+    L = np.empty((n, n))
+    sig = np.empty((2 * n + 1, n))
+    ok = _cholesky(A, L)
+    for j in range(n):
+        sig[0, j] = x[j]
+    for k in range(n):
+        for j in range(n):
+            sig[k + 1, j] = x[j] + L[j, k]
+            sig[n + k + 1, j] = x[j] - L[j, k]
+    return sig, ok
+
+
+@njit(cache=True)
+def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
+    """filterpy's unscented measurement update with additive noise R.
+
+    Parameters
+    ----------
+    x : (n,), P : (n, n)
+        Prediction (the sigma points' mean and covariance).
+    sig : (N, n)
+        Sigma points (N = 2n + 1).
+    Zu : (u, M)
+        Distinct measurement sigma points (full measurement rows).
+    src : (N,) int
+        Row of ``Zu`` that is sigma point i's measurement.
+    rows : (k,) int
+        Measurement rows used; z (k,), R (k, k) on those rows.
+    Wm, Wc : (N,)
+        Mean and covariance weights.
+
+    Returns
+    -------
+    mean (n,), cov (n, n) symmetrised, K (n, k), S (k, k), y (k,), nis, logdet, ok
+    """
+    N, n = sig.shape
+    k = rows.size
+    zp = np.zeros(k)
+    for i in range(N):
+        w = Wm[i]
+        r = src[i]
+        for j in range(k):
+            zp[j] += w * Zu[r, rows[j]]
+    D = np.empty((N, k))
+    for i in range(N):
+        r = src[i]
+        for j in range(k):
+            D[i, j] = Zu[r, rows[j]] - zp[j]
+    S = np.empty((k, k))
+    for a in range(k):
+        for b in range(a + 1):
+            s = 0.0
+            for i in range(N):
+                s += Wc[i] * D[i, a] * D[i, b]
+            S[a, b] = s + R[a, b]
+            S[b, a] = s + R[b, a]
+    # Pxzᵀ (k, n): Σ_i Wc_i D_i (σ_i − x)ᵀ
+    A = np.zeros((k, n))
+    for i in range(N):
+        for c in range(n):
+            dx = Wc[i] * (sig[i, c] - x[c])
+            if dx != 0.0:
+                for j in range(k):
+                    A[j, c] += dx * D[i, j]
+    y = np.empty(k)
+    for j in range(k):
+        y[j] = z[j] - zp[j]
+    K = np.empty((n, k))
+    mean = x.copy()
+    cov = P.copy()
+    L = np.empty((k, k))
+    if not _cholesky(S, L):
+        return mean, cov, K, S, y, np.nan, np.nan, False
+    logdet = 0.0
+    for j in range(k):
+        logdet += 2.0 * np.log(L[j, j])
+    wv = y.reshape(k, 1).copy()
+    _forward(L, wv)
+    nis = 0.0
+    for j in range(k):
+        nis += wv[j, 0] * wv[j, 0]
+    _forward(L, A)  # L⁻¹ Pxzᵀ
+    X = A.copy()
+    _backward(L, X)  # S⁻¹ Pxzᵀ = Kᵀ
+    for c in range(n):
+        for j in range(k):
+            K[c, j] = X[j, c]
+    for c in range(n):
+        s = 0.0
+        for j in range(k):
+            s += K[c, j] * y[j]
+        mean[c] += s
+    # P − K S Kᵀ = P − (L⁻¹Pxzᵀ)ᵀ (L⁻¹Pxzᵀ)
+    for a in range(n):
+        for b in range(a + 1):
+            s = 0.0
+            for j in range(k):
+                s += A[j, a] * A[j, b]
+            v = 0.5 * (P[a, b] + P[b, a]) - s
+            cov[a, b] = v
+            cov[b, a] = v
+    ok = np.isfinite(nis)
+    return mean, cov, K, S, y, nis, logdet, ok
+
+
+@njit(cache=True)
+def linear_update(x, P, z, h, J, rows, R):
+    """EKF update (Joseph form) of N(x, P) by z = h[rows] + H (x' − x) + v, v ~ N(0, R),
+    with H = [J[rows], 0]: the Jacobian J (M, p) is with respect to the first p state
+    components (the rates of a constant-velocity state are not observed).
+
+    Returns
+    -------
+    mean (n,), cov (n, n), K (n, k), S (k, k), y (k,), nis, logdet, ok —
+    the fields of :class:`~fbgfilter.estimators.gaussian.Update`; the covariance is
+    (I − K H) P (I − K H)ᵀ + K R Kᵀ as in :func:`~fbgfilter.estimators.gaussian.condition`.
+    """
+    n = x.size
+    p = J.shape[1]
+    k = rows.size
+    PHT = np.zeros((n, k))  # P Hᵀ
+    for a in range(n):
+        for j in range(k):
+            s = 0.0
+            r = rows[j]
+            for b in range(p):
+                s += P[a, b] * J[r, b]
+            PHT[a, j] = s
+    S = np.empty((k, k))
+    for i in range(k):
+        ri = rows[i]
+        for j in range(i + 1):
+            s = 0.0
+            for b in range(p):
+                s += J[ri, b] * PHT[b, j]
+            S[i, j] = s + R[i, j]
+            S[j, i] = s + R[j, i]
+    y = np.empty(k)
+    for j in range(k):
+        y[j] = z[j] - h[rows[j]]
+    K = np.empty((n, k))
+    mean = x.copy()
+    cov = P.copy()
+    L = np.empty((k, k))
+    if not _cholesky(S, L):
+        return mean, cov, K, S, y, np.nan, np.nan, False
+    logdet = 0.0
+    for j in range(k):
+        logdet += 2.0 * np.log(L[j, j])
+    wv = y.reshape(k, 1).copy()
+    _forward(L, wv)
+    nis = 0.0
+    for j in range(k):
+        nis += wv[j, 0] * wv[j, 0]
+    X = PHT.T.copy()
+    _forward(L, X)
+    _backward(L, X)  # S⁻¹ H P = Kᵀ
+    for c in range(n):
+        for j in range(k):
+            K[c, j] = X[j, c]
+    for c in range(n):
+        s = 0.0
+        for j in range(k):
+            s += K[c, j] * y[j]
+        mean[c] += s
+    # I − K H (n, n); H has p nonzero columns
+    IKH = np.zeros((n, n))
+    for a in range(n):
+        IKH[a, a] = 1.0
+        for b in range(p):
+            s = 0.0
+            for j in range(k):
+                s += K[a, j] * J[rows[j], b]
+            IKH[a, b] -= s
+    T = np.zeros((n, n))  # (I − K H) P
+    for a in range(n):
+        for c in range(n):
+            f = IKH[a, c]
+            if f != 0.0:
+                for b in range(n):
+                    T[a, b] += f * P[c, b]
+    KR = np.zeros((n, k))  # K R
+    for a in range(n):
+        for j in range(k):
+            f = K[a, j]
+            for i in range(k):
+                KR[a, i] += f * R[j, i]
+    for a in range(n):
+        for b in range(n):
+            s = 0.0
+            for c in range(n):
+                s += T[a, c] * IKH[b, c]
+            for i in range(k):
+                s += KR[a, i] * K[b, i]
+            cov[a, b] = s
+    ok = np.isfinite(nis)
+    return mean, cov, K, S, y, nis, logdet, ok
+
+
+@njit(cache=True)
+def force_significant(x, P, fi, snr):
+    """Is the force x[fi] of magnitude |f| at least ``snr`` standard deviations (delta
+    method: var|f| = gᵀ P_ff g with g = f / |f|)?"""
+    k = fi.size
+    ss = 0.0
+    for a in range(k):
+        ss += x[fi[a]] * x[fi[a]]
+    norm = np.sqrt(ss)
+    if norm == 0.0:
+        return False
+    var = 0.0
+    for a in range(k):
+        ga = x[fi[a]] / norm
+        for b in range(k):
+            var += ga * P[fi[a], fi[b]] * (x[fi[b]] / norm)
+    return norm * norm >= snr * snr * var
