@@ -56,27 +56,46 @@ def _cholesky(A, L):
 
 
 @njit(cache=True)
-def _forward(L, B):
-    """L⁻¹ B for lower-triangular L (k, k) and B (k, r), in place in B."""
-    k, r = B.shape
+def _forward_rows(L, B):
+    """Each row b of B (r, k) replaced by L⁻¹ b, for lower-triangular L (k, k)."""
+    r, k = B.shape
     for c in range(r):
         for i in range(k):
-            t = B[i, c]
+            t = B[c, i]
             for j in range(i):
-                t -= L[i, j] * B[j, c]
-            B[i, c] = t / L[i, i]
+                t -= L[i, j] * B[c, j]
+            B[c, i] = t / L[i, i]
 
 
 @njit(cache=True)
-def _backward(L, B):
-    """L⁻ᵀ B for lower-triangular L (k, k) and B (k, r), in place in B."""
-    k, r = B.shape
+def _backward_rows(L, B):
+    """Each row b of B (r, k) replaced by L⁻ᵀ b, for lower-triangular L (k, k)."""
+    r, k = B.shape
     for c in range(r):
         for i in range(k - 1, -1, -1):
-            t = B[i, c]
-            for j in range(i + 1, k):
-                t -= L[j, i] * B[j, c]
-            B[i, c] = t / L[i, i]
+            B[c, i] /= L[i, i]
+            t = B[c, i]
+            for j in range(i):
+                B[c, j] -= L[i, j] * t
+
+
+@njit(cache=True)
+def _factor_statistics(S, y):
+    """Cholesky factor L of S, log|S| and the NIS yᵀ S⁻¹ y; ok False when S is not
+    positive definite or the NIS is not finite."""
+    k = S.shape[0]
+    L = np.empty((k, k))
+    if not _cholesky(S, L):
+        return L, np.nan, np.nan, False
+    logdet = 0.0
+    for j in range(k):
+        logdet += 2.0 * np.log(L[j, j])
+    w = y.reshape(1, k).copy()
+    _forward_rows(L, w)
+    nis = 0.0
+    for j in range(k):
+        nis += w[0, j] * w[0, j]
+    return L, nis, logdet, np.isfinite(nis)
 
 
 @njit(cache=True)
@@ -143,6 +162,10 @@ def merwe_sigma_points(x, P, scale):
 def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     """filterpy's unscented measurement update with additive noise R.
 
+    Sigma points that share a measurement (``src``) are merged: the unscented
+    transform is Σ_i W_i Z_i = Σ_u (Σ_{src_i = u} W_i) Z_u, so its cost grows with the
+    distinct measurements u, not the 2n + 1 points.
+
     Parameters
     ----------
     x : (n,), P : (n, n)
@@ -163,57 +186,56 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     mean (n,), cov (n, n) symmetrised, K (n, k), S (k, k), y (k,), nis, logdet, ok
     """
     N, n = sig.shape
+    U = Zu.shape[0]
     k = rows.size
+    wm = np.zeros(U)
+    wc = np.zeros(U)
+    G = np.zeros((U, n))  # Σ_{src_i = u} Wc_i (σ_i − x)
+    for i in range(N):
+        u = src[i]
+        wm[u] += Wm[i]
+        wc[u] += Wc[i]
+        for c in range(n):
+            G[u, c] += Wc[i] * (sig[i, c] - x[c])
     zp = np.zeros(k)
-    for i in range(N):
-        w = Wm[i]
-        r = src[i]
+    for u in range(U):
         for j in range(k):
-            zp[j] += w * Zu[r, rows[j]]
-    D = np.empty((N, k))
-    for i in range(N):
-        r = src[i]
+            zp[j] += wm[u] * Zu[u, rows[j]]
+    D = np.empty((U, k))
+    for u in range(U):
         for j in range(k):
-            D[i, j] = Zu[r, rows[j]] - zp[j]
+            D[u, j] = Zu[u, rows[j]] - zp[j]
     S = np.empty((k, k))
     for a in range(k):
         for b in range(a + 1):
-            s = 0.0
-            for i in range(N):
-                s += Wc[i] * D[i, a] * D[i, b]
-            S[a, b] = s + R[a, b]
-            S[b, a] = s + R[b, a]
-    # Pxzᵀ (k, n): Σ_i Wc_i D_i (σ_i − x)ᵀ
-    A = np.zeros((k, n))
-    for i in range(N):
-        for c in range(n):
-            dx = Wc[i] * (sig[i, c] - x[c])
-            if dx != 0.0:
-                for j in range(k):
-                    A[j, c] += dx * D[i, j]
+            S[a, b] = R[a, b]
+    for u in range(U):
+        for a in range(k):
+            f = wc[u] * D[u, a]
+            for b in range(a + 1):
+                S[a, b] += f * D[u, b]
+    for a in range(k):
+        for b in range(a):
+            S[b, a] = S[a, b] - R[a, b] + R[b, a]
     y = np.empty(k)
     for j in range(k):
         y[j] = z[j] - zp[j]
     K = np.empty((n, k))
     mean = x.copy()
     cov = P.copy()
-    L = np.empty((k, k))
-    if not _cholesky(S, L):
-        return mean, cov, K, S, y, np.nan, np.nan, False
-    logdet = 0.0
-    for j in range(k):
-        logdet += 2.0 * np.log(L[j, j])
-    wv = y.reshape(k, 1).copy()
-    _forward(L, wv)
-    nis = 0.0
-    for j in range(k):
-        nis += wv[j, 0] * wv[j, 0]
-    _forward(L, A)  # L⁻¹ Pxzᵀ
-    X = A.copy()
-    _backward(L, X)  # S⁻¹ Pxzᵀ = Kᵀ
-    for c in range(n):
-        for j in range(k):
-            K[c, j] = X[j, c]
+    L, nis, logdet, ok = _factor_statistics(S, y)
+    if not ok:
+        return mean, cov, K, S, y, nis, logdet, False
+    A = np.zeros((n, k))  # Pxz, then L⁻¹-rows
+    for u in range(U):
+        for c in range(n):
+            g = G[u, c]
+            if g != 0.0:
+                for j in range(k):
+                    A[c, j] += g * D[u, j]
+    _forward_rows(L, A)  # rows of (L⁻¹ Pxzᵀ)ᵀ
+    K[:, :] = A
+    _backward_rows(L, K)  # rows of S⁻¹ Pxzᵀ: K = Pxz S⁻¹
     for c in range(n):
         s = 0.0
         for j in range(k):
@@ -224,12 +246,11 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
         for b in range(a + 1):
             s = 0.0
             for j in range(k):
-                s += A[j, a] * A[j, b]
+                s += A[a, j] * A[b, j]
             v = 0.5 * (P[a, b] + P[b, a]) - s
             cov[a, b] = v
             cov[b, a] = v
-    ok = np.isfinite(nis)
-    return mean, cov, K, S, y, nis, logdet, ok
+    return mean, cov, K, S, y, nis, logdet, True
 
 
 @njit(cache=True)
@@ -247,46 +268,45 @@ def linear_update(x, P, z, h, J, rows, R):
     n = x.size
     p = J.shape[1]
     k = rows.size
+    Jr = np.empty((p, k))  # H's nonzero columns, transposed
+    for j in range(k):
+        for b in range(p):
+            Jr[b, j] = J[rows[j], b]
     PHT = np.zeros((n, k))  # P Hᵀ
     for a in range(n):
-        for j in range(k):
-            s = 0.0
-            r = rows[j]
-            for b in range(p):
-                s += P[a, b] * J[r, b]
-            PHT[a, j] = s
+        for b in range(p):
+            f = P[a, b]
+            for j in range(k):
+                PHT[a, j] += f * Jr[b, j]
     S = np.empty((k, k))
     for i in range(k):
-        ri = rows[i]
         for j in range(i + 1):
-            s = 0.0
+            s = R[i, j]
             for b in range(p):
-                s += J[ri, b] * PHT[b, j]
-            S[i, j] = s + R[i, j]
-            S[j, i] = s + R[j, i]
+                s += Jr[b, i] * PHT[b, j]
+            S[i, j] = s
+    for i in range(k):
+        for j in range(i):
+            S[j, i] = S[i, j] - R[i, j] + R[j, i]
     y = np.empty(k)
     for j in range(k):
         y[j] = z[j] - h[rows[j]]
     K = np.empty((n, k))
     mean = x.copy()
     cov = P.copy()
-    L = np.empty((k, k))
-    if not _cholesky(S, L):
-        return mean, cov, K, S, y, np.nan, np.nan, False
-    logdet = 0.0
-    for j in range(k):
-        logdet += 2.0 * np.log(L[j, j])
-    wv = y.reshape(k, 1).copy()
-    _forward(L, wv)
-    nis = 0.0
-    for j in range(k):
-        nis += wv[j, 0] * wv[j, 0]
-    X = PHT.T.copy()
-    _forward(L, X)
-    _backward(L, X)  # S⁻¹ H P = Kᵀ
-    for c in range(n):
+    L, nis, logdet, ok = _factor_statistics(S, y)
+    if not ok:
+        return mean, cov, K, S, y, nis, logdet, False
+    M = Jr.copy()
+    _forward_rows(L, M)
+    _backward_rows(L, M)  # rows of S⁻¹ H_θ: K = P[:, :p] M
+    for a in range(n):
         for j in range(k):
-            K[c, j] = X[j, c]
+            K[a, j] = 0.0
+        for b in range(p):
+            f = P[a, b]
+            for j in range(k):
+                K[a, j] += f * M[b, j]
     for c in range(n):
         s = 0.0
         for j in range(k):
@@ -299,7 +319,7 @@ def linear_update(x, P, z, h, J, rows, R):
         for b in range(p):
             s = 0.0
             for j in range(k):
-                s += K[a, j] * J[rows[j], b]
+                s += K[a, j] * Jr[b, j]
             IKH[a, b] -= s
     T = np.zeros((n, n))  # (I − K H) P
     for a in range(n):
@@ -308,12 +328,21 @@ def linear_update(x, P, z, h, J, rows, R):
             if f != 0.0:
                 for b in range(n):
                     T[a, b] += f * P[c, b]
+    diagonal = True
+    for i in range(k):
+        for j in range(k):
+            if i != j and R[i, j] != 0.0:
+                diagonal = False
     KR = np.zeros((n, k))  # K R
     for a in range(n):
-        for j in range(k):
-            f = K[a, j]
-            for i in range(k):
-                KR[a, i] += f * R[j, i]
+        if diagonal:
+            for j in range(k):
+                KR[a, j] = K[a, j] * R[j, j]
+        else:
+            for j in range(k):
+                f = K[a, j]
+                for i in range(k):
+                    KR[a, i] += f * R[j, i]
     for a in range(n):
         for b in range(n):
             s = 0.0
@@ -322,8 +351,7 @@ def linear_update(x, P, z, h, J, rows, R):
             for i in range(k):
                 s += KR[a, i] * K[b, i]
             cov[a, b] = s
-    ok = np.isfinite(nis)
-    return mean, cov, K, S, y, nis, logdet, ok
+    return mean, cov, K, S, y, nis, logdet, True
 
 
 @njit(cache=True)
