@@ -129,3 +129,44 @@ def kalman_rts(model, process, x0, P0, times, Z):
     ref = textbook_kf(model, process, x0, P0, times, Z)
     xs, Ps = textbook_rts(ref["x"], ref["P"], ref["xp"], ref["Pp"], ref["F"])
     return ref["x"], ref["P"], ref["nis"], ref["log_likelihood"], xs, Ps
+
+
+def previous_default_process(model, times, Z, gate=0.999, tune_frames=300):
+    """The process ``fg.track`` chose and tuned before the shared-linearisation tuning
+    (the reference of the side-by-side comparison): per candidate kind (random walk,
+    constant velocity) the factors fitted on its own linearised recording
+    (``fit_scales``, up to 3 rounds around its own smoothed trajectory) from a following
+    EKF pass, each candidate then scored by one EKF pass over the tuning frames, the one
+    with the larger robust log-likelihood kept. Returns (ProcessModel, prior mean, prior
+    cov, {kind: log-likelihood})."""
+    from fbgfilter.estimators import tuning as tu
+    from fbgfilter.estimators.initialisation import initial_state
+    from fbgfilter.estimators.kalman import EKFTracker
+    from fbgfilter.estimators.linearised import fit_scales
+    from fbgfilter.estimators.sequential import StateConstraints
+
+    t = np.asarray(times, dtype=float)
+    n = model.n_params
+    duration = float(t[-1] - t[0])
+    idx = tu.tuning_frames(t.size, tune_frames)
+    rw = tu.default_process_noise(model, "random_walk", duration)
+    x0, P0, _ = initial_state(model, Z, rw)
+    follow = rw.with_density(rw.spectral_density * tu.TRAJECTORY_INFLATION)
+
+    def ekf(proc, m0, C0):
+        return EKFTracker(model=model, process=proc, prior_mean=m0, prior_cov=C0,
+                          gate=gate).forward(t[idx], Z[idx])
+
+    traj = ekf(follow, x0, P0)["x"][:, :n]
+    best, lls = None, {}
+    for kind in tu.AUTO_PROCESSES:
+        proc = tu.default_process_noise(model, kind, duration)
+        m0, C0, _ = initial_state(model, Z, proc, prior=(x0, P0))
+        fit = fit_scales(model, proc, t[idx], Z[idx], m0, C0, tu._default_groups(model),
+                         traj, gate=gate, xtol=tu.LINEARISED_XTOL, ftol=tu.LINEARISED_FTOL,
+                         clip=StateConstraints.from_model(model).clip)
+        ll = float(np.nansum(ekf(fit.process, m0, C0)["robust_log_likelihood"]))
+        lls[kind] = ll
+        if best is None or ll > best[0]:
+            best = (ll, fit.process, m0, C0)
+    return best[1], best[2], best[3], lls

@@ -323,9 +323,9 @@ def test_track_default_is_accurate_and_consistent():
     ll = s.diagnostics["process_log_likelihood"]
     assert s.process.kind == "constant_velocity" and s.diagnostics["process"] is s.process
     assert ll["constant_velocity"] > ll["random_walk"]
-    # the fast tuning: one EKF pass for the linearisation points and one per candidate
-    # (the factors are fitted on the linearised recording, 2-3 rod batches each)
-    assert s.diagnostics["tuning_passes"] == 3 and s.diagnostics["tuning"] is s.tuning
+    # the fast tuning: one EKF pass for the linearisation points; the candidates are
+    # fitted and compared on one shared linearised recording (2-3 rod batches in all)
+    assert s.diagnostics["tuning_passes"] == 1 and s.diagnostics["tuning"] is s.tuning
     assert s.tuning.diagnostics["method"] == "linearised"
     assert 1 <= s.tuning.diagnostics["linearisations"] <= 3
     assert s.names == LM.names + tuple(f"{n}.rate" for n in LM.names)

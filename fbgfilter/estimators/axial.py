@@ -59,12 +59,14 @@ from numpy.typing import NDArray
 from ..estimate import Estimate
 from ..loads import LoadModel
 from ..rod import ConvergenceError
-from .snapshot_problem import Problem, weak_prior_information
+from .snapshot_problem import (FORCE_SCALE, Problem, location_and_force_index,
+                               weak_prior_information)
 
 __all__ = ["AxialChoice", "AXIAL_P_VALUE", "AXIAL_SCREEN_LOG_BF", "AXIAL_FRAMES",
            "AXIAL_DECISIVE_LOG_BF", "AXIAL_ROWS_PER_PARAMETER", "axial_unsupported_reason",
            "axial_variants", "check_axial", "score_test", "choose_axial_variant",
-           "choose_axial_recording", "informative_frames", "posterior_probabilities"]
+           "choose_axial_recording", "informative_frames", "posterior_probabilities",
+           "linear_bayes_factors", "screen_axial_recording"]
 
 #: a base fit with a χ² p-value below this is refitted with its axial variants
 #: whatever the score test predicts (the linearisation at a fit that does not fit the
@@ -209,14 +211,46 @@ def score_test(prob_full: Problem, lm_base: LoadModel, theta: NDArray[np.float64
         return {}
     H = J.T @ J + np.diag(weak_prior_information(prob_full, force_scale))
     g = J.T @ r                                   # gradient of ½χ²
-    # which of the all-axial model's fz slots belong to which base point load: the base's
-    # own axial loads are the last of its point loads, as in the all-axial model
+    out: dict[str, tuple[float, NDArray[np.float64]]] = {}
+    for spec, (logbf, _, S, A, step) in linear_bayes_factors(
+            H, g, lm_full, lm_base, m, force_scale, criterion).items():
+        th_v = th_full.copy()
+        th_v[A] += step
+        variant = next(v for v in axial_variants(lm_base) if v.spec == spec)
+        # θ of the variant's layout: the loads made axial move to its axial blocks
+        base_axial = set(range(lm_base.n_plain, lm_base.n_point))
+        parts = lm_full.split(th_v)
+        keep = [p if (i in S or i in base_axial) else
+                type(p)(p.kind, p.location, p.force, width=p.width, fz=None)
+                for i, p in enumerate(parts)]
+        out[spec] = (float(logbf), variant.join(keep))
+    return out
+
+
+def linear_bayes_factors(H: NDArray[np.float64], g: NDArray[np.float64], lm_full: LoadModel,
+                         lm_base: LoadModel, m: int, force_scale: float,
+                         criterion: str = "evidence"
+                         ) -> dict[str, tuple[float, float, tuple[int, ...], list[int],
+                                              NDArray[np.float64]]]:
+    """The linear-Gaussian log Bayes factor of each axial variant of ``lm_base`` from
+    the Gauss–Newton information ``H`` (N, N) and gradient ``g`` (N,) of ½χ² of the
+    all-axial model ``lm_full`` at a point with fz = 0 (module docstring, step 2).
+
+    The first ``lm_full.n_params`` entries are ``lm_full``'s θ (or φ); entries beyond
+    (e.g. a temperature change "dT") are free parameters of every variant. ``m``:
+    measurement rows (BIC).
+
+    Returns
+    -------
+    {variant spec: (log Bayes factor, its Occam term ½ log det(I + τ² I_S) (0 for BIC),
+    the point loads S made axial, the free indices A, the Gauss–Newton step on A)}
+    """
     fz_all = [b.axial for b in lm_full.point_blocks]
     base_axial = set(range(lm_base.n_plain, lm_base.n_point))
     plain = [i for i in range(lm_full.n_point) if i not in base_axial]
     fixed = [fz_all[i] for i in plain]             # fz = 0 in the base
-    free = [k for k in range(lm_full.n_params) if k not in fixed]
-    out: dict[str, tuple[float, NDArray[np.float64]]] = {}
+    free = [k for k in range(H.shape[0]) if k not in fixed]
+    out = {}
     tau2 = float(force_scale) ** 2
     n_m = max(m, 1)
     for variant in axial_variants(lm_base):
@@ -233,31 +267,26 @@ def score_test(prob_full: Problem, lm_base: LoadModel, theta: NDArray[np.float64
             g_S = g[s_idx] - HSR @ X[:, -1]
             I_S = 0.5 * (I_S + I_S.T)
             if criterion == "bic":
-                gain = 0.5 * float(g_S @ np.linalg.solve(I_S, g_S))
-                logbf = gain - 0.5 * extra * np.log(n_m)
+                occam = 0.5 * extra * np.log(n_m)
+                logbf = 0.5 * float(g_S @ np.linalg.solve(I_S, g_S)) - occam
+                occam = 0.0
             else:
                 post = I_S + np.eye(extra) / tau2
-                logbf = 0.5 * float(g_S @ np.linalg.solve(post, g_S)) \
-                    - 0.5 * float(np.linalg.slogdet(np.eye(extra) + tau2 * I_S)[1])
-            # the Gauss–Newton step with the variant's parameters free
-            HA = H[np.ix_(A, A)]
-            step = -np.linalg.solve(HA, g[A])
-            th_v = th_full.copy()
-            th_v[A] += step
+                occam = 0.5 * float(np.linalg.slogdet(np.eye(extra) + tau2 * I_S)[1])
+                logbf = 0.5 * float(g_S @ np.linalg.solve(post, g_S)) - occam
             if best is None or logbf > best[0]:
-                best = (logbf, th_v, S)
+                # the Gauss–Newton step with the variant's parameters free
+                step = -np.linalg.solve(H[np.ix_(A, A)], g[A])
+                best = (logbf, occam, S, A, step)
         assert best is not None
-        logbf, th_v, S = best
+        logbf, occam, S, A, step = best
         # exchangeable loads within a kind (the evidence's K! labellings)
         if criterion == "evidence":
-            logbf += (lgamma(variant.n_plain + 1) + lgamma(variant.n_axial + 1)
-                      - lgamma(lm_base.n_plain + 1) - lgamma(lm_base.n_axial + 1))
-        # θ of the variant's layout: the loads made axial move to its axial blocks
-        parts = lm_full.split(th_v)
-        keep = [p if (i in S or i in base_axial) else
-                type(p)(p.kind, p.location, p.force, width=p.width, fz=None)
-                for i, p in enumerate(parts)]
-        out[variant.spec] = (float(logbf), variant.join(keep))
+            exch = (lgamma(variant.n_plain + 1) + lgamma(variant.n_axial + 1)
+                    - lgamma(lm_base.n_plain + 1) - lgamma(lm_base.n_axial + 1))
+            logbf += exch
+            occam -= exch
+        out[variant.spec] = (float(logbf), float(occam), S, A, step)
     return out
 
 
@@ -393,3 +422,92 @@ def informative_frames(Z: NDArray[np.float64], n: int = AXIAL_FRAMES,
         if chunk.size and np.isfinite(norm[chunk]).any():
             out.append(int(chunk[np.argmax(norm[chunk])]))
     return np.asarray(out, dtype=np.int64)
+
+
+def screen_axial_recording(model_full, Z: NDArray[np.float64], theta: NDArray[np.float64],
+                           frames: NDArray[np.int64], lm_base: LoadModel, *,
+                           force_scale: float = FORCE_SCALE) -> AxialChoice | None:
+    """A recording's axial decision from the linearised evidence at points already
+    known — e.g. the tuning's following EKF pass — without a snapshot fit; None when
+    it cannot decide (then :func:`choose_axial_recording` decides by fitting).
+
+    At each frame k of ``frames`` the all-axial model ``model_full`` (its R) is solved
+    once, with sensitivities, at θ_k of the base (fz = 0), and
+    :func:`linear_bayes_factors` gives each variant's predicted log Bayes factor
+    (the base's location, forces and any "dT" profiled out — exact for the linearised
+    model whatever the base point). The base is kept without any fit when, for every
+    variant, the sum over the frames of (1 + ``AXIAL_PREDICTION_SLACK``) × the
+    predicted gain minus the Occam term stays below ``AXIAL_DECISIVE_LOG_BF``: even a
+    prediction that underestimates the gain by a third (the linearisation does by at
+    most 12 % on the oblique loads of tests/test_axial.py) would not make the variant
+    win. It cannot decide when a frame's linearised base fit does not fit (χ² p-value
+    below ``AXIAL_P_VALUE``), when a rod solve fails, or when no frame is usable.
+
+    Parameters
+    ----------
+    model_full : MeasurementModel
+        The all-axial model of the same loads (with noise_cov); its θ is the load
+        model's followed by any extra entries ("dT").
+    Z : (K, m)
+        The frames' model-space measurements.
+    theta : (K, n_base)
+        θ of the base model at the frames (load parameters, then the extra entries).
+    frames : (K,) int
+        The frames' indices in the recording (reported in the choice).
+    lm_base : LoadModel
+    force_scale : float
+        Prior standard deviation τ of an axial force, N.
+    """
+    from scipy.special import chdtrc
+
+    lm_full = model_full.load_model
+    variants = axial_variants(lm_base)
+    if not variants or len(frames) == 0:
+        return None
+    n_l = lm_base.n_params
+    th = np.asarray(theta, dtype=float)
+    full = np.array([np.concatenate([lm_full.join(lm_base.split(row[:n_l])), row[n_l:]])
+                     for row in th])
+    try:
+        ev = model_full.evaluate(full, jacobian=True)
+    except ConvergenceError:
+        return None
+    R = np.asarray(model_full.noise_cov, dtype=float)
+    # the weak prior of the snapshot's evidence on the load parameters (locations
+    # 12/L², forces 1/τ²); none on extra entries
+    n_full = full.shape[1]
+    prior = np.zeros(n_full)
+    loc, frc, fpl = location_and_force_index(lm_full)
+    prior[loc] = 12.0 / lm_full.length ** 2
+    prior[frc] = prior[fpl] = 1.0 / force_scale ** 2
+    base_free = [k for k in range(n_full)
+                 if k not in {b.axial for b in lm_full.point_blocks[:lm_base.n_plain]}]
+    total = {v.spec: 0.0 for v in variants}
+    bound = {v.spec: 0.0 for v in variants}
+    for k in range(full.shape[0]):
+        z = np.asarray(Z[k], dtype=float)
+        v = np.isfinite(z)
+        if not np.all(np.isfinite(ev.z[k])):
+            return None
+        L = np.linalg.cholesky(R[np.ix_(v, v)])
+        r = np.linalg.solve(L, ev.z[k][v] - z[v])
+        J = np.linalg.solve(L, ev.jacobian[k][v])
+        H = J.T @ J + np.diag(prior)
+        g = J.T @ r
+        m = int(v.sum())
+        # χ² of the base's Gauss–Newton fit from this point (fz held at 0)
+        Hb = J[:, base_free].T @ J[:, base_free]
+        gb = g[base_free]
+        chi2 = float(r @ r - gb @ np.linalg.lstsq(Hb, gb, rcond=None)[0])
+        if not chdtrc(max(m - len(base_free), 1), max(chi2, 0.0)) >= AXIAL_P_VALUE:
+            return None
+        for spec, (logbf, occam, *_) in linear_bayes_factors(
+                H, g, lm_full, lm_base, m, force_scale).items():
+            total[spec] += logbf
+            bound[spec] += (1.0 + AXIAL_PREDICTION_SLACK) * (logbf + occam) - occam
+    if max(bound.values()) >= AXIAL_DECISIVE_LOG_BF:
+        return None
+    scores = {lm_base.spec: 0.0, **total}
+    return AxialChoice(lm_base.spec, lm_base.spec, False, scores,
+                       posterior_probabilities(scores), (), (),
+                       tuple(int(f) for f in frames))

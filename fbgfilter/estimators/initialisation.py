@@ -22,11 +22,12 @@ from ..rod import ConvergenceError
 from .._validate import check_covariance as _check_covariance
 from .sequential import (DEFAULT_GATE, StateConstraints, check_vector, guard_covariance,
                          rod_scales)
-from .axial import AXIAL_FRAMES, AxialChoice, choose_axial_recording, informative_frames
+from .axial import (AXIAL_FRAMES, AxialChoice, choose_axial_recording, informative_frames,
+                    screen_axial_recording)
 from .snapshot import estimate_frame
 
 __all__ = ["PRIOR_INFLATION", "initial_state", "snapshot_frame", "snapshot_reinitialiser",
-           "recording_axial_choice"]
+           "recording_axial_choice", "screened_axial_choice"]
 
 #: the snapshot covariance is inflated by this factor to become the tracker's prior
 #: (so that the first frame, which the tracker also processes, is not double counted)
@@ -230,12 +231,7 @@ def recording_axial_choice(model: MeasurementModel, measurements: NDArray[np.flo
     """
     lm = model.load_model
     Z = np.asarray(measurements, dtype=float)
-    sd = np.sqrt(np.diag(model.noise_cov))
-    dev = Z if model.level == "curvature" else Z - np.nanmedian(Z, axis=0)
-    need = max(int(model.n_params) + 1, 2 * lm.with_axial(lm.n_point).n_params)
-    usable = np.sum(~np.isnan(Z), axis=1) >= need
-    dev = np.where(usable[:, None], dev, np.nan)
-    frames = informative_frames(dev, n_frames, scale=sd)
+    frames = _axial_frames(model, Z, np.arange(Z.shape[0]), n_frames)
 
     def compare(k: int) -> AxialChoice | None:
         try:
@@ -245,3 +241,53 @@ def recording_axial_choice(model: MeasurementModel, measurements: NDArray[np.flo
         return est.diagnostics.get("axial")
 
     return choose_axial_recording(frames, compare, lm)
+
+
+def _axial_frames(model: MeasurementModel, Z: NDArray[np.float64], candidates: NDArray[np.int64],
+                  n_frames: int) -> NDArray[np.int64]:
+    """The informative frames of :func:`recording_axial_choice` among ``candidates``
+    (indices into Z): in each of ``n_frames`` equal stretches of the candidates the one
+    with the largest median |measurement| whitened by the noise (at wavelength level
+    about each channel's median over the recording), among those with enough valid
+    rows for the all-axial variant."""
+    lm = model.load_model
+    sd = np.sqrt(np.diag(model.noise_cov))
+    dev = Z if model.level == "curvature" else Z - np.nanmedian(Z, axis=0)
+    dev = dev[candidates]
+    need = max(int(model.n_params) + 1, 2 * lm.with_axial(lm.n_point).n_params)
+    usable = np.sum(~np.isnan(dev), axis=1) >= need
+    dev = np.where(usable[:, None], dev, np.nan)
+    return np.asarray(candidates)[informative_frames(dev, n_frames, scale=sd)]
+
+
+def screened_axial_choice(model: MeasurementModel, full_model: MeasurementModel,
+                          measurements: NDArray[np.float64], frames: NDArray[np.int64],
+                          trajectory: NDArray[np.float64], n_frames: int = AXIAL_FRAMES
+                          ) -> AxialChoice | None:
+    """:func:`recording_axial_choice` without a snapshot fit when the data clearly do
+    not call for an axial force: the linearised evidence
+    (:func:`~fbgfilter.estimators.axial.screen_axial_recording`) at ``n_frames``
+    informative frames among ``frames``, at the points ``trajectory`` (θ of ``model``
+    at each of ``frames``, e.g. the tuning's following EKF pass). None when it does not
+    decide (the caller then runs :func:`recording_axial_choice`).
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        The base (its load model, e.g. "point:1"), with noise_cov.
+    full_model : MeasurementModel
+        The same loads all axial (``sensor.model(lm.with_axial(lm.n_point))``).
+    measurements : (T, m)
+    frames : (K,) int
+        Frames of the recording where ``trajectory`` is known.
+    trajectory : (K, n)
+    n_frames : int
+    """
+    Z = np.asarray(measurements, dtype=float)
+    frames = np.asarray(frames, dtype=np.int64)
+    pick = _axial_frames(model, Z, frames, n_frames)
+    if pick.size == 0:
+        return None
+    pos = np.searchsorted(frames, pick)
+    th = np.asarray(trajectory, dtype=float)[pos, : model.n_params]
+    return screen_axial_recording(full_model, Z[pick], th, pick, model.load_model)

@@ -41,7 +41,8 @@ from scipy.special import chdtri
 from ..process import ProcessModel
 
 __all__ = ["LinearisedRecording", "linearise", "information_log_likelihood",
-           "information_moments", "rts_trajectory", "fit_scales", "ScaleFit"]
+           "information_moments", "rts_trajectory", "fit_scales", "ScaleFit",
+           "maximise_on", "smoothed_on", "scaled_process"]
 
 _LOG2PI = float(np.log(2.0 * np.pi))
 _KIND = {"random_walk": 0, "constant_velocity": 1}
@@ -361,6 +362,71 @@ class ScaleFit:
     trajectory: NDArray[np.float64]
 
 
+def scaled_process(process: ProcessModel, groups: Sequence[NDArray[np.int64]],
+                   u: NDArray[np.float64]) -> ProcessModel:
+    """``process`` with each group's spectral density multiplied by exp(u[g])."""
+    base = process.spectral_density
+    q = base.copy()
+    for g, idx in enumerate(groups):
+        q[idx] = base[idx] * np.exp(u[g])
+    return process.with_density(q)
+
+
+def maximise_on(lin: LinearisedRecording, process: ProcessModel, times: ArrayLike,
+                prior_mean: ArrayLike, prior_cov: ArrayLike,
+                groups: Sequence[NDArray[np.int64]], u0: ArrayLike, *, grid: bool,
+                bounds: tuple[float, float] = (1e-6, 1e6), xtol: float = 0.05,
+                ftol: float = 0.05) -> tuple[NDArray[np.float64], float, int]:
+    """Maximum of the linearised likelihood over the log factors u of the groups on one
+    linearised recording (compiled passes only, no rod solve).
+
+    ``grid``: start from the best point of the decade grid (:data:`GRID_DECADES`, a
+    first linearisation), else a local search from ``u0`` (a relinearisation). One
+    group: bounded scalar search within ±5 of the start; several: Nelder–Mead.
+
+    Returns
+    -------
+    (u (G,), −log-likelihood at u, evaluations)
+    """
+    from scipy.optimize import minimize, minimize_scalar
+
+    t = np.asarray(times, dtype=float)
+    box = (np.log(bounds[0]), np.log(bounds[1]))
+    evals = [0]
+
+    def objective(v):
+        evals[0] += 1
+        v = np.clip(np.atleast_1d(v), *box)
+        ll = information_log_likelihood(lin, scaled_process(process, groups, v), t,
+                                        prior_mean, prior_cov)
+        return -ll if np.isfinite(ll) else 1e300
+
+    u = np.array(u0, dtype=float)
+    if grid:
+        u = _grid_start(objective, u, box)
+    if len(groups) == 1:
+        lo_b, hi_b = max(box[0], u[0] - 5.0), min(box[1], u[0] + 5.0)
+        res = minimize_scalar(objective, bounds=(lo_b, hi_b), method="bounded",
+                              options={"xatol": xtol})
+        new = np.atleast_1d(res.x)
+    else:
+        simplex = np.vstack([u] + [u + np.log(10.0) * np.eye(len(groups))[i]
+                                   for i in range(len(groups))])
+        res = minimize(objective, u, method="Nelder-Mead",
+                       options={"initial_simplex": simplex, "xatol": xtol,
+                                "fatol": ftol, "maxfev": 400})
+        new = np.clip(res.x, *box)
+    return new, float(res.fun), evals[0]
+
+
+def smoothed_on(lin: LinearisedRecording, process: ProcessModel, times: ArrayLike,
+                prior_mean: ArrayLike, prior_cov: ArrayLike) -> NDArray[np.float64]:
+    """RTS-smoothed state means (T, n_s) of the information pass on ``lin``: the next
+    linearisation points."""
+    xs, Ps, xps, Pps, _ = information_moments(lin, process, times, prior_mean, prior_cov)
+    return rts_trajectory(process, times, xs, Ps, xps, Pps)
+
+
 def fit_scales(model: Any, process: ProcessModel, times: ArrayLike, measurements: ArrayLike,
                prior_mean: ArrayLike, prior_cov: ArrayLike, groups: Sequence[ArrayLike],
                trajectory: ArrayLike, *, gate: float | None = None,
@@ -385,21 +451,15 @@ def fit_scales(model: Any, process: ProcessModel, times: ArrayLike, measurements
         relinearisation moves no factor by more than ``xtol``)
     clip : maps θ (T, n) into the load model's bounds (the linearisation points)
     """
-    from scipy.optimize import minimize, minimize_scalar
-
     t = np.asarray(times, dtype=float)
     Z = np.asarray(measurements, dtype=float)
     grp = [np.atleast_1d(np.asarray(g, dtype=int)) for g in groups]
     n = process.n_params
-    base = process.spectral_density
     box = (np.log(bounds[0]), np.log(bounds[1]))
     evals = [0]
 
     def scaled(u):
-        q = base.copy()
-        for g, idx in enumerate(grp):
-            q[idx] = base[idx] * np.exp(u[g])
-        return process.with_density(q)
+        return scaled_process(process, grp, u)
 
     th = np.asarray(trajectory, dtype=float)[:, :n]
     u = np.zeros(len(grp))
@@ -407,33 +467,13 @@ def fit_scales(model: Any, process: ProcessModel, times: ArrayLike, measurements
     rounds = 0
     for rounds in range(1, max_linearisations + 1):
         lin = linearise(model, Z, clip(th) if clip is not None else th, gate)
-
-        def objective(v):
-            evals[0] += 1
-            v = np.clip(np.atleast_1d(v), *box)
-            ll = information_log_likelihood(lin, scaled(v), t, prior_mean, prior_cov)
-            return -ll if np.isfinite(ll) else 1e300
-
-        if rounds == 1:
-            u = _grid_start(objective, u, box)
-        if len(grp) == 1:
-            lo_b, hi_b = max(box[0], u[0] - 5.0), min(box[1], u[0] + 5.0)
-            res = minimize_scalar(objective, bounds=(lo_b, hi_b), method="bounded",
-                                  options={"xatol": xtol})
-            new = np.atleast_1d(res.x)
-        else:
-            simplex = np.vstack([u] + [u + np.log(10.0) * np.eye(len(grp))[i]
-                                       for i in range(len(grp))])
-            res = minimize(objective, u, method="Nelder-Mead",
-                           options={"initial_simplex": simplex, "xatol": xtol,
-                                    "fatol": ftol, "maxfev": 400})
-            new = np.clip(res.x, *box)
-        f_opt = float(res.fun)
+        new, f_opt, k = maximise_on(lin, process, t, prior_mean, prior_cov, grp, u,
+                                    grid=rounds == 1, bounds=bounds, xtol=xtol, ftol=ftol)
+        evals[0] += k
         moved = np.max(np.abs(new - u)) if rounds > 1 else np.inf
         u = new
         if moved < np.log1p(xtol) or rounds == max_linearisations:
             break
-        xs, Ps, xps, Pps, _ = information_moments(lin, scaled(u), t, prior_mean, prior_cov)
-        th = rts_trajectory(scaled(u), t, xs, Ps, xps, Pps)[:, :n]
+        th = smoothed_on(lin, scaled(u), t, prior_mean, prior_cov)[:, :n]
     at_bound = bool(np.any(np.isclose(u, box[0]) | np.isclose(u, box[1])))
     return ScaleFit(np.exp(u), scaled(u), -f_opt, evals[0], rounds, at_bound, th)

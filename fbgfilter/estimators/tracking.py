@@ -36,14 +36,15 @@ from ..rod import ElasticRangeError
 from ..sensor import Sensor, sensor_first
 from .._validate import check_times as _check_times
 from .axial import axial_variants, check_axial
-from .initialisation import (initial_state, recording_axial_choice, snapshot_frame,
-                             snapshot_reinitialiser)
+from .initialisation import (initial_state, recording_axial_choice, screened_axial_choice,
+                             snapshot_frame, snapshot_reinitialiser)
 from .multiple_model import DEFAULT_HYPOTHESES, DEFAULT_SWITCH_RATE, MultipleModelTracker
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS,
                          Innovation, SequentialTracker, StateConstraints, guard_covariance,
                          nis_threshold, state_names)
-from .tuning import (DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice, choose_process,
-                     default_process_noise, rod_scales, tune_noise, tuning_frames)
+from .tuning import (AUTO_PROCESSES, DEFAULT_TUNE_FRAMES, NoiseTuning, ProcessChoice,
+                     choose_process, default_process_noise, rod_scales, tune_noise,
+                     tuning_frames, tuning_start)
 
 __all__ = ["METHODS", "make_multiple_model_tracker", "make_tracker", "track"]
 
@@ -258,18 +259,23 @@ def measured_noise(sensor: Sensor, times: ArrayLike, frames: ArrayLike):
 
 
 def _axial_model(sensor: Sensor, loads: str | LoadModel, axial, Z, process, process_noise,
-                 prior):
+                 prior, start_for=None):
     """The measurement model :func:`track` tracks and its AxialChoice (False when
-    ``axial`` is not "auto", None when there was nothing to decide)."""
+    ``axial`` is not "auto", None when there was nothing to decide).
+
+    ``start_for(model)``: the tuning's start (a TuningStart) of a model, or None; with
+    it the decision is first screened on the start's following pass (no snapshot fit,
+    :func:`~fbgfilter.estimators.initialisation.screened_axial_choice`) and the start
+    is returned for the tuning of the chosen model (third value; None otherwise)."""
     axial = check_axial(axial)
     if axial != "auto":
-        return sensor.model(loads, axial), False
+        return sensor.model(loads, axial), False, None
     if isinstance(loads, LoadModel):
-        return sensor.model(loads), None
+        return sensor.model(loads), None, None
     lm = sensor.load_model(loads)
     variants = [lm] + axial_variants(lm)
     if len(variants) == 1:
-        return sensor.model(lm), None
+        return sensor.model(lm), None, None
     # something given fixes the state size, and with it the variant
     extra = sensor.model(lm).n_params - lm.n_params      # "dT"
     sizes = []
@@ -287,9 +293,16 @@ def _axial_model(sensor: Sensor, loads: str | LoadModel, axial, Z, process, proc
             raise ValueError(f"a given process, process_noise or prior of size {n} fits "
                              f"none of {', '.join(v.spec for v in variants)} (axial='auto'); "
                              f"give loads of its size")
-        return sensor.model(fits[0]), None
-    choice = recording_axial_choice(sensor.model(lm), Z)
-    return sensor.model(choice.spec), choice
+        return sensor.model(fits[0]), None, None
+    base = sensor.model(lm)
+    start = start_for(base) if start_for is not None else None
+    if start is not None and start.trajectory is not None:
+        choice = screened_axial_choice(base, sensor.model(lm.with_axial(lm.n_point)), Z,
+                                       start.frames, start.trajectory)
+        if choice is not None:
+            return base, choice, start
+    choice = recording_axial_choice(base, Z)
+    return sensor.model(choice.spec), choice, (start if choice.spec == lm.spec else None)
 
 
 @sensor_first("track", "fg.track(sensor, times, z, loads='point:1')")
@@ -475,12 +488,26 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
     if sensor.noise_auto:
         sensor, noise_level = measured_noise(sensor, t, data)
     Z = sensor.model_measurements(data)
-    model, axial_choice = _axial_model(sensor, loads, axial, Z, process, process_noise, prior)
     if tune_frames is None:
         tune_frames = DEFAULT_TUNE_FRAMES
     gate_kf = _kalman_gate(gate)
+
+    def start_for(m):
+        # the default tuning's start, computed once: its following pass also screens
+        # the axial decision
+        if not (isinstance(process, str) and process in ("auto",) + AUTO_PROCESSES
+                and isinstance(process_noise, str) and process_noise == "auto" and T > 2):
+            return None
+        duration = float(t[-1] - t[0])
+        first = default_process_noise(m, "random_walk" if process == "auto" else process,
+                                      duration)
+        return tuning_start(m, t, Z, first, prior=prior, gate=gate_kf,
+                            tune_frames=tune_frames)
+
+    model, axial_choice, start = _axial_model(sensor, loads, axial, Z, process,
+                                              process_noise, prior, start_for)
     choice = choose_process(model, t, Z, process=process, process_noise=process_noise,
-                            prior=prior, gate=gate_kf, tune_frames=tune_frames)
+                            prior=prior, gate=gate_kf, tune_frames=tune_frames, start=start)
     proc, x0, P0 = choice.process, choice.prior_mean, choice.prior_cov
 
     if method in KALMAN_METHODS and "reinitialise" not in options:

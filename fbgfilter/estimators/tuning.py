@@ -260,26 +260,141 @@ def _ekf_pass(model: Any, process: ProcessModel, times, Z, prior_mean, prior_cov
                       prior_cov=prior_cov, gate=gate).forward(times, Z)
 
 
-def _linearised_tuning(model: Any, process: ProcessModel, times, Z, prior_mean, prior_cov,
-                       trajectory, gate: float | None) -> NoiseTuning:
-    """The process factors of :func:`choose_process`: maximum innovation likelihood on
-    the linearised recording (:func:`fbgfilter.estimators.linearised.fit_scales`, no rod
-    solve per evaluation), scored at the result by one EKF pass."""
-    from .linearised import fit_scales
+#: relinearisations at most of the automatic tuning (the loop stops earlier once a
+#: relinearisation moves no factor of the leading candidate by more than the tolerance)
+MAX_LINEARISATIONS = 3
+
+
+def _linearised_tunings(model: Any, candidates: Sequence[tuple[ProcessModel, Any, Any]],
+                        times, Z, trajectory, gate: float | None) -> list[NoiseTuning]:
+    """The process factors of every candidate of :func:`choose_process`, fitted and
+    compared on **one** linearised recording.
+
+    Round 1 linearises around ``trajectory`` (the following EKF pass of
+    :func:`tuning_start`) and fits every candidate's factors there
+    (:func:`~fbgfilter.estimators.linearised.maximise_on`: decade grid, then local
+    search; compiled passes only); each further round relinearises around the
+    RTS-smoothed trajectory of the leading candidate and refits every candidate there
+    from its factors, until the leader and its factors settle. The candidates' log
+    likelihoods are those of the last, shared, linearised recording: a comparison on the
+    same data and the same linearisation (no EKF scoring pass per candidate).
+    """
+    from .linearised import linearise, maximise_on, scaled_process, smoothed_on
 
     groups = _default_groups(model)
     cons = StateConstraints.from_model(model)
-    fit = fit_scales(model, process, times, Z, prior_mean, prior_cov, groups, trajectory,
-                     gate=gate, xtol=LINEARISED_XTOL, ftol=LINEARISED_FTOL, clip=cons.clip)
-    fw = _ekf_pass(model, fit.process, times, Z, prior_mean, prior_cov, gate)
-    ll = float(np.nansum(fw["robust_log_likelihood"]))
-    return NoiseTuning(process_scale=fit.scales, measurement_scale=1.0,
-                       groups=tuple(groups), process=fit.process,
-                       noise_cov=model_noise_cov(model), log_likelihood=ll,
-                       n_evaluations=fit.evaluations,
-                       diagnostics={"at_bound": fit.at_bound, "method": "linearised",
-                                    "linearisations": fit.linearisations,
-                                    "linearised_log_likelihood": fit.log_likelihood})
+    n = int(model.n_params)
+    box = (np.log(1e-6), np.log(1e6))
+    us = [np.zeros(len(groups)) for _ in candidates]
+    fs = [np.nan] * len(candidates)
+    evals = [0] * len(candidates)
+    th = np.asarray(trajectory, dtype=float)[:, :n]
+    leader, rounds = -1, 0
+    for rounds in range(1, MAX_LINEARISATIONS + 1):
+        lin = linearise(model, Z, cons.clip(th), gate)
+        prev = [u.copy() for u in us]
+        for i, (proc, m0, C0) in enumerate(candidates):
+            us[i], fs[i], k = maximise_on(lin, proc, times, m0, C0, groups, us[i],
+                                          grid=rounds == 1, xtol=LINEARISED_XTOL,
+                                          ftol=LINEARISED_FTOL)
+            evals[i] += k
+        new_leader = int(np.argmin(fs))
+        moved = np.max(np.abs(us[new_leader] - prev[new_leader])) if rounds > 1 else np.inf
+        settled = new_leader == leader and moved < np.log1p(LINEARISED_XTOL)
+        leader = new_leader
+        if settled or rounds == MAX_LINEARISATIONS:
+            break
+        proc, m0, C0 = candidates[leader]
+        th = smoothed_on(lin, scaled_process(proc, groups, us[leader]), times, m0,
+                         C0)[:, :n]
+    out = []
+    R = model_noise_cov(model)
+    for (proc, _, _), u, f, k in zip(candidates, us, fs, evals):
+        at_bound = bool(np.any(np.isclose(u, box[0]) | np.isclose(u, box[1])))
+        out.append(NoiseTuning(process_scale=np.exp(u), measurement_scale=1.0,
+                               groups=tuple(groups),
+                               process=scaled_process(proc, groups, u), noise_cov=R,
+                               log_likelihood=-float(f), n_evaluations=k,
+                               diagnostics={"at_bound": at_bound, "method": "linearised",
+                                            "linearisations": rounds,
+                                            "linearised_log_likelihood": -float(f)}))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class TuningStart:
+    """What the automatic tuning starts from, computed once and shared with the
+    recording's axial decision (:func:`tuning_start`).
+
+    Attributes
+    ----------
+    frames : (K,) int
+        The tuning frames (:func:`tuning_frames`).
+    prior_mean : (n_state,), prior_cov : (n_state, n_state)
+        Prior of the state of ``process`` at the first frame
+        (:func:`~.initialisation.initial_state`).
+    process : ProcessModel
+        The process model that prior belongs to (the first candidate).
+    initial : dict
+        How it was obtained ("source", "frame").
+    trajectory : (K, n) or None
+        Filtered θ of the following EKF pass over the tuning frames (a random walk with
+        ``TRAJECTORY_INFLATION`` × the rod-scale noise): the first linearisation points
+        of the tuning; None when the noise is not tuned.
+    n_params : int
+        θ size of the model it belongs to.
+    """
+
+    frames: NDArray[np.int64]
+    prior_mean: NDArray[np.float64]
+    prior_cov: NDArray[np.float64]
+    initial: dict
+    trajectory: NDArray[np.float64] | None
+    n_params: int
+    process: ProcessModel
+
+
+def tuning_start(model: Any, times: ArrayLike, measurements: ArrayLike,
+                 process: ProcessModel, *,
+                 prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
+                 gate: float | None = DEFAULT_GATE,
+                 tune_frames: int = DEFAULT_TUNE_FRAMES, follow: bool = True
+                 ) -> TuningStart:
+    """The prior and the linearisation points of :func:`choose_process`'s tuning.
+
+    Parameters
+    ----------
+    model : MeasurementModel (with noise_cov)
+    times : (T,) s, measurements : (T, m)
+    process : ProcessModel
+        The first candidate (its state layout is the prior's).
+    prior : as for :func:`fbgfilter.track` (default: the snapshot fit of the first
+        usable frame)
+    gate : NIS gate of the following pass
+    tune_frames : frames of :func:`tuning_frames`
+    follow : run the following EKF pass over the tuning frames (the tuned noise needs
+        it; "rod" or given noise does not)
+    """
+    t = _check_times(times)
+    Z = np.asarray(measurements, dtype=float)
+    n = int(model.n_params)
+    if int(tune_frames) != tune_frames or tune_frames < 3:
+        raise ValueError(f"tune_frames must be an integer >= 3, got {tune_frames}")
+    model_noise_cov(model)  # R is needed: fail before the snapshot fit
+    duration = float(t[-1] - t[0]) if t.size > 1 else 1.0
+    rw = default_process_noise(model, "random_walk", duration)
+    x0, P0, info = initial_state(model, Z, process, prior=prior)
+    idx = tuning_frames(t.size, int(tune_frames))
+    trajectory = None
+    if follow and t.size > 2:
+        # linearisation points of the fast tuning (shared by the candidates): one EKF
+        # pass that follows the data closely — a random walk with TRAJECTORY_INFLATION ×
+        # the rod-scale noise — so that the points are near the truth whatever the
+        # load's speed
+        fast = rw.with_density(rw.spectral_density * TRAJECTORY_INFLATION)
+        trajectory = _ekf_pass(model, fast, t[idx], Z[idx], x0[:n], P0[:n, :n],
+                               gate)["x"][:, :n]
+    return TuningStart(idx, x0, P0, info, trajectory, n, process)
 
 
 def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[np.int64]:
@@ -334,7 +449,8 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
                    process_noise: str | ArrayLike = "auto",
                    prior: Estimate | tuple[ArrayLike, ArrayLike] | None = None,
                    gate: float | None = DEFAULT_GATE,
-                   tune_frames: int = DEFAULT_TUNE_FRAMES) -> ProcessChoice:
+                   tune_frames: int = DEFAULT_TUNE_FRAMES,
+                   start: TuningStart | None = None) -> ProcessChoice:
     """The process model (motion model and noise) and prior of :func:`fbgfilter.track`.
 
     Parameters
@@ -353,6 +469,10 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
     prior : as for :func:`fbgfilter.track`
     gate : NIS gate of the tuning passes
     tune_frames : int, frames scored (spread over the recording)
+    start : TuningStart, optional
+        The prior and linearisation points when already computed (by
+        :func:`tuning_start` with the same arguments, e.g. for the recording's axial
+        decision); computed here otherwise.
 
     Returns
     -------
@@ -384,39 +504,34 @@ def choose_process(model: Any, times: ArrayLike, measurements: ArrayLike,
         # densities of one kind: with "auto" they are a random walk's (θ²/s)
         candidates = [ProcessModel("random_walk" if kind == "auto" else kind, q)]
     tune = isinstance(process_noise, str) and process_noise == "auto" and T > 2
-    idx = tuning_frames(T, int(tune_frames))
-    model_noise_cov(model)  # R is needed: fail before the snapshot fit
-    x0, P0, info = initial_state(model, Z, candidates[0], prior=prior)
-    results = []
-    passes = 0
-    trajectory = None
+    if start is None or start.n_params != n or start.process.kind != candidates[0].kind \
+            or (tune and start.trajectory is None) or start.frames.size > T \
+            or (start.frames.size and start.frames[-1] >= T):
+        start = tuning_start(model, t, Z, candidates[0], prior=prior, gate=gate,
+                             tune_frames=tune_frames, follow=tune)
+    idx = start.frames
+    x0, P0, info = start.prior_mean, start.prior_cov, start.initial
+    passes = 0 if start.trajectory is None else 1
+    starts = []
     for proc in candidates:
         if proc.n_state == x0.size:
             m0, C0 = x0, P0
         else:   # the same θ prior, with (or without) rates
             m0, C0, _ = initial_state(model, Z, proc, prior=(x0[:n], P0[:n, :n]))
-        tuning = None
-        if tune:
-            if trajectory is None:
-                # linearisation points of the fast tuning (shared by the candidates): one
-                # EKF pass that follows the data closely — a random walk with
-                # TRAJECTORY_INFLATION × the rod-scale noise — so that the points are
-                # near the truth whatever the load's speed
-                rw = default_process_noise(model, "random_walk", duration)
-                follow = rw.with_density(rw.spectral_density * TRAJECTORY_INFLATION)
-                trajectory = _ekf_pass(model, follow, t[idx], Z[idx], x0[:n], P0[:n, :n],
-                                       gate)["x"][:, :n]
-                passes += 1
-            tuning = _linearised_tuning(model, proc, t[idx], Z[idx], m0, C0, trajectory, gate)
-            proc, ll = tuning.process, tuning.log_likelihood
-            passes += 1
-        elif len(candidates) > 1:
-            fw = _ekf_pass(model, proc, t[idx], Z[idx], m0, C0, gate)
-            ll = float(np.nansum(fw["robust_log_likelihood"]))
-            passes += 1
-        else:
+        starts.append((proc, m0, C0))
+    results = []
+    if tune:
+        tunings = _linearised_tunings(model, starts, t[idx], Z[idx], start.trajectory, gate)
+        for (proc, m0, C0), tuning in zip(starts, tunings):
+            results.append((tuning.process, m0, C0, tuning, tuning.log_likelihood))
+    else:
+        for proc, m0, C0 in starts:
             ll = float("nan")
-        results.append((proc, m0, C0, tuning, ll))
+            if len(candidates) > 1:
+                fw = _ekf_pass(model, proc, t[idx], Z[idx], m0, C0, gate)
+                ll = float(np.nansum(fw["robust_log_likelihood"]))
+                passes += 1
+            results.append((proc, m0, C0, None, ll))
     best = max(range(len(results)),
                key=lambda i: results[i][4] if np.isfinite(results[i][4]) else -np.inf)
     proc, m0, C0, tuning, _ = results[best]
