@@ -2,6 +2,11 @@
 workers of a local process pool, and on a Dask cluster of 1 and 2 workers on loopback,
 with the serial (in-process) run as the baseline measured in the same run.
 
+Pool rows: "pool, N workers" starts (and warms) its pool in every run, as one
+``fbgfilter batch --workers N`` command does; "warm pool, N workers" runs on a
+:class:`fbgfilter.batch.WorkerPool` started once before the timed runs, as the Dask rows
+run on a cluster started once.
+
 Each recording is the demo scenario ("moving-contact", 20 gratings, 100 Hz) simulated
 with its own seed; every run estimates all of them with the same method and the same
 process model (``--process-from`` semantics: the process is read from the first run's
@@ -103,11 +108,11 @@ def main() -> None:
         options = batch.BatchOptions(method=args.method,
                                      extra={"process": read_process(first)})
 
-        def run(workers=None, scheduler=None):
+        def run(workers=None, scheduler=None, pool=None):
             out = Path(tempfile.mkdtemp(dir=tmp))
             t0 = time.perf_counter()
             items = cli.batch_estimate(recs, cfg, out, options, workers=workers,
-                                       scheduler=scheduler)
+                                       scheduler=scheduler, pool=pool)
             dt = time.perf_counter() - t0
             assert all(it.ok for it in items), [it.error for it in items if not it.ok]
             return dt
@@ -120,6 +125,12 @@ def main() -> None:
         for _ in range(args.runs):
             for name, kw in configs.items():
                 times[name].append(run(**kw))
+        for n in (1, 2):
+            name = f"warm pool, {n} worker{'s' if n > 1 else ''}"
+            times[name] = []
+            with batch.WorkerPool(n) as pool:
+                for _ in range(args.runs):
+                    times[name].append(run(pool=pool))
         if not args.no_dask:
             for n in (1, 2):
                 name = f"dask loopback, {n} worker{'s' if n > 1 else ''}"
@@ -137,9 +148,9 @@ def main() -> None:
         for name, ts in times.items():
             m = float(np.median(ts))
             print(f"{name:<28}{m:>9.2f}{frames / m:>11.0f}{base / m:>10.2f}×")
-        for kind in ("pool", "dask loopback"):
-            one = [v for k, v in times.items() if k.startswith(kind) and "1 worker" in k]
-            two = [v for k, v in times.items() if k.startswith(kind) and "2 workers" in k]
+        for kind in ("pool", "warm pool", "dask loopback"):
+            one = [v for k, v in times.items() if k.startswith(kind + ",") and "1 worker" in k]
+            two = [v for k, v in times.items() if k.startswith(kind + ",") and "2 workers" in k]
             if one and two:
                 print(f"speed-up of 2 workers over 1 ({kind}): "
                       f"{np.median(one[0]) / np.median(two[0]):.2f}×")

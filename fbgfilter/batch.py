@@ -27,20 +27,29 @@ order everywhere and a batch gives the serial run's numbers to the last digit. E
 worker process loads the compiled rod solver from numba's on-disk cache once, when it
 starts (:func:`prepare_worker`), not per recording. A recording that fails is reported
 in its summary row with a one-line reason; the others finish.
+
+The local pool (:class:`WorkerPool`) starts all its processes at once and warms them in
+parallel — import, numba cache load and a tiny solve — before any recording is sent,
+then dispatches the recordings largest file first (so that a long recording does not
+start last and leave the other workers idle at the end). ``run_batch(workers=N)``
+starts one for the call; a :class:`WorkerPool` kept open and passed as ``pool=`` serves
+many batches without starting again (``with WorkerPool(2) as pool: run_batch(...,
+pool=pool)``), as a running Dask cluster does.
 """
 
 from __future__ import annotations
 
 import csv
 import os
-from concurrent.futures import ProcessPoolExecutor
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-__all__ = ["BatchOptions", "BatchItem", "prepare_worker", "run_batch", "write_summary",
-           "SUMMARY_NAME"]
+__all__ = ["BatchOptions", "BatchItem", "WorkerPool", "prepare_worker", "run_batch",
+           "write_summary", "SUMMARY_NAME"]
 
 #: name of the summary table written next to the estimates
 SUMMARY_NAME = "batch_summary.csv"
@@ -126,6 +135,101 @@ def prepare_worker() -> str:
     return str(os.getpid())
 
 
+def _worker_pid(pause: float) -> int:
+    """The worker's process id, after ``pause`` s (so that every worker of a warm-up
+    round takes one task)."""
+    time.sleep(pause)
+    return os.getpid()
+
+
+class WorkerPool:
+    """A local pool of warm worker processes for :func:`run_batch`, started once.
+
+    All ``workers`` processes are spawned at once and each runs :func:`prepare_worker`
+    (one BLAS thread, ``import fbgfilter``, the compiled rod solver loaded from numba's
+    cache, a tiny solve) in parallel with the others; the constructor returns when every
+    one of them is warm. Use it as a context manager (or call :meth:`close`).
+
+    Parameters
+    ----------
+    workers : int
+        Processes, ≥ 1.
+    timeout : float
+        Seconds to wait for the workers to be warm (RuntimeError after).
+    """
+
+    def __init__(self, workers: int, timeout: float = 300.0) -> None:
+        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        self.workers = int(workers)
+        # the environment is inherited by the spawned workers before numpy loads its BLAS
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        for k in _THREAD_VARS:
+            os.environ[k] = "1"
+        try:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers,
+                                             mp_context=get_context("spawn"),
+                                             initializer=prepare_worker)
+            #: process ids of the warm workers
+            self.pids = self._warm(float(timeout))
+        except BaseException:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    def _warm(self, timeout: float) -> tuple[int, ...]:
+        # one task per worker spawns every process at once (each runs prepare_worker as
+        # its initializer, in parallel); a worker that was warm first may take a second
+        # task, so rounds repeat until every process has answered
+        deadline = time.monotonic() + timeout
+        pids: set[int] = set()
+        pause = 0.0
+        while len(pids) < self.workers:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"only {len(pids)} of {self.workers} batch workers "
+                                   f"started in {timeout:.0f} s")
+            futures = [self._pool.submit(_worker_pid, pause) for _ in range(self.workers)]
+            pids.update(f.result(timeout=max(1.0, deadline - time.monotonic()))
+                        for f in futures)
+            pause = 0.05
+        return tuple(sorted(pids))
+
+    def map_largest_first(self, work: Callable[..., BatchItem], paths: list[str], cfg: str,
+                          out: str, options: "BatchOptions",
+                          done: Callable[[BatchItem], None]) -> list[BatchItem]:
+        """``work`` on every path, the largest files first; the items in the order of
+        ``paths`` (``done`` called as each completes)."""
+        order = sorted(range(len(paths)), key=lambda i: -_size(paths[i]))
+        futures = {self._pool.submit(work, paths[i], cfg, out, options): i for i in order}
+        items: list[BatchItem | None] = [None] * len(paths)
+        for f in as_completed(futures):
+            items[futures[f]] = f.result()
+            done(items[futures[f]])
+        return [it for it in items if it is not None]
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> "WorkerPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _size(path: str) -> int:
+    try:
+        return os.path.getsize(path)
+    except OSError:
+        return 0
+
+
 def _check_names(recordings: Sequence[Path], out_dir: Path) -> None:
     stems = [r.stem for r in recordings]
     dup = sorted({s for s in stems if stems.count(s) > 1})
@@ -138,7 +242,7 @@ def _check_names(recordings: Sequence[Path], out_dir: Path) -> None:
 def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike,
               out_dir: str | os.PathLike, options: BatchOptions = BatchOptions(), *,
               work: Callable[..., BatchItem], workers: int | None = None,
-              scheduler: str | None = None,
+              scheduler: str | None = None, pool: WorkerPool | None = None,
               on_done: Callable[[BatchItem], None] | None = None) -> list[BatchItem]:
     """Run ``work`` on many recordings; results are identical to a serial run.
 
@@ -160,6 +264,9 @@ def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike
         Not with ``scheduler``.
     scheduler : str, optional
         Address of a running Dask scheduler, e.g. "tcp://127.0.0.1:8786".
+    pool : WorkerPool, optional
+        A warm local pool to run on (kept open by the caller, for many batches); not
+        with ``workers`` or ``scheduler``.
     on_done : callable, optional
         Called with each BatchItem as it completes (progress).
 
@@ -176,7 +283,12 @@ def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike
     cfg = str(Path(config).resolve())
     paths = [str(r.resolve()) for r in recs]
     done = on_done or (lambda item: None)
-    if scheduler is not None:
+    if pool is not None:
+        if workers is not None or scheduler is not None:
+            raise ValueError("give pool (a warm local pool), workers or scheduler, not "
+                             "several")
+        items = pool.map_largest_first(work, paths, cfg, str(out.resolve()), options, done)
+    elif scheduler is not None:
         if workers is not None:
             raise ValueError("give workers (a local pool) or scheduler (a Dask cluster), "
                              "not both")
@@ -196,28 +308,10 @@ def run_batch(recordings: Iterable[str | os.PathLike], config: str | os.PathLike
     return items
 
 
-def _run_pool(work: Callable[..., BatchItem], n: int, paths: list[str], cfg: str, out: str, options: BatchOptions,
-              done: Callable[[BatchItem], None]) -> list[BatchItem]:
-    # the environment is inherited by the spawned workers before numpy loads its BLAS
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    for k in _THREAD_VARS:
-        os.environ[k] = "1"
-    try:
-        with ProcessPoolExecutor(max_workers=min(n, len(paths)),
-                                 mp_context=get_context("spawn"),
-                                 initializer=prepare_worker) as pool:
-            futures = [pool.submit(work, p, cfg, out, options) for p in paths]
-            items = []
-            for f in futures:
-                items.append(f.result())
-                done(items[-1])
-            return items
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+def _run_pool(work: Callable[..., BatchItem], n: int, paths: list[str], cfg: str, out: str,
+              options: BatchOptions, done: Callable[[BatchItem], None]) -> list[BatchItem]:
+    with WorkerPool(min(n, len(paths))) as pool:
+        return pool.map_largest_first(work, paths, cfg, out, options, done)
 
 
 def _run_dask(work: Callable[..., BatchItem], scheduler: str, paths: list[str], cfg: str, out: str, options: BatchOptions,
@@ -237,9 +331,11 @@ def _run_dask(work: Callable[..., BatchItem], scheduler: str, paths: list[str], 
         if not client.scheduler_info().get("workers"):
             client.wait_for_workers(1, timeout=30)
         client.run(prepare_worker)
-        futures = client.map(work, paths, config=cfg, out_dir=out, options=options,
-                             pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
+        # the largest files first (Dask runs tasks of equal priority in submission order)
+        order = sorted(range(len(paths)), key=lambda i: -_size(paths[i]))
+        futures = client.map(work, [paths[i] for i in order], config=cfg, out_dir=out,
+                             options=options, pure=False)
+        index = {f.key: i for i, f in zip(order, futures)}
         items: list[BatchItem | None] = [None] * len(paths)
         for f in as_completed(futures):
             item = f.result()

@@ -64,6 +64,33 @@ def test_local_pool_gives_the_serial_numbers(recordings, serial, tmp_path):
     _same(serial, pooled)
 
 
+def test_a_warm_pool_serves_several_batches_with_the_serial_numbers(recordings, serial,
+                                                                    tmp_path):
+    """A WorkerPool is started and warmed once (every process answers before any
+    recording is sent) and then serves two batches; the recordings are dispatched the
+    largest first, the items come back in the order given, with the serial numbers."""
+    recs, cfg = recordings
+    big = tmp_path / "big.csv"          # a longer recording, listed last
+    assert cli.main(["simulate", "moving-contact", "--frames", "120", "--seed", "7",
+                     "--out", str(big)]) == 0
+    with batch.WorkerPool(2) as pool:
+        assert len(pool.pids) == 2 and os.getpid() not in pool.pids
+        first = cli.batch_estimate(recs, cfg, tmp_path / "a", batch.BatchOptions(method="ekf"),
+                                   pool=pool)
+        done = []
+        second = cli.batch_estimate(list(recs) + [big], cfg, tmp_path / "b",
+                                    batch.BatchOptions(method="ekf"), pool=pool,
+                                    on_done=done.append)
+    _same(first, serial)
+    _same(second[:3], serial)
+    assert [it.recording for it in second] == [str(r.resolve()) for r in recs + [big]]
+    assert second[3].ok and second[3].frames == 120 and len(done) == 4
+    with pytest.raises(ValueError, match="not several"):
+        cli.batch_estimate(recs, cfg, tmp_path / "c", pool=pool, workers=2)
+    with pytest.raises(ValueError, match="positive integer"):
+        batch.WorkerPool(0)
+
+
 def test_a_failing_recording_is_reported_and_the_others_finish(recordings, tmp_path):
     recs, cfg = recordings
     bad = tmp_path / "broken.csv"
