@@ -105,7 +105,8 @@ def test_axial_screen_never_overrules_the_snapshot_comparison(fz_fraction):
     model = SENSOR.model("point:1")
     full = SENSOR.model(AXIAL)
     start = tuning_start(model, times, Z, default_process_noise(model, "random_walk", 1.5))
-    screened = screened_axial_choice(model, full, Z, start.frames, start.trajectory)
+    f = start.followed
+    screened = screened_axial_choice(model, full, Z, start.frames[f], start.trajectory[f])
     reference = recording_axial_choice(model, Z)
     if screened is not None:
         assert screened.spec == reference.spec == "point:1"

@@ -43,7 +43,10 @@ recording (``AXIAL_FRAMES``: in each of as many equal stretches the frame with t
 largest median whitened measurement), their log evidences summed per variant — the evidence of a
 model whose θ is free in each frame — and the variant with the largest sum is tracked.
 The decision is :class:`AxialChoice`, in ``diagnostics["axial"]`` of the estimate or the
-series.
+series. With the default tuning, ``track`` first screens it without a fit
+(:func:`screen_axial_recording`): the score test's linear Bayes factors at 8 informative
+frames of the tuning's following EKF pass; only when that cannot keep the base with
+confidence does the snapshot comparison run.
 """
 
 from __future__ import annotations

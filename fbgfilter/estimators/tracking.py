@@ -297,8 +297,9 @@ def _axial_model(sensor: Sensor, loads: str | LoadModel, axial, Z, process, proc
     base = sensor.model(lm)
     start = start_for(base) if start_for is not None else None
     if start is not None and start.trajectory is not None:
+        f = start.followed
         choice = screened_axial_choice(base, sensor.model(lm.with_axial(lm.n_point)), Z,
-                                       start.frames, start.trajectory)
+                                       start.frames[f], start.trajectory[f])
         if choice is not None:
             return base, choice, start
     choice = recording_axial_choice(base, Z)
@@ -390,8 +391,10 @@ def track(sensor: Sensor, times: ArrayLike, z: ArrayLike, *,
         the recording from the data — the snapshot comparison of the spec's point loads
         with and without their axial force on ``AXIAL_FRAMES`` = 8 informative frames
         spread over it, log evidences summed
-        (:func:`~fbgfilter.estimators.initialisation.recording_axial_choice`); the
-        decision is ``diagnostics["axial"]`` (an
+        (:func:`~fbgfilter.estimators.initialisation.recording_axial_choice`), first
+        screened without a fit on the default tuning's following pass (the linearised
+        Bayes factors at 8 of its frames decide when they clearly keep the plain
+        model); the decision is ``diagnostics["axial"]`` (an
         :class:`~fbgfilter.estimators.axial.AxialChoice`) and the filter tracks the
         chosen model at the cost of that model only. A given ``process``
         (ProcessModel), ``process_noise`` array or ``prior`` fixes the variant by its

@@ -50,6 +50,8 @@ LINEARISED_FTOL = 0.05
 #: process noise of the EKF pass whose filtered trajectory the tuning linearises around,
 #: relative to the rod-scale random walk (large: the pass follows the frames)
 TRAJECTORY_INFLATION = 100.0
+#: the following pass filters every this-many-th tuning frame (and the last)
+FOLLOW_STRIDE = 2
 
 
 # --------------------------------------------------------------------------- defaults
@@ -338,11 +340,15 @@ class TuningStart:
     initial : dict
         How it was obtained ("source", "frame").
     trajectory : (K, n) or None
-        Filtered θ of the following EKF pass over the tuning frames (a random walk with
-        ``TRAJECTORY_INFLATION`` × the rod-scale noise): the first linearisation points
-        of the tuning; None when the noise is not tuned.
+        θ of the following EKF pass (a random walk with ``TRAJECTORY_INFLATION`` × the
+        rod-scale noise) at the tuning frames: filtered at the ``followed`` ones,
+        interpolated in time between them; the first linearisation points of the
+        tuning. None when the noise is not tuned.
     n_params : int
         θ size of the model it belongs to.
+    followed : (K2,) int
+        Positions in ``frames`` of the frames the following pass filtered (every
+        ``FOLLOW_STRIDE``-th and the last).
     """
 
     frames: NDArray[np.int64]
@@ -352,6 +358,7 @@ class TuningStart:
     trajectory: NDArray[np.float64] | None
     n_params: int
     process: ProcessModel
+    followed: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def tuning_start(model: Any, times: ArrayLike, measurements: ArrayLike,
@@ -391,10 +398,17 @@ def tuning_start(model: Any, times: ArrayLike, measurements: ArrayLike,
         # pass that follows the data closely — a random walk with TRAJECTORY_INFLATION ×
         # the rod-scale noise — so that the points are near the truth whatever the
         # load's speed
+        # on every FOLLOW_STRIDE-th tuning frame, interpolated in time to the others (the
+        # tuning relinearises around its own smoothed trajectory from the second round)
         fast = rw.with_density(rw.spectral_density * TRAJECTORY_INFLATION)
-        trajectory = _ekf_pass(model, fast, t[idx], Z[idx], x0[:n], P0[:n, :n],
-                               gate)["x"][:, :n]
-    return TuningStart(idx, x0, P0, info, trajectory, n, process)
+        followed = np.unique(np.r_[np.arange(0, idx.size, FOLLOW_STRIDE), idx.size - 1])
+        sub = _ekf_pass(model, fast, t[idx[followed]], Z[idx[followed]], x0[:n],
+                        P0[:n, :n], gate)["x"][:, :n]
+        trajectory = np.column_stack([np.interp(t[idx], t[idx[followed]], sub[:, j])
+                                      for j in range(n)]).reshape(idx.size, n)
+    else:
+        followed = np.zeros(0, dtype=np.int64)
+    return TuningStart(idx, x0, P0, info, trajectory, n, process, followed)
 
 
 def tuning_frames(n_frames: int, frames: int = DEFAULT_TUNE_FRAMES) -> NDArray[np.int64]:
