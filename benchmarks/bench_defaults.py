@@ -7,9 +7,12 @@ shared linearised recording, the axial decision screened from the tuning's follo
 pass, UKF) against the previous defaults (per-candidate linearisations, one EKF scoring
 pass per candidate, the snapshot axial comparison on 8 frames:
 ``tests/reference.py::previous_default_process`` and ``recording_axial_choice``, then
-the same UKF). Columns: wall time of the work before the filter and of the filter pass
-(the UKF with the chosen process, axial fixed), end-to-end frames/s, force / location
-RMSE and 95 % coverage of the UKF run with each choice.
+the same UKF). Columns: CPU time of this process (``time.process_time``: less swayed
+than the wall time by other work on a shared machine) of the work before the filter
+(axial decision, prior, process choice and tuning — for "now" the steps ``fg.track``
+takes, called one by one) and of the filter pass (``fg.track`` with the chosen process
+and axial setting given), end-to-end frames/s (before + filter), force / location RMSE
+and 95 % coverage of the UKF run with each choice.
 
 Run: ``python benchmarks/bench_defaults.py [--frames 1000] [--runs 3]``.
 """
@@ -25,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 import fbgfilter as fg
-from fbgfilter.estimators.initialisation import recording_axial_choice
+from fbgfilter.estimators.initialisation import recording_axial_choice, screened_axial_choice
+from fbgfilter.estimators.tuning import choose_process, default_process_noise, tuning_start
 from fbgfilter.metrics import score
 from fbgfilter.scenarios import simulate_scenario
 
@@ -39,9 +43,9 @@ SCENARIOS = (("moving-contact", "point:1", 3), ("ramp", "point:1", 5),
 def _median(fn, runs: int):
     out, value = [], None
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         value = fn()
-        out.append(time.perf_counter() - t0)
+        out.append(time.process_time() - t0)
     return float(np.median(out)), value
 
 
@@ -52,7 +56,7 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     T, runs = args.frames, args.runs
-    print(f"{T} frames, 20 gratings, curvature level, UKF, median of {runs} runs")
+    print(f"{T} frames, 20 gratings, curvature level, UKF, CPU s, median of {runs} runs")
     print(f"{'scenario':<16}{'defaults':<10}{'before s':>9}{'filter s':>9}{'f/s':>7}"
           f"{'kind':>6}{'F rmse mN':>11}{'s rmse mm':>11}{'cover %':>9}")
     for name, loads, seed in SCENARIOS:
@@ -60,10 +64,27 @@ def main() -> None:
         sensor, times, data = rec.sensor, rec.times, rec.data
         Z = sensor.model_measurements(data)
         fg.track(sensor, times[:50], data[:50], loads=loads)      # warm caches
-        t_new, new = _median(lambda: fg.track(sensor, times, data, loads=loads), runs)
+        new = fg.track(sensor, times, data, loads=loads)
         spec = new.load_model.spec
         t_filt, _ = _median(lambda: fg.track(sensor, times, data, loads=spec, axial=False,
                                              process=new.process), runs)
+
+        def now():
+            # what fg.track does before its filter pass, step by step
+            base = sensor.model(loads)
+            start = tuning_start(base, times, Z,
+                                 default_process_noise(base, "random_walk", times[-1]))
+            lm = base.load_model
+            f = start.followed
+            choice = screened_axial_choice(base, sensor.model(lm.with_axial(lm.n_point)),
+                                           Z, start.frames[f], start.trajectory[f])
+            if choice is None:
+                choice = recording_axial_choice(base, Z)
+                if choice.spec != lm.spec:
+                    start = None
+            return choose_process(sensor.model(choice.spec), times, Z, start=start)
+        t_new_pre, chosen = _median(now, runs)
+        assert chosen.process.kind == new.process.kind
 
         def previous():
             choice = recording_axial_choice(sensor.model(loads), Z)
@@ -72,7 +93,7 @@ def main() -> None:
         t_old_pre, (old_spec, old_proc) = _median(previous, runs)
         old = fg.track(sensor, times, data, loads=old_spec, axial=False, process=old_proc)
         for label, series, pre in (("previous", old, t_old_pre),
-                                   ("now", new, t_new - t_filt)):
+                                   ("now", new, t_new_pre)):
             acc = score(series, rec.truth)
             kind = "CV" if series.process.kind == "constant_velocity" else "RW"
             print(f"{name:<16}{label:<10}{pre:>9.2f}{t_filt:>9.2f}"
@@ -81,7 +102,8 @@ def main() -> None:
         ratio = new.process.spectral_density / old_proc.spectral_density
         print(f"{'':<16}tuned density now / previous: "
               f"{', '.join(f'{r:.3f}' for r in ratio)}; axial {spec} / {old_spec}; "
-              f"before-filter time now / previous: {(t_new - t_filt) / t_old_pre:.2f}")
+              f"before-filter time now / previous: {t_new_pre / t_old_pre:.2f}, "
+              f"now / filter pass: {t_new_pre / t_filt:.2f}")
 
 
 if __name__ == "__main__":
