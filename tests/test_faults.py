@@ -19,7 +19,7 @@ import fbgfilter as fg
 from fbgfilter import metrics, simulate
 from fbgfilter import scenarios as sc
 from fbgfilter.estimators import tracking
-from fbgfilter.estimators.graph import DEFAULT_ROBUST, DOWNWEIGHT
+from fbgfilter.estimators.graph import DEFAULT_ROBUST
 
 L = 0.2
 ROD = fg.Rod(length=L, diameter=1e-3, youngs_modulus=60e9)

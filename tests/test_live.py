@@ -457,7 +457,7 @@ def test_cli_live_connection_refused(config_file, capsys):
     assert cli.main(["live", "--config", str(config_file), "--connect",
                      f"{LOOPBACK}:{port}", "--timeout", "1"]) == 1
     err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith(f"fbgfilter: error: cannot connect to")
+    assert len(err) == 1 and err[0].startswith("fbgfilter: error: cannot connect to")
 
 
 # --------------------------------------------------------------------------- 1 kHz, loopback

@@ -102,7 +102,6 @@ def levenberg_marquardt(prob: Problem, phi0: NDArray[np.float64], m0: NDArray[np
     than 1e-7.
     """
     B, n = phi0.shape
-    m = prob.data.n_valid
     phi = prob.project(np.array(phi0, dtype=float))
     if m0 is None and prob.base_guess is not None:
         # the measured base moment selects the equilibrium branch the data are on
