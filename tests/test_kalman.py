@@ -113,6 +113,7 @@ def test_rts_smooth_function_uses_each_steps_transition():
 
 
 def test_batched_ukf_equals_filterpy_ukf_on_nonlinear_model():
+    """The plain update (``posterior_check`` off) equals filterpy's UKF."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
     rng = np.random.default_rng(4)
@@ -126,6 +127,7 @@ def test_batched_ukf_equals_filterpy_ukf_on_nonlinear_model():
     for alpha, beta, kappa in [(1.0, 2.0, 0.0), (0.5, 2.0, 1.0)]:
         ours = UKFTracker(model=model, process=proc, prior_mean=x0, prior_cov=P0,
                           gate=None, alpha=alpha, beta=beta, kappa=kappa)
+        ours.posterior_check = False  # the plain unscented update, as filterpy's
         pts = MerweScaledSigmaPoints(6, alpha=alpha, beta=beta, kappa=kappa)
         ref = UnscentedKalmanFilter(dim_x=6, dim_z=5, dt=0.1,
                                     hx=lambda x: model.evaluate(x[None, :3]).z[0],
@@ -141,9 +143,19 @@ def test_batched_ukf_equals_filterpy_ukf_on_nonlinear_model():
             np.testing.assert_allclose(est.cov, ref.P, rtol=1e-8, atol=1e-12)
 
 
-def test_iterated_ekf_beats_ekf_on_strongly_nonlinear_update():
-    """One very informative measurement from a vague prior: the iterated update converges
-    to the MAP (checked by its optimality condition), the single EKF update does not."""
+def _map_gradient(model, x, x0, P0, z, R):
+    ev = model.evaluate(x, jacobian=True)
+    return np.linalg.solve(P0, x - x0) - ev.jacobian[0].T @ np.linalg.solve(R, z - ev.z[0])
+
+
+@pytest.mark.parametrize("name", ["ekf", "ukf"])
+def test_broad_prediction_update_reaches_the_map_where_one_linearisation_does_not(name):
+    """One very informative measurement from a vague prior (the first frame, a
+    re-acquisition, a load's birth): the single EKF linearisation and the single UKF
+    spread land far from the posterior mode — the plain update (``posterior_check`` off)
+    is off by > 1e-2, the default checks its posterior against the nonlinear model and
+    reaches the MAP (its optimality condition, independent of the filter's algebra);
+    the iterated EKF reaches it too. The frame's NIS stays the prediction's."""
     A = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, -0.4]])
     R = 1e-6 * np.eye(3)
     model = SineModel(A, np.zeros(3), noise_cov=R)
@@ -152,16 +164,43 @@ def test_iterated_ekf_beats_ekf_on_strongly_nonlinear_update():
     z = model.evaluate(theta).z[0]
     x0, P0 = np.zeros(2), 0.5 * np.eye(2)
     kw = dict(model=model, process=proc, prior_mean=x0, prior_cov=P0, gate=None)
-    ekf = EKFTracker(**kw).step(0.0, z)
+    plain = TRACKERS[name](**kw)
+    plain.posterior_check = False
+    one = plain.step(0.0, z)
+    checked = TRACKERS[name](**kw).step(0.0, z)
     iekf = EKFTracker(iterations=30, step_tol=1e-9, **kw).step(0.0, z)
-    err_ekf = np.linalg.norm(ekf.mean - theta)
-    err_iekf = np.linalg.norm(iekf.mean - theta)
-    assert err_iekf < 1e-3 < err_ekf
-    # MAP condition: gradient of the posterior cost vanishes
-    ev = model.evaluate(iekf.mean, jacobian=True)
-    grad = np.linalg.solve(P0, iekf.mean - x0) - ev.jacobian[0].T @ np.linalg.solve(
-        R, z - ev.z[0])
-    assert np.linalg.norm(grad) < 1e-4 * np.linalg.norm(np.linalg.solve(P0, theta - x0))
+    assert np.linalg.norm(one.mean - theta) > 1e-2
+    assert np.linalg.norm(iekf.mean - theta) < 1e-3
+    assert np.linalg.norm(checked.mean - theta) < 1e-3
+    scale = np.linalg.norm(np.linalg.solve(P0, theta - x0))
+    for est in (iekf, checked):
+        assert np.linalg.norm(_map_gradient(model, est.mean, x0, P0, z, R)) < 1e-4 * scale
+    assert checked.diagnostics["nis"] == pytest.approx(one.diagnostics["nis"], rel=1e-12)
+    # its covariance is the Laplace one at the MAP: (P0⁻¹ + JᵀR⁻¹J)⁻¹
+    J = model.evaluate(checked.mean, jacobian=True).jacobian[0]
+    laplace = np.linalg.inv(np.linalg.inv(P0) + J.T @ np.linalg.solve(R, J))
+    np.testing.assert_allclose(checked.cov, laplace, rtol=1e-2)
+
+
+def test_posterior_check_leaves_a_narrow_prediction_alone():
+    """A steady track (prediction hardly wider than the posterior): no update is redone,
+    the results equal the plain filter's exactly."""
+    A = np.array([[1.0, 0.2], [0.3, 1.0], [0.5, -0.4]])
+    R = 1e-4 * np.eye(3)
+    model = SineModel(A, np.zeros(3), noise_cov=R)
+    proc = ProcessModel("random_walk", [1e-4, 1e-4])
+    rng = np.random.default_rng(5)
+    times = np.arange(30) * 0.01
+    truth = np.array([0.6, -0.3]) + 1e-3 * np.cumsum(rng.standard_normal((30, 2)), axis=0)
+    Z = np.stack([model.evaluate(x).z[0] for x in truth]) + 1e-2 * rng.standard_normal((30, 3))
+    kw = dict(model=model, process=proc, prior_mean=truth[0], prior_cov=1e-4 * np.eye(2))
+    for name in ("ekf", "ukf"):
+        checked = TRACKERS[name](**kw)
+        plain = TRACKERS[name](**kw)
+        plain.posterior_check = False
+        a, b = checked.run(times, Z), plain.run(times, Z)
+        assert a.diagnostics["n_refined"] == 0
+        np.testing.assert_array_equal(a.mean, b.mean)
 
 
 # --------------------------------------------------------------------------- gating

@@ -392,23 +392,18 @@ def test_faults_are_data():
         assert score(s, truth).force_rmse <= 0.02 * f_max
 
 
-IEKF_WEAK = pytest.mark.xfail(
-    strict=True, reason="known defect (docs/estimators.md): on this 1 -> 0 -> 1 "
-    "recording the iterated update of 'point:2' moves its weak second load onto the "
-    "first with the opposite force during the fast fade-out and ramp-in: count 96 %, "
-    "force RMSE 45 mN filtered")
-
-
 @pytest.mark.parametrize("level,method", [
     ("curvature", "ekf-rts"), ("curvature", "ukf-rts"),
-    pytest.param("curvature", "iekf-rts", marks=IEKF_WEAK), ("wavelength", "ekf")])
+    ("curvature", "iekf-rts"), ("wavelength", "ekf")])
 def test_no_load_between_contacts(level, method):
     """1 → 0 → 1 (the "appear-disappear" scenario, 300 frames at 100 Hz): the default
     hypotheses include "none"; a frame without a load is an Estimate with no parameters
     (at wavelength level only the temperature change dT) and no loads. Measured
-    (filtered; the smoother's the same to 0.1 mN): ekf-rts count 100 %, force RMSE
-    0.52 mN, location 0.19 mm; ukf-rts 100 %, 0.56 mN, 1.6 mm; ekf at wavelength level
-    count 100 %. Targets: count >= 95 % of the frames, force RMSE <= 2 % of the max,
+    (filtered; smoothed): ekf-rts, iekf-rts and ukf-rts count 100 %, force RMSE
+    0.52 mN (0.41), location 0.40 mm (0.02); ekf at wavelength level count 100 %.
+    Without the posterior check of broad predictions (kalman.py) the UKF's location was
+    4.6 mm (a birth frame 49 mm off with a 5 mm σ) and the iterated EKF's filtered force
+    24 mN. Targets: count >= 95 % of the frames, force RMSE <= 2 % of the max,
     location <= 2 mm, filtered and (for a smoother) smoothed."""
     from fbgfilter.scenarios import simulate_scenario
 
@@ -425,7 +420,10 @@ def test_no_load_between_contacts(level, method):
     k = int(np.flatnonzero(series.n_loads == 0)[0])
     est = series[k]
     assert est.load_model.spec == "none" and est.loads == []
-    assert est.names == (() if level == "curvature" else ("dT",))
+    # the temperature change (and its rate, when process='auto' chose constant velocity)
+    dT = ("dT", "dT.rate") if series.diagnostics["process_kind"] == "constant_velocity" \
+        else ("dT",)
+    assert est.names == (() if level == "curvature" else dT)
     assert np.all(np.isnan(series.mean[k, : series.load_model.n_params]))
 
 

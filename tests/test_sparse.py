@@ -309,14 +309,20 @@ def test_axial_variant_beyond_buckling_is_rejected():
     """A recording of a transverse tip-region load on 4 gratings (one lost half-way)
     where one of the 8 frames of the recording's axial decision fits a buckled branch
     (fz = −0.96 N, 1.5 × the buckling load of the column, fx, fy ≈ 0 ± 0.1 mN, log
-    Bayes factor +320): the variant is rejected, the plain model tracked."""
+    Bayes factor +320): the variant is rejected, the plain model tracked. ``fg.track``'s
+    default decides from the tuning pass' linearised screen (no snapshot fit of the
+    variant, see docs/estimators.md); the snapshot comparison it falls back to
+    (``recording_axial_choice``) fits the buckled branch and rejects it."""
     from fbgfilter.estimators.axial import AXIAL_BUCKLING_FRACTION, beyond_buckling
+    from fbgfilter.estimators.initialisation import recording_axial_choice
     sensor, times, z, truth = _recording(4, np.random.default_rng(101))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         series = fg.track(sensor, times, z, method="ekf")
+        choice = recording_axial_choice(sensor.model("point:1"), sensor.model_measurements(z))
     assert series.load_model.spec == "point:1", series.diagnostics["axial"]
-    assert "pointz:1" in series.diagnostics["axial"].fitted
+    assert choice.spec == "point:1", choice
+    assert "pointz:1" in choice.fitted, choice
     # the criterion itself: the clamped column up to s buckles at π² EI / (4 s²)
     lm = fg.LoadModel(ROD.length, 1, 0, axial=True)
     s = 0.18

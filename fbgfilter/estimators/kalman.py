@@ -51,6 +51,17 @@ __all__ = ["ALGEBRAS", "EKFTracker", "UKFTracker", "rts_smooth"]
 
 #: iterations of the update used to compute the nonlinear NIS of a frame beyond the gate
 RESCUE_ITERATIONS = 5
+#: a frame whose update shrinks some load parameter's variance by more than this factor
+#: has a broad prediction (the first frames, a re-acquisition, a load's birth), where one
+#: linearisation (EKF) or one spread of sigma points (UKF) can land far from the
+#: posterior mode: its posterior is checked against the nonlinear model (one rod solve)
+BROAD_PREDICTION = 4.0
+#: the check: the nonlinear MAP cost r'R⁻¹r + d'P⁻¹d at the updated mean may exceed the
+#: update's own NIS (the same number for a linear model) by at most this (the χ²₁ 0.999
+#: quantile); beyond it the update is redone by Gauss–Newton on the MAP cost
+LINEARISATION_SLACK = 10.83
+#: Gauss–Newton iterations of that refinement, from each of its starts
+REFINE_ITERATIONS = 10
 #: where a filter's per-frame Gaussian algebra runs: "compiled" (the default,
 #: :mod:`fbgfilter.estimators.gaussian_compiled`) or "filterpy" (filterpy's predict, and
 #: for the UKF its update: the reference the compiled algebra is tested against)
@@ -108,12 +119,17 @@ class _KalmanTracker(SequentialTracker):
     #: do the update of a wavelength-level model in curvature space (exact, see
     #: :mod:`fbgfilter.estimators.readout`); False: on the wavelength rows themselves
     reduce_readout: bool = True
+    #: check the posterior of a broad prediction against the nonlinear model and redo a
+    #: failed update by Gauss–Newton (:meth:`_checked_condition`); False: the plain
+    #: one-linearisation (EKF) or one-spread (UKF) update everywhere
+    posterior_check: bool = True
 
     def __init__(self, *, smooth: bool, algebra: str, **kwargs: Any) -> None:
         self.algebra = _check_algebra(algebra)
         super().__init__(**kwargs)
         self.smooth = bool(smooth)
         self._compiled = self.algebra == "compiled"
+        self._n_refined = 0  # updates redone by the posterior check
         self._row_index: dict[int, NDArray[np.int64]] = {}
         self._eval = self._eval_full = _WarmEvaluator(self.model)
         readout = linear_readout(self.model) if self.reduce_readout else None
@@ -143,13 +159,97 @@ class _KalmanTracker(SequentialTracker):
             if red is not None:
                 self._eval = self._eval_inner
                 try:
-                    inn = self._condition(red.w, red.rows, red.noise_cov,
-                                          limit - red.chi2_perp)
+                    inn = self._checked_condition(red.w, red.rows, red.noise_cov,
+                                                  limit - red.chi2_perp)
                 finally:
                     self._eval = self._eval_full
                 return Innovation(inn.nis + red.chi2_perp, inn.logdet + red.logdet_offset,
                                   inn.gain, inn.S, inn.y)
-        return self._condition(z, rows, R, limit)
+        return self._checked_condition(z, rows, R, limit)
+
+    def _checked_condition(self, z, rows, R, limit):
+        """``_condition``, with the posterior of a broad prediction checked against the
+        nonlinear model (:data:`BROAD_PREDICTION`, :data:`LINEARISATION_SLACK`) and,
+        where it fails, replaced by the MAP found by Gauss–Newton from the update and
+        from the prediction (the lower cost; its Laplace covariance). The NIS and log|S|
+        stay those of the prediction (they judge the frame against the track)."""
+        x_pred, P_pred = (np.array(a, dtype=float) for a in self._get_state())
+        inn = self._condition(z, rows, R, limit)
+        p = self.n_params
+        if not self.posterior_check or p == 0 or not inn.nis <= limit:  # gated (or judged by its nonlinear NIS, EKF)
+            return inn
+        x, P = self._get_state()
+        var_post = np.maximum(np.diag(P)[:p], np.finfo(float).tiny)
+        if not np.max(np.diag(P_pred)[:p] / var_post) > BROAD_PREDICTION:
+            return inn
+        try:
+            cost = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(x))
+        except ConvergenceError:
+            cost = np.inf
+        if cost <= inn.nis + LINEARISATION_SLACK:
+            return inn
+        best = None
+        for start in (x, x_pred):
+            found = self._map_refine(z, rows, R, x_pred, P_pred, start)
+            if found is not None and (best is None or found[0] < best[0]):
+                best = found
+        if best is None or not best[0] < cost:
+            return inn
+        upd = best[1]
+        self._set_state(self.constraints.clip(upd.mean), upd.cov)
+        self._n_refined += 1
+        return Innovation(inn.nis, inn.logdet, upd.gain, upd.S, upd.y)
+
+    def _map_refine(self, z, rows, R, x_pred, P_pred, start):
+        """Gauss–Newton on the MAP cost of the prediction N(x_pred, P_pred) and frame z
+        from ``start``: (lowest cost met, the update linearised there) or None when the
+        rod solve fails. The cost at each linearisation point comes with its solve."""
+        x_l = self.constraints.clip(np.asarray(start, dtype=float))
+        best = None
+        for _ in range(REFINE_ITERATIONS):
+            try:
+                h, H = self._linearise(x_l, rows)
+            except ConvergenceError:
+                break
+            r, d = z - h, x_l - x_pred
+            cost = float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
+            try:
+                upd = condition(x_pred, P_pred, z, h + H @ (x_pred - x_l), H, R,
+                                statistics=False)
+            except np.linalg.LinAlgError:
+                break
+            if best is not None and not cost < best[0]:
+                break  # no longer descending: keep the best point
+            best = (cost, upd)
+            x_new = self.constraints.clip(upd.mean)
+            step_ok = np.abs(x_new - x_l) <= 1e-3 * np.sqrt(np.maximum(np.diag(upd.cov), 0))
+            x_l = x_new
+            if np.all(step_ok):
+                break
+        return best
+
+    def _linearise(self, x: NDArray[np.float64], rows: NDArray[np.int64] | None):
+        """h and the state Jacobian (rows, n_state) at state x."""
+        p = self.n_params
+        ev = self._eval(x[None, :p], True)
+        h, J = ev.z[0], ev.jacobian[0]
+        if rows is not None:
+            h, J = h[rows], J[rows]
+        if self.n_state == p:
+            return h, J
+        H = np.zeros((h.size, self.n_state))
+        H[:, :p] = J
+        return h, H
+
+    def _map_nis(self, z, rows, R, x_pred, P_pred, x_map) -> float:
+        """Nonlinear NIS: twice the MAP cost of the update at x_map,
+        r'R⁻¹r + d'P⁻¹d with r = z − h(x_map), d = x_map − x_pred (= the NIS for a
+        linear model)."""
+        h = self._eval(x_map[None, : self.n_params], False).z[0]
+        r = z - (h if rows is None else h[rows])
+        d = x_map - x_pred
+        return float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
+
 
     def run(self, times: ArrayLike, measurements: ArrayLike) -> EstimateSeries:
         """Filter a recording; with ``smooth=True`` return the RTS-smoothed estimates.
@@ -169,7 +269,8 @@ class _KalmanTracker(SequentialTracker):
         """
         fw = self.forward(times, measurements)
         extra: dict[str, Any] = {"smoothed": self.smooth,
-                                 "n_evaluations": self.n_evaluations}
+                                 "n_evaluations": self.n_evaluations,
+                                 "n_refined": self._n_refined}
         if not self.smooth:
             return self._series(fw, fw["x"], fw["P"], extra)
         xs, Ps = rts_smooth(fw["x"], fw["P"], fw["x_pred"], fw["P_pred"], fw["F"],
@@ -261,19 +362,6 @@ class EKFTracker(_KalmanTracker):
         self._kf.Q = Q
         self._kf.predict()
 
-    def _linearise(self, x: NDArray[np.float64], rows: NDArray[np.int64] | None):
-        """h and the state Jacobian (rows, n_state) at state x."""
-        p = self.n_params
-        ev = self._eval(x[None, :p], True)
-        h, J = ev.z[0], ev.jacobian[0]
-        if rows is not None:
-            h, J = h[rows], J[rows]
-        if self.n_state == p:
-            return h, J
-        H = np.zeros((h.size, self.n_state))
-        H[:, :p] = J
-        return h, H
-
     def _first_update(self, x_pred, P_pred, z, rows, R):
         """The update linearised at the prediction, and the (h, H) it used (None when
         the compiled update did not build them)."""
@@ -319,16 +407,6 @@ class EKFTracker(_KalmanTracker):
         if rescue:
             nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(last.mean))
         return Innovation(nis, first.logdet, last.gain, last.S, last.y)
-
-    def _map_nis(self, z, rows, R, x_pred, P_pred, x_map) -> float:
-        """Nonlinear NIS: twice the MAP cost of the update at x_map,
-        r'R⁻¹r + d'P⁻¹d with r = z − h(x_map), d = x_map − x_pred (= the NIS for a
-        linear model)."""
-        h = self._eval(x_map[None, : self.n_params], False).z[0]
-        r = z - (h if rows is None else h[rows])
-        d = x_map - x_pred
-        return float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
-
 
 # --------------------------------------------------------------------------- UKF
 def _identity_fx(x, dt):
