@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .estimate import Estimate
-from .io.estimates import estimate_columns, estimate_rows, format_estimate_row
+from .io.estimates import estimate_columns, estimate_row, format_estimate_row
 from .io.recordings import RecordingColumns, classify_columns
 from .loads import LoadModel
 from .sensor import Sensor
@@ -250,10 +250,9 @@ def format_estimate(est: Estimate) -> str:
     for it (columns :func:`fbgfilter.io.estimate_columns`), with ``nis`` and
     ``rejected`` from its diagnostics."""
     d = est.diagnostics
-    row = estimate_rows([float(est.time)], est.mean[None], est.cov[None],
-                        [float(d.get("nis", np.nan))], [bool(d.get("rejected", False))],
-                        est.load_model)[0]
-    return format_estimate_row(row)
+    return format_estimate_row(estimate_row(float(est.time), est.mean, est.cov,
+                                            float(d.get("nis", np.nan)),
+                                            bool(d.get("rejected", False)), est.load_model))
 
 
 # =========================================================================== estimator
@@ -406,11 +405,10 @@ class LiveEstimator:
         mean[idx] = est.mean
         cov[np.ix_(idx, idx)] = est.cov
         probs = d["hypothesis_probabilities"]
-        row = estimate_rows([float(est.time)], mean[None], cov[None],
-                            [float(d.get("nis", np.nan))], [bool(d.get("rejected", False))],
-                            self.padding, n_loads=[int(d["n_loads"])],
-                            hypothesis_probabilities=[[probs[h] for h in self.hypotheses]]
-                            )[0]
+        row = estimate_row(float(est.time), mean, cov, float(d.get("nis", np.nan)),
+                           bool(d.get("rejected", False)), self.padding,
+                           n_loads=int(d["n_loads"]),
+                           hypothesis_probabilities=[probs[h] for h in self.hypotheses])
         return format_estimate_row(row)
 
     @property

@@ -688,3 +688,41 @@ def test_one_estimate_row_writer_for_files_and_live(tmp_path):
         e = fg.Estimate(e.mean, e.cov, e.names, e.load_model, e.time,
                         diagnostics={"nis": series.nis[k], "rejected": series.rejected[k]})
         assert live.format_estimate(e) == line
+
+
+def test_single_estimate_row_equals_the_rows_of_a_series():
+    """``estimate_row`` (one frame, on scalars: the stream's) gives the numbers of
+    ``estimate_rows`` (arrays: the file's) — point, axial and distributed loads, a zero
+    force, intervals clipped at 0 and at the rod's ends, an absent load (NaN) of a
+    changing set with its hypothesis probabilities."""
+    from fbgfilter.io.estimates import estimate_row, estimate_rows, format_estimate_row
+    rng = np.random.default_rng(3)
+    lm = fg.LoadModel(0.2, 2, 1, axial=False)
+    lmz = fg.LoadModel(0.2, 1, 0, axial=True)
+    cases = []
+    for model in (lm, lmz):
+        n = model.n_params + 1  # one extra state entry (e.g. dT)
+        A = rng.standard_normal((n, n))
+        P = A @ A.T * 1e-4
+        x = rng.standard_normal(n) * 0.05
+        x[model.location_index()] = [0.001, 0.199, 0.1][: model.n_loads]  # near the ends
+        cases.append((model, x, P, None, None))
+        x0 = x.copy()
+        x0[model.force_index()[0]] = 0.0  # no force: no direction
+        cases.append((model, x0, P, None, None))
+    xa, Pa = cases[0][1].copy(), cases[0][2].copy()
+    absent = np.r_[lm.point_blocks[1].index]
+    xa[absent] = np.nan
+    Pa[absent, :] = np.nan
+    Pa[:, absent] = np.nan
+    cases.append((lm, xa, Pa, 2, [0.1, 0.2, 0.7]))
+    for model, x, P, n_loads, probs in cases:
+        ref = estimate_rows([1.25], x[None], P[None], [3.5], [True], model,
+                            n_loads=None if n_loads is None else [n_loads],
+                            hypothesis_probabilities=None if probs is None else [probs])[0]
+        row = estimate_row(1.25, x, P, 3.5, True, model, n_loads=n_loads,
+                           hypothesis_probabilities=probs)
+        np.testing.assert_allclose(row, ref, rtol=1e-13, atol=0, equal_nan=True)
+        assert format_estimate_row(row).count(",") == ref.size - 1
+    with pytest.raises(ValueError, match="together"):
+        estimate_row(0.0, cases[0][1], cases[0][2], 1.0, False, lm, n_loads=1)

@@ -51,11 +51,16 @@ __all__ = ["ALGEBRAS", "EKFTracker", "UKFTracker", "rts_smooth"]
 
 #: iterations of the update used to compute the nonlinear NIS of a frame beyond the gate
 RESCUE_ITERATIONS = 5
-#: a frame whose update shrinks some load parameter's variance by more than this factor
-#: has a broad prediction (the first frames, a re-acquisition, a load's birth), where one
-#: linearisation (EKF) or one spread of sigma points (UKF) can land far from the
-#: posterior mode: its posterior is checked against the nonlinear model (one rod solve)
+#: a frame among the first BROAD_FRAMES updates after the state was (re)set (the first
+#: frames, a re-acquisition, a load's birth) whose update shrinks some load parameter's
+#: variance by more than BROAD_PREDICTION has a broad prediction not centred by an
+#: earlier fit, where one linearisation (EKF) or one spread of sigma points (UKF) can land
+#: far from the posterior mode: its posterior is checked against the nonlinear model (one
+#: rod solve). Later frames are not checked: a large process noise also makes the
+#: prediction wide against the posterior on every frame, but centred by the last frame's
+#: fit, inside the model's linear range (and the check would double the EKF's rod solves)
 BROAD_PREDICTION = 4.0
+BROAD_FRAMES = 5
 #: the check: the nonlinear MAP cost r'R⁻¹r + d'P⁻¹d at the updated mean may exceed the
 #: update's own NIS (the same number for a linear model) by at most this (the χ²₁ 0.999
 #: quantile); beyond it the update is redone by Gauss–Newton on the MAP cost
@@ -130,6 +135,7 @@ class _KalmanTracker(SequentialTracker):
         self.smooth = bool(smooth)
         self._compiled = self.algebra == "compiled"
         self._n_refined = 0  # updates redone by the posterior check
+        self._unsettled = BROAD_FRAMES  # updates left whose posterior may be checked
         self._row_index: dict[int, NDArray[np.int64]] = {}
         self._eval = self._eval_full = _WarmEvaluator(self.model)
         readout = linear_readout(self.model) if self.reduce_readout else None
@@ -140,6 +146,7 @@ class _KalmanTracker(SequentialTracker):
             self._eval_inner = _WarmEvaluator(ReadoutModel(self.model))
 
     def _reset_filter(self) -> None:
+        self._unsettled = BROAD_FRAMES
         self._eval_full.reset()
         if self._eval_inner is not None:
             self._eval_inner.reset()
@@ -168,15 +175,20 @@ class _KalmanTracker(SequentialTracker):
         return self._checked_condition(z, rows, R, limit)
 
     def _checked_condition(self, z, rows, R, limit):
-        """``_condition``, with the posterior of a broad prediction checked against the
-        nonlinear model (:data:`BROAD_PREDICTION`, :data:`LINEARISATION_SLACK`) and,
+        """``_condition``, with the posterior of a broad prediction soon after a (re)start
+        checked against the nonlinear model (:data:`BROAD_FRAMES`,
+        :data:`BROAD_PREDICTION`, :data:`LINEARISATION_SLACK`) and,
         where it fails, replaced by the MAP found by Gauss–Newton from the update and
         from the prediction (the lower cost; its Laplace covariance). The NIS and log|S|
         stay those of the prediction (they judge the frame against the track)."""
+        settling = self._unsettled > 0
+        self._unsettled -= 1
+        if not (settling and self.posterior_check):
+            return self._condition(z, rows, R, limit)
         x_pred, P_pred = (np.array(a, dtype=float) for a in self._get_state())
         inn = self._condition(z, rows, R, limit)
         p = self.n_params
-        if not self.posterior_check or p == 0 or not inn.nis <= limit:  # gated (or judged by its nonlinear NIS, EKF)
+        if p == 0 or not inn.nis <= limit:  # gated (or judged by its nonlinear NIS, EKF)
             return inn
         x, P = self._get_state()
         var_post = np.maximum(np.diag(P)[:p], np.finfo(float).tiny)

@@ -10,6 +10,7 @@ for :func:`write_estimates` and the live stream of :mod:`fbgfilter.live`. The fo
 from __future__ import annotations
 
 import dataclasses
+import math
 from os import PathLike
 from pathlib import Path
 from typing import Sequence
@@ -19,13 +20,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..estimate import EstimateSeries
 from ..loads import LoadModel
-from ..metrics import intervals95
+from ..metrics import Z95, intervals95
 from ..misfit import GoodnessOfFit
 from ..process import ProcessModel
 from ..sensor import Sensor
 from ._common import FileFormatError, _fmt, _list
 
-__all__ = ["estimate_columns", "estimate_rows", "format_estimate_row", "write_estimates",
+__all__ = ["estimate_columns", "estimate_rows", "estimate_row", "format_estimate_row", "write_estimates",
            "read_estimates", "read_process", "ESTIMATES_FORMAT_VERSION"]
 
 PathType = str | PathLike
@@ -124,10 +125,76 @@ def estimate_rows(times: ArrayLike, mean: ArrayLike, cov: ArrayLike, nis: ArrayL
     return np.hstack(blocks)
 
 
+def _clipped(v: float, lower: float, upper: float) -> float:
+    return v if v != v else min(max(v, lower), upper)  # NaN stays NaN (as np.clip)
+
+
+def estimate_row(time: float, mean: NDArray[np.float64], cov: NDArray[np.float64],
+                 nis: float, rejected: bool, load_model: LoadModel,
+                 n_loads: int | None = None,
+                 hypothesis_probabilities: Sequence[float] | None = None) -> list[float]:
+    """One row of :func:`estimate_rows` for a single estimate — the same numbers, built
+    on scalars (a stream writes one line per frame: about 10 µs instead of 130 µs of
+    array calls for one row).
+
+    Parameters
+    ----------
+    time : float, s
+    mean : (n,) state mean
+    cov : (n, n) state covariance
+    nis : float (NaN when none)
+    rejected : bool
+    load_model : LoadModel
+        Of the first ``load_model.n_params`` state entries.
+    n_loads, hypothesis_probabilities : int and (H,), optional
+        A changing set of loads (together or neither).
+
+    Returns
+    -------
+    list of float
+        In the columns of :func:`estimate_columns`; ``rejected`` as 0.0 / 1.0.
+    """
+    mu = np.asarray(mean, dtype=float)
+    P = np.asarray(cov, dtype=float)
+    std = np.sqrt(np.maximum(np.diagonal(P), 0.0)).tolist()
+    m = mu.tolist()
+    row = [float(time)]
+    for v, sd in zip(m, std):
+        row += [v, sd]
+    lm = load_model
+    L = float(lm.length)
+    for b in lm.blocks:
+        i, j = (int(k) for k in b.force)
+        fx, fy = m[i], m[j]
+        norm = math.sqrt(fx * fx + fy * fy)
+        if norm > 0:
+            ux, uy = fx / norm, fy / norm
+            pij = P[i, j] if P[i, j] == P[i, j] else 0.0
+            pii = P[i, i] if P[i, i] == P[i, i] else 0.0
+            pjj = P[j, j] if P[j, j] == P[j, j] else 0.0
+            var = ux * (pii * ux + pij * uy) + uy * (pij * ux + pjj * uy)
+        else:  # no force (or an absent load, NaN): no direction, as estimate_rows
+            var = 0.0
+        msd = math.sqrt(max(var, 0.0))
+        k = int(b.location)
+        loc, lsd = m[k], std[k]
+        row += [norm, _clipped(norm - Z95 * msd, 0.0, math.inf),
+                _clipped(norm + Z95 * msd, 0.0, math.inf),
+                loc, _clipped(loc - Z95 * lsd, 0.0, L), _clipped(loc + Z95 * lsd, 0.0, L)]
+    if (n_loads is None) != (hypothesis_probabilities is None):
+        raise ValueError("give n_loads and hypothesis_probabilities together (a changing "
+                         "set of loads) or neither")
+    if n_loads is not None:
+        row.append(float(n_loads))
+        row += [float(q) for q in hypothesis_probabilities]
+    row += [float(nis), 1.0 if rejected else 0.0]
+    return row
+
+
 def format_estimate_row(row: ArrayLike) -> str:
     """One CSV line (without the newline) of an estimate row of :func:`estimate_rows`:
     floats at full precision (``repr``), ``nan`` for NaN, ``rejected`` as 0 or 1."""
-    values = np.asarray(row, dtype=float).tolist()
+    values = row if isinstance(row, list) else np.asarray(row, dtype=float).tolist()
     cells = list(map(repr, values[:-1]))
     cells.append("1" if values[-1] else "0")
     return ",".join(cells)
