@@ -99,10 +99,9 @@ def main() -> None:
                                prior_cov=base.cov[0], t0=times[0] - 0.01)
 
             def stepping():
+                trk.reset()  # each run a new recording from the same prior (as track)
                 for t, z in zip(times, Z):
-                    trk.step(t + stepping.offset, z)
-                stepping.offset += times[-1] + 0.01
-            stepping.offset = 0.0
+                    trk.step(t, z)
             t_step = _median(stepping, runs)
             x = base.mean[T // 2, : model.n_params]
             m0 = model.evaluate(x).base_moment[0]
