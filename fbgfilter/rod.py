@@ -566,15 +566,21 @@ def solve_batch(rod: Rod, structure: LoadStructure, params: ArrayLike,
                                         initial_moment, warm, _checked, _valid_params))
 
 
-def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_moment,
-                  warm, _checked, _valid_params=False):
-    """solve_batch without the result object: the fields of BatchSolution in order."""
+def _params_2d(structure, params) -> NDArray[np.float64]:
+    """Load parameters as a (B, n_params) array ((n_params,) is one set), or ValueError."""
     p = np.asarray(params, dtype=float)
     if p.ndim == 1:
         p = p[None, :]
     if p.ndim != 2 or p.shape[1] != structure.n_params:
         raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
                          f"{structure.kinds}, got {np.shape(params)}")
+    return p
+
+
+def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_moment,
+                  warm, _checked, _valid_params=False):
+    """solve_batch without the result object: the fields of BatchSolution in order."""
+    p = _params_2d(structure, params)
     st = stations if _checked else check_stations(rod, stations)
     if not st.flags.writeable:
         st = st.copy()  # a read-only array would compile a second numba signature
@@ -686,12 +692,7 @@ def solve_sigma_points(rod: Rod, structure: LoadStructure, params: ArrayLike,
     ConvergenceError
         When the shooting iteration fails for any set, naming it.
     """
-    p = np.asarray(params, dtype=float)
-    if p.ndim == 1:
-        p = p[None, :]
-    if p.ndim != 2 or p.shape[1] != structure.n_params:
-        raise ValueError(f"params must have shape (B, {structure.n_params}) for structure "
-                         f"{structure.kinds}, got {np.shape(params)}")
+    p = _params_2d(structure, params)
     b = p.shape[0]
     th = p if theta is None else np.asarray(theta, dtype=float)
     if th.ndim != 2 or th.shape[0] != b:
