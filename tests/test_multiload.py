@@ -452,3 +452,23 @@ def test_reduction_of_nested_estimates():
     faint = (np.array([0.06, 0.001, 0.0]), np.eye(3) * 1e-6)
     np.testing.assert_allclose(reduce_probabilities(specs, models, p, [none, faint, (weak, P2)]),
                                [1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+@pytest.mark.parametrize("method", ["ekf-rts", "ukf-rts", "iekf-rts"])
+def test_no_confident_wrong_frame_at_a_birth(method, seed):
+    """1 → 0 → 1: every single-load frame's error is within 5 σ of its own covariance
+    (s, fx, fy), filtered and smoothed. A Gaussian exceeds 5 σ with probability 5.7e-7:
+    over ≈ 250 frames × 3 components × 2 series here (12 cases, ≈ 18 000 draws) a
+    calibrated track fails this with probability ≈ 1 %. Measured: at most 3.3 σ. Without
+    the posterior check of broad predictions (kalman.py) the UKF's frames after the
+    load's return were 9.1 σ (seed 2) and 11.2 σ (seed 3) off in location."""
+    from fbgfilter.scenarios import simulate_scenario
+    rec = simulate_scenario("appear-disappear", rng=np.random.default_rng(seed), frames=300)
+    series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method=method)
+    for s in (series.filtered, series):
+        one = np.flatnonzero(s.n_loads == 1)
+        assert one.size > 200
+        sd = np.sqrt(np.diagonal(s.cov[one][:, :3, :3], axis1=1, axis2=2))
+        z = np.abs(s.mean[one, :3] - rec.truth[one]) / sd
+        assert z.max() <= 5.0, (np.unravel_index(np.argmax(z), z.shape), z.max())
