@@ -29,48 +29,11 @@ import numpy as np
 
 import fbgfilter as fg
 from fbgfilter.metrics import score
-from fbgfilter.scenarios import DEFAULT_ROD, DEFAULT_STATIONS, simulate_scenario
-from fbgfilter.simulate import simulate_recording
+from fbgfilter.scenarios import simulate_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_multiload import (CHANGES, DURATION, L, RAMP, RATE, SIGMA,  # noqa: E402
-                            _far_from_changes, _smoothstep, _thinned_coverage,
-                            _true_count)
-
-#: spectral densities of the drawn truth: force components N²/s³, locations m²/s³
-Q_FORCE, Q_LOCATION = 2e-5, 6e-7
-
-
-def cv_path(rng: np.random.Generator, q: float, n: int, dt: float) -> np.ndarray:
-    """A constant-velocity process path (n,) from 0 at rest, density q."""
-    Q = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
-    w = rng.standard_normal((n, 2)) @ np.linalg.cholesky(Q).T
-    x, v = np.zeros(n), 0.0
-    for k in range(1, n):
-        x[k] = x[k - 1] + v * dt + w[k, 0]
-        v += w[k, 1]
-    return x
-
-
-def drawn_one_two_one(seed: int, second_at: float, angle: float):
-    """θ (T, 6) of "point:2" with every parameter drawn from a CV process about the
-    test's mean values, the second load present between the changes."""
-    rng = np.random.default_rng(100 + seed)
-    t = np.arange(int(DURATION * RATE)) / RATE
-    n, dt = t.size, 1.0 / RATE
-    on = _smoothstep((t - CHANGES[0] + RAMP / 2) / RAMP) * \
-        (1 - _smoothstep((t - CHANGES[1] + RAMP / 2) / RAMP))
-    truth = np.stack([0.65 * L + cv_path(rng, Q_LOCATION, n, dt),
-                      0.2 * np.cos(0.3) + cv_path(rng, Q_FORCE, n, dt),
-                      0.2 * np.sin(0.3) + cv_path(rng, Q_FORCE, n, dt),
-                      second_at * L + cv_path(rng, Q_LOCATION, n, dt),
-                      (0.15 * np.cos(angle) + cv_path(rng, Q_FORCE, n, dt)) * on,
-                      (0.15 * np.sin(angle) + cv_path(rng, Q_FORCE, n, dt)) * on], axis=1)
-    lm = fg.LoadModel.from_spec("point:2", L)
-    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, t, SIGMA,
-                             np.random.default_rng(seed))
-    return rec, truth
-
+from test_multiload import (Q_FORCE, Q_LOCATION, _far_from_changes,  # noqa: E402
+                            _thinned_coverage, _true_count, drawn_one_two_one)
 
 def calibration(seeds) -> None:
     cases = {11: (0.30, 2.0), 12: (0.88, -1.2)}

@@ -53,6 +53,41 @@ def recording(seed, second_at, angle):
     return rec, truth
 
 
+#: spectral densities of the drawn truth: force components N²/s³, locations m²/s³
+Q_FORCE, Q_LOCATION = 2e-5, 6e-7
+
+
+def cv_path(rng: np.random.Generator, q: float, n: int, dt: float) -> np.ndarray:
+    """A constant-velocity process path (n,) from 0 at rest, density q."""
+    Q = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+    w = rng.standard_normal((n, 2)) @ np.linalg.cholesky(Q).T
+    x, v = np.zeros(n), 0.0
+    for k in range(1, n):
+        x[k] = x[k - 1] + v * dt + w[k, 0]
+        v += w[k, 1]
+    return x
+
+
+def drawn_one_two_one(seed: int, second_at: float, angle: float):
+    """θ (T, 6) of "point:2" with every parameter drawn from a CV process about the
+    test's mean values, the second load present between the changes."""
+    rng = np.random.default_rng(100 + seed)
+    t = np.arange(int(DURATION * RATE)) / RATE
+    n, dt = t.size, 1.0 / RATE
+    on = _smoothstep((t - CHANGES[0] + RAMP / 2) / RAMP) * \
+        (1 - _smoothstep((t - CHANGES[1] + RAMP / 2) / RAMP))
+    truth = np.stack([0.65 * L + cv_path(rng, Q_LOCATION, n, dt),
+                      0.2 * np.cos(0.3) + cv_path(rng, Q_FORCE, n, dt),
+                      0.2 * np.sin(0.3) + cv_path(rng, Q_FORCE, n, dt),
+                      second_at * L + cv_path(rng, Q_LOCATION, n, dt),
+                      (0.15 * np.cos(angle) + cv_path(rng, Q_FORCE, n, dt)) * on,
+                      (0.15 * np.sin(angle) + cv_path(rng, Q_FORCE, n, dt)) * on], axis=1)
+    lm = fg.LoadModel.from_spec("point:2", L)
+    rec = simulate_recording(DEFAULT_ROD, DEFAULT_STATIONS, lm, truth, t, SIGMA,
+                             np.random.default_rng(seed))
+    return rec, truth
+
+
 #: two seeded recordings: the second load nearer the base than the first, and beyond it
 CASES = ((11, 0.30, 2.0), (12, 0.88, -1.2))
 
@@ -165,9 +200,49 @@ def test_target_coverage_smoothed(tracked):
     of component is shared by components that hold still and ones that move. The
     fixed-load track shows the same (smoothed RMS standardised errors 0.7–0.9 on
     stretches of these recordings). On truths drawn from a constant-velocity process
-    the bank's smoother covers 95.5 % and 96.7 % (benchmarks/bench_multiload.py)."""
+    the bank's smoother covers 94.4 % over 6 recordings, inside the issue's band
+    (test_target_coverage_where_the_model_holds)."""
     cov, parts = _thinned_coverage(tracked, "smoothed")
     assert 0.90 <= cov <= 0.99, parts
+
+
+#: recordings with every load parameter drawn from a constant-velocity process (the
+#: model class of the bank with process="auto"): seed, second load's place / L, angle
+DRAWN = ((11, 0.30, 2.0), (12, 0.88, -1.2), (13, 0.30, -0.5), (14, 0.88, 1.0),
+         (15, 0.45, 2.5), (16, 0.85, -2.0))
+
+
+def test_target_coverage_where_the_model_holds():
+    """Issue 10 target on 1 → 2 → 1 recordings (10 s at 100 Hz, σ = 0.02 1/m, the
+    changes of the sinusoidal cases) whose load parameters are realisations of a
+    constant-velocity process (``drawn_one_two_one``), tracked with the defaults
+    (ekf-rts, process="auto"): the 95 % intervals of the present loads' parameters
+    cover the truth in 90–98 %, filtered and smoothed; count right in >= 95 % of the
+    frames outside ±0.3 s of a change, force RMSE <= 2 % of the largest force, location
+    <= 2 mm.
+
+    Draws: every 10th frame of 6 recordings, each θ component of each present load —
+    ≈ 2540 nominal; with the components' and the frames' correlation (lag-10
+    autocorrelation 0.3–0.8, see above) about 700 (filtered) and 300 (smoothed)
+    effective: ±3 binomial σ at 95 % is ±2.5 % and ±3.8 %, the band 90–98 % the
+    issue's. Measured: filtered 93.6 %, smoothed 94.4 % (per recording 90.3–97.9 %);
+    count 100 %, force RMSE 0.52–0.85 mN, location 0.11–0.41 mm. On the deterministic
+    sinusoids above the smoother is conservative (98.7 %, see
+    test_target_coverage_smoothed)."""
+    out = []
+    for seed, at, angle in DRAWN:
+        rec, truth = drawn_one_two_one(seed, at, angle)
+        series = fg.track(rec.sensor, rec.times, rec.data, loads="auto", method="ekf-rts")
+        out.append((rec, truth, series))
+        f_max = float(np.max(np.hypot(truth[:, [1, 4]], truth[:, [2, 5]])))
+        for s in (series.filtered, series):
+            far = _far_from_changes(s.times)
+            assert np.mean((s.n_loads == _true_count(truth))[far]) >= 0.95
+            acc = score(s, truth)
+            assert acc.force_rmse <= 0.02 * f_max and acc.location_rmse <= 2e-3, acc
+    for which in ("filtered", "smoothed"):
+        cov, parts = _thinned_coverage(out, which)
+        assert 0.90 <= cov <= 0.98, (which, cov, parts)
 
 
 def test_smoothed_probabilities_are_sharper_at_a_change(tracked):
