@@ -87,6 +87,13 @@ def _all_rows(cache: dict[int, NDArray[np.int64]], k: int) -> NDArray[np.int64]:
 
 
 # --------------------------------------------------------------------------- helpers
+def _map_cost(r: NDArray[np.float64], d: NDArray[np.float64], R: NDArray[np.float64],
+              P: NDArray[np.float64]) -> float:
+    """Twice the MAP cost of an update: r'R⁻¹r + d'P⁻¹d (residual r, step d from the
+    prediction with covariance P)."""
+    return float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P, d))
+
+
 class _WarmEvaluator:
     """Calls ``model.evaluate`` warm-started.
 
@@ -223,8 +230,7 @@ class _KalmanTracker(SequentialTracker):
                 h, H = self._linearise(x_l, rows)
             except ConvergenceError:
                 break
-            r, d = z - h, x_l - x_pred
-            cost = float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
+            cost = _map_cost(z - h, x_l - x_pred, R, P_pred)
             try:
                 upd = condition(x_pred, P_pred, z, h + H @ (x_pred - x_l), H, R,
                                 statistics=False)
@@ -258,10 +264,7 @@ class _KalmanTracker(SequentialTracker):
         r'R⁻¹r + d'P⁻¹d with r = z − h(x_map), d = x_map − x_pred (= the NIS for a
         linear model)."""
         h = self._eval(x_map[None, : self.n_params], False).z[0]
-        r = z - (h if rows is None else h[rows])
-        d = x_map - x_pred
-        return float(r @ np.linalg.solve(R, r) + d @ np.linalg.solve(P_pred, d))
-
+        return _map_cost(z - (h if rows is None else h[rows]), x_map - x_pred, R, P_pred)
 
     def run(self, times: ArrayLike, measurements: ArrayLike) -> EstimateSeries:
         """Filter a recording; with ``smooth=True`` return the RTS-smoothed estimates.
