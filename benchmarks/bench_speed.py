@@ -12,7 +12,7 @@ Rows:
 * ``step`` (online, one frame at a time) for the same;
 * the kernel-only bound: the rod evaluations one step needs (EKF: one solve with its
   Jacobian; UKF: the distinct θ of the 2n + 1 sigma points — 2p + 1 of them — in one
-  batched call), same warm starts; "outside/kernel" is the rest of a ``step`` against it;
+  ``evaluate_sigma_points`` call, as the tracker), same warm starts; "outside/kernel" is the rest of a ``step`` against it;
 * the plain filterpy UKF baseline: filterpy's ``UnscentedKalmanFilter`` with the same
   sigma points and process, calling ``MeasurementModel.h`` once per sigma point (the
   "ten-line" UKF of the issue), and the library's UKF as a multiple of it.
@@ -110,13 +110,14 @@ def main() -> None:
                                                            initial_moment=m0)
                                             for _ in range(200)], runs) / 200
             else:
-                # the distinct θ of the sigma points: the solves a frame needs (the
-                # rate directions of a constant-velocity state do not move θ)
+                # the sigma points whose θ moves (the rate directions of a constant-
+                # velocity state do not), solved as the tracker solves them
+                # (evaluate_sigma_points)
                 x_state, P_state = trk._get_state()
-                sig = np.unique(trk._kf.points_fn.sigma_points(x_state, P_state)
-                                [:, : model.n_params], axis=0)
-                t_kernel = _median(lambda: [model.evaluate(sig, initial_moment=m0)
-                                            for _ in range(200)], runs) / 200
+                sig = trk._kf.points_fn.sigma_points(x_state, P_state)[
+                    trk._solved, : model.n_params]
+                t_kernel = _median(lambda: [model.evaluate_sigma_points(
+                    sig, initial_moment=m0) for _ in range(200)], runs) / 200
             target = 5000 if method == "ukf" else 8000
             name = f"{method}, axial {'on' if axial else 'off'} ({model.n_params} par)"
             print(f"{name:<22}{T / t_track:>10.0f}{T / t_step:>10.0f}{1 / t_kernel:>11.0f}"

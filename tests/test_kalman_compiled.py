@@ -162,7 +162,11 @@ def _assert_same(a, b, rtol=1e-9):
 
 
 @pytest.mark.parametrize("method", ["ekf", "iekf", "ukf"])
-def test_compiled_algebra_equals_filterpy_on_a_faulty_recording(method):
+def test_compiled_algebra_equals_filterpy_on_a_faulty_recording(method, monkeypatch):
+    # the UKF's sigma points solved to the solver's tolerance (not to 1e-3 of the
+    # curvature noise, the default): the two algebras then see the same rod to ~1e-13
+    # and agree to rounding (with the default accuracy they agree to ~1e-8 of scale)
+    monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
     rec, Z = _faulty_recording()
     model = rec.sensor.model("point:1")
     proc = ProcessModel("constant_velocity", np.array([3e-3, 9e-3, 9e-3]))

@@ -165,3 +165,23 @@ def test_wavelength_level_equals_the_fiber_of_the_curvature():
         th = np.c_[th, np.linspace(-1.0, 1.0, th.shape[0])]
     ref = mdl.evaluate(th).z
     np.testing.assert_allclose(mdl.evaluate_sigma_points(th).z, ref, rtol=0, atol=1e-7)  # nm
+
+
+@pytest.mark.parametrize("method", ["ukf", "ukf-rts"])
+def test_ukf_track_with_the_cheap_sigma_points_is_the_full_solves_track(method,
+                                                                       monkeypatch):
+    """The UKF tracker evaluates its sigma points with ``evaluate_sigma_points``; on the
+    demo recording (300 frames, fixed process) its track differs from the track with
+    every sigma point solved to the solver's tolerance by < 1 % of σ in every mean and
+    < 1 % in every standard deviation (measured: 8e-4 σ and 1e-4), with the same gating and
+    re-acquisitions — the issue's accuracy cost."""
+    from fbgfilter.scenarios import simulate_scenario
+    sim = simulate_scenario("moving-contact", rng=np.random.default_rng(4), frames=300)
+    proc = fg.track(sim.sensor, sim.times, sim.data, method="ekf").process
+    cheap = fg.track(sim.sensor, sim.times, sim.data, method=method, process=proc)
+    monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
+    full = fg.track(sim.sensor, sim.times, sim.data, method=method, process=proc)
+    sd = np.sqrt(np.einsum("tii->ti", full.cov))
+    assert np.max(np.abs(cheap.mean - full.mean) / sd) < 0.01
+    assert np.max(np.abs(np.sqrt(np.einsum("tii->ti", cheap.cov)) / sd - 1)) < 0.01
+    np.testing.assert_array_equal(cheap.rejected, full.rejected)

@@ -121,6 +121,27 @@ class _WarmEvaluator:
         self.base_moment = np.array(ev.base_moment[0], dtype=float)
         return ev
 
+    def sigma_points(self, theta: NDArray[np.float64]):
+        """h at the sigma points ``theta`` (row 0 the mean) by the model's
+        ``evaluate_sigma_points`` where it has one (a point equal to the mean not solved
+        again, mirrored points from the reflected base moment, the points after the mean
+        to the accuracy the curvature noise needs: tests/test_sigma_points.py), else by
+        ``evaluate``; warm-started from the previous call's base moment as ``__call__``."""
+        fn = getattr(self.model, "evaluate_sigma_points", None)
+        if fn is None:
+            return self(theta, False)
+        self.n_evaluations += theta.shape[0]
+        m0 = self.base_moment
+        try:
+            ev = fn(theta, initial_moment=m0)
+        except ConvergenceError:
+            if m0 is None:
+                raise
+            self.base_moment = None
+            ev = fn(theta, initial_moment=None)
+        self.base_moment = np.array(ev.base_moment[0], dtype=float)
+        return ev
+
     def reset(self) -> None:
         self.base_moment = None
 
@@ -545,9 +566,9 @@ class UKFTracker(_KalmanTracker):
         th = sig[:, :p]
         moved = np.flatnonzero(np.any(th[1:] != th[0], axis=1)) + 1
         if moved.size == th.shape[0] - 1:
-            return self._eval(th, False).z
+            return self._eval.sigma_points(th).z
         idx = np.concatenate([[0], moved])
-        zs = self._eval(th[idx], False).z
+        zs = self._eval.sigma_points(th[idx]).z
         out = np.broadcast_to(zs[0], (th.shape[0], zs.shape[1])).copy()
         out[moved] = zs[1:]
         return out
@@ -566,7 +587,7 @@ class UKFTracker(_KalmanTracker):
     def _condition(self, z, rows, R, limit):
         if self._compiled:
             sig = self._sigma_points()
-            Zu = self._eval(sig[self._solved, : self.n_params], False).z
+            Zu = self._eval.sigma_points(sig[self._solved, : self.n_params]).z
             idx = _all_rows(self._row_index, z.size) if rows is None else rows
             mean, cov, K, S, y, nis, logdet, ok = unscented_update(
                 self._x, self._P, sig, Zu, self._source, idx, z, R, self._kf.Wm,
