@@ -488,8 +488,11 @@ class LoadModel:
         # fast path (the common case): nothing to clip, so the map is linear
         A, th_lo, raw_lo, raw_hi = self._linear_map
         raw = th @ A.T
-        if (th >= th_lo).all() and (raw >= raw_lo).all() and (raw <= raw_hi).all():
-            return raw, np.broadcast_to(A, th.shape[:-1] + A.shape).copy()
+        inside = ((raw - raw_lo) >= 0.0) & ((raw_hi - raw) >= 0.0)  # ±inf bounds: True
+        if inside.all() and (not self.n_dist or (th >= th_lo).all()):
+            draw = np.empty(th.shape[:-1] + A.shape)
+            draw[...] = A
+            return raw, draw
         lead = th.shape[:-1]
         P = self.structure.n_params
         raw = np.zeros(lead + (P,))

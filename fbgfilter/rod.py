@@ -21,6 +21,7 @@ discretisation error.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Sequence, Union
 
@@ -413,6 +414,11 @@ class LoadStructure:
     def _plan(self):
         return _plan_for(self.kinds)
 
+    @property
+    def _keeps_order(self) -> bool:
+        """Whether the kernel's column order is this structure's (see _is_identity)."""
+        return _keeps_order_for(self.kinds)
+
     def _split(self, params: NDArray[np.float64]):
         """(B, P) raw parameters -> kernel arrays pf (B,Kp,4), pm (B,Km,4), dl (B,Kd,5)
         and the permutation from kernel column order to this structure's order."""
@@ -448,6 +454,11 @@ def _plan_for(kinds: tuple[str, ...]):
     loc = np.asarray([offs[i] for i, k in enumerate(kinds) if k != "dist"], int)
     starts = np.asarray([offs[i] for i, k in enumerate(kinds) if k == "dist"], int)
     return plan, perm, loc, starts
+
+
+@functools.lru_cache(maxsize=256)
+def _keeps_order_for(kinds: tuple[str, ...]) -> bool:
+    return _is_identity(_plan_for(kinds)[1])
 
 
 def check_stations(rod: Rod, stations: ArrayLike) -> NDArray[np.float64]:
@@ -591,15 +602,16 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     pf, pm, dl, perm = structure._split(p)
     guess = initial_moment is not None
     if guess:
-        m0 = np.asarray(initial_moment, dtype=float)
-        if m0.shape not in ((3,), (b, 3)):
+        given = np.asarray(initial_moment, dtype=float)
+        if given.shape not in ((3,), (b, 3)):
             raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
-                             f"got {m0.shape}")
+                             f"got {given.shape}")
         # one (3,) guess starts the first set; the warm chain (if on) starts the rest
         # from the first set's solution. A (B, 3) guess starts each set.
-        warm = warm and m0.shape == (3,)
-        m0 = np.array(np.broadcast_to(m0, (b, 3)), order="C")  # C: one numba signature
-        if not np.isfinite(m0).all():
+        warm = warm and given.shape == (3,)
+        m0 = np.empty((b, 3))  # a fresh C array: one numba signature, not the caller's
+        m0[...] = given
+        if not math.isfinite(float(m0.sum())):  # NaN or inf in any entry
             raise ValueError("initial_moment must be finite")
     else:
         m0 = np.empty((b, 3))
@@ -622,7 +634,7 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     curv = st_u
     jac = None
     if jacobian:
-        if npar and _is_identity(perm):
+        if npar and structure._keeps_order:
             jac = st_du
         else:
             jac = np.empty((b, m, 3, npar))
