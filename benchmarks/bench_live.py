@@ -8,8 +8,11 @@ tuning, the rod-scale process noise). Two measurements per method:
   frame written to the last estimate line read (the subprocess' import and compiled-kernel
   load happen before, while it answers the header line);
 * paced at ``--rate`` (default 1 kHz, an interrogator's): frame k written at k / rate;
-  latency per frame = the time its estimate line is read − the time it was written;
-  median, p99 and maximum over the frames after the first 100.
+  latency per frame = the time its estimate line is read − the time it was written.
+  Start-up: the first frame's latency (its snapshot fit starts the tracker: 40–70 ms,
+  the later frames queue behind it) and the frames until the queue has drained (the
+  first frame answered within 1 ms). Steady state: median, p99 and maximum over the
+  frames after the first 0.5 s.
 
 Beside them, the step rate of the same online tracker in this process
 (``LiveEstimator.step`` on the parsed frames: no pipe, no parsing, no formatting), the
@@ -98,6 +101,9 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--rate", type=float, default=1000.0)
     args = ap.parse_args()
+    # the reader thread must get the GIL as soon as a line arrives (default 5 ms
+    # switch interval would be measured as the library's latency)
+    sys.setswitchinterval(1e-4)
     sim = simulate_scenario("moving-contact", rng=np.random.default_rng(5),
                             frames=args.frames, rate=1000.0)
     lines = _lines(sim)
@@ -108,8 +114,9 @@ def main() -> None:
                                   noise_std=sim.noise, loads="point:1", method="ekf"), cfg)
         print(f"fbgfilter live from stdin, {T} frames, {sim.stations.size} gratings, "
               f"curvature level, one point load, --warmup 0; median of {args.runs} runs")
-        print(f"{'method':7s} {'step f/s':>9s} {'sustained f/s':>14s} {'/ step':>7s}   "
-              f"latency at {args.rate:.0f} Hz: {'median':>7s} {'p99':>7s} {'max':>7s} ms")
+        print(f"{'method':7s} {'step f/s':>9s} {'sustained f/s':>14s} {'/ step':>7s}  "
+              f"at {args.rate:.0f} Hz: start-up {'ms':>5s} {'drained':>8s}   steady "
+              f"{'median':>7s} {'p99':>7s} {'max':>7s} ms")
         for method in ("ekf", "ukf"):
             steps = []
             for _ in range(args.runs):
@@ -120,13 +127,18 @@ def main() -> None:
                     est.step(t, z)
                 steps.append(T / (time.perf_counter() - t0))
             sustained = [T / _run(cfg, method, lines, None)[0] for _ in range(args.runs)]
-            lat = [_run(cfg, method, lines, args.rate)[1][100:] for _ in range(args.runs)]
-            med = np.median([np.median(x) for x in lat]) * 1e3
-            p99 = np.median([np.percentile(x, 99) for x in lat]) * 1e3
-            mx = np.median([np.max(x) for x in lat]) * 1e3
+            runs = [_run(cfg, method, lines, args.rate)[1] for _ in range(args.runs)]
+            steady = [x[int(0.5 * args.rate):] for x in runs]
+            first = np.median([x[0] for x in runs]) * 1e3
+            drained = np.median([int(np.argmax(x < 1e-3)) if (x < 1e-3).any() else x.size
+                                 for x in runs])
+            med = np.median([np.median(x) for x in steady]) * 1e3
+            p99 = np.median([np.percentile(x, 99) for x in steady]) * 1e3
+            mx = np.median([np.max(x) for x in steady]) * 1e3
             s, r = float(np.median(steps)), float(np.median(sustained))
-            print(f"{method:7s} {s:9.0f} {r:14.0f} {r / s:7.2f}   "
-                  f"{'':>21s}{med:7.3f} {p99:7.3f} {mx:7.3f}")
+            print(f"{method:7s} {s:9.0f} {r:14.0f} {r / s:7.2f}  "
+                  f"{'':>11s}{first:8.1f} {drained:8.0f}   {'':>6s}{med:7.3f} {p99:7.3f} "
+                  f"{mx:7.3f}")
         print("targets (issue 13): sustained >= 5000 (ekf), >= 3000 (ukf) frames/s; "
               "p99 latency <= 1 ms at 1 kHz")
 

@@ -222,6 +222,18 @@ class FrameFormat:
         cells = line.rstrip("\r\n").split(self.separator)
         if len(cells) != self.n_columns:
             raise FrameError(f"{len(cells)} cells, expected {self.n_columns}")
+        try:  # fast path: every cell a number (no empty cell, no text column)
+            values = np.array(cells, dtype=float)
+        except ValueError:
+            values = None
+        if values is not None:
+            t = float(values[self.time_column])
+            if not math.isfinite(t):
+                raise FrameError("time is not finite")
+            z = values[list(self.columns)]
+            if np.isinf(z).any():
+                raise FrameError("infinite value (use an empty cell for a missing grating)")
+            return t, z
         try:
             t = float(cells[self.time_column])
         except ValueError:
