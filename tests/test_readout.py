@@ -74,6 +74,10 @@ def test_reduced_statistics_equal_the_full_ones():
 def test_reduced_track_equals_the_full_track(recording, method, monkeypatch):
     rec, data = recording
     import warnings
+    # every sigma point solved to the solver's tolerance on both paths (the reduced UKF
+    # solves the points after the mean to 1e-3 of the curvature-space σ by default, which
+    # moves its track by up to 6e-4 σ from the full one; tests/test_sigma_points.py)
+    monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         # one tuned process for both (a well-conditioned S: with the broad rod-scale

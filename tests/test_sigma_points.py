@@ -167,16 +167,20 @@ def test_wavelength_level_equals_the_fiber_of_the_curvature():
     np.testing.assert_allclose(mdl.evaluate_sigma_points(th).z, ref, rtol=0, atol=1e-7)  # nm
 
 
+@pytest.mark.parametrize("level", ["curvature", "wavelength"])
 @pytest.mark.parametrize("method", ["ukf", "ukf-rts"])
-def test_ukf_track_with_the_cheap_sigma_points_is_the_full_solves_track(method,
+def test_ukf_track_with_the_cheap_sigma_points_is_the_full_solves_track(method, level,
                                                                        monkeypatch):
     """The UKF tracker evaluates its sigma points with ``evaluate_sigma_points``; on the
     demo recording (300 frames, fixed process) its track differs from the track with
     every sigma point solved to the solver's tolerance by < 1 % of σ in every mean and
-    < 1 % in every standard deviation (measured: 8e-4 σ and 1e-4), with the same gating and
-    re-acquisitions — the issue's accuracy cost."""
+    < 1 % in every standard deviation (measured at curvature level: 8e-4 σ and 1e-4),
+    with the same gating and re-acquisitions — the issue's accuracy cost. At wavelength
+    level the update runs in curvature space and its points are solved to 1e-3 of the
+    curvature-space σ (readout.ReadoutModel)."""
     from fbgfilter.scenarios import simulate_scenario
-    sim = simulate_scenario("moving-contact", rng=np.random.default_rng(4), frames=300)
+    sim = simulate_scenario("moving-contact", rng=np.random.default_rng(4), frames=300,
+                            level=level)
     proc = fg.track(sim.sensor, sim.times, sim.data, method="ekf").process
     cheap = fg.track(sim.sensor, sim.times, sim.data, method=method, process=proc)
     monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)

@@ -171,7 +171,9 @@ class _KalmanTracker(SequentialTracker):
         self._eval_inner = None
         if readout is not None and self.noise_cov is not None:
             self._reducer = Reducer(readout, self.noise_cov)
-            self._eval_inner = _WarmEvaluator(ReadoutModel(self.model))
+            q = 2 * self.model.n_stations  # the curvature rows of w (dT after them)
+            u_std = float(np.sqrt(np.min(np.diag(self._reducer.full_noise_cov)[:q])))
+            self._eval_inner = _WarmEvaluator(ReadoutModel(self.model, curvature_std=u_std))
 
     def _reset_filter(self) -> None:
         self._unsettled = BROAD_FRAMES

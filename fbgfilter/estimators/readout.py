@@ -40,6 +40,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import model as _model
 from ..model import MeasurementModel, ModelEvaluation
 
 __all__ = ["LinearReadout", "ReducedMeasurement", "ReadoutModel", "linear_readout",
@@ -84,12 +85,36 @@ class ReadoutModel:
     curvature at the stations (station-major u1, u2) with the temperature change dT
     appended when it is a parameter. Same ``evaluate`` interface as the model."""
 
-    def __init__(self, model: MeasurementModel) -> None:
+    def __init__(self, model: MeasurementModel, curvature_std: float | None = None) -> None:
         self.curvature = MeasurementModel(model.rod, model.stations, model.load_model,
                                           level="curvature", options=model.options)
         self.temperature = bool(model.temperature)
         self.n_params = model.n_params
         self.n_meas = self.curvature.n_meas + (1 if self.temperature else 0)
+        #: the curvature-space noise σ the sigma points are solved to (a fraction of), 1/m
+        self.curvature_std = curvature_std
+
+    def evaluate_sigma_points(self, theta: NDArray[np.float64], *,
+                              initial_moment: Any = None) -> ModelEvaluation:
+        """w(θ) at sigma points (row 0 the mean) by the curvature model's
+        :meth:`~fbgfilter.MeasurementModel.evaluate_sigma_points`: the points after the
+        mean to ``SIGMA_POINT_ACCURACY`` × ``curvature_std`` (the smallest curvature σ of
+        Λ⁻¹ on a full frame, which frames with missing cores only exceed), or every point
+        to the solver's tolerance when ``curvature_std`` is None."""
+        th = np.asarray(theta, dtype=float)
+        tol = None
+        if self.curvature_std is not None and _model.SIGMA_POINT_ACCURACY > 0:
+            tol = _model.SIGMA_POINT_ACCURACY * self.curvature_std
+        ev = self.curvature.evaluate_sigma_points(th[:, :-1] if self.temperature else th,
+                                                  initial_moment=initial_moment,
+                                                  curvature_tol=tol)
+        if not self.temperature:
+            return ev
+        b, m = ev.z.shape
+        z = np.empty((b, m + 1))
+        z[:, :m] = ev.z
+        z[:, m] = th[:, -1]
+        return ModelEvaluation(z, None, ev.base_moment)
 
     def evaluate(self, theta: NDArray[np.float64], *, jacobian: bool = False,
                  initial_moment: Any = None) -> ModelEvaluation:
@@ -152,6 +177,11 @@ def _inverse_and_logdet(R: NDArray[np.float64]) -> tuple[NDArray[np.float64], fl
 class Reducer:
     """:func:`reduce_measurement` with the full-frame matrices cached (R⁻¹, Λ, the
     projection), for the frames where every row is present and R is the model's."""
+
+    @property
+    def full_noise_cov(self) -> NDArray[np.float64]:
+        """Λ⁻¹ of a frame with every row present and the model's R, (q, q)."""
+        return self._full[2]
 
     def __init__(self, readout: LinearReadout, noise_cov: NDArray[np.float64]) -> None:
         self.readout = readout
