@@ -547,3 +547,26 @@ def test_no_confident_wrong_frame_at_a_birth(method, seed):
         sd = np.sqrt(np.diagonal(s.cov[one][:, :3, :3], axis1=1, axis2=2))
         z = np.abs(s.mean[one, :3] - rec.truth[one]) / sd
         assert z.max() <= 5.0, (np.unravel_index(np.argmax(z), z.shape), z.max())
+
+
+@pytest.mark.parametrize("scenario", ["moving-contact", "ramp"])
+def test_gross_errors_near_the_clamp_are_not_a_second_load(scenario):
+    """One load, 400 frames at 100 Hz with 5 % missing gratings, 3 % dropped frames and
+    1 % of the values gross errors (25–100 σ), loads="auto" with the defaults: an error
+    at one of the first gratings is not taken for a second load between them and the
+    clamp (MIN_SUPPORT_STATIONS). Measured: no two-load frame on either recording,
+    force RMSE 0.65–0.68 mN (smoothed); before, 15 two-load frames with a ~1 N load at
+    s = 0–0.025 m (σ 0.16–0.25 N) and a force RMSE of 117–141 mN."""
+    from fbgfilter.scenarios import simulate_scenario
+    sim = simulate_scenario(scenario, rng=np.random.default_rng(3), frames=400, rate=100.0,
+                            missing=0.05, dropout=0.03, component_outliers=0.01,
+                            outlier_scale=(25.0, 100.0))
+    series = fg.track(sim.sensor, sim.times, sim.data, loads="auto", method="ekf-rts")
+    truth = np.column_stack([sim.truth, np.zeros((400, 3))])
+    f_max = float(np.max(np.hypot(sim.truth[:, 1], sim.truth[:, 2])))
+    for s in (series, series.filtered):
+        assert np.mean(s.n_loads == 2) <= 0.01, np.bincount(s.n_loads)
+        acc = score(s, truth)
+        assert acc.force_rmse <= 0.005 * f_max, acc
+        two = s.n_loads == 2
+        assert np.all(s.locations[two] > 0.03), s.locations[two]

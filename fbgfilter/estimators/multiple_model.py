@@ -81,6 +81,14 @@ WEAK_SNR = DEFAULT_FREEZE_SNR
 #: (or than ``RESOLUTION_FRACTION`` × L) cannot be told apart
 MERGE_SIGMAS = 3.0
 RESOLUTION_FRACTION = 0.005
+#: in a hypothesis of two or more loads, a load with fewer than this many gratings
+#: between it and the clamp is not counted as a load: a point load at s bends the rod
+#: only on [0, s], with a curvature F (s − x) falling linearly to zero at s, so with one
+#: grating below it (two rows, three parameters) or two (s just beyond the second puts
+#: nearly all of it on the first) its fit cannot be told from a gross error of one
+#: grating's read-out. A grating counts when the load lies at least half the median
+#: grating spacing beyond it (nearer, it carries almost none of the load's curvature)
+MIN_SUPPORT_STATIONS = 3
 #: expected number of changes of the load set per second (the Markov chain's rate):
 #: at 100 Hz a switch between two frames has prior probability 0.005, so a change
 #: needs about 5.3 nats of evidence
@@ -148,18 +156,30 @@ def _sort_state(lm: LoadModel, n_params: int, n_state: int, x: NDArray[np.float6
     return perm
 
 
-def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64]) -> str | None:
+def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64],
+              stations: NDArray[np.float64] | None = None) -> str | None:
     """The kind ("point" or "dist") of a load that the estimate (x, P) of hypothesis
     ``lm`` does not need, or None: a load whose force is not detectable (magnitude
-    below ``WEAK_SNR`` standard deviations), or two loads of a kind that cannot be told
+    below ``WEAK_SNR`` standard deviations), two loads of a kind that cannot be told
     apart (locations closer than ``MERGE_SIGMAS`` standard deviations of their
-    difference, or than ``RESOLUTION_FRACTION`` × L). Such an estimate is one of the
-    hypothesis with that load fewer (a zero force, or the two loads' resultant)."""
+    difference, or than ``RESOLUTION_FRACTION`` × L), or — with the grating
+    ``stations`` (m) and two or more loads — a load with fewer than
+    ``MIN_SUPPORT_STATIONS`` gratings more than half a grating spacing below it (a point
+    load's location, a distributed load's far end). Such an estimate is one of the hypothesis
+    with that load fewer (a zero force, the two loads' resultant, or a gross error of
+    one grating)."""
     k = lm.n_params
     mag, sd = lm.magnitudes(x[:k], P[:k, :k])
     for b, m, s_ in zip(lm.blocks, mag, sd):
         if m < WEAK_SNR * s_:
             return b.kind
+    if stations is not None and lm.n_loads >= 2:
+        for b in lm.blocks:
+            reach = x[b.location] + (0.5 * x[b.location + 1] if b.kind == "dist" else 0.0)
+            margin = 0.5 * float(np.median(np.diff(np.sort(stations)))) \
+                if stations.size > 1 else 0.0
+            if np.count_nonzero(stations < reach - margin) < MIN_SUPPORT_STATIONS:
+                return b.kind
     floor = RESOLUTION_FRACTION * lm.length
     for group in (lm.point_blocks, lm.dist_blocks):
         for a, b in itertools.combinations(group, 2):
@@ -171,7 +191,8 @@ def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64]) -> 
 
 
 def reduce_probabilities(specs: Sequence[str], models: Sequence[LoadModel],
-                         prob: NDArray[np.float64], states: Sequence[tuple]
+                         prob: NDArray[np.float64], states: Sequence[tuple],
+                         stations: NDArray[np.float64] | None = None
                          ) -> NDArray[np.float64]:
     """Hypothesis probabilities (H,) with the mass of every hypothesis whose estimate is
     :func:`reducible` moved to the hypothesis with that load fewer (when it is among
@@ -183,7 +204,7 @@ def reduce_probabilities(specs: Sequence[str], models: Sequence[LoadModel],
         if out[h] == 0.0:
             continue
         lm = models[h]
-        kind = reducible(lm, *states[h])
+        kind = reducible(lm, *states[h], stations)
         if kind is None:
             continue
         fewer = LoadModel(lm.length, lm.n_point - (kind == "point"),
@@ -250,6 +271,8 @@ class MultipleModelTracker:
         self.trackers = trs
         self.specs = specs
         self.switch_rate = float(switch_rate)
+        # the grating stations (one rod and layout for every hypothesis), m
+        self._stations = np.asarray(trs[0].model.stations, dtype=float)
         self.smooth = bool(smooth)
         self.padding = padded_load_model([tr.load_model for tr in trs])
         self.n_extra = extras.pop()
@@ -298,7 +321,8 @@ class MultipleModelTracker:
                     if new is not None:
                         return new
                     if self.probabilities[src] >= 0.5 and \
-                            reducible(self.trackers[src].load_model, *self._last[src]) is None:
+                            reducible(self.trackers[src].load_model, *self._last[src],
+                              self._stations) is None:
                         # the most probable hypothesis explains the frame only with all
                         # its loads, all of them distinguishable: this one cannot (no
                         # snapshot fit needed to say so). Two loads at one place (or one
@@ -430,7 +454,7 @@ class MultipleModelTracker:
 
     def _reduce(self, prob, states):
         return reduce_probabilities(self.specs, [tr.load_model for tr in self.trackers],
-                                    prob, states)
+                                    prob, states, self._stations)
 
     def _estimate(self, h: int, x: NDArray[np.float64], P: NDArray[np.float64],
                   t: float, diag: dict) -> Estimate:
