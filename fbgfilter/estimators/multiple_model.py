@@ -70,7 +70,7 @@ from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, SequentialTracker,
 
 __all__ = ["DEFAULT_HYPOTHESES", "DEFAULT_SWITCH_RATE", "MultipleModelTracker",
            "padded_load_model", "reduce_probabilities", "reducible", "slot_index",
-           "switch_log_matrix"]
+           "support_floor", "switch_log_matrix"]
 
 #: hypotheses of ``track(..., loads="auto")`` unless given
 DEFAULT_HYPOTHESES = ("none", "point:1", "point:2")
@@ -156,16 +156,26 @@ def _sort_state(lm: LoadModel, n_params: int, n_state: int, x: NDArray[np.float6
     return perm
 
 
+def support_floor(stations: ArrayLike) -> float:
+    """The arc length (m) a load must lie beyond to bend ``MIN_SUPPORT_STATIONS``
+    gratings by more than half the median grating spacing each; inf when there are
+    fewer gratings."""
+    st = np.sort(np.asarray(stations, dtype=float))
+    if st.size < MIN_SUPPORT_STATIONS:
+        return np.inf
+    margin = 0.5 * float(np.median(np.diff(st))) if st.size > 1 else 0.0
+    return float(st[MIN_SUPPORT_STATIONS - 1] + margin)
+
+
 def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64],
-              stations: NDArray[np.float64] | None = None) -> str | None:
+              floor: float | None = None) -> str | None:
     """The kind ("point" or "dist") of a load that the estimate (x, P) of hypothesis
     ``lm`` does not need, or None: a load whose force is not detectable (magnitude
     below ``WEAK_SNR`` standard deviations), two loads of a kind that cannot be told
     apart (locations closer than ``MERGE_SIGMAS`` standard deviations of their
-    difference, or than ``RESOLUTION_FRACTION`` × L), or — with the grating
-    ``stations`` (m) and two or more loads — a load with fewer than
-    ``MIN_SUPPORT_STATIONS`` gratings more than half a grating spacing below it (a point
-    load's location, a distributed load's far end). Such an estimate is one of the hypothesis
+    difference, or than ``RESOLUTION_FRACTION`` × L), or — given the
+    :func:`support_floor` of the gratings (m) and two or more loads — a load not beyond
+    it (a point load's location, a distributed load's far end). Such an estimate is one of the hypothesis
     with that load fewer (a zero force, the two loads' resultant, or a gross error of
     one grating)."""
     k = lm.n_params
@@ -173,12 +183,10 @@ def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64],
     for b, m, s_ in zip(lm.blocks, mag, sd):
         if m < WEAK_SNR * s_:
             return b.kind
-    if stations is not None and lm.n_loads >= 2:
+    if floor is not None and lm.n_loads >= 2:
         for b in lm.blocks:
             reach = x[b.location] + (0.5 * x[b.location + 1] if b.kind == "dist" else 0.0)
-            margin = 0.5 * float(np.median(np.diff(np.sort(stations)))) \
-                if stations.size > 1 else 0.0
-            if np.count_nonzero(stations < reach - margin) < MIN_SUPPORT_STATIONS:
+            if not reach > floor:
                 return b.kind
     floor = RESOLUTION_FRACTION * lm.length
     for group in (lm.point_blocks, lm.dist_blocks):
@@ -192,8 +200,7 @@ def reducible(lm: LoadModel, x: NDArray[np.float64], P: NDArray[np.float64],
 
 def reduce_probabilities(specs: Sequence[str], models: Sequence[LoadModel],
                          prob: NDArray[np.float64], states: Sequence[tuple],
-                         stations: NDArray[np.float64] | None = None
-                         ) -> NDArray[np.float64]:
+                         floor: float | None = None) -> NDArray[np.float64]:
     """Hypothesis probabilities (H,) with the mass of every hypothesis whose estimate is
     :func:`reducible` moved to the hypothesis with that load fewer (when it is among
     ``specs``), the hypotheses with more loads first (so reductions cascade). The
@@ -204,7 +211,7 @@ def reduce_probabilities(specs: Sequence[str], models: Sequence[LoadModel],
         if out[h] == 0.0:
             continue
         lm = models[h]
-        kind = reducible(lm, *states[h], stations)
+        kind = reducible(lm, *states[h], floor)
         if kind is None:
             continue
         fewer = LoadModel(lm.length, lm.n_point - (kind == "point"),
@@ -271,8 +278,8 @@ class MultipleModelTracker:
         self.trackers = trs
         self.specs = specs
         self.switch_rate = float(switch_rate)
-        # the grating stations (one rod and layout for every hypothesis), m
-        self._stations = np.asarray(trs[0].model.stations, dtype=float)
+        # where a load bends enough gratings to count (one layout for every hypothesis)
+        self._floor = support_floor(trs[0].model.stations)
         self.smooth = bool(smooth)
         self.padding = padded_load_model([tr.load_model for tr in trs])
         self.n_extra = extras.pop()
@@ -322,7 +329,7 @@ class MultipleModelTracker:
                         return new
                     if self.probabilities[src] >= 0.5 and \
                             reducible(self.trackers[src].load_model, *self._last[src],
-                              self._stations) is None:
+                              self._floor) is None:
                         # the most probable hypothesis explains the frame only with all
                         # its loads, all of them distinguishable: this one cannot (no
                         # snapshot fit needed to say so). Two loads at one place (or one
@@ -454,7 +461,7 @@ class MultipleModelTracker:
 
     def _reduce(self, prob, states):
         return reduce_probabilities(self.specs, [tr.load_model for tr in self.trackers],
-                                    prob, states, self._stations)
+                                    prob, states, self._floor)
 
     def _estimate(self, h: int, x: NDArray[np.float64], P: NDArray[np.float64],
                   t: float, diag: dict) -> Estimate:
