@@ -949,3 +949,102 @@ def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_
                 st_u[b, k, c] = us[c] + (st_y[b, k, o] * st_y[b, k, 12]
                                          + st_y[b, k, o + 1] * st_y[b, k, 13]
                                          + st_y[b, k, o + 2] * st_y[b, k, 14]) / kk[c]
+
+
+# ----------------------------------------------------------------- fused evaluations
+# A load model of point loads only (the common case) maps θ to the raw point-force
+# array by selection: raw column r of load i (r = 4 i + c, c = s, fx, fy, fz) is θ
+# column src[r] (-1: zero, e.g. fz of a load without an axial component), the location
+# clipped to [0, L] (derivative 0 outside). These functions do that map, the solve and
+# the measurement rows in one compiled call (fbgfilter.model.MeasurementModel.evaluate
+# and evaluate_sigma_points use them), so the Python work per evaluation is one call.
+
+@njit(cache=True)
+def _point_forces(theta, src, L):
+    """Raw point-force array (B, Kp, 4) of θ (B, n) and the location masks (B, Kp)
+    (1 inside [0, L], 0 where the location was clipped)."""
+    nb = theta.shape[0]
+    kp = src.shape[0] // 4
+    pf = np.zeros((nb, kp, 4))
+    inside = np.ones((nb, kp))
+    for b in range(nb):
+        for i in range(kp):
+            s = theta[b, src[4 * i]]
+            if s < 0.0:
+                pf[b, i, 0] = 0.0
+                inside[b, i] = 0.0
+            elif s > L:
+                pf[b, i, 0] = L
+                inside[b, i] = 0.0
+            else:
+                pf[b, i, 0] = s
+            for c in range(1, 4):
+                j = src[4 * i + c]
+                if j >= 0:
+                    pf[b, i, c] = theta[b, j]
+    return pf, inside
+
+
+@njit(cache=True)
+def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint):
+    """Curvature (u1, u2) at the stations for θ (B, ·) of a point-load model.
+
+    props, ints, m0, status, nint as for solve_batch (ints[2] selects the Jacobian).
+    Returns curv (B, M, 2) and, with the Jacobian, dcurv (B, M, 2, n_theta) = d(u1, u2)
+    / dθ (columns of θ not referenced by src are zero); else an empty (B, M, 2, 0).
+    """
+    nb = theta.shape[0]
+    m = stations.shape[0]
+    npar = src.shape[0]
+    want_jac = ints[2] != 0
+    pf, inside = _point_forces(theta, src, props[0])
+    pm = np.zeros((nb, 0, 4))
+    dl = np.zeros((nb, 0, 5))
+    st_y = np.empty((nb, m, 15))
+    st_u = np.empty((nb, m, 3))
+    st_n = np.empty((nb, m, 3))
+    st_du = np.empty((nb, m, 3, npar if want_jac else 1))
+    solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
+                nint)
+    curv = np.empty((nb, m, 2))
+    for b in range(nb):
+        for k in range(m):
+            curv[b, k, 0] = st_u[b, k, 0]
+            curv[b, k, 1] = st_u[b, k, 1]
+    if not want_jac:
+        return curv, np.zeros((nb, m, 2, 0))
+    dcurv = np.zeros((nb, m, 2, n_theta))
+    for b in range(nb):
+        for r in range(npar):
+            j = src[r]
+            if j < 0:
+                continue
+            w = inside[b, r // 4] if r % 4 == 0 else 1.0
+            if w == 0.0:
+                continue
+            for k in range(m):
+                dcurv[b, k, 0, j] += w * st_du[b, k, 0, r]
+                dcurv[b, k, 1, j] += w * st_du[b, k, 1, r]
+    return curv, dcurv
+
+
+@njit(cache=True)
+def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, nint):
+    """solve_sigma_batch for the sigma points θ (B, n) of a point-load model (set 0 the
+    mean; θ holds the load parameters only). Returns curv (B, M, 2)."""
+    nb = theta.shape[0]
+    m = stations.shape[0]
+    pf, _inside = _point_forces(theta, src, props[0])
+    pm = np.zeros((nb, 0, 4))
+    dl = np.zeros((nb, 0, 5))
+    st_y = np.empty((nb, m, 15))
+    st_u = np.empty((nb, m, 3))
+    st_n = np.empty((nb, m, 3))
+    solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
+                      st_n, status, nint)
+    curv = np.empty((nb, m, 2))
+    for b in range(nb):
+        for k in range(m):
+            curv[b, k, 0] = st_u[b, k, 0]
+            curv[b, k, 1] = st_u[b, k, 1]
+    return curv

@@ -420,6 +420,18 @@ class LoadModel:
 
     # ----------------------------------------------------------------- mappings
     @functools.cached_property
+    def _point_source(self) -> NDArray[np.int64] | None:
+        """For a model of point loads only: the θ column of each raw point-force column
+        (s, fx, fy, fz per load; -1 where θ has none, e.g. fz without an axial
+        component), the map of the fused compiled evaluation; None otherwise."""
+        if self.n_dist or not self.n_point:
+            return None
+        src = np.full(4 * self.n_point, -1, dtype=np.int64)
+        for i, b in enumerate(self.point_blocks):
+            src[4 * i: 4 * i + len(b.index)] = b.index
+        return src  # writable: numba compiles read-only arrays separately
+
+    @functools.cached_property
     def _linear_map(self):
         """θ -> raw as a matrix A (P, n) where no bound is active (with each distributed
         load's resultant in its force-per-length slots, divided by the interval length

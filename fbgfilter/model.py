@@ -10,6 +10,8 @@ Measurement vectors are 1-D and station-major:
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -17,7 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .fiber import MulticoreFiber
 from .loads import LoadModel
-from .rod import Rod, SolverOptions, check_stations, solve_batch, solve_sigma_points
+from . import _kernel
+from .rod import (Rod, SolverOptions, _initial_moments, _raise_failed, check_stations,
+                  solve_batch, solve_sigma_points)
 
 __all__ = ["MeasurementModel", "ModelEvaluation", "SIGMA_POINT_ACCURACY"]
 
@@ -161,6 +165,8 @@ class MeasurementModel:
                                   options=self.options)
                 curv2 = sol.curvature[:, :, :2]
                 m0 = sol.base_moment
+        elif lm._point_source is not None:
+            curv2, dcurv, m0 = self._solve_point_loads(th, jacobian, initial_moment)
         else:
             raw, draw = lm.raw(th_loads)
             sol = solve_batch(self.rod, lm.structure, raw, self.stations, jacobian=jacobian,
@@ -240,19 +246,86 @@ class MeasurementModel:
                 raise ValueError(f"curvature_tol must be positive and finite, got "
                                  f"{curvature_tol!r}")
         th_loads, dT = self._split_theta(th)
+        b = th.shape[0]
+        if lm._point_source is not None:
+            curv2, m0 = self._sigma_point_loads(th_loads, initial_moment,
+                                                _RESIDUAL_PER_CURVATURE * tol_u * self.rod.EI)
+            if self.level == "curvature":
+                return ModelEvaluation(curv2.reshape(b, -1), None, m0)
+            temp = 0.0 if dT is None else dT[:, None]
+            z = self.fiber.wavelengths(curv2, temperature_change=temp).reshape(b, -1)
+            return ModelEvaluation(z, None, m0)
         raw, _ = lm.raw(th_loads)
         sol = solve_sigma_points(self.rod, lm.structure, raw, self.stations,
                                  theta=th_loads, options=self.options,
                                  initial_moment=initial_moment,
                                  moment_tol=_RESIDUAL_PER_CURVATURE * tol_u * self.rod.EI,
                                  _checked=True, _valid_params=True)
-        b = th.shape[0]
         curv2 = sol.curvature[:, :, :2]
         if self.level == "curvature":
             return ModelEvaluation(curv2.reshape(b, -1), None, sol.base_moment)
         temp = 0.0 if dT is None else dT[:, None]
         z = self.fiber.wavelengths(curv2, temperature_change=temp).reshape(b, -1)
         return ModelEvaluation(z, None, sol.base_moment)
+
+    # ----------------------------------------------------------------- fused path
+    @functools.cached_property
+    def _kernel_stations(self) -> NDArray[np.float64]:
+        """The stations as a writable array (numba compiles read-only arrays apart)."""
+        return self.stations.copy()
+
+    @staticmethod
+    def _kernel_theta(th: NDArray[np.float64]) -> NDArray[np.float64]:
+        """θ (B, ·) as a finite, writable C array for the compiled kernel."""
+        if not math.isfinite(float(th.sum())) and not np.isfinite(th).all():
+            raise ValueError("theta must be finite (NaN or inf found)")
+        th = np.ascontiguousarray(th)
+        return th if th.flags.writeable else th.copy()
+
+    def _solve_point_loads(self, th: NDArray[np.float64], jacobian: bool,
+                           initial_moment: ArrayLike | None):
+        """Curvature (B, M, 2), its θ-Jacobian (B, M, 2, n_loads) or None and the base
+        moments (B, 3) of a point-load model in one compiled call (the load map, the
+        solve and the rows: ``_kernel.evaluate_point_loads``; the same numbers as
+        ``LoadModel.raw`` followed by ``solve_batch``)."""
+        th = self._kernel_theta(th)
+        b = th.shape[0]
+        m0, guess, warm = _initial_moments(initial_moment, b, True)
+        props, ints = self.rod._kernel_props(self.options)
+        ints[2] = int(jacobian)
+        ints[3] = int(warm)
+        ints[4] = int(guess)
+        status = np.zeros(b, dtype=np.int64)
+        nint = np.zeros(b, dtype=np.int64)
+        lm = self.load_model
+        curv2, dcurv = _kernel.evaluate_point_loads(
+            props, ints, th, lm._point_source, lm.n_params, self._kernel_stations, m0,
+            status, nint)
+        _raise_failed(status, b)
+        return curv2, (dcurv if jacobian else None), m0
+
+    def _sigma_point_loads(self, th_loads: NDArray[np.float64],
+                           initial_moment: ArrayLike | None, moment_tol: float):
+        """``solve_sigma_points`` of a point-load model in one compiled call: the
+        curvature (B, M, 2) and base moments (B, 3)."""
+        th = self._kernel_theta(th_loads)
+        b = th.shape[0]
+        m0 = np.empty((b, 3))
+        guess = initial_moment is not None
+        if guess:
+            g = np.asarray(initial_moment, dtype=float)
+            if g.shape != (3,) or not np.isfinite(g).all():
+                raise ValueError(f"initial_moment must be a finite (3,) array, got {g!r}")
+            m0[0] = g
+        props, ints = self.rod._kernel_props(self.options)
+        ints[4] = int(guess)
+        status = np.zeros(b, dtype=np.int64)
+        nint = np.zeros(b, dtype=np.int64)
+        curv2 = _kernel.sigma_point_loads(props, ints, th, self.load_model._point_source,
+                                          self._kernel_stations, m0, float(moment_tol),
+                                          status, nint)
+        _raise_failed(status, b)
+        return curv2, m0
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""

@@ -600,21 +600,7 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
     b = p.shape[0]
     m = st.size
     pf, pm, dl, perm = structure._split(p)
-    guess = initial_moment is not None
-    if guess:
-        given = np.asarray(initial_moment, dtype=float)
-        if given.shape not in ((3,), (b, 3)):
-            raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
-                             f"got {given.shape}")
-        # one (3,) guess starts the first set; the warm chain (if on) starts the rest
-        # from the first set's solution. A (B, 3) guess starts each set.
-        warm = warm and given.shape == (3,)
-        m0 = np.empty((b, 3))  # a fresh C array: one numba signature, not the caller's
-        m0[...] = given
-        if not math.isfinite(float(m0.sum())):  # NaN or inf in any entry
-            raise ValueError("initial_moment must be finite")
-    else:
-        m0 = np.empty((b, 3))
+    m0, guess, warm = _initial_moments(initial_moment, b, warm)
     npar = structure.n_params if jacobian else 0
     st_y = np.empty((b, m, 15))
     st_u = np.empty((b, m, 3))
@@ -640,6 +626,23 @@ def _solve_arrays(rod, structure, params, stations, jacobian, options, initial_m
             jac = np.empty((b, m, 3, npar))
             jac[..., perm] = st_du
     return (st_y[:, :, 0:3], rot, curv, st_n, mom, jac, m0, nint)
+
+
+def _initial_moments(initial_moment, b: int, warm: bool):
+    """The kernel's (B, 3) base-moment array, whether it holds a guess, and the warm
+    flag: one (3,) guess starts the first set and the warm chain (if on) the rest from
+    the first set's solution; a (B, 3) guess starts each set."""
+    m0 = np.empty((b, 3))  # a fresh C array: one numba signature, not the caller's
+    if initial_moment is None:
+        return m0, False, warm
+    given = np.asarray(initial_moment, dtype=float)
+    if given.shape not in ((3,), (b, 3)):
+        raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
+                         f"got {given.shape}")
+    m0[...] = given
+    if not math.isfinite(float(m0.sum())):  # NaN or inf in any entry
+        raise ValueError("initial_moment must be finite")
+    return m0, True, warm and given.shape == (3,)
 
 
 def _is_identity(perm: NDArray[np.int64]) -> bool:

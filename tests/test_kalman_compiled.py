@@ -56,13 +56,19 @@ def test_predict_and_sigma_points_equal_numpy_and_filterpy():
     assert not ok
 
 
-def test_linear_update_equals_the_cores_condition():
+@pytest.mark.parametrize("noise", ["dense", "diagonal"])
+def test_linear_update_equals_the_cores_condition(noise):
+    """A dense R takes the innovation form (S factorised); a diagonal R the
+    information form (p × p factors only): both equal the core's Joseph-form update."""
     rng = np.random.default_rng(1)
     n, p, M = 6, 3, 12  # constant-velocity state: J is with respect to θ only
     x, P = rng.standard_normal(n), _spd(rng, n, 0.1)
     J, h = rng.standard_normal((M, p)), rng.standard_normal(M)
     rows = np.array([0, 2, 3, 5, 6, 7, 9, 11])
-    R = _spd(rng, rows.size, 0.05)  # dense R on the present rows
+    if noise == "dense":
+        R = _spd(rng, rows.size, 0.05)  # dense R on the present rows
+    else:
+        R = np.diag(rng.uniform(0.01, 0.3, rows.size))
     z = rng.standard_normal(rows.size)
     H = np.zeros((rows.size, n))
     H[:, :p] = J[rows]
@@ -79,10 +85,14 @@ def test_linear_update_equals_the_cores_condition():
     assert not ok
 
 
-def test_unscented_update_equals_filterpys():
+@pytest.mark.parametrize("noise", ["dense", "diagonal"])
+def test_unscented_update_equals_filterpys(noise):
+    """A dense R factorises S; a diagonal R uses Woodbury's identity with the U × U
+    matrix of the distinct measurement points: both equal filterpy's update."""
     rng = np.random.default_rng(2)
     n, p, m = 6, 3, 10
-    x, P, R = rng.standard_normal(n), _spd(rng, n, 0.1), _spd(rng, m, 0.02)
+    x, P = rng.standard_normal(n), _spd(rng, n, 0.1)
+    R = _spd(rng, m, 0.02) if noise == "dense" else np.diag(rng.uniform(0.01, 0.1, m))
     A = rng.standard_normal((m, p))
 
     def hx(s):

@@ -116,3 +116,52 @@ def test_with_load_model_keeps_sensor_parts():
     assert other.noise_cov is model.noise_cov or np.array_equal(other.noise_cov,
                                                                 model.noise_cov)
     np.testing.assert_array_equal(other.stations, model.stations)
+
+
+@pytest.mark.parametrize("spec,axial", [("point:1", False), ("point:2", True),
+                                        ("point:2", False)])
+def test_fused_point_load_path_equals_load_map_then_solve(spec, axial):
+    """A point-load model evaluates in one compiled call (load map, solve and rows);
+    it must give the numbers of LoadModel.raw followed by solve_batch (and by
+    solve_sigma_points), also where a location is clipped to the rod."""
+    from fbgfilter.rod import solve_batch, solve_sigma_points
+    rng = np.random.default_rng(11)
+    sensor = fg.Sensor(ROD, fiber=_fiber(rng), noise_pm=1.0)
+    for model in (fg.Sensor(ROD, STATIONS, noise_std=0.02).model(spec, axial=axial),
+                  sensor.model(spec, axial=axial)):
+        lm = model.load_model
+        assert lm._point_source is not None
+        th = np.zeros((4, model.n_params))
+        for blk in lm.point_blocks:
+            th[:, blk.index[0]] = [0.05, 0.15, -0.01, 0.23]  # two outside [0, L]
+            th[:, blk.index[1:]] = rng.normal(0.0, 0.1, (4, len(blk.index) - 1))
+        if model.temperature:
+            th[:, -1] = 2.0
+        ev = model.evaluate(th, jacobian=True)
+        raw, draw = lm.raw(th[:, : lm.n_params])
+        sol = solve_batch(model.rod, lm.structure, raw, model.stations, jacobian=True,
+                          options=model.options)
+        u = sol.curvature[:, :, :2]
+        du = sol.curvature_jacobian[:, :, :2, :] @ draw[:, None, :, :]
+        if model.level == "curvature":
+            np.testing.assert_array_equal(ev.z, u.reshape(4, -1))
+            np.testing.assert_array_equal(ev.jacobian, du.reshape(4, -1, lm.n_params))
+        else:
+            np.testing.assert_allclose(
+                ev.z, model.fiber.wavelengths(u, temperature_change=2.0).reshape(4, -1),
+                rtol=1e-15)
+        np.testing.assert_array_equal(ev.base_moment, sol.base_moment)
+        # a clipped location has no derivative
+        loc = lm.point_blocks[0].index[0]
+        assert np.all(ev.jacobian[2:, :, loc] == 0.0) and np.any(ev.jacobian[:2, :, loc])
+        sig = np.vstack([th[0], th[0] + 0.002, th[0] - 0.002])
+        es = model.evaluate_sigma_points(sig, curvature_tol=1e-6)
+        ss = solve_sigma_points(model.rod, lm.structure, lm.raw(sig[:, : lm.n_params])[0],
+                                model.stations, theta=sig[:, : lm.n_params],
+                                options=model.options,
+                                moment_tol=0.25 * 1e-6 * model.rod.EI)
+        if model.level == "curvature":
+            np.testing.assert_array_equal(es.z, ss.curvature[:, :, :2].reshape(3, -1))
+        np.testing.assert_array_equal(es.base_moment, ss.base_moment)
+    with pytest.raises(ValueError, match="finite"):
+        model.evaluate(np.full(model.n_params, np.nan))

@@ -16,9 +16,14 @@ which costs microseconds of interpreter overhead:
 * :func:`force_significant` — the tracker's test of a load's force magnitude against
   ``freeze_snr`` (delta method).
 
-S is factorised once by Cholesky: the gain, the NIS and log|S| all come from that
-factor (filterpy inverts S and the core solves it by LU; the results agree to rounding,
-which tests/test_kalman.py checks frame by frame). A function returns ``ok = False``
+With a diagonal R (independent rows, the usual case) the updates never factorise the
+k × k innovation covariance S: the EKF update works in information form (p × p factors
+of the load parameters' block) and the unscented update by Woodbury's identity (a U × U
+matrix of the U distinct measurement points), so their cost grows linearly in the rows;
+log|S| follows from the determinant lemma. With a dense R, S is factorised once by
+Cholesky and the gain, the NIS and log|S| all come from that factor. filterpy inverts
+S and the core solves it by LU; the results agree to rounding, which
+tests/test_kalman_compiled.py checks for both forms and frame by frame. A function returns ``ok = False``
 where the numpy code raises ``LinAlgError`` (S not positive definite, a NIS that is not
 finite); the caller raises. Nothing here imports filterpy.
 """
@@ -159,6 +164,87 @@ def merwe_sigma_points(x, P, scale):
 
 
 @njit(cache=True)
+def _unscented_information_update(P, G, D, wc, y, R, mean, cov, K):
+    """The update of :func:`unscented_update` by Woodbury's identity, for a diagonal R
+    and positive merged weights: S = R + Dᵀ Λ D (Λ = diag(wc), D the U distinct
+    measurement deviations) has S⁻¹ = W − W Dᵀ C⁻¹ D W with W = R⁻¹ and the U × U
+    matrix C = Λ⁻¹ + D W Dᵀ, so nothing k × k is factorised:
+
+    * Pxz = Gᵀ D, K = Pxz S⁻¹ = Gᵀ Λ⁻¹ C⁻¹ D W;
+    * NIS = yᵀ W y − tᵀ C⁻¹ t with t = D W y; log|S| = log|R| + log|Λ| + log|C|;
+    * cov = P − K Pxzᵀ (symmetrised), as P − K S Kᵀ.
+
+    Writes mean (holding x), cov (holding P) and K; returns (done, nis, logdet), done
+    False when C is not positive definite (the caller uses the innovation form)."""
+    n = P.shape[0]
+    U, k = D.shape
+    DW = np.empty((U, k))
+    yWy = 0.0
+    logdet = 0.0
+    for j in range(k):
+        w = 1.0 / R[j, j]
+        logdet += np.log(R[j, j])
+        yWy += y[j] * y[j] * w
+        for u in range(U):
+            DW[u, j] = D[u, j] * w
+    C = np.empty((U, U))
+    t = np.zeros(U)
+    for u in range(U):
+        for v in range(u + 1):
+            s = 0.0
+            for j in range(k):
+                s += DW[u, j] * D[v, j]
+            C[u, v] = s
+            C[v, u] = s
+        C[u, u] += 1.0 / wc[u]
+        logdet += np.log(wc[u])
+        for j in range(k):
+            t[u] += DW[u, j] * y[j]
+    Lc = np.empty((U, U))
+    if not _cholesky(C, Lc):
+        return False, np.nan, np.nan
+    for u in range(U):
+        logdet += 2.0 * np.log(Lc[u, u])
+    q = t.reshape(1, U).copy()
+    _forward_rows(Lc, q)
+    nis = yWy
+    for u in range(U):
+        nis -= q[0, u] * q[0, u]
+    Q = np.empty((n, U))  # Gᵀ Λ⁻¹ C⁻¹
+    for c in range(n):
+        for u in range(U):
+            Q[c, u] = G[u, c] / wc[u]
+    _forward_rows(Lc, Q)
+    _backward_rows(Lc, Q)
+    for c in range(n):
+        s = 0.0
+        for u in range(U):
+            s += Q[c, u] * t[u]
+        mean[c] += s
+        for j in range(k):
+            s = 0.0
+            for u in range(U):
+                s += Q[c, u] * DW[u, j]
+            K[c, j] = s
+    Pxz = np.zeros((n, k))
+    for u in range(U):
+        for c in range(n):
+            g = G[u, c]
+            if g != 0.0:
+                for j in range(k):
+                    Pxz[c, j] += g * D[u, j]
+    for a in range(n):
+        for b in range(a + 1):
+            s = 0.0
+            for j in range(k):
+                s += K[a, j] * Pxz[b, j] + K[b, j] * Pxz[a, j]
+            v = 0.5 * (P[a, b] + P[b, a]) - 0.5 * s
+            cov[a, b] = v
+            cov[b, a] = v
+    return True, nis, logdet
+
+
+@njit(cache=True)
 def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     """filterpy's unscented measurement update with additive noise R.
 
@@ -223,6 +309,15 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     K = np.empty((n, k))
     mean = x.copy()
     cov = P.copy()
+    positive = True
+    for u in range(U):
+        positive = positive and wc[u] > 0.0
+    if positive and _diagonal_positive(R):
+        done, nis, logdet = _unscented_information_update(P, G, D, wc, y, R, mean, cov, K)
+        if done:
+            return mean, cov, K, S, y, nis, logdet, np.isfinite(nis)
+        mean[:] = x
+        cov[:, :] = P
     L, nis, logdet, ok = _factor_statistics(S, y)
     if not ok:
         return mean, cov, K, S, y, nis, logdet, False
@@ -251,6 +346,179 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
             cov[a, b] = v
             cov[b, a] = v
     return mean, cov, K, S, y, nis, logdet, True
+
+
+@njit(cache=True)
+def _diagonal_positive(R):
+    """Is R diagonal with a positive diagonal (the usual independent-row noise)?"""
+    k = R.shape[0]
+    for i in range(k):
+        if not R[i, i] > 0.0:
+            return False
+        for j in range(k):
+            if i != j and R[i, j] != 0.0:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _linear_information_update(x, P, Jr, y, R, mean, cov):
+    """The EKF update of :func:`linear_update` in information form, for a diagonal R:
+    every step is p × p or linear in the rows k (the innovation form factorises the
+    k × k matrix S). With W = R⁻¹, A = Hθᵀ W Hθ, b = Hθᵀ W y, Pθ = U Uᵀ and
+    D = I + Uᵀ A U = Lc Lcᵀ (p × p, positive definite):
+
+    * C = (Pθ⁻¹ + A)⁻¹ = U D⁻¹ Uᵀ, the posterior θ covariance; E = P[:, :p] Pθ⁻¹;
+    * mean = x + E C b; NIS = yᵀ W y − bᵀ C b (Woodbury);
+    * log|S| = log|R| + log|D| (determinant lemma);
+    * cov = (I − K H) P (I − K H)ᵀ + K R Kᵀ with K H = [E C A, 0] and
+      K R Kᵀ = E C A C Eᵀ (Joseph form, as the innovation form).
+
+    Writes mean and cov; returns (done, nis, logdet); done is False when Pθ is not
+    positive definite (the caller then uses the innovation form)."""
+    n = x.size
+    p, k = Jr.shape
+    Pt = np.empty((p, p))
+    for a in range(p):
+        for b in range(p):
+            Pt[a, b] = P[a, b]
+    U = np.empty((p, p))
+    if not _cholesky(Pt, U):
+        return False, np.nan, np.nan
+    A = np.zeros((p, p))
+    bvec = np.zeros(p)
+    yWy = 0.0
+    logdet = 0.0
+    for j in range(k):
+        w = 1.0 / R[j, j]
+        logdet += np.log(R[j, j])
+        yWy += y[j] * y[j] * w
+        for a in range(p):
+            f = Jr[a, j] * w
+            bvec[a] += f * y[j]
+            for b in range(a + 1):
+                A[a, b] += f * Jr[b, j]
+    for a in range(p):
+        for b in range(a):
+            A[b, a] = A[a, b]
+    # D = I + Uᵀ A U
+    AU = np.zeros((p, p))
+    for a in range(p):
+        for c in range(p):
+            s = 0.0
+            for b in range(c, p):  # U lower: U[b, c] = 0 for b < c
+                s += A[a, b] * U[b, c]
+            AU[a, c] = s
+    D = np.empty((p, p))
+    for a in range(p):
+        for c in range(a + 1):
+            s = 0.0
+            for b in range(a, p):
+                s += U[b, a] * AU[b, c]
+            D[a, c] = s + (1.0 if a == c else 0.0)
+            D[c, a] = D[a, c]
+    Lc = np.empty((p, p))
+    if not _cholesky(D, Lc):
+        return False, np.nan, np.nan
+    for a in range(p):
+        logdet += 2.0 * np.log(Lc[a, a])
+    # V = Lc⁻¹ Uᵀ (rows of Uᵀ are columns of U): C = Vᵀ V
+    Vt = U.copy()  # rows: the columns of Uᵀ, solved into the columns of V
+    _forward_rows(Lc, Vt)
+    C = np.empty((p, p))
+    for a in range(p):
+        for b in range(a + 1):
+            s = 0.0
+            for c in range(p):
+                s += Vt[a, c] * Vt[b, c]
+            C[a, b] = s
+            C[b, a] = s
+    # E = P[:, :p] Pθ⁻¹ (n, p), rows solved with U
+    E = np.empty((n, p))
+    for a in range(n):
+        for b in range(p):
+            E[a, b] = P[a, b]
+    _forward_rows(U, E)
+    _backward_rows(U, E)
+    for a in range(p):  # exactly the identity on θ
+        for b in range(p):
+            E[a, b] = 1.0 if a == b else 0.0
+    g = np.zeros(p)  # C b
+    for a in range(p):
+        for b in range(p):
+            g[a] += C[a, b] * bvec[b]
+    nis = yWy
+    for a in range(p):
+        nis -= bvec[a] * g[a]
+    for a in range(n):
+        s = 0.0
+        for b in range(p):
+            s += E[a, b] * g[b]
+        mean[a] = x[a] + s
+    CA = np.zeros((p, p))
+    for a in range(p):
+        for c in range(p):
+            s = 0.0
+            for b in range(p):
+                s += C[a, b] * A[b, c]
+            CA[a, c] = s
+    CAC = np.zeros((p, p))
+    for a in range(p):
+        for c in range(p):
+            s = 0.0
+            for b in range(p):
+                s += CA[a, b] * C[b, c]
+            CAC[a, c] = s
+    # I − K H: K H = [E C A, 0]
+    IKH = np.zeros((n, n))
+    for a in range(n):
+        IKH[a, a] = 1.0
+        for c in range(p):
+            s = 0.0
+            for b in range(p):
+                s += E[a, b] * CA[b, c]
+            IKH[a, c] -= s
+    T = np.zeros((n, n))  # (I − K H) P
+    for a in range(n):
+        for c in range(n):
+            f = IKH[a, c]
+            if f != 0.0:
+                for b in range(n):
+                    T[a, b] += f * P[c, b]
+    ECAC = np.zeros((n, p))
+    for a in range(n):
+        for c in range(p):
+            s = 0.0
+            for b in range(p):
+                s += E[a, b] * CAC[b, c]
+            ECAC[a, c] = s
+    for a in range(n):
+        for b in range(a + 1):
+            s = 0.0
+            for c in range(n):
+                s += T[a, c] * IKH[b, c]
+            for c in range(p):
+                s += ECAC[a, c] * E[b, c]
+            cov[a, b] = s
+    for a in range(n):
+        for b in range(a):
+            cov[b, a] = cov[a, b]
+    # the mean's E C b and the gain both use C: the gain is built by _information_gain
+    return True, nis, logdet
+
+
+@njit(cache=True)
+def _information_gain(P, Jr, R, cov, K):
+    """K = E C Hθᵀ W (n, k) of :func:`_linear_information_update`; C and E recomputed
+    from the posterior: K = P⁺[:, :p] Hθᵀ W (the gain in information form)."""
+    n = P.shape[0]
+    p, k = Jr.shape
+    for a in range(n):
+        for j in range(k):
+            s = 0.0
+            for b in range(p):
+                s += cov[a, b] * Jr[b, j]
+            K[a, j] = s / R[j, j]
 
 
 @njit(cache=True)
@@ -291,9 +559,17 @@ def linear_update(x, P, z, h, J, rows, R):
     y = np.empty(k)
     for j in range(k):
         y[j] = z[j] - h[rows[j]]
-    K = np.empty((n, k))
     mean = x.copy()
     cov = P.copy()
+    if _diagonal_positive(R):
+        done, nis, logdet = _linear_information_update(x, P, Jr, y, R, mean, cov)
+        if done:
+            K = np.empty((n, k))
+            _information_gain(P, Jr, R, cov, K)
+            return mean, cov, K, S, y, nis, logdet, np.isfinite(nis)
+        mean[:] = x
+        cov[:, :] = P
+    K = np.empty((n, k))
     L, nis, logdet, ok = _factor_statistics(S, y)
     if not ok:
         return mean, cov, K, S, y, nis, logdet, False
