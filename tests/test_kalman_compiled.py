@@ -73,9 +73,9 @@ def test_linear_update_equals_the_cores_condition(noise):
     H = np.zeros((rows.size, n))
     H[:, :p] = J[rows]
     ref = condition(x, P, z, h[rows], H, R)
-    mean, cov, K, S, y, nis, logdet, ok = gc.linear_update(x, P, z, h, J, rows, R)
+    mean, cov, K, C, y, nis, logdet, ok = gc.linear_update(x, P, z, h, J, rows, R)
     assert ok
-    for got, want in ((mean, ref.mean), (cov, ref.cov), (K, ref.gain), (S, ref.S),
+    for got, want in ((mean, ref.mean), (cov, ref.cov), (K, ref.gain), (C, ref.gain @ ref.S),
                       (y, ref.y)):
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
     assert nis == pytest.approx(ref.nis, rel=1e-11)
@@ -112,10 +112,11 @@ def test_unscented_update_equals_filterpys(noise):
     src[1:p + 1] = np.arange(1, p + 1)
     src[n + 1:n + p + 1] = np.arange(p + 1, 2 * p + 1)
     Zu = np.array([hx(s) for s in sig[solved]])
-    mean, cov, K, S, y, nis, logdet, ok = gc.unscented_update(
+    mean, cov, K, C, y, nis, logdet, ok = gc.unscented_update(
         x, P, sig, Zu, src, np.arange(m), z, R, pts.Wm, pts.Wc)
     assert ok
-    for got, want in ((mean, ukf.x), (cov, ukf.P), (K, ukf.K), (S, ukf.S), (y, ukf.y)):
+    for got, want in ((mean, ukf.x), (cov, ukf.P), (K, ukf.K), (C, ukf.K @ ukf.S),
+                      (y, ukf.y)):
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
     assert nis == pytest.approx(float(ukf.y @ ukf.SI @ ukf.y), rel=1e-10)
     assert logdet == pytest.approx(np.linalg.slogdet(ukf.S)[1], rel=1e-11)

@@ -164,13 +164,13 @@ def merwe_sigma_points(x, P, scale):
 
 
 @njit(cache=True)
-def _unscented_information_update(P, G, D, wc, y, R, mean, cov, K):
+def _unscented_information_update(P, G, D, wc, y, R, Pxz, mean, cov, K):
     """The update of :func:`unscented_update` by Woodbury's identity, for a diagonal R
     and positive merged weights: S = R + Dᵀ Λ D (Λ = diag(wc), D the U distinct
     measurement deviations) has S⁻¹ = W − W Dᵀ C⁻¹ D W with W = R⁻¹ and the U × U
     matrix C = Λ⁻¹ + D W Dᵀ, so nothing k × k is factorised:
 
-    * Pxz = Gᵀ D, K = Pxz S⁻¹ = Gᵀ Λ⁻¹ C⁻¹ D W;
+    * K = Pxz S⁻¹ = Gᵀ Λ⁻¹ C⁻¹ D W (Pxz = Gᵀ D given);
     * NIS = yᵀ W y − tᵀ C⁻¹ t with t = D W y; log|S| = log|R| + log|Λ| + log|C|;
     * cov = P − K Pxzᵀ (symmetrised), as P − K S Kᵀ.
 
@@ -226,13 +226,6 @@ def _unscented_information_update(P, G, D, wc, y, R, mean, cov, K):
             for u in range(U):
                 s += Q[c, u] * DW[u, j]
             K[c, j] = s
-    Pxz = np.zeros((n, k))
-    for u in range(U):
-        for c in range(n):
-            g = G[u, c]
-            if g != 0.0:
-                for j in range(k):
-                    Pxz[c, j] += g * D[u, j]
     for a in range(n):
         for b in range(a + 1):
             s = 0.0
@@ -269,7 +262,8 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
 
     Returns
     -------
-    mean (n,), cov (n, n) symmetrised, K (n, k), S (k, k), y (k,), nis, logdet, ok
+    mean (n,), cov (n, n) symmetrised, K (n, k), Pxz (n, k) (the cross-covariance,
+    K S), y (k,), nis, logdet, ok
     """
     N, n = sig.shape
     U = Zu.shape[0]
@@ -291,6 +285,29 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     for u in range(U):
         for j in range(k):
             D[u, j] = Zu[u, rows[j]] - zp[j]
+    y = np.empty(k)
+    for j in range(k):
+        y[j] = z[j] - zp[j]
+    K = np.empty((n, k))
+    mean = x.copy()
+    cov = P.copy()
+    Pxz = np.zeros((n, k))
+    for u in range(U):
+        for c in range(n):
+            g = G[u, c]
+            if g != 0.0:
+                for j in range(k):
+                    Pxz[c, j] += g * D[u, j]
+    positive = True
+    for u in range(U):
+        positive = positive and wc[u] > 0.0
+    if positive and _diagonal_positive(R):
+        done, nis, logdet = _unscented_information_update(P, G, D, wc, y, R, Pxz, mean,
+                                                          cov, K)
+        if done:
+            return mean, cov, K, Pxz, y, nis, logdet, np.isfinite(nis)
+        mean[:] = x
+        cov[:, :] = P
     S = np.empty((k, k))
     for a in range(k):
         for b in range(a + 1):
@@ -303,31 +320,10 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     for a in range(k):
         for b in range(a):
             S[b, a] = S[a, b] - R[a, b] + R[b, a]
-    y = np.empty(k)
-    for j in range(k):
-        y[j] = z[j] - zp[j]
-    K = np.empty((n, k))
-    mean = x.copy()
-    cov = P.copy()
-    positive = True
-    for u in range(U):
-        positive = positive and wc[u] > 0.0
-    if positive and _diagonal_positive(R):
-        done, nis, logdet = _unscented_information_update(P, G, D, wc, y, R, mean, cov, K)
-        if done:
-            return mean, cov, K, S, y, nis, logdet, np.isfinite(nis)
-        mean[:] = x
-        cov[:, :] = P
     L, nis, logdet, ok = _factor_statistics(S, y)
     if not ok:
-        return mean, cov, K, S, y, nis, logdet, False
-    A = np.zeros((n, k))  # Pxz, then L⁻¹-rows
-    for u in range(U):
-        for c in range(n):
-            g = G[u, c]
-            if g != 0.0:
-                for j in range(k):
-                    A[c, j] += g * D[u, j]
+        return mean, cov, K, Pxz, y, nis, logdet, False
+    A = Pxz.copy()  # then L⁻¹-rows
     _forward_rows(L, A)  # rows of (L⁻¹ Pxzᵀ)ᵀ
     K[:, :] = A
     _backward_rows(L, K)  # rows of S⁻¹ Pxzᵀ: K = Pxz S⁻¹
@@ -345,7 +341,7 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
             v = 0.5 * (P[a, b] + P[b, a]) - s
             cov[a, b] = v
             cov[b, a] = v
-    return mean, cov, K, S, y, nis, logdet, True
+    return mean, cov, K, Pxz, y, nis, logdet, True
 
 
 @njit(cache=True)
@@ -529,8 +525,9 @@ def linear_update(x, P, z, h, J, rows, R):
 
     Returns
     -------
-    mean (n,), cov (n, n), K (n, k), S (k, k), y (k,), nis, logdet, ok —
-    the fields of :class:`~fbgfilter.estimators.gaussian.Update`; the covariance is
+    mean (n,), cov (n, n), K (n, k), C (n, k), y (k,), nis, logdet, ok —
+    the fields of :class:`~fbgfilter.estimators.gaussian.Update` with the cross-
+    covariance C = P Hᵀ = K S in place of S; the covariance is
     (I − K H) P (I − K H)ᵀ + K R Kᵀ as in :func:`~fbgfilter.estimators.gaussian.condition`.
     """
     n = x.size
@@ -546,16 +543,6 @@ def linear_update(x, P, z, h, J, rows, R):
             f = P[a, b]
             for j in range(k):
                 PHT[a, j] += f * Jr[b, j]
-    S = np.empty((k, k))
-    for i in range(k):
-        for j in range(i + 1):
-            s = R[i, j]
-            for b in range(p):
-                s += Jr[b, i] * PHT[b, j]
-            S[i, j] = s
-    for i in range(k):
-        for j in range(i):
-            S[j, i] = S[i, j] - R[i, j] + R[j, i]
     y = np.empty(k)
     for j in range(k):
         y[j] = z[j] - h[rows[j]]
@@ -566,13 +553,23 @@ def linear_update(x, P, z, h, J, rows, R):
         if done:
             K = np.empty((n, k))
             _information_gain(P, Jr, R, cov, K)
-            return mean, cov, K, S, y, nis, logdet, np.isfinite(nis)
+            return mean, cov, K, PHT, y, nis, logdet, np.isfinite(nis)
         mean[:] = x
         cov[:, :] = P
+    S = np.empty((k, k))
+    for i in range(k):
+        for j in range(i + 1):
+            s = R[i, j]
+            for b in range(p):
+                s += Jr[b, i] * PHT[b, j]
+            S[i, j] = s
+    for i in range(k):
+        for j in range(i):
+            S[j, i] = S[i, j] - R[i, j] + R[j, i]
     K = np.empty((n, k))
     L, nis, logdet, ok = _factor_statistics(S, y)
     if not ok:
-        return mean, cov, K, S, y, nis, logdet, False
+        return mean, cov, K, PHT, y, nis, logdet, False
     M = Jr.copy()
     _forward_rows(L, M)
     _backward_rows(L, M)  # rows of S⁻¹ H_θ: K = P[:, :p] M
@@ -627,7 +624,7 @@ def linear_update(x, P, z, h, J, rows, R):
             for i in range(k):
                 s += KR[a, i] * K[b, i]
             cov[a, b] = s
-    return mean, cov, K, S, y, nis, logdet, True
+    return mean, cov, K, PHT, y, nis, logdet, True
 
 
 @njit(cache=True)

@@ -201,7 +201,7 @@ class _KalmanTracker(SequentialTracker):
                 finally:
                     self._eval = self._eval_full
                 return Innovation(inn.nis + red.chi2_perp, inn.logdet + red.logdet_offset,
-                                  inn.gain, inn.S, inn.y)
+                                  inn.gain, inn.cross, inn.y)
         return self._checked_condition(z, rows, R, limit)
 
     def _checked_condition(self, z, rows, R, limit):
@@ -240,7 +240,7 @@ class _KalmanTracker(SequentialTracker):
         upd = best[1]
         self._set_state(self.constraints.clip(upd.mean), upd.cov)
         self._n_refined += 1
-        return Innovation(inn.nis, inn.logdet, upd.gain, upd.S, upd.y)
+        return Innovation(inn.nis, inn.logdet, upd.gain, upd.gain @ upd.S, upd.y)
 
     def _map_refine(self, z, rows, R, x_pred, P_pred, start):
         """Gauss–Newton on the MAP cost of the prediction N(x_pred, P_pred) and frame z
@@ -401,23 +401,24 @@ class EKFTracker(_KalmanTracker):
         self._kf.predict()
 
     def _first_update(self, x_pred, P_pred, z, rows, R):
-        """The update linearised at the prediction, and the (h, H) it used (None when
-        the compiled update did not build them)."""
+        """The update linearised at the prediction, the (h, H) it used (None when
+        the compiled update did not build them) and its cross-covariance P Hᵀ (None:
+        K S of the update). The compiled update leaves the update's S None."""
         if not self._compiled:
             h, H = self._linearise(x_pred, rows)
-            return condition(x_pred, P_pred, z, h, H, R), (h, H)
+            return condition(x_pred, P_pred, z, h, H, R), (h, H), None
         ev = self._eval(x_pred[None, : self.n_params], True)
         idx = _all_rows(self._row_index, z.size) if rows is None else rows
-        mean, cov, K, S, y, nis, logdet, ok = linear_update(
+        mean, cov, K, C, y, nis, logdet, ok = linear_update(
             x_pred, P_pred, z, ev.z[0], ev.jacobian[0], idx, R)
         if not ok:
             raise np.linalg.LinAlgError("innovation covariance is not positive definite "
                                         "or the innovation is not finite")
-        return Update(mean, cov, K, S, y, float(nis), float(logdet)), None
+        return Update(mean, cov, K, None, y, float(nis), float(logdet)), None, C
 
     def _condition(self, z, rows, R, limit):
         x_pred, P_pred = self._get_state()
-        first, hH = self._first_update(x_pred, P_pred, z, rows, R)
+        first, hH, first_cross = self._first_update(x_pred, P_pred, z, rows, R)
         # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
         # linearisation at the prediction, which can be poor when the prediction is
         # uncertain (e.g. the curvature profile's kink at the load after a gap)
@@ -444,7 +445,9 @@ class EKFTracker(_KalmanTracker):
         nis = first.nis
         if rescue:
             nis = self._map_nis(z, rows, R, x_pred, P_pred, self.constraints.clip(last.mean))
-        return Innovation(nis, first.logdet, last.gain, last.S, last.y)
+        cross = first_cross if last is first and first_cross is not None \
+            else last.gain @ last.S
+        return Innovation(nis, first.logdet, last.gain, cross, last.y)
 
 # --------------------------------------------------------------------------- UKF
 def _identity_fx(x, dt):
@@ -591,14 +594,14 @@ class UKFTracker(_KalmanTracker):
             sig = self._sigma_points()
             Zu = self._eval.sigma_points(sig[self._solved, : self.n_params]).z
             idx = _all_rows(self._row_index, z.size) if rows is None else rows
-            mean, cov, K, S, y, nis, logdet, ok = unscented_update(
+            mean, cov, K, C, y, nis, logdet, ok = unscented_update(
                 self._x, self._P, sig, Zu, self._source, idx, z, R, self._kf.Wm,
                 self._kf.Wc)
             if not ok:
                 raise np.linalg.LinAlgError("innovation covariance is not positive "
                                             "definite or the innovation is not finite")
             self._x, self._P = mean, cov
-            return Innovation(float(nis), float(logdet), K, S, y)
+            return Innovation(float(nis), float(logdet), K, C, y)
         kf = self._kf
         if self._stale:
             kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
@@ -610,4 +613,4 @@ class UKFTracker(_KalmanTracker):
         kf.update(z, R=R, hx=lambda _s: next(it))
         self._stale = True
         nis, logdet = innovation_statistics(kf.y, kf.S, kf.SI)
-        return Innovation(nis, logdet, kf.K, kf.S, kf.y)
+        return Innovation(nis, logdet, kf.K, kf.K @ kf.S, kf.y)

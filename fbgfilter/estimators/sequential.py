@@ -280,13 +280,14 @@ class StateConstraints:
 # --------------------------------------------------------------------------- base tracker
 class Innovation(NamedTuple):
     """What a filter's update hands back: NIS and log|S| at the prediction, and the final
-    gain K (n_state, rows), innovation covariance S and innovation y of the update, so
-    that the posterior is x_pred + K y with cross-covariance C = K S."""
+    gain K (n_state, rows), cross-covariance C = K S (n_state, rows) of state and
+    measurement, and innovation y of the update, so that the posterior is x_pred + K y
+    with covariance P_pred − K Cᵀ."""
 
     nis: float
     logdet: float
     gain: NDArray[np.float64]
-    S: NDArray[np.float64]
+    cross: NDArray[np.float64]
     y: NDArray[np.float64]
 
 
@@ -587,9 +588,12 @@ class SequentialTracker:
         idx = np.concatenate([self._load_groups[k] for k in weak])
         K = inn.gain.copy()
         K[idx] = 0.0
-        C = inn.gain @ inn.S  # cross-covariance of state and measurement
-        KC = K @ C.T
-        P_new = P_pred - KC - KC.T + K @ inn.S @ K.T
+        # with K₀ = Π K (the frozen rows zeroed): K₀ S K₀ᵀ = Π (K Cᵀ) Π, as K S = C
+        KSK = inn.gain @ inn.cross.T
+        KSK[idx, :] = 0.0
+        KSK[:, idx] = 0.0
+        KC = K @ inn.cross.T
+        P_new = P_pred - KC - KC.T + KSK
         self._set_state(x_pred + K @ inn.y, P_new)
 
     def _finish(self, rec: dict) -> dict:
