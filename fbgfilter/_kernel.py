@@ -39,6 +39,9 @@ STATUS_OK = 0
 STATUS_MAXITER = 1
 STATUS_SINGULAR = 2
 STATUS_NONFINITE = 3
+#: the fused evaluations' input checks (fbgfilter.model turns them into ValueError)
+STATUS_THETA_NONFINITE = 4
+STATUS_MOMENT_NONFINITE = 5
 
 
 @njit(cache=True)
@@ -986,17 +989,46 @@ def _point_forces(theta, src, L):
 
 
 @njit(cache=True)
+def _inputs_finite(theta, m0, guess):
+    """0, or the status of a non-finite θ or (with a guess) base moment."""
+    for b in range(theta.shape[0]):
+        for c in range(theta.shape[1]):
+            if not np.isfinite(theta[b, c]):
+                return STATUS_THETA_NONFINITE
+    if guess:
+        for b in range(m0.shape[0]):
+            for c in range(3):
+                if not np.isfinite(m0[b, c]):
+                    return STATUS_MOMENT_NONFINITE
+    return STATUS_OK
+
+
+@njit(cache=True)
+def _worst(status):
+    w = STATUS_OK
+    for b in range(status.shape[0]):
+        if status[b] != STATUS_OK:
+            return status[b]
+    return w
+
+
+@njit(cache=True)
 def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint):
     """Curvature (u1, u2) at the stations for θ (B, ·) of a point-load model.
 
     props, ints, m0, status, nint as for solve_batch (ints[2] selects the Jacobian).
-    Returns curv (B, M, 2) and, with the Jacobian, dcurv (B, M, 2, n_theta) = d(u1, u2)
-    / dθ (columns of θ not referenced by src are zero); else an empty (B, M, 2, 0).
+    Returns curv (B, M, 2), dcurv and the first failing status (STATUS_OK when every
+    set converged; STATUS_THETA_NONFINITE / STATUS_MOMENT_NONFINITE for non-finite
+    input, nothing solved). With the Jacobian, dcurv (B, M, 2, n_theta) = d(u1, u2) / dθ
+    (columns of θ not referenced by src are zero); else an empty (B, M, 2, 0).
     """
     nb = theta.shape[0]
     m = stations.shape[0]
     npar = src.shape[0]
     want_jac = ints[2] != 0
+    bad = _inputs_finite(theta, m0, ints[4] != 0)
+    if bad != STATUS_OK:
+        return np.zeros((nb, m, 2)), np.zeros((nb, m, 2, 0)), bad
     pf, inside = _point_forces(theta, src, props[0])
     pm = np.zeros((nb, 0, 4))
     dl = np.zeros((nb, 0, 5))
@@ -1011,8 +1043,9 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
         for k in range(m):
             curv[b, k, 0] = st_u[b, k, 0]
             curv[b, k, 1] = st_u[b, k, 1]
-    if not want_jac:
-        return curv, np.zeros((nb, m, 2, 0))
+    worst = _worst(status)
+    if not want_jac or worst != STATUS_OK:
+        return curv, np.zeros((nb, m, 2, 0)), worst
     dcurv = np.zeros((nb, m, 2, n_theta))
     for b in range(nb):
         for r in range(npar):
@@ -1025,15 +1058,19 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
             for k in range(m):
                 dcurv[b, k, 0, j] += w * st_du[b, k, 0, r]
                 dcurv[b, k, 1, j] += w * st_du[b, k, 1, r]
-    return curv, dcurv
+    return curv, dcurv, worst
 
 
 @njit(cache=True)
 def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, nint):
     """solve_sigma_batch for the sigma points θ (B, n) of a point-load model (set 0 the
-    mean; θ holds the load parameters only). Returns curv (B, M, 2)."""
+    mean; θ holds the load parameters only). Returns curv (B, M, 2) and the first
+    failing status (as evaluate_point_loads)."""
     nb = theta.shape[0]
     m = stations.shape[0]
+    bad = _inputs_finite(theta, m0[:1], ints[4] != 0)
+    if bad != STATUS_OK:
+        return np.zeros((nb, m, 2)), bad
     pf, _inside = _point_forces(theta, src, props[0])
     pm = np.zeros((nb, 0, 4))
     dl = np.zeros((nb, 0, 5))
@@ -1047,4 +1084,4 @@ def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, ni
         for k in range(m):
             curv[b, k, 0] = st_u[b, k, 0]
             curv[b, k, 1] = st_u[b, k, 1]
-    return curv
+    return curv, _worst(status)

@@ -11,7 +11,6 @@ Measurement vectors are 1-D and station-major:
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -20,8 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 from .fiber import MulticoreFiber
 from .loads import LoadModel
 from . import _kernel
-from .rod import (Rod, SolverOptions, _initial_moments, _raise_failed, check_stations,
-                  solve_batch, solve_sigma_points)
+from .rod import (Rod, SolverOptions, _raise_failed, check_stations, solve_batch,
+                  solve_sigma_points)
 
 __all__ = ["MeasurementModel", "ModelEvaluation", "SIGMA_POINT_ACCURACY"]
 
@@ -270,17 +269,11 @@ class MeasurementModel:
 
     # ----------------------------------------------------------------- fused path
     @functools.cached_property
-    def _kernel_stations(self) -> NDArray[np.float64]:
-        """The stations as a writable array (numba compiles read-only arrays apart)."""
-        return self.stations.copy()
-
-    @staticmethod
-    def _kernel_theta(th: NDArray[np.float64]) -> NDArray[np.float64]:
-        """θ (B, ·) as a finite, writable C array for the compiled kernel."""
-        if not math.isfinite(float(th.sum())) and not np.isfinite(th).all():
-            raise ValueError("theta must be finite (NaN or inf found)")
-        th = np.ascontiguousarray(th)
-        return th if th.flags.writeable else th.copy()
+    def _fused(self) -> "_FusedPointLoads | None":
+        """The compiled one-call evaluation of a point-load model (None otherwise)."""
+        if self.load_model._point_source is None:
+            return None
+        return _FusedPointLoads(self)
 
     def _solve_point_loads(self, th: NDArray[np.float64], jacobian: bool,
                            initial_moment: ArrayLike | None):
@@ -288,44 +281,61 @@ class MeasurementModel:
         moments (B, 3) of a point-load model in one compiled call (the load map, the
         solve and the rows: ``_kernel.evaluate_point_loads``; the same numbers as
         ``LoadModel.raw`` followed by ``solve_batch``)."""
-        th = self._kernel_theta(th)
         b = th.shape[0]
-        m0, guess, warm = _initial_moments(initial_moment, b, True)
-        props, ints = self.rod._kernel_props(self.options)
-        ints[2] = int(jacobian)
-        ints[3] = int(warm)
-        ints[4] = int(guess)
-        status = np.zeros(b, dtype=np.int64)
-        nint = np.zeros(b, dtype=np.int64)
-        lm = self.load_model
-        curv2, dcurv = _kernel.evaluate_point_loads(
-            props, ints, th, lm._point_source, lm.n_params, self._kernel_stations, m0,
-            status, nint)
-        _raise_failed(status, b)
-        return curv2, (dcurv if jacobian else None), m0
+        warm = True
+        if initial_moment is None:
+            m0 = np.empty((b, 3))
+        else:
+            g = np.asarray(initial_moment, dtype=float)
+            if g.shape not in ((3,), (b, 3)):
+                raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
+                                 f"got {g.shape}")
+            m0 = np.empty((b, 3))  # a fresh C array: one numba signature
+            m0[...] = g
+            warm = g.shape == (3,)
+        curv2, dcurv = self._fused.solve(th, jacobian, m0, initial_moment is not None, warm)
+        return curv2, dcurv, m0
 
     def _sigma_point_loads(self, th_loads: NDArray[np.float64],
                            initial_moment: ArrayLike | None, moment_tol: float):
         """``solve_sigma_points`` of a point-load model in one compiled call: the
         curvature (B, M, 2) and base moments (B, 3)."""
-        th = self._kernel_theta(th_loads)
-        b = th.shape[0]
+        b = th_loads.shape[0]
         m0 = np.empty((b, 3))
-        guess = initial_moment is not None
-        if guess:
+        if initial_moment is not None:
             g = np.asarray(initial_moment, dtype=float)
             if g.shape != (3,) or not np.isfinite(g).all():
                 raise ValueError(f"initial_moment must be a finite (3,) array, got {g!r}")
             m0[0] = g
-        props, ints = self.rod._kernel_props(self.options)
-        ints[4] = int(guess)
-        status = np.zeros(b, dtype=np.int64)
-        nint = np.zeros(b, dtype=np.int64)
-        curv2 = _kernel.sigma_point_loads(props, ints, th, self.load_model._point_source,
-                                          self._kernel_stations, m0, float(moment_tol),
-                                          status, nint)
-        _raise_failed(status, b)
-        return curv2, m0
+        return self._fused.sigma_points(th_loads, m0, initial_moment is not None,
+                                        moment_tol), m0
+
+    def _linearise_curvature(self, theta: NDArray[np.float64],
+                             initial_moment: NDArray[np.float64] | None):
+        """h (m,), dh/dθ (m, n) and the base moment (3,) at one θ (n,) of a curvature-
+        level point-load model with the least Python around the compiled call (the
+        trackers' EKF step; the same numbers as :meth:`evaluate`)."""
+        m0 = np.empty((1, 3))
+        if initial_moment is not None:
+            m0[0] = initial_moment
+        curv2, dcurv = self._fused.solve(theta.reshape(1, -1), True, m0,
+                                         initial_moment is not None, True)
+        M2 = 2 * self.stations.size
+        return curv2.reshape(M2), dcurv.reshape(M2, -1), m0[0]
+
+    def _sigma_point_curvature(self, theta: NDArray[np.float64],
+                               initial_moment: NDArray[np.float64] | None):
+        """z (B, m) and base moments (B, 3) at sigma points θ (B, n), θ[0] the mean, of a
+        curvature-level point-load model with a known noise (the trackers' UKF step; the
+        same numbers as :meth:`evaluate_sigma_points` with its default accuracy)."""
+        b = theta.shape[0]
+        m0 = np.empty((b, 3))
+        if initial_moment is not None:
+            m0[0] = initial_moment
+        fused = self._fused
+        curv2 = fused.sigma_points(theta, m0, initial_moment is not None,
+                                   SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy)
+        return curv2.reshape(b, -1), m0
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""
@@ -348,3 +358,71 @@ class MeasurementModel:
         if self.level == "wavelength":
             sd = sd * 1e-3  # pm -> nm
         return np.diag(sd ** 2)
+
+
+class _FusedPointLoads:
+    """A point-load model's compiled evaluation with its constant arrays built once
+    (``MeasurementModel._fused``): the rod's packed properties, one flag array per
+    (Jacobian, warm chain, guess) combination (never mutated: a model may be shared by
+    threads), the θ → raw map and the stations as a writable array (numba compiles
+    read-only arrays separately)."""
+
+    __slots__ = ("props", "flags", "src", "n", "stations", "moment_tol_per_accuracy")
+
+    def __init__(self, model: MeasurementModel) -> None:
+        props, ints = model.rod._kernel_props(model.options)
+        self.props = props
+        self.flags = []
+        for code in range(8):
+            f = ints.copy()
+            f[2], f[3], f[4] = (code >> 2) & 1, (code >> 1) & 1, code & 1
+            self.flags.append(f)
+        self.src = model.load_model._point_source
+        self.n = model.load_model.n_params
+        self.stations = model.stations.copy()
+        # tip-moment residual per unit of SIGMA_POINT_ACCURACY (read at each call)
+        sd = 0.0
+        if model.level == "curvature" and model.noise_cov is not None:
+            sd = float(np.sqrt(np.diag(model.noise_cov).min()))
+        self.moment_tol_per_accuracy = _RESIDUAL_PER_CURVATURE * sd * model.rod.EI
+
+    @staticmethod
+    def _c_array(th: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not th.flags.c_contiguous:
+            return np.ascontiguousarray(th)
+        return th if th.flags.writeable else th.copy()
+
+    @staticmethod
+    def _raise(worst: int, status: NDArray[np.int64]) -> None:
+        if worst == _kernel.STATUS_THETA_NONFINITE:
+            raise ValueError("theta must be finite (NaN or inf found)")
+        if worst == _kernel.STATUS_MOMENT_NONFINITE:
+            raise ValueError("initial_moment must be finite")
+        _raise_failed(status, status.size)
+
+    def solve(self, th, jacobian: bool, m0, guess: bool, warm: bool):
+        """(curvature (B, M, 2), its θ-Jacobian (B, M, 2, n) or None); m0 (B, 3) in
+        (with ``guess``) and out; ValueError / ConvergenceError as ``solve_batch``."""
+        th = self._c_array(th)
+        b = th.shape[0]
+        status = np.zeros(b, dtype=np.int64)
+        nint = np.zeros(b, dtype=np.int64)
+        curv2, dcurv, worst = _kernel.evaluate_point_loads(
+            self.props, self.flags[4 * bool(jacobian) + 2 * bool(warm) + bool(guess)], th,
+            self.src, self.n, self.stations, m0, status, nint)
+        if worst:
+            self._raise(worst, status)
+        return curv2, (dcurv if jacobian else None)
+
+    def sigma_points(self, th, m0, guess: bool, moment_tol: float):
+        """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 as solve's."""
+        th = self._c_array(th)
+        b = th.shape[0]
+        status = np.zeros(b, dtype=np.int64)
+        nint = np.zeros(b, dtype=np.int64)
+        curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[int(bool(guess))],
+                                                 th, self.src, self.stations, m0,
+                                                 float(moment_tol), status, nint)
+        if worst:
+            self._raise(worst, status)
+        return curv2

@@ -107,6 +107,12 @@ class _WarmEvaluator:
         self.model = model
         self.base_moment: NDArray[np.float64] | None = None
         self.n_evaluations = 0
+        # a curvature-level point-load MeasurementModel has lean one-call paths for
+        # the EKF's linearisation and the UKF's sigma points (same numbers)
+        fused = getattr(model, "_fused", None) is not None and model.level == "curvature"
+        self._linearise_fast = model._linearise_curvature if fused else None
+        self._sigma_fast = (model._sigma_point_curvature
+                            if fused and model.noise_cov is not None else None)
 
     def __call__(self, theta: NDArray[np.float64], jacobian: bool):
         self.n_evaluations += theta.shape[0]
@@ -120,6 +126,40 @@ class _WarmEvaluator:
             ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=None)
         self.base_moment = np.array(ev.base_moment[0], dtype=float)
         return ev
+
+    def linearise(self, theta: NDArray[np.float64]):
+        """h (m,) and dh/dθ (m, n) at one θ (n,), warm-started as ``__call__``."""
+        fast = self._linearise_fast
+        if fast is None:
+            ev = self(theta[None, :], True)
+            return ev.z[0], ev.jacobian[0]
+        self.n_evaluations += 1
+        m0 = self.base_moment
+        try:
+            z, J, self.base_moment = fast(theta, m0)
+        except ConvergenceError:
+            if m0 is None:
+                raise
+            self.base_moment = None
+            z, J, self.base_moment = fast(theta, None)
+        return z, J
+
+    def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``."""
+        fast = self._sigma_fast
+        if fast is None:
+            return self.sigma_points(theta).z
+        self.n_evaluations += theta.shape[0]
+        m0 = self.base_moment
+        try:
+            z, mom = fast(theta, m0)
+        except ConvergenceError:
+            if m0 is None:
+                raise
+            self.base_moment = None
+            z, mom = fast(theta, None)
+        self.base_moment = mom[0]
+        return z
 
     def sigma_points(self, theta: NDArray[np.float64]):
         """h at the sigma points ``theta`` (row 0 the mean) by the model's
@@ -407,10 +447,9 @@ class EKFTracker(_KalmanTracker):
         if not self._compiled:
             h, H = self._linearise(x_pred, rows)
             return condition(x_pred, P_pred, z, h, H, R), (h, H), None
-        ev = self._eval(x_pred[None, : self.n_params], True)
+        h, J = self._eval.linearise(x_pred[: self.n_params])
         idx = _all_rows(self._row_index, z.size) if rows is None else rows
-        mean, cov, K, C, y, nis, logdet, ok = linear_update(
-            x_pred, P_pred, z, ev.z[0], ev.jacobian[0], idx, R)
+        mean, cov, K, C, y, nis, logdet, ok = linear_update(x_pred, P_pred, z, h, J, idx, R)
         if not ok:
             raise np.linalg.LinAlgError("innovation covariance is not positive definite "
                                         "or the innovation is not finite")
@@ -592,7 +631,7 @@ class UKFTracker(_KalmanTracker):
     def _condition(self, z, rows, R, limit):
         if self._compiled:
             sig = self._sigma_points()
-            Zu = self._eval.sigma_points(sig[self._solved, : self.n_params]).z
+            Zu = self._eval.sigma_rows(sig[self._solved, : self.n_params])
             idx = _all_rows(self._row_index, z.size) if rows is None else rows
             mean, cov, K, C, y, nis, logdet, ok = unscented_update(
                 self._x, self._P, sig, Zu, self._source, idx, z, R, self._kf.Wm,
