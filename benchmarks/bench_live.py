@@ -9,9 +9,10 @@ tuning, the rod-scale process noise). Two measurements per method:
   load happen before, while it answers the header line);
 * paced at ``--rate`` (default 1 kHz, an interrogator's): frame k written at k / rate;
   latency per frame = the time its estimate line is read − the time it was written.
-  Start-up: the first frame's latency (its snapshot fit starts the tracker: 40–70 ms,
-  the later frames queue behind it) and the frames until the queue has drained (the
-  first frame answered within 1 ms). Steady state: median, p99 and maximum over the
+  Start-up: the first frame's latency (its snapshot fit starts the tracker, ~10 ms;
+  ``fbgfilter live`` loads the compiled code before it answers the header line, else
+  40–90 ms more) and the frames until the queue has drained (the first frame answered
+  within 1 ms). Steady state: median, p99 and maximum over the
   frames after the first 0.5 s.
 
 Beside them, the step rate of the same online tracker in this process
@@ -24,6 +25,7 @@ Usage: ``python benchmarks/bench_live.py [--frames 3000] [--runs 3] [--rate 1000
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -63,8 +65,16 @@ def _run(cfg: Path, method: str, lines: list[bytes], rate: float | None):
     arrived: list[float] = []
 
     def read():
-        for _ in proc.stdout:
-            arrived.append(time.perf_counter())
+        # chunks as they come, each line stamped when its chunk arrives (iterating the
+        # unbuffered pipe would read it one byte per system call: ~400 per estimate
+        # line, a cost of this benchmark's process on the same two cores)
+        fd = proc.stdout.fileno()
+        while True:
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                break
+            now = time.perf_counter()
+            arrived.extend([now] * chunk.count(b"\n"))
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()

@@ -10,9 +10,10 @@ Rows:
 * ``fg.track`` with the fixed process, UKF and EKF, axial off (3 parameters) and on
   (4 parameters), frames/s;
 * ``step`` (online, one frame at a time) for the same;
-* the kernel-only bound: the rod evaluations one step needs (EKF: one solve with its
-  Jacobian; UKF: the distinct θ of the 2n + 1 sigma points — 2p + 1 of them — in one
-  ``evaluate_sigma_points`` call, as the tracker), same warm starts; "outside/kernel" is the rest of a ``step`` against it;
+* the kernel-only bound: the compiled call that evaluates the model for one step, alone
+  (EKF: one solve with its Jacobian; UKF: the distinct θ of the 2n + 1 sigma points —
+  2p + 1 of them — in one call, as the tracker makes them: load map, rod solve and rows
+  fused), same warm starts; "outside/kernel" is the rest of a ``step`` against it;
 * the plain filterpy UKF baseline: filterpy's ``UnscentedKalmanFilter`` with the same
   sigma points and process, calling ``MeasurementModel.h`` once per sigma point (the
   "ten-line" UKF of the issue), and the library's UKF as a multiple of it.
@@ -33,6 +34,7 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 import fbgfilter as fg
+import fbgfilter.model
 from fbgfilter.estimators.tracking import make_tracker
 from fbgfilter.scenarios import simulate_scenario
 
@@ -105,19 +107,29 @@ def main() -> None:
             t_step = _median(stepping, runs)
             x = base.mean[T // 2, : model.n_params]
             m0 = model.evaluate(x).base_moment[0]
+            # the compiled call alone (the fused evaluation the trackers make: load map,
+            # rod solve, rows), from the same warm start
+            fused = model._fused
+            m0s = np.empty((1, 3))
             if method == "ekf":
-                t_kernel = _median(lambda: [model.evaluate(x, jacobian=True,
-                                                           initial_moment=m0)
-                                            for _ in range(200)], runs) / 200
+                def kernel():
+                    for _ in range(200):
+                        m0s[0] = m0
+                        fused.solve(x[None, :], True, m0s, True, True)
             else:
                 # the sigma points whose θ moves (the rate directions of a constant-
                 # velocity state do not), solved as the tracker solves them
-                # (evaluate_sigma_points)
                 x_state, P_state = trk._get_state()
-                sig = trk._kf.points_fn.sigma_points(x_state, P_state)[
-                    trk._solved, : model.n_params]
-                t_kernel = _median(lambda: [model.evaluate_sigma_points(
-                    sig, initial_moment=m0) for _ in range(200)], runs) / 200
+                sig = np.ascontiguousarray(trk._kf.points_fn.sigma_points(
+                    x_state, P_state)[trk._solved, : model.n_params])
+                tol = fbgfilter.model.SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
+                m0s = np.empty((sig.shape[0], 3))
+
+                def kernel():
+                    for _ in range(200):
+                        m0s[0] = m0
+                        fused.sigma_points(sig, m0s, True, tol)
+            t_kernel = _median(kernel, runs) / 200
             target = 5000 if method == "ukf" else 8000
             name = f"{method}, axial {'on' if axial else 'off'} ({model.n_params} par)"
             print(f"{name:<22}{T / t_track:>10.0f}{T / t_step:>10.0f}{1 / t_kernel:>11.0f}"

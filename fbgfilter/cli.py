@@ -2034,14 +2034,8 @@ def _run_live(args: argparse.Namespace) -> int:
     if args.columns is not None:
         fmt = live.FrameFormat.from_header(args.columns, n_stations=config.stations.size,
                                            n_cores=config.n_cores)
-    # load the compiled rod solver before the first frame arrives
-    model = ready.model
-    lo, hi = model.load_model.bounds()
-    finite = np.isfinite(lo) & np.isfinite(hi)
-    theta = np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)),
-                     0.01)
-    model.evaluate(np.concatenate([theta, np.zeros(model.n_params - theta.size)]),
-                   jacobian=True)
+    # load the compiled solver, filter and fit before the first frame arrives
+    ready.warm_up()
     if args.connect is not None:
         lines = live.socket_lines(live.connect(args.connect, args.timeout), args.timeout)
     elif args.listen is not None:

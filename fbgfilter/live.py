@@ -35,6 +35,7 @@ intervals, ``nis`` and ``rejected`` (0/1).
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import socket
@@ -152,6 +153,14 @@ class FrameFormat:
     columns: tuple[int, ...]
     separator: str = ","
 
+    @functools.cached_property
+    def _index(self) -> "slice | NDArray[np.int64]":
+        """``columns`` as an index array (a slice where they are consecutive)."""
+        c = np.asarray(self.columns, dtype=np.int64)
+        if c.size and np.array_equal(c, np.arange(c[0], c[0] + c.size)):
+            return slice(int(c[0]), int(c[0]) + c.size)
+        return c
+
     @classmethod
     def from_header(cls, header: str | Sequence[str], *, n_stations: int,
                     n_cores: int | None = None) -> "FrameFormat":
@@ -230,8 +239,9 @@ class FrameFormat:
             t = float(values[self.time_column])
             if not math.isfinite(t):
                 raise FrameError("time is not finite")
-            z = values[list(self.columns)]
-            if np.isinf(z).any():
+            z = values[self._index]
+            # one sum finds NaN or inf; NaN (a missing value) is allowed, inf is not
+            if not math.isfinite(float(z.sum())) and np.isinf(z).any():
                 raise FrameError("infinite value (use an empty cell for a missing grating)")
             return t, z
         try:
@@ -383,6 +393,41 @@ class LiveEstimator:
         self._rejected: list[bool] = []
         self._restarted: list[bool] = []
 
+    def warm_up(self) -> None:
+        """Load what the first frames call before they arrive.
+
+        In a fresh process the first frame otherwise costs 40–90 ms more than its
+        snapshot fit (the compiled rod solver, filter algebra and fit routines load from
+        numba's cache on their first call), and the frames behind it queue. A throwaway
+        estimator with the same sensor, method, loads and process (no warm-up tuning)
+        estimates three synthetic frames of a load at 60 % of the rod; this estimator's
+        state is untouched. Best effort: a failure there only leaves the first frame
+        slower."""
+        from .rod import ConvergenceError
+
+        loads: Any = "auto" if self.hypotheses is not None else self.model.load_model
+        process = self.process_model if self.process_model is not None else self.process_kind
+        try:
+            clone = LiveEstimator(self.sensor, self.method, loads=loads, process=process,
+                                  timescale=self.timescale, lag=self.lag,
+                                  hypotheses=self.hypotheses, **self.tracker_kwargs)
+            model = self.model
+            lm = model.load_model
+            L, EI = lm.length, model.rod.EI
+            theta = np.zeros(model.n_params)
+            f = 0.5 * EI / L ** 2  # a curvature of about 0.3 / L at the base
+            for i, b in enumerate(lm.point_blocks):
+                theta[b.location] = L * (0.3 + 0.6 * (i + 1) / (lm.n_point + 1))
+                theta[b.force] = (f, 0.3 * f)
+            for b in lm.dist_blocks:
+                theta[b.location], theta[b.width] = 0.5 * L, 0.25 * L
+                theta[b.force] = (f, 0.3 * f)
+            z = model.h(theta)
+            for k in range(3):
+                clone.step(1e-3 * k, z)
+        except (ValueError, ConvergenceError, np.linalg.LinAlgError):
+            pass
+
     @property
     def level(self) -> str:
         """The sensor's measurement level, "curvature" or "wavelength"."""
@@ -522,7 +567,9 @@ class LiveEstimator:
             return self._record([self.tracker.step(tk, zk) for tk, zk in held],
                                 [int(np.count_nonzero(~np.isnan(zk))) for _, zk in held])
         self._last_t = t
-        return self._record([self.tracker.step(t, z)], [int(np.count_nonzero(~np.isnan(z)))])
+        # one sum: every row present (the common case), else count the NaN rows
+        rows = z.size if math.isfinite(float(z.sum())) else int(np.count_nonzero(z == z))
+        return self._record([self.tracker.step(t, z)], [rows])
 
 
 # The calls into the estimators, each in one place: the switch to the Sensor forms of

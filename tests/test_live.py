@@ -153,6 +153,22 @@ def test_stream_reports_bad_lines_and_matches_offline(sim, sensor):
     np.testing.assert_allclose(rows[:, columns.index("p0.s_std")], ref.std[:, 0], rtol=1e-13)
 
 
+@pytest.mark.parametrize("method,loads", [("ekf", None), ("ukf", None), ("ekf", "auto")])
+def test_warm_up_leaves_the_estimator_as_it_was(sim, sensor, method, loads):
+    """warm_up (run by `fbgfilter live` before the first frame) estimates synthetic
+    frames with a throwaway copy: the estimator still has no tracker and no record, and
+    its estimates are those of an estimator that was not warmed."""
+    kw = {"loads": sim.load_model if loads is None else loads, "timescale": 0.3}
+    est = live.LiveEstimator(sensor, method, **kw)
+    est.warm_up()
+    assert est.tracker is None and est.fit is None and est.rejected_frames == 0
+    cold = live.LiveEstimator(sensor, method, **kw)
+    for t, z in zip(sim.times[:25], sim.measurements[:25]):
+        for a, b in zip(est.step(t, z), cold.step(t, z)):
+            np.testing.assert_array_equal(a.mean, b.mean)
+            np.testing.assert_array_equal(a.cov, b.cov)
+
+
 def test_warmup_holds_frames_then_matches_offline(sim, sensor):
     est = live.LiveEstimator(sensor, "ukf", loads=sim.load_model, warmup=20)
     counts = [len(est.step(t, z)) for t, z in zip(sim.times, sim.measurements)]

@@ -10,6 +10,7 @@ for :func:`write_estimates` and the live stream of :mod:`fbgfilter.live`. The fo
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from os import PathLike
 from pathlib import Path
@@ -129,6 +130,13 @@ def _clipped(v: float, lower: float, upper: float) -> float:
     return v if v != v else min(max(v, lower), upper)  # NaN stays NaN (as np.clip)
 
 
+@functools.lru_cache(maxsize=64)
+def _row_blocks(load_model: LoadModel) -> tuple[tuple[int, int, int], ...]:
+    """Per load: the θ indices (fx, fy, location) an estimate row reads."""
+    return tuple((int(b.force[0]), int(b.force[1]), int(b.location))
+                 for b in load_model.blocks)
+
+
 def estimate_row(time: float, mean: NDArray[np.float64], cov: NDArray[np.float64],
                  nis: float, rejected: bool, load_model: LoadModel,
                  n_loads: int | None = None,
@@ -154,29 +162,27 @@ def estimate_row(time: float, mean: NDArray[np.float64], cov: NDArray[np.float64
     list of float
         In the columns of :func:`estimate_columns`; ``rejected`` as 0.0 / 1.0.
     """
-    mu = np.asarray(mean, dtype=float)
-    P = np.asarray(cov, dtype=float)
-    std = np.sqrt(np.maximum(np.diagonal(P), 0.0)).tolist()
-    m = mu.tolist()
+    m = np.asarray(mean, dtype=float).tolist()
+    P = np.asarray(cov, dtype=float).tolist()  # nested lists: scalar access is cheap
+    # np.sqrt(np.maximum(diag, 0)): a negative variance 0, NaN stays NaN
+    std = [math.sqrt(d) if d > 0.0 else (d if d != d else 0.0)
+           for d in (P[i][i] for i in range(len(m)))]
     row = [float(time)]
     for v, sd in zip(m, std):
         row += [v, sd]
-    lm = load_model
-    L = float(lm.length)
-    for b in lm.blocks:
-        i, j = (int(k) for k in b.force)
+    L = float(load_model.length)
+    for i, j, k in _row_blocks(load_model):
         fx, fy = m[i], m[j]
         norm = math.sqrt(fx * fx + fy * fy)
         if norm > 0:
             ux, uy = fx / norm, fy / norm
-            pij = P[i, j] if P[i, j] == P[i, j] else 0.0
-            pii = P[i, i] if P[i, i] == P[i, i] else 0.0
-            pjj = P[j, j] if P[j, j] == P[j, j] else 0.0
+            pij = P[i][j] if P[i][j] == P[i][j] else 0.0
+            pii = P[i][i] if P[i][i] == P[i][i] else 0.0
+            pjj = P[j][j] if P[j][j] == P[j][j] else 0.0
             var = ux * (pii * ux + pij * uy) + uy * (pij * ux + pjj * uy)
         else:  # no force (or an absent load, NaN): no direction, as estimate_rows
             var = 0.0
         msd = math.sqrt(max(var, 0.0))
-        k = int(b.location)
         loc, lsd = m[k], std[k]
         row += [norm, _clipped(norm - Z95 * msd, 0.0, math.inf),
                 _clipped(norm + Z95 * msd, 0.0, math.inf),
