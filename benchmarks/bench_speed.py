@@ -13,7 +13,8 @@ Rows:
 * the kernel-only bound: the compiled call that evaluates the model for one step, alone
   (EKF: one solve with its Jacobian; UKF: the distinct θ of the 2n + 1 sigma points —
   2p + 1 of them — in one call, as the tracker makes them: load map, rod solve and rows
-  fused), same warm starts; "outside/kernel" is the rest of a ``step`` against it;
+  fused), same warm starts (the previous base moment and shooting Jacobian);
+  "outside/kernel" is the rest of a ``step`` against it;
 * the plain filterpy UKF baseline: filterpy's ``UnscentedKalmanFilter`` with the same
   sigma points and process, calling ``MeasurementModel.h`` once per sigma point (the
   "ten-line" UKF of the issue), and the library's UKF as a multiple of it.
@@ -111,11 +112,14 @@ def main() -> None:
             # rod solve, rows), from the same warm start
             fused = model._fused
             m0s = np.empty((1, 3))
+            a0 = trk._eval._shooting.copy()  # the shooting Jacobian the tracker passes
+            a = a0.copy()
             if method == "ekf":
                 def kernel():
                     for _ in range(200):
                         m0s[0] = m0
-                        fused.solve(x[None, :], True, m0s, True, True)
+                        a[...] = a0
+                        fused.solve(x[None, :], True, m0s, True, True, a, True)
             else:
                 # the sigma points whose θ moves (the rate directions of a constant-
                 # velocity state do not), solved as the tracker solves them
@@ -128,7 +132,8 @@ def main() -> None:
                 def kernel():
                     for _ in range(200):
                         m0s[0] = m0
-                        fused.sigma_points(sig, m0s, True, tol)
+                        a[...] = a0
+                        fused.sigma_points(sig, m0s, True, tol, a, True)
             t_kernel = _median(kernel, runs) / 200
             target = 5000 if method == "ukf" else 8000
             name = f"{method}, axial {'on' if axial else 'off'} ({model.n_params} par)"

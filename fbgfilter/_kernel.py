@@ -799,6 +799,19 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
     m0 (B, 3): base moments out (in with ``guess``). Outputs have a leading B axis;
     st_u (B, M, 3) is the body-frame curvature at the stations.
     """
+    a_first = np.empty((3, 3))
+    _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
+                 nint, a_first, ints[0] != ints[0])
+
+
+@njit(cache=True)
+def _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
+                 nint, a_first, have_first):
+    """solve_batch with the first set's shooting Jacobian dm(L+)/dm0 in and out:
+    with ``have_first`` (and a trusted guess, ints[4]) a_first (3, 3) is the first
+    Newton matrix of set 0 (e.g. the previous frame's: no coarse-grid matrix, and
+    Newton from a near-exact matrix converges in fewer integrations); on return it is
+    set 0's matrix at its solution (exact when the Jacobian was computed)."""
     L = props[0]
     k1 = props[1]
     k2 = props[2]
@@ -817,7 +830,10 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
     m = stations.shape[0]
     for b in range(pf.shape[0]):
         have = False
-        if warm and b > 0 and status[0] == STATUS_OK:
+        if b == 0 and have_first and trust:
+            a[:, :] = a_first
+            have = True
+        elif warm and b > 0 and status[0] == STATUS_OK:
             for c in range(3):
                 m0[b, c] = m0[0, c]
             a[:, :] = a0
@@ -838,6 +854,7 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
         nint[b] = ni
         if b == 0:
             a0[:, :] = a
+            a_first[:, :] = a
         for k in range(m):
             for c in range(3):
                 o = 3 + 3 * c
@@ -870,6 +887,15 @@ def _mirror_of(theta, b):
 @njit(cache=True)
 def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
                       st_n, status, nint):
+    """See _solve_sigma_batch (without a first Newton matrix)."""
+    a_first = np.empty((3, 3))
+    _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
+                       st_n, status, nint, a_first, ints[0] != ints[0])
+
+
+@njit(cache=True)
+def _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
+                       st_n, status, nint, a_first, have_first):
     """Solve the sigma points of an unscented transform: set 0 is the mean.
 
     Set 0 is solved as :func:`solve_batch` solves a set (from m0[0] when ints[4],
@@ -911,6 +937,9 @@ def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_
         if b == 0:
             if not trust:
                 initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
+            elif have_first:
+                a[:, :] = a_first
+                have = True
         elif status[0] == STATUS_OK:
             j = _mirror_of(theta, b)
             if j == 0:
@@ -946,6 +975,7 @@ def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_
         nint[b] = ni
         if b == 0:
             a0[:, :] = a
+            a_first[:, :] = a
         for k in range(m):
             for c in range(3):
                 o = 3 + 3 * c
@@ -1013,11 +1043,13 @@ def _worst(status):
 
 
 @njit(cache=True)
-def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint):
+def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint,
+                         a_first, have_first):
     """Curvature (u1, u2) at the stations for θ (B, ·) of a point-load model.
 
-    props, ints, m0, status, nint as for solve_batch (ints[2] selects the Jacobian).
-    Returns curv (B, M, 2), dcurv and the first failing status (STATUS_OK when every
+    props, ints, m0, status, nint as for solve_batch (ints[2] selects the Jacobian);
+    a_first, have_first as for _solve_batch. Returns curv (B, M, 2), dcurv and the
+    first failing status (STATUS_OK when every
     set converged; STATUS_THETA_NONFINITE / STATUS_MOMENT_NONFINITE for non-finite
     input, nothing solved). With the Jacobian, dcurv (B, M, 2, n_theta) = d(u1, u2) / dθ
     (columns of θ not referenced by src are zero); else an empty (B, M, 2, 0).
@@ -1036,8 +1068,8 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
     st_u = np.empty((nb, m, 3))
     st_n = np.empty((nb, m, 3))
     st_du = np.empty((nb, m, 3, npar if want_jac else 1))
-    solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
-                nint)
+    _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
+                 nint, a_first, have_first)
     curv = np.empty((nb, m, 2))
     for b in range(nb):
         for k in range(m):
@@ -1062,10 +1094,11 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
 
 
 @njit(cache=True)
-def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, nint):
+def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, nint,
+                      a_first, have_first):
     """solve_sigma_batch for the sigma points θ (B, n) of a point-load model (set 0 the
-    mean; θ holds the load parameters only). Returns curv (B, M, 2) and the first
-    failing status (as evaluate_point_loads)."""
+    mean; θ holds the load parameters only; a_first, have_first as for _solve_batch).
+    Returns curv (B, M, 2) and the first failing status (as evaluate_point_loads)."""
     nb = theta.shape[0]
     m = stations.shape[0]
     bad = _inputs_finite(theta, m0[:1], ints[4] != 0)
@@ -1077,8 +1110,8 @@ def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, ni
     st_y = np.empty((nb, m, 15))
     st_u = np.empty((nb, m, 3))
     st_n = np.empty((nb, m, 3))
-    solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
-                      st_n, status, nint)
+    _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
+                       st_n, status, nint, a_first, have_first)
     curv = np.empty((nb, m, 2))
     for b in range(nb):
         for k in range(m):

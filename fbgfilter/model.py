@@ -311,31 +311,42 @@ class MeasurementModel:
                                         moment_tol), m0
 
     def _linearise_curvature(self, theta: NDArray[np.float64],
-                             initial_moment: NDArray[np.float64] | None):
+                             initial_moment: NDArray[np.float64] | None,
+                             shooting: NDArray[np.float64] | None = None):
         """h (m,), dh/dθ (m, n) and the base moment (3,) at one θ (n,) of a curvature-
         level point-load model with the least Python around the compiled call (the
-        trackers' EKF step; the same numbers as :meth:`evaluate`)."""
+        trackers' EKF step; the values of :meth:`evaluate` to the shooting tolerance).
+        ``shooting`` (3, 3), with ``initial_moment``: the shooting Jacobian of a nearby
+        solve as the first Newton matrix, overwritten with this solve's; returned
+        fourth (a new array without one)."""
         m0 = np.empty((1, 3))
-        if initial_moment is not None:
+        guess = initial_moment is not None
+        if guess:
             m0[0] = initial_moment
-        curv2, dcurv = self._fused.solve(theta.reshape(1, -1), True, m0,
-                                         initial_moment is not None, True)
+        a = shooting if guess and shooting is not None else np.empty((3, 3))
+        curv2, dcurv = self._fused.solve(theta.reshape(1, -1), True, m0, guess, True, a,
+                                         guess and shooting is not None)
         M2 = 2 * self.stations.size
-        return curv2.reshape(M2), dcurv.reshape(M2, -1), m0[0]
+        return curv2.reshape(M2), dcurv.reshape(M2, -1), m0[0], a
 
     def _sigma_point_curvature(self, theta: NDArray[np.float64],
-                               initial_moment: NDArray[np.float64] | None):
+                               initial_moment: NDArray[np.float64] | None,
+                               shooting: NDArray[np.float64] | None = None):
         """z (B, m) and base moments (B, 3) at sigma points θ (B, n), θ[0] the mean, of a
         curvature-level point-load model with a known noise (the trackers' UKF step; the
-        same numbers as :meth:`evaluate_sigma_points` with its default accuracy)."""
+        values of :meth:`evaluate_sigma_points` with its default accuracy); ``shooting``
+        as :meth:`_linearise_curvature`'s, for the mean."""
         b = theta.shape[0]
         m0 = np.empty((b, 3))
-        if initial_moment is not None:
+        guess = initial_moment is not None
+        if guess:
             m0[0] = initial_moment
         fused = self._fused
-        curv2 = fused.sigma_points(theta, m0, initial_moment is not None,
-                                   SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy)
-        return curv2.reshape(b, -1), m0
+        a = shooting if guess and shooting is not None else np.empty((3, 3))
+        curv2 = fused.sigma_points(theta, m0, guess,
+                                   SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy,
+                                   a, guess and shooting is not None)
+        return curv2.reshape(b, -1), m0, a
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""
@@ -400,29 +411,39 @@ class _FusedPointLoads:
             raise ValueError("initial_moment must be finite")
         _raise_failed(status, status.size)
 
-    def solve(self, th, jacobian: bool, m0, guess: bool, warm: bool):
+    def solve(self, th, jacobian: bool, m0, guess: bool, warm: bool, shooting=None,
+              have_shooting: bool = False):
         """(curvature (B, M, 2), its θ-Jacobian (B, M, 2, n) or None); m0 (B, 3) in
-        (with ``guess``) and out; ValueError / ConvergenceError as ``solve_batch``."""
+        (with ``guess``) and out; ``shooting`` (3, 3), optional: the first set's Newton
+        matrix dm(L+)/dm0 in (with ``guess`` and ``have_shooting``; e.g. the previous
+        frame's), its matrix at the solution out. ValueError / ConvergenceError as
+        ``solve_batch``."""
         th = self._c_array(th)
         b = th.shape[0]
         status = np.zeros(b, dtype=np.int64)
         nint = np.zeros(b, dtype=np.int64)
+        have = shooting is not None and have_shooting
+        a = shooting if shooting is not None else np.empty((3, 3))
         curv2, dcurv, worst = _kernel.evaluate_point_loads(
             self.props, self.flags[4 * bool(jacobian) + 2 * bool(warm) + bool(guess)], th,
-            self.src, self.n, self.stations, m0, status, nint)
+            self.src, self.n, self.stations, m0, status, nint, a, have)
         if worst:
             self._raise(worst, status)
         return curv2, (dcurv if jacobian else None)
 
-    def sigma_points(self, th, m0, guess: bool, moment_tol: float):
-        """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 as solve's."""
+    def sigma_points(self, th, m0, guess: bool, moment_tol: float, shooting=None,
+                     have_shooting: bool = False):
+        """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 and
+        ``shooting`` (the mean's Newton matrix) as solve's."""
         th = self._c_array(th)
         b = th.shape[0]
         status = np.zeros(b, dtype=np.int64)
         nint = np.zeros(b, dtype=np.int64)
+        have = shooting is not None and have_shooting
+        a = shooting if shooting is not None else np.empty((3, 3))
         curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[int(bool(guess))],
                                                  th, self.src, self.stations, m0,
-                                                 float(moment_tol), status, nint)
+                                                 float(moment_tol), status, nint, a, have)
         if worst:
             self._raise(worst, status)
         return curv2

@@ -16,6 +16,8 @@ against the reference it replaces.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -25,6 +27,7 @@ from fbgfilter.estimators.gaussian import condition
 from fbgfilter.estimators.kalman import EKFTracker, UKFTracker
 from fbgfilter.estimators.tracking import make_tracker
 from fbgfilter.process import ProcessModel
+from fbgfilter.rod import SolverOptions
 from fbgfilter.scenarios import simulate_scenario
 
 try:  # tests/ importable as a (namespace) package
@@ -179,7 +182,11 @@ def test_compiled_algebra_equals_filterpy_on_a_faulty_recording(method, monkeypa
     # and agree to rounding (with the default accuracy they agree to ~1e-8 of scale)
     monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
     rec, Z = _faulty_recording()
-    model = rec.sensor.model("point:1")
+    # shooting to 1e-12: filterpy's and the compiled sigma points differ in rounding,
+    # and Newton from the previous frame's shooting Jacobian can then stop one
+    # iteration apart, which at the default 1e-9 leaves differences of that size
+    model = dataclasses.replace(rec.sensor.model("point:1"),
+                                options=SolverOptions(tol=1e-12))
     proc = ProcessModel("constant_velocity", np.array([3e-3, 9e-3, 9e-3]))
     x0 = np.r_[rec.truth[0, :3], 0.0, 0.0, 0.0]
     P0 = np.diag([1e-5, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])

@@ -38,6 +38,7 @@ from filterpy.kalman import (ExtendedKalmanFilter, MerweScaledSigmaPoints,
 from numpy.typing import ArrayLike, NDArray
 
 from ..estimate import EstimateSeries
+from ..model import ModelEvaluation
 from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
@@ -101,20 +102,30 @@ class _WarmEvaluator:
     (sigma points) the solver's warm chain starts every later set from the first set's
     solution and shooting Jacobian, which is cheaper than a given moment per set (that
     recomputes the shooting Jacobian per set).
+
+    A curvature-level point-load :class:`~fbgfilter.MeasurementModel` has lean one-call
+    paths (``_linearise_curvature``, ``_sigma_point_curvature``): one θ with its
+    Jacobian, and sigma points, go through them whichever method asks (so the compiled
+    and the filterpy algebra see the same rod), also warm-started from the previous
+    solve's shooting Jacobian dm(L+)/dm0 as the first Newton matrix (no coarse-grid
+    matrix: one rod integration fewer per frame).
     """
 
     def __init__(self, model: Any) -> None:
         self.model = model
         self.base_moment: NDArray[np.float64] | None = None
         self.n_evaluations = 0
-        # a curvature-level point-load MeasurementModel has lean one-call paths for
-        # the EKF's linearisation and the UKF's sigma points (same numbers)
         fused = getattr(model, "_fused", None) is not None and model.level == "curvature"
         self._linearise_fast = model._linearise_curvature if fused else None
         self._sigma_fast = (model._sigma_point_curvature
                             if fused and model.noise_cov is not None else None)
+        # the lean paths' shooting Jacobian of the last solve (None: none)
+        self._shooting: NDArray[np.float64] | None = None
 
     def __call__(self, theta: NDArray[np.float64], jacobian: bool):
+        if jacobian and theta.shape[0] == 1 and self._linearise_fast is not None:
+            z, J = self.linearise(theta[0])
+            return ModelEvaluation(z[None, :], J[None, :, :], self.base_moment[None, :])
         self.n_evaluations += theta.shape[0]
         m0 = self.base_moment
         try:
@@ -136,12 +147,12 @@ class _WarmEvaluator:
         self.n_evaluations += 1
         m0 = self.base_moment
         try:
-            z, J, self.base_moment = fast(theta, m0)
+            z, J, self.base_moment, self._shooting = fast(theta, m0, self._shooting)
         except ConvergenceError:
             if m0 is None:
                 raise
-            self.base_moment = None
-            z, J, self.base_moment = fast(theta, None)
+            self.base_moment = self._shooting = None
+            z, J, self.base_moment, self._shooting = fast(theta, None)
         return z, J
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -152,12 +163,12 @@ class _WarmEvaluator:
         self.n_evaluations += theta.shape[0]
         m0 = self.base_moment
         try:
-            z, mom = fast(theta, m0)
+            z, mom, self._shooting = fast(theta, m0, self._shooting)
         except ConvergenceError:
             if m0 is None:
                 raise
-            self.base_moment = None
-            z, mom = fast(theta, None)
+            self.base_moment = self._shooting = None
+            z, mom, self._shooting = fast(theta, None)
         self.base_moment = mom[0]
         return z
 
@@ -167,6 +178,9 @@ class _WarmEvaluator:
         again, mirrored points from the reflected base moment, the points after the mean
         to the accuracy the curvature noise needs: tests/test_sigma_points.py), else by
         ``evaluate``; warm-started from the previous call's base moment as ``__call__``."""
+        if self._sigma_fast is not None:
+            z = self.sigma_rows(theta)
+            return ModelEvaluation(z, None, self.base_moment[None, :])
         fn = getattr(self.model, "evaluate_sigma_points", None)
         if fn is None:
             return self(theta, False)
@@ -183,7 +197,7 @@ class _WarmEvaluator:
         return ev
 
     def reset(self) -> None:
-        self.base_moment = None
+        self.base_moment = self._shooting = None
 
 
 class _KalmanTracker(SequentialTracker):
