@@ -275,6 +275,19 @@ class MeasurementModel:
             return None
         return _FusedPointLoads(self)
 
+    @property
+    def _lean_linearise(self):
+        """``_linearise_curvature`` where this model has it (a curvature-level point-load
+        model), else None: the trackers' lean path (``_WarmEvaluator``)."""
+        return self._linearise_curvature if (self._fused is not None
+                                             and self.level == "curvature") else None
+
+    @property
+    def _lean_sigma_points(self):
+        """``_sigma_point_curvature`` where this model has it, else None."""
+        return self._sigma_point_curvature if (self._fused is not None
+                                               and self.level == "curvature") else None
+
     def _solve_point_loads(self, th: NDArray[np.float64], jacobian: bool,
                            initial_moment: ArrayLike | None):
         """Curvature (B, M, 2), its θ-Jacobian (B, M, 2, n_loads) or None and the base
@@ -331,21 +344,26 @@ class MeasurementModel:
 
     def _sigma_point_curvature(self, theta: NDArray[np.float64],
                                initial_moment: NDArray[np.float64] | None,
-                               shooting: NDArray[np.float64] | None = None):
-        """z (B, m) and base moments (B, 3) at sigma points θ (B, n), θ[0] the mean, of a
-        curvature-level point-load model with a known noise (the trackers' UKF step; the
-        values of :meth:`evaluate_sigma_points` with its default accuracy); ``shooting``
-        as :meth:`_linearise_curvature`'s, for the mean."""
+                               shooting: NDArray[np.float64] | None = None,
+                               curvature_tol: float | None = None):
+        """z (B, m), base moments (B, 3) and the mean's shooting Jacobian at sigma points
+        θ (B, n), θ[0] the mean, of a curvature-level point-load model (the trackers' UKF
+        step; the values of :meth:`evaluate_sigma_points` with ``curvature_tol``, by
+        default its default accuracy); ``shooting`` as :meth:`_linearise_curvature`'s,
+        for the mean."""
         b = theta.shape[0]
         m0 = np.empty((b, 3))
         guess = initial_moment is not None
         if guess:
             m0[0] = initial_moment
         fused = self._fused
+        if curvature_tol is None:
+            moment_tol = SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
+        else:
+            moment_tol = _RESIDUAL_PER_CURVATURE * curvature_tol * self.rod.EI
         a = shooting if guess and shooting is not None else np.empty((3, 3))
-        curv2 = fused.sigma_points(theta, m0, guess,
-                                   SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy,
-                                   a, guess and shooting is not None)
+        curv2 = fused.sigma_points(theta, m0, guess, moment_tol, a,
+                                   guess and shooting is not None)
         return curv2.reshape(b, -1), m0, a
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:

@@ -212,9 +212,12 @@ def test_compiled_algebra_equals_filterpy_on_a_faulty_recording(method, monkeypa
 
 
 @pytest.mark.parametrize("method", ["ekf", "ukf"])
-def test_compiled_algebra_equals_filterpy_at_wavelength_level(method):
+def test_compiled_algebra_equals_filterpy_at_wavelength_level(method, monkeypatch):
+    monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
     rec, Z = _faulty_recording(level="wavelength")
-    model = rec.sensor.model("point:1")
+    # every point and the shooting to 1e-12, as on the curvature-level recording
+    model = dataclasses.replace(rec.sensor.model("point:1"),
+                                options=SolverOptions(tol=1e-12))
     proc = ProcessModel("random_walk", np.array([3e-3, 9e-3, 9e-3, 1e-2]))  # with dT
     x0, P0 = np.r_[rec.truth[0, :3], 0.0], np.diag([1e-5, 1e-4, 1e-4, 1.0])
     a, b = (make_tracker(method, model=model, process=proc, prior_mean=x0, prior_cov=P0,

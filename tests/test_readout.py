@@ -70,25 +70,68 @@ def test_reduced_statistics_equal_the_full_ones():
     assert reduce_measurement(ro, ro.offset[one], one, R[np.ix_(one, one)]) is None
 
 
+def test_whitened_full_frame_gives_the_full_statistics():
+    """A full frame reduced and whitened (T ŵ with identity noise and the model T w):
+    the posterior, NIS (+ χ²⊥) and log|S| (+ log|R|) of the full update (a random
+    prior, a dense R so that the complement basis is not trivially diagonal)."""
+    from fbgfilter.estimators.readout import Reducer
+    rng = np.random.default_rng(4)
+    sensor = fg.Sensor(fg.Rod(0.2, 1e-3, 60e9), fiber=fg.MulticoreFiber(
+        np.linspace(0.01, 0.19, 5)), noise_pm=1.0)
+    model = sensor.model("point:1")
+    ro = linear_readout(model)
+    A = rng.normal(size=(20, 20))
+    R = model.noise_cov + 1e-8 * (A @ A.T) / 20
+    red = Reducer(ro, R)
+    G = rng.normal(size=(ro.matrix.shape[1], 3))
+    P = np.cov(rng.normal(size=(3, 10)))
+    z = ro.offset + 1e-3 * rng.normal(size=20)
+    H = ro.matrix @ G
+    S = H @ P @ H.T + R
+    y = z - ro.offset
+    assert red.whitened(z, np.arange(20), R) is None  # not a full frame
+    w, eye, chi2_perp, logdet_R = red.whitened(z, None, R)
+    np.testing.assert_array_equal(eye, np.eye(G.shape[0]))
+    Gw = red.whitening @ G
+    Sw = Gw @ P @ Gw.T + eye
+    np.testing.assert_allclose(y @ np.linalg.solve(S, y),
+                               w @ np.linalg.solve(Sw, w) + chi2_perp, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.slogdet(S)[1],
+                               np.linalg.slogdet(Sw)[1] + logdet_R, rtol=1e-9)
+    K, Kw = P @ H.T @ np.linalg.inv(S), P @ Gw.T @ np.linalg.inv(Sw)
+    np.testing.assert_allclose(K @ y, Kw @ w, rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(K @ H @ P, Kw @ Gw @ P, rtol=1e-8, atol=1e-18)
+    # χ²⊥ against its definition, the residual of the generalised least squares
+    full = reduce_measurement(ro, z, None, R)
+    assert chi2_perp == pytest.approx(full.chi2_perp, rel=1e-9)
+
+
 @pytest.mark.parametrize("method", ["ekf", "ukf", "ekf-rts", "iekf"])
 def test_reduced_track_equals_the_full_track(recording, method, monkeypatch):
     rec, data = recording
+    import dataclasses
     import warnings
+
+    from fbgfilter.rod import SolverOptions
     # every sigma point solved to the solver's tolerance on both paths (the reduced UKF
     # solves the points after the mean to 1e-3 of the curvature-space σ by default, which
     # moves its track by up to 6e-4 σ from the full one; tests/test_sigma_points.py)
     monkeypatch.setattr("fbgfilter.model.SIGMA_POINT_ACCURACY", 0.0)
+    # shooting to 1e-12: the two paths solve the rod from different warm starts (the
+    # reduced one also from the last solve's shooting Jacobian), so at the default 1e-9
+    # Newton can stop one iteration apart, which moves the tracks by ~2e-6 σ
+    sensor = dataclasses.replace(rec.sensor, options=SolverOptions(tol=1e-12))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         # one tuned process for both (a well-conditioned S: with the broad rod-scale
         # process the full update's 80 × 80 S has a condition number ~1e10 and its own
         # rounding, not the reduction, sets the agreement)
-        tuned = track(rec.sensor, rec.times, data, loads="point:1", method="ekf").process
+        tuned = track(sensor, rec.times, data, loads="point:1", method="ekf").process
         kw = dict(loads="point:1", method=method, process=tuned)
-        fast = track(rec.sensor, rec.times, data, **kw)
+        fast = track(sensor, rec.times, data, **kw)
         monkeypatch.setattr(EKFTracker, "reduce_readout", False)
         monkeypatch.setattr(UKFTracker, "reduce_readout", False)
-        full = track(rec.sensor, rec.times, data, **kw)
+        full = track(sensor, rec.times, data, **kw)
     np.testing.assert_array_equal(fast.rejected, full.rejected)
     # the EKF agrees to rounding on every frame. The UKF's first frames after the
     # snapshot start have a broad prediction (rates unknown): its S, 80 × 80 or 41 × 41,

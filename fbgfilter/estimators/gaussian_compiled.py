@@ -34,7 +34,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["force_significant", "linear_update", "merwe_sigma_points", "predict_linear",
-           "symmetric_positive_definite", "unscented_update"]
+           "symmetric_positive_definite", "unscented_update", "whitened_frame",
+           "whitened_readout"]
 
 
 @njit(cache=True)
@@ -644,3 +645,53 @@ def force_significant(x, P, fi, snr):
         for b in range(k):
             var += ga * P[fi[a], fi[b]] * (x[fi[b]] / norm)
     return norm * norm >= snr * snr * var
+
+
+@njit(cache=True)
+def whitened_readout(T, z, J, temperature, dT):
+    """T w and T dw/dθ of the curvature-space model w(θ) = (z[, dT]) of a wavelength
+    frame (the EKF's whitened reduced update): z (m,) and J (m, p) are the curvature
+    rows and their Jacobian in the load parameters; with ``temperature`` w has m + 1
+    rows (dT last) and θ p + 1 columns (dw/d dT the last unit vector). T (q, q) is upper
+    triangular (q = m [+ 1])."""
+    q = T.shape[0]
+    m, p = J.shape
+    n = p + 1 if temperature else p
+    tz = np.empty(q)
+    tJ = np.zeros((q, n))
+    for i in range(q):
+        s = 0.0
+        for j in range(i, m):
+            s += T[i, j] * z[j]
+        if temperature:
+            s += T[i, m] * dT
+            tJ[i, p] = T[i, m]
+        tz[i] = s
+        for c in range(p):
+            s = 0.0
+            for j in range(i, m):
+                s += T[i, j] * J[j, c]
+            tJ[i, c] = s
+    return tz, tJ
+
+
+@njit(cache=True)
+def whitened_frame(stacked, z, offset, q):
+    """(the first q rows of stacked @ (z − offset), the squared norm of the others): the
+    whitened reduced measurement T ŵ and χ²⊥ of a full wavelength frame in one call
+    (:meth:`~fbgfilter.estimators.readout.Reducer.whitened`)."""
+    m = z.size
+    d = np.empty(m)
+    for j in range(m):
+        d[j] = z[j] - offset[j]
+    w = np.empty(q)
+    chi2 = 0.0
+    for i in range(stacked.shape[0]):
+        s = 0.0
+        for j in range(m):
+            s += stacked[i, j] * d[j]
+        if i < q:
+            w[i] = s
+        else:
+            chi2 += s * s
+    return w, chi2

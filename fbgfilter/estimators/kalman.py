@@ -43,7 +43,7 @@ from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
 from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linear,
-                                unscented_update)
+                                unscented_update, whitened_readout)
 from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
                          SequentialTracker, guard_covariance)
@@ -103,8 +103,9 @@ class _WarmEvaluator:
     solution and shooting Jacobian, which is cheaper than a given moment per set (that
     recomputes the shooting Jacobian per set).
 
-    A curvature-level point-load :class:`~fbgfilter.MeasurementModel` has lean one-call
-    paths (``_linearise_curvature``, ``_sigma_point_curvature``): one θ with its
+    A curvature-level point-load :class:`~fbgfilter.MeasurementModel` (and the
+    curvature-space model of a wavelength-level one, ``ReadoutModel``) has lean one-call
+    paths (``_lean_linearise``, ``_lean_sigma_points``): one θ with its
     Jacobian, and sigma points, go through them whichever method asks (so the compiled
     and the filterpy algebra see the same rod), also warm-started from the previous
     solve's shooting Jacobian dm(L+)/dm0 as the first Newton matrix (no coarse-grid
@@ -115,10 +116,8 @@ class _WarmEvaluator:
         self.model = model
         self.base_moment: NDArray[np.float64] | None = None
         self.n_evaluations = 0
-        fused = getattr(model, "_fused", None) is not None and model.level == "curvature"
-        self._linearise_fast = model._linearise_curvature if fused else None
-        self._sigma_fast = (model._sigma_point_curvature
-                            if fused and model.noise_cov is not None else None)
+        self._linearise_fast = getattr(model, "_lean_linearise", None)
+        self._sigma_fast = getattr(model, "_lean_sigma_points", None)
         # the lean paths' shooting Jacobian of the last solve (None: none)
         self._shooting: NDArray[np.float64] | None = None
 
@@ -144,15 +143,21 @@ class _WarmEvaluator:
         if fast is None:
             ev = self(theta[None, :], True)
             return ev.z[0], ev.jacobian[0]
+        return self.warm_linearise(fast, theta)
+
+    def warm_linearise(self, fn: Callable, theta: NDArray[np.float64]):
+        """``fn(theta, base moment, shooting Jacobian) -> (z, J, base moment, shooting
+        Jacobian)`` (a lean path) with this evaluator's warm starts kept and a failed warm
+        start retried cold."""
         self.n_evaluations += 1
         m0 = self.base_moment
         try:
-            z, J, self.base_moment, self._shooting = fast(theta, m0, self._shooting)
+            z, J, self.base_moment, self._shooting = fn(theta, m0, self._shooting)
         except ConvergenceError:
             if m0 is None:
                 raise
             self.base_moment = self._shooting = None
-            z, J, self.base_moment, self._shooting = fast(theta, None)
+            z, J, self.base_moment, self._shooting = fn(theta, None)
         return z, J
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -200,6 +205,44 @@ class _WarmEvaluator:
         self.base_moment = self._shooting = None
 
 
+class _WhitenedEvaluator:
+    """A :class:`_WarmEvaluator` whose outputs are mapped by a fixed matrix T (q, q):
+    T h and T dh/dθ (the curvature-space model of a full wavelength frame, whitened by
+    :meth:`~fbgfilter.estimators.readout.Reducer.whitened`). Shares the inner
+    evaluator's warm starts."""
+
+    def __init__(self, inner: _WarmEvaluator, T: NDArray[np.float64]) -> None:
+        self.inner = inner
+        self.T = T
+        readout = inner.model
+        # the curvature model's lean path, whitened in one compiled call
+        self._curvature = getattr(getattr(readout, "curvature", None), "_lean_linearise",
+                                  None)
+        self._temperature = bool(getattr(readout, "temperature", False))
+
+    def __call__(self, theta: NDArray[np.float64], jacobian: bool):
+        ev = self.inner(theta, jacobian)
+        jac = None if ev.jacobian is None else self.T @ ev.jacobian
+        return ModelEvaluation(ev.z @ self.T.T, jac, ev.base_moment)
+
+    def linearise(self, theta: NDArray[np.float64]):
+        if self._curvature is None:
+            z, J = self.inner.linearise(theta)
+            return self.T @ z, self.T @ J
+        if self._temperature:
+            z, J = self.inner.warm_linearise(self._curvature, theta[:-1])
+            return whitened_readout(self.T, z, J, True, float(theta[-1]))
+        z, J = self.inner.warm_linearise(self._curvature, theta)
+        return whitened_readout(self.T, z, J, False, 0.0)
+
+    def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.inner.sigma_rows(theta) @ self.T.T
+
+    def sigma_points(self, theta: NDArray[np.float64]):
+        ev = self.inner.sigma_points(theta)
+        return ModelEvaluation(ev.z @ self.T.T, None, ev.base_moment)
+
+
 class _KalmanTracker(SequentialTracker):
     """Filterpy-backed tracker with an optional RTS pass in :meth:`run`."""
 
@@ -228,6 +271,8 @@ class _KalmanTracker(SequentialTracker):
             q = 2 * self.model.n_stations  # the curvature rows of w (dT after them)
             u_std = float(np.sqrt(np.min(np.diag(self._reducer.full_noise_cov)[:q])))
             self._eval_inner = _WarmEvaluator(ReadoutModel(self.model, curvature_std=u_std))
+            self._eval_white = _WhitenedEvaluator(self._eval_inner,
+                                                  self._reducer.whitening)
 
     def _reset_filter(self) -> None:
         self._unsettled = BROAD_FRAMES
@@ -246,6 +291,16 @@ class _KalmanTracker(SequentialTracker):
         is a linear read-out of it (wavelength level): exactly the same posterior, with
         NIS and log|S| those of the full measurement (:mod:`.readout`)."""
         if self._reducer is not None:
+            white = self._reducer.whitened(z, rows, R)
+            if white is not None:  # a full frame: whitened, identity noise
+                wz, eye, chi2_perp, logdet_R = white
+                self._eval = self._eval_white
+                try:
+                    inn = self._checked_condition(wz, None, eye, limit - chi2_perp)
+                finally:
+                    self._eval = self._eval_full
+                return Innovation(inn.nis + chi2_perp, inn.logdet + logdet_R, inn.gain,
+                                  inn.cross, inn.y)
             red = self._reducer(z, rows, R)
             if red is not None:
                 self._eval = self._eval_inner

@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from .. import model as _model
 from ..model import MeasurementModel, ModelEvaluation
+from .gaussian_compiled import whitened_frame
 
 __all__ = ["LinearReadout", "ReducedMeasurement", "ReadoutModel", "linear_readout",
            "reduce_measurement"]
@@ -93,6 +94,50 @@ class ReadoutModel:
         self.n_meas = self.curvature.n_meas + (1 if self.temperature else 0)
         #: the curvature-space noise σ the sigma points are solved to (a fraction of), 1/m
         self.curvature_std = curvature_std
+
+    # the trackers' lean paths (see fbgfilter.estimators.kalman._WarmEvaluator): those
+    # of the curvature model, with dT appended
+    @property
+    def _lean_linearise(self):
+        return self._linearise if self.curvature._lean_linearise is not None else None
+
+    @property
+    def _lean_sigma_points(self):
+        return self._sigma_points if self.curvature._lean_sigma_points is not None else None
+
+    def _linearise(self, theta: NDArray[np.float64], initial_moment: Any,
+                   shooting: Any = None):
+        """w (q,), dw/dθ (q, n), base moment and shooting Jacobian at one θ (n,)."""
+        th = theta[:-1] if self.temperature else theta
+        z, J, m0, a = self.curvature._linearise_curvature(th, initial_moment, shooting)
+        if not self.temperature:
+            return z, J, m0, a
+        m = z.size
+        w = np.empty(m + 1)
+        w[:m] = z
+        w[m] = theta[-1]
+        jac = np.zeros((m + 1, self.n_params))
+        jac[:m, :-1] = J
+        jac[m, -1] = 1.0
+        return w, jac, m0, a
+
+    def _sigma_points(self, theta: NDArray[np.float64], initial_moment: Any,
+                      shooting: Any = None):
+        """w (B, q), base moments and the mean's shooting Jacobian at sigma points, to
+        the accuracy of :meth:`evaluate_sigma_points`."""
+        tol = 0.0
+        if self.curvature_std is not None and _model.SIGMA_POINT_ACCURACY > 0:
+            tol = _model.SIGMA_POINT_ACCURACY * self.curvature_std
+        th = theta[:, :-1] if self.temperature else theta
+        z, m0, a = self.curvature._sigma_point_curvature(th, initial_moment, shooting,
+                                                         curvature_tol=tol)
+        if not self.temperature:
+            return z, m0, a
+        b, m = z.shape
+        w = np.empty((b, m + 1))
+        w[:, :m] = z
+        w[:, m] = theta[:, -1]
+        return w, m0, a
 
     def evaluate_sigma_points(self, theta: NDArray[np.float64], *,
                               initial_moment: Any = None) -> ModelEvaluation:
@@ -195,6 +240,33 @@ class Reducer:
         cov_w = Lci.T @ Lci
         self._full = (Ri, cov_w @ BtRi, 0.5 * (cov_w + cov_w.T),
                       logdet_R + float(2.0 * np.sum(np.log(np.diagonal(Lc)))))
+        # whitening of a full frame: Λ = Lc Lcᵀ, so Lcᵀ ŵ has the identity covariance
+        # (the Kalman update then takes its diagonal-R form); Lcᵀ Λ⁻¹ Bᵀ R⁻¹ = Lc⁻¹ Bᵀ R⁻¹
+        #: (q, q) the whitening map T = Lcᵀ applied to w and to the model's w(θ)
+        self.whitening = np.ascontiguousarray(Lc.T)
+        # one matrix gives both T ŵ = Lc⁻¹ Bᵀ R⁻¹ d and χ²⊥: with R = Lr Lrᵀ, χ²⊥ is the
+        # squared norm of the whitened residual Lr⁻¹ d projected on the orthogonal
+        # complement of Lr⁻¹ B, i.e. ‖Nᵀ Lr⁻¹ d‖² with N an orthonormal basis of it
+        # (no cancellation of large terms, unlike ‖Lr⁻¹ d‖² − ‖T ŵ‖²)
+        q = B.shape[1]
+        Lri = np.linalg.inv(np.linalg.cholesky(noise_cov))
+        Qc, _ = np.linalg.qr(Lri @ B, mode="complete")
+        N = Qc[:, q:]
+        self._white = (np.ascontiguousarray(np.vstack([Lci @ BtRi, N.T @ Lri])),
+                       np.eye(q), logdet_R, q)
+
+    def whitened(self, z: NDArray[np.float64], rows: NDArray[np.int64] | None,
+                 R: NDArray[np.float64]):
+        """A full frame (every row present, the model's R) reduced and whitened:
+        (T ŵ (q,), the identity (q, q), χ²⊥, log|R|) — the measurement T ŵ of the model
+        T w(θ) with identity noise gives the posterior of the full update, its NIS is
+        the full one minus χ²⊥ and its log|S| the full one minus log|R|; None for any
+        other frame (use :meth:`__call__`)."""
+        if rows is not None or R is not self.noise_cov:
+            return None
+        stacked, eye, logdet_R, q = self._white
+        w, chi2 = whitened_frame(stacked, z, self.readout.offset, q)
+        return w, eye, chi2, logdet_R
 
     def __call__(self, z: NDArray[np.float64], rows: NDArray[np.int64] | None,
                  R: NDArray[np.float64]) -> ReducedMeasurement | None:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
@@ -446,7 +447,7 @@ class SequentialTracker:
         zz = np.asarray(z, dtype=float)
         if zz.shape != (self.n_meas,):
             raise ValueError(f"z must have shape ({self.n_meas},), got {zz.shape}")
-        if np.isfinite(zz).all():  # the common case: every row present
+        if math.isfinite(float(zz.sum())):  # the common case: every row present
             return zz, None, self.noise_cov
         ok = ~np.isnan(zz)
         if not np.all(np.isfinite(zz[ok])):
