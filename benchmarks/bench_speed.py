@@ -10,11 +10,10 @@ Rows:
 * ``fg.track`` with the fixed process, UKF and EKF, axial off (3 parameters) and on
   (4 parameters), frames/s;
 * ``step`` (online, one frame at a time) for the same;
-* the kernel-only bound: the compiled call that evaluates the model for one step, alone
-  (EKF: one solve with its Jacobian; UKF: the distinct θ of the 2n + 1 sigma points —
-  2p + 1 of them — in one call, as the tracker makes them: load map, rod solve and rows
-  fused), same warm starts (the previous base moment and shooting Jacobian);
-  "outside/kernel" is the rest of a ``step`` against it;
+* the kernel-only bound: the time per frame spent in the compiled calls that evaluate
+  the model (EKF: one solve with its Jacobian; UKF: the distinct θ of the 2n + 1 sigma
+  points — 2p + 1 of them — in one call; load map, rod solve and rows fused), timed
+  inside the same ``step`` loop; "outside/kernel" is the rest of a ``step`` against it;
 * the plain filterpy UKF baseline: filterpy's ``UnscentedKalmanFilter`` with the same
   sigma points and process, calling ``MeasurementModel.h`` once per sigma point (the
   "ten-line" UKF of the issue), and the library's UKF as a multiple of it.
@@ -47,6 +46,33 @@ def _median(fn, runs: int) -> float:
         fn()
         out.append(time.perf_counter() - t0)
     return float(np.median(out))
+
+
+_KERNELS = ("evaluate_point_loads", "sigma_point_loads")
+
+
+def _kernel_time(fn) -> float:
+    """Seconds spent in the compiled model evaluations while ``fn()`` runs (each
+    call timed by a wrapper around it, ~0.2 µs per call)."""
+    spent = [0.0]
+    saved = {name: getattr(fbgfilter.model._kernel, name) for name in _KERNELS}
+
+    def timed(f):
+        def call(*args):
+            t0 = time.perf_counter()
+            out = f(*args)
+            spent[0] += time.perf_counter() - t0
+            return out
+        return call
+
+    try:
+        for name, f in saved.items():
+            setattr(fbgfilter.model._kernel, name, timed(f))
+        fn()
+    finally:
+        for name, f in saved.items():
+            setattr(fbgfilter.model._kernel, name, f)
+    return spent[0]
 
 
 def plain_filterpy_ukf(model, process, x0, P0, times, Z) -> None:
@@ -106,35 +132,9 @@ def main() -> None:
                 for t, z in zip(times, Z):
                     trk.step(t, z)
             t_step = _median(stepping, runs)
-            x = base.mean[T // 2, : model.n_params]
-            m0 = model.evaluate(x).base_moment[0]
-            # the compiled call alone (the fused evaluation the trackers make: load map,
-            # rod solve, rows), from the same warm start
-            fused = model._fused
-            m0s = np.empty((1, 3))
-            a0 = trk._eval._shooting.copy()  # the shooting Jacobian the tracker passes
-            a = a0.copy()
-            if method == "ekf":
-                def kernel():
-                    for _ in range(200):
-                        m0s[0] = m0
-                        a[...] = a0
-                        fused.solve(x[None, :], True, m0s, True, True, a, True)
-            else:
-                # the sigma points whose θ moves (the rate directions of a constant-
-                # velocity state do not), solved as the tracker solves them
-                x_state, P_state = trk._get_state()
-                sig = np.ascontiguousarray(trk._kf.points_fn.sigma_points(
-                    x_state, P_state)[trk._solved, : model.n_params])
-                tol = fbgfilter.model.SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
-                m0s = np.empty((sig.shape[0], 3))
-
-                def kernel():
-                    for _ in range(200):
-                        m0s[0] = m0
-                        a[...] = a0
-                        fused.sigma_points(sig, m0s, True, tol, a, True)
-            t_kernel = _median(kernel, runs) / 200
+            # the compiled calls that evaluate the model (load map, rod solve, rows fused),
+            # timed inside the same step loop: their share of a frame
+            t_kernel = float(np.median([_kernel_time(stepping) for _ in range(runs)])) / T
             target = 5000 if method == "ukf" else 8000
             name = f"{method}, axial {'on' if axial else 'off'} ({model.n_params} par)"
             print(f"{name:<22}{T / t_track:>10.0f}{T / t_step:>10.0f}{1 / t_kernel:>11.0f}"

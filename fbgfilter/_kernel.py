@@ -662,7 +662,7 @@ ALPHA_DIRECT = 12.0
 
 @njit(cache=True)
 def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a, tol,
-              maxiter, want_jac, st_y, st_n, st_du, trust_guess):
+              maxiter, want_jac, st_y, st_n, st_du, trust_guess, dm0_out):
     """Solve one load set.
 
     m0 : (3,) initial guess, overwritten with the converged base moment. Unless
@@ -672,6 +672,7 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
         ``have_a`` and overwritten with the one at the solution.
     st_y : (M, 15) state at the stations; st_n : (M, 3) internal force (s-);
     st_du : (M, 3, P) d u / d params (filled when want_jac).
+    dm0_out : (≥3, P) its rows 0..2 receive d m0 / d params (when want_jac).
     Returns (status, integrations, continuation steps).
     """
     guess = np.empty(3)
@@ -766,6 +767,9 @@ def solve_one(L, k1, k2, k3, us, fsw, pf, pm, dl, stations, nbase, m0, a, have_a
     det = _solve3(a, b, dm0)
     if det == 0.0 or not np.isfinite(det):
         return STATUS_SINGULAR, nint, nsteps
+    for i in range(3):
+        for q in range(npar):
+            dm0_out[i, q] = dm0[i, q]
     kk = (k1, k2, k3)
     dv = np.empty(NV)
     for k in range(m):
@@ -799,19 +803,49 @@ def solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, 
     m0 (B, 3): base moments out (in with ``guess``). Outputs have a leading B axis;
     st_u (B, M, 3) is the body-frame curvature at the stations.
     """
-    a_first = np.empty((3, 3))
+    npar = 4 * pf.shape[1] + 4 * pm.shape[1] + 5 * dl.shape[1]
     _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
-                 nint, a_first, ints[0] != ints[0])
+                 nint, np.empty((3, 3)), np.empty((4, max(npar, 1))),
+                 np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def _raw_param(pf, pm, dl, q):
+    """Raw parameter q of one load set in kernel column order (pf, pm, dl flattened)."""
+    kp = pf.shape[0] * 4
+    km = pm.shape[0] * 4
+    if q < kp:
+        return pf[q // 4, q % 4]
+    if q < kp + km:
+        return pm[(q - kp) // 4, (q - kp) % 4]
+    return dl[(q - kp - km) // 5, (q - kp - km) % 5]
+
+
+@njit(cache=True)
+def _warm_first(pf, pm, dl, m0, a, a_first, sens, level):
+    """Set 0's warm start from a previous solve (``level`` ≥ 1: its shooting Jacobian
+    a_first is the first Newton matrix; ``level`` 2: also its sensitivities, rows 0..2
+    of sens = d m0 / d params at the parameters in row 3, move the given base moment m0
+    (that solve's) to first order: m0 += dm0/dp · (p − p_prev), so Newton starts a
+    second-order distance from the solution)."""
+    a[:, :] = a_first
+    npar = sens.shape[1]
+    if level[0] >= 2 and npar == 4 * pf.shape[0] + 4 * pm.shape[0] + 5 * dl.shape[0]:
+        for q in range(npar):
+            dp = _raw_param(pf, pm, dl, q) - sens[3, q]
+            if dp != 0.0:
+                for c in range(3):
+                    m0[c] += sens[c, q] * dp
 
 
 @njit(cache=True)
 def _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
-                 nint, a_first, have_first):
-    """solve_batch with the first set's shooting Jacobian dm(L+)/dm0 in and out:
-    with ``have_first`` (and a trusted guess, ints[4]) a_first (3, 3) is the first
-    Newton matrix of set 0 (e.g. the previous frame's: no coarse-grid matrix, and
-    Newton from a near-exact matrix converges in fewer integrations); on return it is
-    set 0's matrix at its solution (exact when the Jacobian was computed)."""
+                 nint, a_first, sens, level):
+    """solve_batch with a warm start of the first set from a previous solve, in and
+    out: with ``level`` ≥ 1 (and a trusted guess, ints[4]) see :func:`_warm_first`
+    (a_first (3, 3), sens (4, P)); on return a_first is set 0's shooting Jacobian at its
+    solution and, with the Jacobian computed, sens its sensitivities (``level`` 2; else
+    1, or 0 when set 0 failed)."""
     L = props[0]
     k1 = props[1]
     k2 = props[2]
@@ -830,8 +864,8 @@ def _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du,
     m = stations.shape[0]
     for b in range(pf.shape[0]):
         have = False
-        if b == 0 and have_first and trust:
-            a[:, :] = a_first
+        if b == 0 and level[0] >= 1 and trust:
+            _warm_first(pf[0], pm[0], dl[0], m0[0], a, a_first, sens, level)
             have = True
         elif warm and b > 0 and status[0] == STATUS_OK:
             for c in range(3):
@@ -849,12 +883,21 @@ def _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du,
         tol = rtol * scale
         st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
                                 nbase, m0[b], a, have, tol, maxiter, want_jac, st_y[b],
-                                st_n[b], st_du[b], trust or have)
+                                st_n[b], st_du[b], trust or have, sens)
         status[b] = st
         nint[b] = ni
         if b == 0:
             a0[:, :] = a
             a_first[:, :] = a
+            if st != STATUS_OK:
+                level[0] = 0
+            elif want_jac and sens.shape[1] == 4 * pf.shape[1] + 4 * pm.shape[1] \
+                    + 5 * dl.shape[1]:
+                for q in range(sens.shape[1]):
+                    sens[3, q] = _raw_param(pf[0], pm[0], dl[0], q)
+                level[0] = 2
+            else:
+                level[0] = 1
         for k in range(m):
             for c in range(3):
                 o = 3 + 3 * c
@@ -888,14 +931,14 @@ def _mirror_of(theta, b):
 def solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
                       st_n, status, nint):
     """See _solve_sigma_batch (without a first Newton matrix)."""
-    a_first = np.empty((3, 3))
     _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
-                       st_n, status, nint, a_first, ints[0] != ints[0])
+                       st_n, status, nint, np.empty((3, 3)), np.empty((4, 1)),
+                       np.zeros(1, dtype=np.int64))
 
 
 @njit(cache=True)
 def _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
-                       st_n, status, nint, a_first, have_first):
+                       st_n, status, nint, a_first, sens, level):
     """Solve the sigma points of an unscented transform: set 0 is the mean.
 
     Set 0 is solved as :func:`solve_batch` solves a set (from m0[0] when ints[4],
@@ -937,8 +980,8 @@ def _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st
         if b == 0:
             if not trust:
                 initial_base_moment(L, k1, pf[b], pm[b], dl[b], fsw, m0[b])
-            elif have_first:
-                a[:, :] = a_first
+            elif level[0] >= 1:
+                _warm_first(pf[0], pm[0], dl[0], m0[0], a, a_first, sens, level)
                 have = True
         elif status[0] == STATUS_OK:
             j = _mirror_of(theta, b)
@@ -970,12 +1013,13 @@ def _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st
             tol = max(tol, tol_abs)
         st, ni, _ns = solve_one(L, k1, k2, k3, us, fsw, pf[b], pm[b], dl[b], stations,
                                 nbase, m0[b], a, have, tol, maxiter, no, st_y[b],
-                                st_n[b], dummy_du, trust or have)
+                                st_n[b], dummy_du, trust or have, sens)
         status[b] = st
         nint[b] = ni
         if b == 0:
             a0[:, :] = a
             a_first[:, :] = a
+            level[0] = 1 if st == STATUS_OK else 0  # no sensitivities computed
         for k in range(m):
             for c in range(3):
                 o = 3 + 3 * c
@@ -1044,11 +1088,11 @@ def _worst(status):
 
 @njit(cache=True)
 def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint,
-                         a_first, have_first):
+                         a_first, sens, level):
     """Curvature (u1, u2) at the stations for θ (B, ·) of a point-load model.
 
     props, ints, m0, status, nint as for solve_batch (ints[2] selects the Jacobian);
-    a_first, have_first as for _solve_batch. Returns curv (B, M, 2), dcurv and the
+    a_first, sens, level as for _solve_batch. Returns curv (B, M, 2), dcurv and the
     first failing status (STATUS_OK when every
     set converged; STATUS_THETA_NONFINITE / STATUS_MOMENT_NONFINITE for non-finite
     input, nothing solved). With the Jacobian, dcurv (B, M, 2, n_theta) = d(u1, u2) / dθ
@@ -1069,7 +1113,7 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
     st_n = np.empty((nb, m, 3))
     st_du = np.empty((nb, m, 3, npar if want_jac else 1))
     _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
-                 nint, a_first, have_first)
+                 nint, a_first, sens, level)
     curv = np.empty((nb, m, 2))
     for b in range(nb):
         for k in range(m):
@@ -1095,9 +1139,9 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
 
 @njit(cache=True)
 def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, nint,
-                      a_first, have_first):
+                      a_first, sens, level):
     """solve_sigma_batch for the sigma points θ (B, n) of a point-load model (set 0 the
-    mean; θ holds the load parameters only; a_first, have_first as for _solve_batch).
+    mean; θ holds the load parameters only; a_first, sens, level as for _solve_batch).
     Returns curv (B, M, 2) and the first failing status (as evaluate_point_loads)."""
     nb = theta.shape[0]
     m = stations.shape[0]
@@ -1111,7 +1155,7 @@ def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, ni
     st_u = np.empty((nb, m, 3))
     st_n = np.empty((nb, m, 3))
     _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
-                       st_n, status, nint, a_first, have_first)
+                       st_n, status, nint, a_first, sens, level)
     curv = np.empty((nb, m, 2))
     for b in range(nb):
         for k in range(m):

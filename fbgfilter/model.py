@@ -329,18 +329,22 @@ class MeasurementModel:
         """h (m,), dh/dθ (m, n) and the base moment (3,) at one θ (n,) of a curvature-
         level point-load model with the least Python around the compiled call (the
         trackers' EKF step; the values of :meth:`evaluate` to the shooting tolerance).
-        ``shooting`` (3, 3), with ``initial_moment``: the shooting Jacobian of a nearby
-        solve as the first Newton matrix, overwritten with this solve's; returned
-        fourth (a new array without one)."""
+        ``shooting`` (a :class:`_WarmState`), with ``initial_moment``: the previous
+        solve's shooting Jacobian as the first Newton matrix and, after a solve with
+        the Jacobian, its sensitivities d m0 / d θ, which move ``initial_moment`` to
+        first order in the change of θ; updated with this solve's and returned fourth
+        (a new one without)."""
         m0 = np.empty((1, 3))
         guess = initial_moment is not None
         if guess:
             m0[0] = initial_moment
-        a = shooting if guess and shooting is not None else np.empty((3, 3))
-        curv2, dcurv = self._fused.solve(theta.reshape(1, -1), True, m0, guess, True, a,
-                                         guess and shooting is not None)
+        fused = self._fused
+        state = shooting if shooting is not None else fused.warm_state()
+        if not guess:
+            state.level[0] = 0
+        curv2, dcurv = fused.solve(theta.reshape(1, -1), True, m0, guess, True, state)
         M2 = 2 * self.stations.size
-        return curv2.reshape(M2), dcurv.reshape(M2, -1), m0[0], a
+        return curv2.reshape(M2), dcurv.reshape(M2, -1), m0[0], state
 
     def _sigma_point_curvature(self, theta: NDArray[np.float64],
                                initial_moment: NDArray[np.float64] | None,
@@ -361,10 +365,11 @@ class MeasurementModel:
             moment_tol = SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
         else:
             moment_tol = _RESIDUAL_PER_CURVATURE * curvature_tol * self.rod.EI
-        a = shooting if guess and shooting is not None else np.empty((3, 3))
-        curv2 = fused.sigma_points(theta, m0, guess, moment_tol, a,
-                                   guess and shooting is not None)
-        return curv2.reshape(b, -1), m0, a
+        state = shooting if shooting is not None else fused.warm_state()
+        if not guess:
+            state.level[0] = 0
+        curv2 = fused.sigma_points(theta, m0, guess, moment_tol, state)
+        return curv2.reshape(b, -1), m0, state
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""
@@ -387,6 +392,26 @@ class MeasurementModel:
         if self.level == "wavelength":
             sd = sd * 1e-3  # pm -> nm
         return np.diag(sd ** 2)
+
+
+class _WarmState:
+    """What a rod solve leaves for the next nearby one (see ``_kernel._solve_batch``):
+    the shooting Jacobian dm(L+)/dm0 ``a`` (3, 3), the sensitivities d m0 / d p (rows
+    0..2 of ``sens``, (4, P)) at the raw parameters p in its row 3, and ``level`` (1,):
+    0 nothing, 1 ``a``, 2 ``a`` and the sensitivities."""
+
+    __slots__ = ("a", "sens", "level")
+
+    def __init__(self, n_raw: int) -> None:
+        self.a = np.empty((3, 3))
+        self.sens = np.empty((4, n_raw))
+        self.level = np.zeros(1, dtype=np.int64)
+
+    def downgrade(self) -> None:
+        """The base moment passed next is not this solve's: keep only ``a`` (a Newton
+        matrix is still a good one; the first-order move would be from the wrong
+        parameters)."""
+        self.level[0] = min(int(self.level[0]), 1)
 
 
 class _FusedPointLoads:
@@ -429,39 +454,44 @@ class _FusedPointLoads:
             raise ValueError("initial_moment must be finite")
         _raise_failed(status, status.size)
 
-    def solve(self, th, jacobian: bool, m0, guess: bool, warm: bool, shooting=None,
-              have_shooting: bool = False):
+    def warm_state(self) -> "_WarmState":
+        """An empty warm start for :meth:`solve` and :meth:`sigma_points`."""
+        return _WarmState(self.src.size)
+
+    def solve(self, th, jacobian: bool, m0, guess: bool, warm: bool,
+              state: "_WarmState | None" = None):
         """(curvature (B, M, 2), its θ-Jacobian (B, M, 2, n) or None); m0 (B, 3) in
-        (with ``guess``) and out; ``shooting`` (3, 3), optional: the first set's Newton
-        matrix dm(L+)/dm0 in (with ``guess`` and ``have_shooting``; e.g. the previous
-        frame's), its matrix at the solution out. ValueError / ConvergenceError as
-        ``solve_batch``."""
+        (with ``guess``) and out; ``state``, optional: the first set's warm start from a
+        previous solve in (with ``guess``), this solve's out (``_kernel._solve_batch``).
+        ValueError / ConvergenceError as ``solve_batch``."""
         th = self._c_array(th)
         b = th.shape[0]
         status = np.zeros(b, dtype=np.int64)
         nint = np.zeros(b, dtype=np.int64)
-        have = shooting is not None and have_shooting
-        a = shooting if shooting is not None else np.empty((3, 3))
+        if state is None:
+            state = self.warm_state()
         curv2, dcurv, worst = _kernel.evaluate_point_loads(
             self.props, self.flags[4 * bool(jacobian) + 2 * bool(warm) + bool(guess)], th,
-            self.src, self.n, self.stations, m0, status, nint, a, have)
+            self.src, self.n, self.stations, m0, status, nint, state.a, state.sens,
+            state.level)
         if worst:
             self._raise(worst, status)
         return curv2, (dcurv if jacobian else None)
 
-    def sigma_points(self, th, m0, guess: bool, moment_tol: float, shooting=None,
-                     have_shooting: bool = False):
+    def sigma_points(self, th, m0, guess: bool, moment_tol: float,
+                     state: "_WarmState | None" = None):
         """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 and
-        ``shooting`` (the mean's Newton matrix) as solve's."""
+        ``state`` (the mean's warm start) as solve's."""
         th = self._c_array(th)
         b = th.shape[0]
         status = np.zeros(b, dtype=np.int64)
         nint = np.zeros(b, dtype=np.int64)
-        have = shooting is not None and have_shooting
-        a = shooting if shooting is not None else np.empty((3, 3))
+        if state is None:
+            state = self.warm_state()
         curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[int(bool(guess))],
                                                  th, self.src, self.stations, m0,
-                                                 float(moment_tol), status, nint, a, have)
+                                                 float(moment_tol), status, nint, state.a,
+                                                 state.sens, state.level)
         if worst:
             self._raise(worst, status)
         return curv2

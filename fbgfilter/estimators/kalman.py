@@ -118,8 +118,8 @@ class _WarmEvaluator:
         self.n_evaluations = 0
         self._linearise_fast = getattr(model, "_lean_linearise", None)
         self._sigma_fast = getattr(model, "_lean_sigma_points", None)
-        # the lean paths' shooting Jacobian of the last solve (None: none)
-        self._shooting: NDArray[np.float64] | None = None
+        # the lean paths' warm start from the last solve (model._WarmState; None: none)
+        self._shooting: Any = None
 
     def __call__(self, theta: NDArray[np.float64], jacobian: bool):
         if jacobian and theta.shape[0] == 1 and self._linearise_fast is not None:
@@ -135,6 +135,8 @@ class _WarmEvaluator:
             self.base_moment = None  # a bad warm start: retry from the default guess
             ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=None)
         self.base_moment = np.array(ev.base_moment[0], dtype=float)
+        if self._shooting is not None:
+            self._shooting.downgrade()
         return ev
 
     def linearise(self, theta: NDArray[np.float64]):
@@ -199,6 +201,8 @@ class _WarmEvaluator:
             self.base_moment = None
             ev = fn(theta, initial_moment=None)
         self.base_moment = np.array(ev.base_moment[0], dtype=float)
+        if self._shooting is not None:
+            self._shooting.downgrade()
         return ev
 
     def reset(self) -> None:
