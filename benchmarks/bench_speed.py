@@ -143,7 +143,8 @@ def main() -> None:
             t_plain = _median(lambda: plain_filterpy_ukf(model, proc, base.mean[0],
                                                          base.cov[0], times, Z), runs)
             t_ukf = _median(lambda: fg.track(sensor, times, Z3, loads="point:1",
-                                             method="ukf", process=proc), runs)
+                                             method="ukf", process=proc, axial=False),
+                            runs)
             print(f"{'plain filterpy UKF':<22}{T / t_plain:>10.0f}"
                   f"{'':>10}{'':>11}{'':>15}{'':>8}   library UKF / plain: "
                   f"{t_plain / t_ukf:.2f}× (target 3×)")

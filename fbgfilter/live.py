@@ -240,8 +240,9 @@ class FrameFormat:
             if not math.isfinite(t):
                 raise FrameError("time is not finite")
             z = values[self._index]
-            # one sum finds NaN or inf; NaN (a missing value) is allowed, inf is not
-            if not math.isfinite(float(z.sum())) and np.isinf(z).any():
+            # one dot product finds NaN or inf (or overflows: then the test below);
+            # NaN (a missing value) is allowed, inf is not
+            if not math.isfinite(float(z @ z)) and np.isinf(z).any():
                 raise FrameError("infinite value (use an empty cell for a missing grating)")
             return t, z
         try:
@@ -567,8 +568,8 @@ class LiveEstimator:
             return self._record([self.tracker.step(tk, zk) for tk, zk in held],
                                 [int(np.count_nonzero(~np.isnan(zk))) for _, zk in held])
         self._last_t = t
-        # one sum: every row present (the common case), else count the NaN rows
-        rows = z.size if math.isfinite(float(z.sum())) else int(np.count_nonzero(z == z))
+        # one dot product: every row present (the common case), else count the NaN rows
+        rows = z.size if math.isfinite(float(z @ z)) else int(np.count_nonzero(z == z))
         return self._record([self.tracker.step(t, z)], [rows])
 
 

@@ -30,6 +30,7 @@ moment (kept inside the tracker), the UKF's sigma points by the solver's warm ch
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -534,7 +535,7 @@ class EKFTracker(_KalmanTracker):
         # beyond the gate, judge the frame by its nonlinear NIS (below) rather than by the
         # linearisation at the prediction, which can be poor when the prediction is
         # uncertain (e.g. the curvature profile's kink at the load after a gap)
-        rescue = np.isfinite(limit) and first.nis > limit
+        rescue = math.isfinite(limit) and first.nis > limit
         n_iter = max(self.iterations, RESCUE_ITERATIONS) if rescue else self.iterations
         last = first
         if n_iter > 1:

@@ -447,7 +447,8 @@ class SequentialTracker:
         zz = np.asarray(z, dtype=float)
         if zz.shape != (self.n_meas,):
             raise ValueError(f"z must have shape ({self.n_meas},), got {zz.shape}")
-        if math.isfinite(float(zz.sum())):  # the common case: every row present
+        if math.isfinite(float(zz @ zz)):  # the common case: every row present (one dot
+            # product finds NaN and inf; an overflow only takes the slow path below)
             return zz, None, self.noise_cov
         ok = ~np.isnan(zz)
         if not np.all(np.isfinite(zz[ok])):
@@ -471,7 +472,7 @@ class SequentialTracker:
     def _advance(self, t: float, z: ArrayLike | None) -> dict:
         """One predict (+ update) step; returns the step's record."""
         t = float(t)
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t}")
         last = self._t if self._t is not None else self.t0
         if last is None:
