@@ -279,3 +279,33 @@ def test_recording_outlier_mask_is_optional_and_checked():
         fg.Recording(times=rec.times, data=rec.data, level="curvature",
                      outlier_mask=np.zeros((4, 3), bool))
     assert not rec.outlier_mask.flags.writeable
+
+
+@pytest.mark.parametrize("method", ["ekf-rts", "ukf-rts"])
+def test_smoother_never_widens_the_filter_where_a_location_is_capped(method):
+    """A load that vanishes and comes back, tracked with the fixed "point:1" model and the
+    defaults (wavelength level, 3 % dropped frames, 5 % missing cores, 1 % gross errors):
+    while the load is absent its location is unobservable and the filter caps its
+    variance at (L²/12). The RTS pass takes the process model's prediction (F P Fᵀ + Q,
+    before the cap) for its gain: then, as for a linear-Gaussian smoother, no smoothed
+    variance exceeds the filtered one, and the smoother's force error is no worse than
+    the filter's. With the capped prediction the gain reached ~6e3 and the smoothed force
+    was 9 N ± 79 N on frames the filter had at 0 ± 0.3 mN (RMSE 1.35 N, ukf-rts)."""
+    rec = sc.simulate_scenario("appear-disappear", rng=np.random.default_rng(7), frames=300,
+                               level="wavelength", dropout=0.03, missing=0.05,
+                               outliers=0.01)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = fg.track(rec.sensor, rec.times, rec.data, method=method)
+    var_s = np.einsum("tii->ti", s.cov)
+    var_f = np.einsum("tii->ti", s.filtered_cov)
+    # (to 2 %: the filter's consider update of a weak load's location is not the
+    # optimal posterior, and a rate's smoothed variance then exceeds its filtered one by
+    # up to 4e-4 where the load vanishes)
+    assert np.all(var_s <= 1.02 * var_f + 1e-18)
+    fi = [s.names.index("p0.fx"), s.names.index("p0.fy")]
+    truth = rec.truth[:, [1, 2]]
+
+    def rmse(mean):
+        return float(np.sqrt(np.mean((mean[:, fi] - truth) ** 2)))
+    assert rmse(s.mean) <= 1.05 * rmse(s.filtered_mean)

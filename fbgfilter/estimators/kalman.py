@@ -425,8 +425,8 @@ class _KalmanTracker(SequentialTracker):
                                  "n_refined": self._n_refined}
         if not self.smooth:
             return self._series(fw, fw["x"], fw["P"], extra)
-        xs, Ps = rts_smooth(fw["x"], fw["P"], fw["x_pred"], fw["P_pred"], fw["F"],
-                            breaks=np.asarray(fw["reacquired"], dtype=bool))
+        xs, Ps = rts_smooth(fw["x"], fw["P"], fw["x_pred_model"], fw["P_pred_model"],
+                            fw["F"], breaks=np.asarray(fw["reacquired"], dtype=bool))
         xs = self.constraints.clip(xs)
         Ps = np.stack([self.constraints.cap(guard_covariance(P)) for P in Ps])
         extra.update({"filtered_mean": fw["x"], "filtered_cov": fw["P"]})

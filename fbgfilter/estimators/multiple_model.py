@@ -520,8 +520,8 @@ class MultipleModelTracker:
         """
         t, Z = self.trackers[0]._check_run(times, measurements)
         T, H = t.size, len(self.trackers)
-        fw = [{k: [] for k in ("x", "P", "x_pred", "P_pred", "F", "reacquired", "nis",
-                              "rejected")} for _ in range(H)]
+        fw = [{k: [] for k in ("x", "P", "x_pred_model", "P_pred_model", "F", "reacquired",
+                               "nis", "rejected")} for _ in range(H)]
         ll = np.empty((T, H))
         log_alpha = np.empty((T, H))
         filt_prob = np.empty((T, H))
@@ -534,7 +534,8 @@ class MultipleModelTracker:
             total += out["log_norm"]
             for h, rec in enumerate(out["recs"]):
                 d = fw[h]
-                for key in ("x", "P", "x_pred", "P_pred", "F", "reacquired", "nis"):
+                for key in ("x", "P", "x_pred_model", "P_pred_model", "F", "reacquired",
+                            "nis"):
                     d[key].append(rec[key])
                 d["rejected"].append(rec["dropped"] or rec["gated"] or rec["solver_failed"])
         arrays = [{k: np.asarray(v) for k, v in d.items()} for d in fw]
@@ -542,8 +543,8 @@ class MultipleModelTracker:
         for h, (tr, d) in enumerate(zip(self.trackers, arrays)):
             xs, Ps = d["x"], d["P"]
             if self.smooth:
-                xs, Ps = rts_smooth(d["x"], d["P"], d["x_pred"], d["P_pred"], d["F"],
-                                    breaks=d["reacquired"].astype(bool))
+                xs, Ps = rts_smooth(d["x"], d["P"], d["x_pred_model"], d["P_pred_model"],
+                                    d["F"], breaks=d["reacquired"].astype(bool))
                 # a hypothesis' track where it is wrong (lost, widened again and again)
                 # can smooth to overflow: keep the filtered moments there
                 bad = ~(np.all(np.isfinite(xs), axis=1) & np.all(np.isfinite(Ps), axis=(1, 2)))

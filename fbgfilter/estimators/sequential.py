@@ -485,6 +485,7 @@ class SequentialTracker:
         F, Q = self._transition(dt)
         self._predict(F, Q)
         x, P = self._get_state()
+        x_model = P_model = None
         if self.constraints.binding(x, P):
             Pc = self.constraints.cap(P)
             # the predicted mean is projected onto the bounds too: a rate can carry a
@@ -492,11 +493,18 @@ class SequentialTracker:
             # load model clips it to the rod), and the update could not pull it back
             xc = self.constraints.clip(x)
             if Pc is not P or not np.array_equal(xc, x):
+                x_model, P_model = np.array(x, dtype=float), np.array(P, dtype=float)
                 self._set_state(xc, Pc)
                 x, P = xc, Pc
         x_pred, P_pred = x.copy(), P.copy()
         self._t = t
-        rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "nis": np.nan,
+        # the prediction as the process model gives it, F x + w (before the bounds): the
+        # smoother's (its gain needs P_pred = F P Fᵀ + Q; a capped variance breaks that
+        # identity and gave gains of ~1e3 where a location was unobservable)
+        if x_model is None:
+            x_model, P_model = x_pred, P_pred
+        rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "x_pred_model": x_model,
+               "P_pred_model": P_model, "nis": np.nan,
                "log_likelihood": np.nan, "robust_log_likelihood": np.nan, "n_valid": 0,
                "dropped": meas is None, "gated": False, "solver_failed": False,
                "reacquired": False, "logdet": np.nan}
@@ -645,13 +653,16 @@ class SequentialTracker:
 
     def forward(self, times: ArrayLike, measurements: ArrayLike) -> dict[str, NDArray]:
         """Run the filter over a recording from its current state; returns arrays:
-        "x", "P" (filtered), "x_pred", "P_pred", "F" (transition into each frame),
+        "x", "P" (filtered), "x_pred", "P_pred" (the predictions the updates used),
+        "x_pred_model", "P_pred_model" (the same before the bounds were applied: F x and
+        F P Fᵀ + Q, for a smoother), "F" (transition into each frame),
         "nis", "log_likelihood", "robust_log_likelihood", "n_valid", "dropped", "gated",
         "solver_failed", "reacquired"."""
         t, Z = self._check_run(times, measurements)
         T, ns = t.size, self.n_state
         out = {"x": np.empty((T, ns)), "P": np.empty((T, ns, ns)),
                "x_pred": np.empty((T, ns)), "P_pred": np.empty((T, ns, ns)),
+               "x_pred_model": np.empty((T, ns)), "P_pred_model": np.empty((T, ns, ns)),
                "F": np.empty((T, ns, ns))}
         scal = {k: np.empty(T) for k in ("nis", "log_likelihood", "robust_log_likelihood")}
         flags = {k: np.zeros(T, bool) for k in ("dropped", "gated", "solver_failed",
@@ -659,7 +670,7 @@ class SequentialTracker:
         n_valid = np.zeros(T, dtype=int)
         for k in range(T):
             rec = self._advance(t[k], Z[k])
-            for key in ("x", "P", "x_pred", "P_pred", "F"):
+            for key in ("x", "P", "x_pred", "P_pred", "x_pred_model", "P_pred_model", "F"):
                 out[key][k] = rec[key]
             for key in scal:
                 scal[key][k] = rec[key]
