@@ -652,27 +652,19 @@ def whitened_readout(T, z, J, temperature, dT):
     """T w and T dw/dθ of the curvature-space model w(θ) = (z[, dT]) of a wavelength
     frame (the EKF's whitened reduced update): z (m,) and J (m, p) are the curvature
     rows and their Jacobian in the load parameters; with ``temperature`` w has m + 1
-    rows (dT last) and θ p + 1 columns (dw/d dT the last unit vector). T (q, q) is upper
-    triangular (q = m [+ 1])."""
+    rows (dT last) and θ p + 1 columns (dw/d dT the last unit vector). T (q, q),
+    q = m [+ 1]; the products by BLAS."""
     q = T.shape[0]
     m, p = J.shape
     n = p + 1 if temperature else p
-    tz = np.empty(q)
-    tJ = np.zeros((q, n))
-    for i in range(q):
-        s = 0.0
-        for j in range(i, m):
-            s += T[i, j] * z[j]
-        if temperature:
-            s += T[i, m] * dT
-            tJ[i, p] = T[i, m]
-        tz[i] = s
-        for c in range(p):
-            s = 0.0
-            for j in range(i, m):
-                s += T[i, j] * J[j, c]
-            tJ[i, c] = s
-    return tz, tJ
+    w = np.empty(q)
+    jac = np.zeros((q, n))
+    w[:m] = z
+    jac[:m, :p] = J
+    if temperature:
+        w[m] = dT
+        jac[m, p] = 1.0
+    return np.dot(T, w), np.dot(T, jac)
 
 
 @njit(cache=True)
@@ -680,18 +672,8 @@ def whitened_frame(stacked, z, offset, q):
     """(the first q rows of stacked @ (z − offset), the squared norm of the others): the
     whitened reduced measurement T ŵ and χ²⊥ of a full wavelength frame in one call
     (:meth:`~fbgfilter.estimators.readout.Reducer.whitened`)."""
-    m = z.size
-    d = np.empty(m)
-    for j in range(m):
-        d[j] = z[j] - offset[j]
-    w = np.empty(q)
+    out = np.dot(stacked, z - offset)  # BLAS: ~3x the loops at 80 x 80
     chi2 = 0.0
-    for i in range(stacked.shape[0]):
-        s = 0.0
-        for j in range(m):
-            s += stacked[i, j] * d[j]
-        if i < q:
-            w[i] = s
-        else:
-            chi2 += s * s
-    return w, chi2
+    for i in range(q, out.size):
+        chi2 += out[i] * out[i]
+    return out[:q].copy(), chi2
