@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 from .fiber import MulticoreFiber
 from .loads import LoadModel
 from . import _kernel
-from .rod import (Rod, SolverOptions, _raise_failed, check_stations, solve_batch,
-                  solve_sigma_points)
+from .rod import (Rod, SolverOptions, _initial_moments, _raise_failed, check_stations,
+                  solve_batch, solve_sigma_points)
 
 __all__ = ["MeasurementModel", "ModelEvaluation", "SIGMA_POINT_ACCURACY"]
 
@@ -294,19 +294,8 @@ class MeasurementModel:
         moments (B, 3) of a point-load model in one compiled call (the load map, the
         solve and the rows: ``_kernel.evaluate_point_loads``; the same numbers as
         ``LoadModel.raw`` followed by ``solve_batch``)."""
-        b = th.shape[0]
-        warm = True
-        if initial_moment is None:
-            m0 = np.empty((b, 3))
-        else:
-            g = np.asarray(initial_moment, dtype=float)
-            if g.shape not in ((3,), (b, 3)):
-                raise ValueError(f"initial_moment must have shape (3,) or ({b}, 3), "
-                                 f"got {g.shape}")
-            m0 = np.empty((b, 3))  # a fresh C array: one numba signature
-            m0[...] = g
-            warm = g.shape == (3,)
-        curv2, dcurv = self._fused.solve(th, jacobian, m0, initial_moment is not None, warm)
+        m0, guess, warm = _initial_moments(initial_moment, th.shape[0], True)
+        curv2, dcurv = self._fused.solve(th, jacobian, m0, guess, warm)
         return curv2, dcurv, m0
 
     def _sigma_point_loads(self, th_loads: NDArray[np.float64],
@@ -350,7 +339,7 @@ class MeasurementModel:
                                initial_moment: NDArray[np.float64] | None,
                                shooting: NDArray[np.float64] | None = None,
                                curvature_tol: float | None = None):
-        """z (B, m), base moments (B, 3) and the mean's shooting Jacobian at sigma points
+        """(z (B, m), None, the mean's base moment (3,), warm state) at sigma points
         θ (B, n), θ[0] the mean, of a curvature-level point-load model (the trackers' UKF
         step; the values of :meth:`evaluate_sigma_points` with ``curvature_tol``, by
         default its default accuracy); ``shooting`` as :meth:`_linearise_curvature`'s,
@@ -369,7 +358,7 @@ class MeasurementModel:
         if not guess:
             state.level[0] = 0
         curv2 = fused.sigma_points(theta, m0, guess, moment_tol, state)
-        return curv2.reshape(b, -1), m0, state
+        return curv2.reshape(b, -1), None, m0[0], state
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""

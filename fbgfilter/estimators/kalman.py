@@ -102,15 +102,16 @@ class _WarmEvaluator:
     The first θ of a call starts from the previous call's base moment; in a batch
     (sigma points) the solver's warm chain starts every later set from the first set's
     solution and shooting Jacobian, which is cheaper than a given moment per set (that
-    recomputes the shooting Jacobian per set).
+    recomputes the shooting Jacobian per set). A warm start that fails is retried cold.
 
     A curvature-level point-load :class:`~fbgfilter.MeasurementModel` (and the
     curvature-space model of a wavelength-level one, ``ReadoutModel``) has lean one-call
-    paths (``_lean_linearise``, ``_lean_sigma_points``): one θ with its
-    Jacobian, and sigma points, go through them whichever method asks (so the compiled
-    and the filterpy algebra see the same rod), also warm-started from the previous
-    solve's shooting Jacobian dm(L+)/dm0 as the first Newton matrix (no coarse-grid
-    matrix: one rod integration fewer per frame).
+    paths (``_lean_linearise``, ``_lean_sigma_points``): one θ with its Jacobian, and
+    sigma points, go through them whichever method asks (so the compiled and the
+    filterpy algebra see the same rod), warm-started also from the previous solve's
+    shooting Jacobian and sensitivities (``model._WarmState``: no coarse-grid Newton
+    matrix, and a base moment moved to first order: ≈ 4 rod integrations per EKF frame
+    instead of ≈ 6).
     """
 
     def __init__(self, model: Any) -> None:
@@ -122,37 +123,26 @@ class _WarmEvaluator:
         # the lean paths' warm start from the last solve (model._WarmState; None: none)
         self._shooting: Any = None
 
-    def __call__(self, theta: NDArray[np.float64], jacobian: bool):
-        if jacobian and theta.shape[0] == 1 and self._linearise_fast is not None:
-            z, J = self.linearise(theta[0])
-            return ModelEvaluation(z[None, :], J[None, :, :], self.base_moment[None, :])
+    def _general(self, fn: Callable, theta: NDArray[np.float64], **kwargs):
+        """``fn(theta, initial_moment=..., **kwargs) -> ModelEvaluation`` warm-started."""
         self.n_evaluations += theta.shape[0]
         m0 = self.base_moment
         try:
-            ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=m0)
+            ev = fn(theta, initial_moment=m0, **kwargs)
         except ConvergenceError:
             if m0 is None:
                 raise
             self.base_moment = None  # a bad warm start: retry from the default guess
-            ev = self.model.evaluate(theta, jacobian=jacobian, initial_moment=None)
+            ev = fn(theta, initial_moment=None, **kwargs)
         self.base_moment = np.array(ev.base_moment[0], dtype=float)
-        if self._shooting is not None:
+        if self._shooting is not None:  # the next lean solve starts from this moment
             self._shooting.downgrade()
         return ev
 
-    def linearise(self, theta: NDArray[np.float64]):
-        """h (m,) and dh/dθ (m, n) at one θ (n,), warm-started as ``__call__``."""
-        fast = self._linearise_fast
-        if fast is None:
-            ev = self(theta[None, :], True)
-            return ev.z[0], ev.jacobian[0]
-        return self.warm_linearise(fast, theta)
-
-    def warm_linearise(self, fn: Callable, theta: NDArray[np.float64]):
-        """``fn(theta, base moment, shooting Jacobian) -> (z, J, base moment, shooting
-        Jacobian)`` (a lean path) with this evaluator's warm starts kept and a failed warm
-        start retried cold."""
-        self.n_evaluations += 1
+    def warm_lean(self, fn: Callable, theta: NDArray[np.float64]):
+        """``fn(theta, base moment, warm state) -> (z, J or None, base moment, warm
+        state)`` (a lean path) with this evaluator's warm starts kept: (z, J)."""
+        self.n_evaluations += theta.shape[0] if theta.ndim == 2 else 1
         m0 = self.base_moment
         try:
             z, J, self.base_moment, self._shooting = fn(theta, m0, self._shooting)
@@ -163,22 +153,24 @@ class _WarmEvaluator:
             z, J, self.base_moment, self._shooting = fn(theta, None)
         return z, J
 
+    def __call__(self, theta: NDArray[np.float64], jacobian: bool):
+        if jacobian and theta.shape[0] == 1 and self._linearise_fast is not None:
+            z, J = self.warm_lean(self._linearise_fast, theta[0])
+            return ModelEvaluation(z[None, :], J[None, :, :], self.base_moment[None, :])
+        return self._general(self.model.evaluate, theta, jacobian=jacobian)
+
+    def linearise(self, theta: NDArray[np.float64]):
+        """h (m,) and dh/dθ (m, n) at one θ (n,)."""
+        if self._linearise_fast is None:
+            ev = self(theta[None, :], True)
+            return ev.z[0], ev.jacobian[0]
+        return self.warm_lean(self._linearise_fast, theta)
+
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``."""
-        fast = self._sigma_fast
-        if fast is None:
+        if self._sigma_fast is None:
             return self.sigma_points(theta).z
-        self.n_evaluations += theta.shape[0]
-        m0 = self.base_moment
-        try:
-            z, mom, self._shooting = fast(theta, m0, self._shooting)
-        except ConvergenceError:
-            if m0 is None:
-                raise
-            self.base_moment = self._shooting = None
-            z, mom, self._shooting = fast(theta, None)
-        self.base_moment = mom[0]
-        return z
+        return self.warm_lean(self._sigma_fast, theta)[0]
 
     def sigma_points(self, theta: NDArray[np.float64]):
         """h at the sigma points ``theta`` (row 0 the mean) by the model's
@@ -192,19 +184,7 @@ class _WarmEvaluator:
         fn = getattr(self.model, "evaluate_sigma_points", None)
         if fn is None:
             return self(theta, False)
-        self.n_evaluations += theta.shape[0]
-        m0 = self.base_moment
-        try:
-            ev = fn(theta, initial_moment=m0)
-        except ConvergenceError:
-            if m0 is None:
-                raise
-            self.base_moment = None
-            ev = fn(theta, initial_moment=None)
-        self.base_moment = np.array(ev.base_moment[0], dtype=float)
-        if self._shooting is not None:
-            self._shooting.downgrade()
-        return ev
+        return self._general(fn, theta)
 
     def reset(self) -> None:
         self.base_moment = self._shooting = None
@@ -235,9 +215,9 @@ class _WhitenedEvaluator:
             z, J = self.inner.linearise(theta)
             return self.T @ z, self.T @ J
         if self._temperature:
-            z, J = self.inner.warm_linearise(self._curvature, theta[:-1])
+            z, J = self.inner.warm_lean(self._curvature, theta[:-1])
             return whitened_readout(self.T, z, J, True, float(theta[-1]))
-        z, J = self.inner.warm_linearise(self._curvature, theta)
+        z, J = self.inner.warm_lean(self._curvature, theta)
         return whitened_readout(self.T, z, J, False, 0.0)
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -107,7 +107,7 @@ class ReadoutModel:
 
     def _linearise(self, theta: NDArray[np.float64], initial_moment: Any,
                    shooting: Any = None):
-        """w (q,), dw/dθ (q, n), base moment and shooting Jacobian at one θ (n,)."""
+        """w (q,), dw/dθ (q, n), base moment and warm state at one θ (n,)."""
         th = theta[:-1] if self.temperature else theta
         z, J, m0, a = self.curvature._linearise_curvature(th, initial_moment, shooting)
         if not self.temperature:
@@ -123,21 +123,21 @@ class ReadoutModel:
 
     def _sigma_points(self, theta: NDArray[np.float64], initial_moment: Any,
                       shooting: Any = None):
-        """w (B, q), base moments and the mean's shooting Jacobian at sigma points, to
-        the accuracy of :meth:`evaluate_sigma_points`."""
+        """(w (B, q), None, the mean's base moment, warm state) at sigma points, to the
+        accuracy of :meth:`evaluate_sigma_points`."""
         tol = 0.0
         if self.curvature_std is not None and _model.SIGMA_POINT_ACCURACY > 0:
             tol = _model.SIGMA_POINT_ACCURACY * self.curvature_std
         th = theta[:, :-1] if self.temperature else theta
-        z, m0, a = self.curvature._sigma_point_curvature(th, initial_moment, shooting,
-                                                         curvature_tol=tol)
+        z, _, m0, state = self.curvature._sigma_point_curvature(th, initial_moment,
+                                                                shooting, curvature_tol=tol)
         if not self.temperature:
-            return z, m0, a
+            return z, None, m0, state
         b, m = z.shape
         w = np.empty((b, m + 1))
         w[:, :m] = z
         w[:, m] = theta[:, -1]
-        return w, m0, a
+        return w, None, m0, state
 
     def evaluate_sigma_points(self, theta: NDArray[np.float64], *,
                               initial_moment: Any = None) -> ModelEvaluation:
