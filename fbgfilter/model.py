@@ -314,7 +314,7 @@ class MeasurementModel:
 
     def _linearise_curvature(self, theta: NDArray[np.float64],
                              initial_moment: NDArray[np.float64] | None,
-                             shooting: NDArray[np.float64] | None = None):
+                             shooting: "_WarmState | None" = None):
         """h (m,), dh/dθ (m, n) and the base moment (3,) at one θ (n,) of a curvature-
         level point-load model with the least Python around the compiled call (the
         trackers' EKF step; the values of :meth:`evaluate` to the shooting tolerance).
@@ -337,7 +337,7 @@ class MeasurementModel:
 
     def _sigma_point_curvature(self, theta: NDArray[np.float64],
                                initial_moment: NDArray[np.float64] | None,
-                               shooting: NDArray[np.float64] | None = None,
+                               shooting: "_WarmState | None" = None,
                                curvature_tol: float | None = None):
         """(z (B, m), None, the mean's base moment (3,), warm state) at sigma points
         θ (B, n), θ[0] the mean, of a curvature-level point-load model (the trackers' UKF
