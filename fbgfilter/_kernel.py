@@ -1087,6 +1087,18 @@ def _worst(status):
 
 
 @njit(cache=True)
+def _bending_rows(st_u):
+    """The (u1, u2) part of the station curvatures (B, M, 3) as a C array (B, M, 2)."""
+    nb, m = st_u.shape[0], st_u.shape[1]
+    curv = np.empty((nb, m, 2))
+    for b in range(nb):
+        for k in range(m):
+            curv[b, k, 0] = st_u[b, k, 0]
+            curv[b, k, 1] = st_u[b, k, 1]
+    return curv
+
+
+@njit(cache=True)
 def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status, nint,
                          a_first, sens, level):
     """Curvature (u1, u2) at the stations for θ (B, ·) of a point-load model.
@@ -1114,11 +1126,7 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
     st_du = np.empty((nb, m, 3, npar if want_jac else 1))
     _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
                  nint, a_first, sens, level)
-    curv = np.empty((nb, m, 2))
-    for b in range(nb):
-        for k in range(m):
-            curv[b, k, 0] = st_u[b, k, 0]
-            curv[b, k, 1] = st_u[b, k, 1]
+    curv = _bending_rows(st_u)
     worst = _worst(status)
     if not want_jac or worst != STATUS_OK:
         return curv, np.zeros((nb, m, 2, 0)), worst
@@ -1156,9 +1164,5 @@ def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, ni
     st_n = np.empty((nb, m, 3))
     _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
                        st_n, status, nint, a_first, sens, level)
-    curv = np.empty((nb, m, 2))
-    for b in range(nb):
-        for k in range(m):
-            curv[b, k, 0] = st_u[b, k, 0]
-            curv[b, k, 1] = st_u[b, k, 1]
+    curv = _bending_rows(st_u)
     return curv, _worst(status)

@@ -429,11 +429,16 @@ class _FusedPointLoads:
             sd = float(np.sqrt(np.diag(model.noise_cov).min()))
         self.moment_tol_per_accuracy = _RESIDUAL_PER_CURVATURE * sd * model.rod.EI
 
-    @staticmethod
-    def _c_array(th: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _call_arrays(self, th: NDArray[np.float64], state: "_WarmState | None"):
+        """θ as a writable C array (one numba signature), the status and integration
+        counters of its sets and a warm state (a new one for None)."""
         if not th.flags.c_contiguous:
-            return np.ascontiguousarray(th)
-        return th if th.flags.writeable else th.copy()
+            th = np.ascontiguousarray(th)
+        elif not th.flags.writeable:
+            th = th.copy()
+        b = th.shape[0]
+        return (th, np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64),
+                self.warm_state() if state is None else state)
 
     @staticmethod
     def _raise(worst: int, status: NDArray[np.int64]) -> None:
@@ -453,12 +458,7 @@ class _FusedPointLoads:
         (with ``guess``) and out; ``state``, optional: the first set's warm start from a
         previous solve in (with ``guess``), this solve's out (``_kernel._solve_batch``).
         ValueError / ConvergenceError as ``solve_batch``."""
-        th = self._c_array(th)
-        b = th.shape[0]
-        status = np.zeros(b, dtype=np.int64)
-        nint = np.zeros(b, dtype=np.int64)
-        if state is None:
-            state = self.warm_state()
+        th, status, nint, state = self._call_arrays(th, state)
         curv2, dcurv, worst = _kernel.evaluate_point_loads(
             self.props, self.flags[4 * bool(jacobian) + 2 * bool(warm) + bool(guess)], th,
             self.src, self.n, self.stations, m0, status, nint, state.a, state.sens,
@@ -471,12 +471,7 @@ class _FusedPointLoads:
                      state: "_WarmState | None" = None):
         """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 and
         ``state`` (the mean's warm start) as solve's."""
-        th = self._c_array(th)
-        b = th.shape[0]
-        status = np.zeros(b, dtype=np.int64)
-        nint = np.zeros(b, dtype=np.int64)
-        if state is None:
-            state = self.warm_state()
+        th, status, nint, state = self._call_arrays(th, state)
         curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[int(bool(guess))],
                                                  th, self.src, self.stations, m0,
                                                  float(moment_tol), status, nint, state.a,

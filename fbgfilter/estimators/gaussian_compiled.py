@@ -346,6 +346,20 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
 
 
 @njit(cache=True)
+def _sparse_product(A, B):
+    """A B for small dense matrices, skipping A's zeros (I − K H is mostly identity)."""
+    n, m = A.shape
+    out = np.zeros((n, B.shape[1]))
+    for a in range(n):
+        for c in range(m):
+            f = A[a, c]
+            if f != 0.0:
+                for b in range(B.shape[1]):
+                    out[a, b] += f * B[c, b]
+    return out
+
+
+@njit(cache=True)
 def _diagonal_positive(R):
     """Is R diagonal with a positive diagonal (the usual independent-row noise)?"""
     k = R.shape[0]
@@ -475,13 +489,7 @@ def _linear_information_update(x, P, Jr, y, R, mean, cov):
             for b in range(p):
                 s += E[a, b] * CA[b, c]
             IKH[a, c] -= s
-    T = np.zeros((n, n))  # (I − K H) P
-    for a in range(n):
-        for c in range(n):
-            f = IKH[a, c]
-            if f != 0.0:
-                for b in range(n):
-                    T[a, b] += f * P[c, b]
+    T = _sparse_product(IKH, P)  # (I − K H) P
     ECAC = np.zeros((n, p))
     for a in range(n):
         for c in range(p):
@@ -595,13 +603,7 @@ def linear_update(x, P, z, h, J, rows, R):
             for j in range(k):
                 s += K[a, j] * Jr[b, j]
             IKH[a, b] -= s
-    T = np.zeros((n, n))  # (I − K H) P
-    for a in range(n):
-        for c in range(n):
-            f = IKH[a, c]
-            if f != 0.0:
-                for b in range(n):
-                    T[a, b] += f * P[c, b]
+    T = _sparse_product(IKH, P)  # (I − K H) P
     diagonal = True
     for i in range(k):
         for j in range(k):
