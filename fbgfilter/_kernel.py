@@ -1079,11 +1079,19 @@ def _inputs_finite(theta, m0, guess):
 
 @njit(cache=True)
 def _worst(status):
-    w = STATUS_OK
+    """The first set's failing status, or STATUS_OK."""
     for b in range(status.shape[0]):
         if status[b] != STATUS_OK:
             return status[b]
-    return w
+    return STATUS_OK
+
+
+@njit(cache=True)
+def _point_load_buffers(nb, m):
+    """The kernel's empty moment and distributed-load arrays of a point-load model and
+    its station outputs (state, curvature, internal force) for nb sets at m stations."""
+    return (np.zeros((nb, 0, 4)), np.zeros((nb, 0, 5)), np.empty((nb, m, 15)),
+            np.empty((nb, m, 3)), np.empty((nb, m, 3)))
 
 
 @njit(cache=True)
@@ -1118,11 +1126,7 @@ def evaluate_point_loads(props, ints, theta, src, n_theta, stations, m0, status,
     if bad != STATUS_OK:
         return np.zeros((nb, m, 2)), np.zeros((nb, m, 2, 0)), bad
     pf, inside = _point_forces(theta, src, props[0])
-    pm = np.zeros((nb, 0, 4))
-    dl = np.zeros((nb, 0, 5))
-    st_y = np.empty((nb, m, 15))
-    st_u = np.empty((nb, m, 3))
-    st_n = np.empty((nb, m, 3))
+    pm, dl, st_y, st_u, st_n = _point_load_buffers(nb, m)
     st_du = np.empty((nb, m, 3, npar if want_jac else 1))
     _solve_batch(props, ints, pf, pm, dl, stations, m0, st_y, st_u, st_n, st_du, status,
                  nint, a_first, sens, level)
@@ -1157,11 +1161,7 @@ def sigma_point_loads(props, ints, theta, src, stations, m0, tol_abs, status, ni
     if bad != STATUS_OK:
         return np.zeros((nb, m, 2)), bad
     pf, _inside = _point_forces(theta, src, props[0])
-    pm = np.zeros((nb, 0, 4))
-    dl = np.zeros((nb, 0, 5))
-    st_y = np.empty((nb, m, 15))
-    st_u = np.empty((nb, m, 3))
-    st_n = np.empty((nb, m, 3))
+    pm, dl, st_y, st_u, st_n = _point_load_buffers(nb, m)
     _solve_sigma_batch(props, ints, pf, pm, dl, theta, stations, m0, tol_abs, st_y, st_u,
                        st_n, status, nint, a_first, sens, level)
     curv = _bending_rows(st_u)
