@@ -343,6 +343,8 @@ class MulticoreFiber:
     gauge_factor: float = DEFAULT_GAUGE_FACTOR
     temperature_sensitivity: float = DEFAULT_TEMPERATURE_SENSITIVITY
     _positions: NDArray[np.float64] = field(init=False, repr=False)
+    # a memo of :meth:`_operator` (a pure function of the fields and its arguments)
+    _operators: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         stations = _float_array(self.stations, "stations")
@@ -417,6 +419,7 @@ class MulticoreFiber:
         setattr_(self, "gauge_factor", gauge)
         setattr_(self, "temperature_sensitivity", k_t)
         setattr_(self, "_positions", _readonly(positions))
+        setattr_(self, "_operators", {})
 
     # -- geometry ----------------------------------------------------------
     @property
@@ -560,6 +563,21 @@ class MulticoreFiber:
                            f"a scalar or have shape ({self.n_cores},) or "
                            f"({self.n_stations}, {self.n_cores})")
         return sigma * _PM_TO_NM
+
+    def _operator(self, mask: NDArray[np.bool_], sigma_nm: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """:meth:`_solve` for one set of cores (M, C), remembered per (cores, noise):
+        the trackers' snapshot fits and the recordings' conversions ask for the same few
+        (read-only arrays; at most 16 kept)."""
+        key = (mask.tobytes(), sigma_nm.tobytes())
+        cache = self._operators
+        hit = cache.get(key)
+        if hit is None:
+            hit = tuple(_readonly(a) for a in self._solve(mask, sigma_nm))
+            if len(cache) >= 16:
+                cache.clear()
+            cache[key] = hit
+        return hit
 
     def _solve(self, mask: NDArray[np.bool_], sigma_nm: NDArray[np.float64]
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
@@ -727,20 +745,20 @@ class MulticoreFiber:
         mask = np.isfinite(wl)
         shift = np.where(mask, wl - ref, 0.0)
         first = mask[(0,) * (mask.ndim - 2)]
-        if mask.ndim > 2 and np.array_equal(np.broadcast_to(first, mask.shape), mask):
-            # same set of cores in every read-out: one operator for the batch
-            gain, cov, ok = self._solve(first, sigma)
+        if mask.ndim == 2 or np.array_equal(np.broadcast_to(first, mask.shape), mask):
+            # same set of cores in every read-out: one operator for the batch, as a
+            # product batched over the stations (M gemms of (frames, C) x (C, 3))
+            gain, cov, ok = self._operator(first, sigma)
             batch = mask.shape[:-2]
-            gain = np.broadcast_to(gain, batch + gain.shape)
-            cov = np.broadcast_to(cov, batch + cov.shape)
+            flat = shift.reshape((-1,) + mc).transpose(1, 0, 2)       # (M, N, C)
+            theta = np.matmul(flat, gain.transpose(0, 2, 1))          # (M, N, 3)
+            theta = theta.transpose(1, 0, 2).reshape(batch + (mc[0], 3))
+            cov2 = np.broadcast_to(_curvature_cov(cov, ok), batch + (mc[0], 2, 2))
             ok = np.broadcast_to(ok, batch + ok.shape)
         else:
             gain, cov, ok = self._solve(mask, sigma)
-        theta = np.einsum("...ij,...j->...i", gain, shift)      # (..., M, 3)
-
-        cov2 = cov[..., :2, :2]
-        inf_cov = np.where(np.eye(2, dtype=bool), np.inf, 0.0)
-        cov2 = np.where(ok[..., None, None], cov2, inf_cov)
+            theta = np.einsum("...ij,...j->...i", gain, shift)      # (..., M, 3)
+            cov2 = _curvature_cov(cov, ok)
         return CurvatureMeasurement(
             curvature=theta[..., :2],
             covariance=cov2,
@@ -748,6 +766,13 @@ class MulticoreFiber:
             valid=ok,
             n_cores_used=mask.sum(axis=-1),
         )
+
+
+def _curvature_cov(cov: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """The (u1, u2) block of the (u1, u2, c) covariance (..., M, 3, 3); at an invalid
+    station an infinite diagonal (no information)."""
+    inf_cov = np.where(np.eye(2, dtype=bool), np.inf, 0.0)
+    return np.where(ok[..., None, None], cov[..., :2, :2], inf_cov)
 
 
 # ---------------------------------------------------------------------------

@@ -259,6 +259,44 @@ def test_nan_cores():
     np.testing.assert_allclose(mb.curvature[1][meas.valid], meas.curvature[meas.valid])
 
 
+def test_batch_with_one_core_set_equals_per_frame_least_squares():
+    """The batched conversion (one operator for every frame when the same cores are
+    present; remembered per core set) against a per-frame weighted least squares by
+    numpy's lstsq on the measurement matrix: curvature, common mode, covariance and
+    validity, with a core missing at one station in every frame and a station with
+    too few cores."""
+    rng = np.random.default_rng(11)
+    fiber = make_fiber(center=True, phi0=0.3, m_count=5)
+    u = rng.uniform(-8, 8, size=(6, 5, 2))
+    wl = np.stack([fiber.wavelengths(u[k], rng.uniform(-1e-4, 1e-4), rng.uniform(-3, 3))
+                   for k in range(6)])
+    wl = wl + rng.normal(0, 2e-3, wl.shape)  # 2 pm noise: the fit is not exact
+    wl[:, 1, 2] = np.nan                     # the same core missing in every frame
+    wl[:, 3, [1, 2]] = np.nan                # two cores left: invalid station
+    sigma_pm = rng.uniform(1.0, 3.0, size=fiber.n_cores)
+    for _ in range(2):  # the second call uses the remembered operator
+        mb = fiber.curvature_from_wavelengths(wl, noise_pm=sigma_pm)
+    H = fiber.measurement_matrix()  # (M, C, 3): shift = H @ (u1, u2, c)
+    for k in range(6):
+        for m in range(5):
+            use = np.isfinite(wl[k, m])
+            if use.sum() < 3:
+                assert not mb.valid[k, m] and np.all(np.isnan(mb.curvature[k, m]))
+                continue
+            w = 1.0 / (sigma_pm[use] * 1e-3)
+            A = H[m, use] * w[:, None]
+            b = (wl[k, m, use] - fiber.bragg_wavelength[m, use]) * w
+            sol = np.linalg.lstsq(A, b, rcond=None)[0]
+            cov = np.linalg.inv(A.T @ A)
+            assert mb.valid[k, m]
+            np.testing.assert_allclose(mb.curvature[k, m], sol[:2], rtol=1e-7, atol=1e-9)
+            np.testing.assert_allclose(mb.common_mode[k, m], sol[2], rtol=1e-7, atol=1e-12)
+            np.testing.assert_allclose(mb.covariance[k, m], cov[:2, :2], rtol=1e-7)
+    # a single frame gives the batch's row
+    one = fiber.curvature_from_wavelengths(wl[2], noise_pm=sigma_pm)
+    np.testing.assert_allclose(one.curvature, mb.curvature[2], rtol=1e-12, atol=1e-12)
+
+
 def test_collinear_cores_invalid():
     # centre core + two opposite outer cores are collinear: curvature along the
     # line is observable only together with the common mode -> not identifiable
