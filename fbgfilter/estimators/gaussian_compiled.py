@@ -539,6 +539,23 @@ def linear_update(x, P, z, h, J, rows, R):
     covariance C = P Hᵀ = K S in place of S; the covariance is
     (I − K H) P (I − K H)ᵀ + K R Kᵀ as in :func:`~fbgfilter.estimators.gaussian.condition`.
     """
+    return _linear_update(x, P, z, h, J, rows, R, _diagonal_positive(R))
+
+
+@njit(cache=True)
+def whitened_linear_update(x, P, wz, T, zc, Jc, temperature, dT, rows, eye):
+    """:func:`linear_update` of a whitened full wavelength frame in one call: the model
+    rows h = T w and H = T dw/dθ of :func:`whitened_readout` (curvature rows ``zc``
+    (m,), their Jacobian ``Jc`` (m, p)), the measurement ``wz`` (q,) with identity noise
+    ``eye`` (q, q) (known diagonal: not scanned), ``rows`` all q. Same returns."""
+    h, H = whitened_readout(T, zc, Jc, temperature, dT)
+    return _linear_update(x, P, wz, h, H, rows, eye, True)
+
+
+@njit(cache=True)
+def _linear_update(x, P, z, h, J, rows, R, diagonal_R):
+    """:func:`linear_update`, told whether R is diagonal with a positive diagonal (then
+    in information form, else by the Cholesky factor of S)."""
     n = x.size
     p = J.shape[1]
     k = rows.size
@@ -557,7 +574,7 @@ def linear_update(x, P, z, h, J, rows, R):
         y[j] = z[j] - h[rows[j]]
     mean = x.copy()
     cov = P.copy()
-    if _diagonal_positive(R):
+    if diagonal_R:
         done, nis, logdet = _linear_information_update(x, P, Jr, y, R, mean, cov)
         if done:
             K = np.empty((n, k))

@@ -44,7 +44,8 @@ from ..rod import ConvergenceError
 from ..process import ProcessModel
 from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
 from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linear,
-                                unscented_update, whitened_readout)
+                                unscented_update, whitened_linear_update,
+                                whitened_readout)
 from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
                          SequentialTracker, guard_covariance)
@@ -220,6 +221,20 @@ class _WhitenedEvaluator:
         z, J = self.inner.warm_lean(self._curvature, theta)
         return whitened_readout(self.T, z, J, False, 0.0)
 
+    def linear_update(self, x, P, wz, p: int, rows, eye):
+        """``linear_update`` (compiled) of the whitened frame ``wz`` with identity noise
+        ``eye`` linearised at the prediction N(x, P) (θ = x[:p]): the curvature model's
+        lean path and the whitening and update fused in one compiled call; None when the
+        model has no lean path (use :meth:`linearise`)."""
+        if self._curvature is None:
+            return None
+        if self._temperature:
+            z, J = self.inner.warm_lean(self._curvature, x[:p - 1])
+            return whitened_linear_update(x, P, wz, self.T, z, J, True, float(x[p - 1]),
+                                          rows, eye)
+        z, J = self.inner.warm_lean(self._curvature, x[:p])
+        return whitened_linear_update(x, P, wz, self.T, z, J, False, 0.0, rows, eye)
+
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         return self.inner.sigma_rows(theta) @ self.T.T
 
@@ -250,7 +265,7 @@ class _KalmanTracker(SequentialTracker):
         self._eval = self._eval_full = _WarmEvaluator(self.model)
         readout = linear_readout(self.model) if self.reduce_readout else None
         self._reducer = None
-        self._eval_inner = None
+        self._eval_inner = self._eval_white = None
         if readout is not None and self.noise_cov is not None:
             self._reducer = Reducer(readout, self.noise_cov)
             q = 2 * self.model.n_stations  # the curvature rows of w (dT after them)
@@ -501,9 +516,14 @@ class EKFTracker(_KalmanTracker):
         if not self._compiled:
             h, H = self._linearise(x_pred, rows)
             return condition(x_pred, P_pred, z, h, H, R), (h, H), None
-        h, J = self._eval.linearise(x_pred[: self.n_params])
         idx = _all_rows(self._row_index, z.size) if rows is None else rows
-        mean, cov, K, C, y, nis, logdet, ok = linear_update(x_pred, P_pred, z, h, J, idx, R)
+        out = None
+        if self._eval is self._eval_white:  # a whitened full wavelength frame: one call
+            out = self._eval_white.linear_update(x_pred, P_pred, z, self.n_params, idx, R)
+        if out is None:
+            h, J = self._eval.linearise(x_pred[: self.n_params])
+            out = linear_update(x_pred, P_pred, z, h, J, idx, R)
+        mean, cov, K, C, y, nis, logdet, ok = out
         if not ok:
             raise np.linalg.LinAlgError("innovation covariance is not positive definite "
                                         "or the innovation is not finite")
