@@ -74,6 +74,23 @@ class Estimate:
         object.__setattr__(self, "cov", cov)
         object.__setattr__(self, "names", tuple(self.names))
 
+    @classmethod
+    def _of_tracker(cls, mean: NDArray[np.float64], cov: NDArray[np.float64],
+                    names: tuple[str, ...], load_model: LoadModel, time: float,
+                    diagnostics: Mapping[str, Any]) -> "Estimate":
+        """An Estimate of a tracker's step: ``mean`` (n,) and ``cov`` (n, n) float arrays
+        of the tracker's state, copied read-only, ``names`` a tuple of n names — the
+        checks of ``__init__`` hold by construction and are skipped (a step at kHz
+        rates; the dataclass's own ``__init__`` costs about twice this)."""
+        est = object.__new__(cls)
+        m = mean.copy()
+        m.flags.writeable = False
+        c = cov.copy()
+        c.flags.writeable = False
+        est.__dict__.update(mean=m, cov=c, names=names, load_model=load_model, time=time,
+                            diagnostics=diagnostics, sensor=None, fit=None)
+        return est
+
     @property
     def hypotheses(self) -> tuple:
         """For a load-count search ("auto"): every hypothesis compared, each with its

@@ -436,8 +436,8 @@ class _FusedPointLoads:
             th = np.ascontiguousarray(th)
         elif not th.flags.writeable:
             th = th.copy()
-        b = th.shape[0]
-        return (th, np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64),
+        counters = np.zeros((2, th.shape[0]), dtype=np.int64)  # one allocation for both
+        return (th, counters[0], counters[1],
                 self.warm_state() if state is None else state)
 
     @staticmethod

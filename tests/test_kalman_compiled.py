@@ -226,6 +226,91 @@ def test_compiled_algebra_equals_filterpy_at_wavelength_level(method, monkeypatc
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize("level,scenario", [("curvature", "moving-contact"),
+                                            ("wavelength", "moving-contact"),
+                                            ("curvature", "appear-disappear")])
+def test_lean_ukf_frame_equals_the_general_path(level, scenario, monkeypatch):
+    """The UKF's lean frame (two compiled calls around the rod, for a plain frame) gives
+    the general path's track, with every default: on faulty recordings (missing rows,
+    dropped frames, a gated outlier, a lost track re-acquired) at both levels and on a
+    load that comes and goes (its location frozen by the consider update while absent).
+    The lean path must take the plain frames and hand every event to the general one."""
+    import warnings
+
+    from fbgfilter.estimators.tracking import track
+    rng = np.random.default_rng(5)
+    rec = simulate_scenario(scenario, rng=rng, frames=160, level=level)
+    Z = rec.data.reshape(160, -1).copy()
+    sd = np.sqrt(np.diag(rec.sensor.model("point:1").noise_cov))
+    Z[30, :5] = np.nan
+    Z[50] = np.nan
+    Z[70, 3:9] += 40.0 * sd[3:9]  # an outlier
+    # a burst of gross errors (signs alternating: no common mode, which at wavelength
+    # level a temperature change would explain) that loses the track
+    Z[100:106, :] += 25.0 * sd * np.where(np.arange(Z.shape[1]) % 2, 1.0, -1.0)
+    data = Z.reshape(rec.data.shape)
+    taken = []
+    lean = UKFTracker._lean_frame
+
+    def counted(self, t, z):
+        out = lean(self, t, z)
+        taken.append(out is not None)
+        return out
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        proc = track(rec.sensor, rec.times, data, loads="point:1", method="ekf").process
+        monkeypatch.setattr(UKFTracker, "_lean_frame", counted)
+        a = track(rec.sensor, rec.times, data, loads="point:1", method="ukf", process=proc)
+        monkeypatch.setattr(UKFTracker, "_lean_frame", lambda self, t, z: None)
+        b = track(rec.sensor, rec.times, data, loads="point:1", method="ukf", process=proc)
+    taken = np.array(taken)
+    d = a.diagnostics
+    events = d["dropped"] | d["gated"] | d["reacquired"] | (d["n_valid"] < Z.shape[1])
+    # the general path: the first (settling) frames, the events and their settling
+    # frames, and while a load is absent its location's variance at its cap (a bound)
+    assert taken.size == 160 and taken.mean() > (0.5 if scenario == "appear-disappear"
+                                                 else 0.8)
+    assert not np.any(taken & (d["dropped"] | (d["n_valid"] < Z.shape[1])))
+    assert d["gated"][70] and d["gated"][100:105].all() and d["reacquired"][105]
+    # ... and then settles: re-acquired at most twice more (a settling frame beyond the
+    # gate is judged by its nonlinear NIS, ``_KalmanTracker._rescued``; without it the
+    # UKF re-acquired on every frame up to frame 153 of this recording)
+    assert d["reacquired"][106:].sum() <= 2 and not d["gated"][106:].any()
+    assert events.sum() >= 8
+    if scenario == "appear-disappear":  # the load's absence exercised the consider update
+        absent = ~np.any(rec.truth[:, 1:3] != 0, axis=1)
+        assert absent.sum() > 20
+    _assert_same(a, b, rtol=1e-12)
+    np.testing.assert_array_equal(a.rejected, b.rejected)
+
+
+def test_lean_frame_points_flags_a_binding_bound_and_an_indefinite_prediction():
+    x = np.array([0.05, 1.0, 0.1, 0.0])
+    P = np.diag([1e-4, 1e-2, 1e-2, 1e-3])
+    F, Q = np.eye(4), np.diag([1e-6, 1e-6, 1e-6, 1e-6])
+    solved = np.array([0, 1, 2, 3, 4, 5, 6], dtype=np.int64)
+    sig, theta = np.empty((9, 4)), np.empty((7, 3))
+    idx = np.array([0], dtype=np.int64)
+    # a plain prediction: the sigma points of filterpy's construction
+    xp, Pp, status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx,
+                                               np.array([0.0]), np.array([0.2]),
+                                               np.array([1.0]), sig, theta)
+    assert status == 0
+    ref = MerweScaledSigmaPoints(4, alpha=np.sqrt(3 / 4), beta=2.0, kappa=0.0)
+    np.testing.assert_allclose(sig, ref.sigma_points(xp, Pp), rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(theta, sig[solved, :3])
+    # the location's variance above its cap, the mean outside the bounds, P' indefinite
+    for lo, hi, cap in ((0.0, 0.2, 1e-5), (0.06, 0.2, 1.0)):
+        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([lo]),
+                                         np.array([hi]), np.array([cap]), sig,
+                                         theta)[2] == 1
+    bad = P.copy()
+    bad[1, 2] = bad[2, 1] = 1.0
+    assert gc.unscented_frame_points(x, bad, F, Q, 3.0, solved, idx, np.array([0.0]),
+                                     np.array([0.2]), np.array([1.0]), sig, theta)[2] == 2
+
+
 def _linear_problem(kind, rng, T=30, m=6, n=3):
     A = rng.standard_normal((m, n))
     b = rng.standard_normal(m)

@@ -14,7 +14,13 @@ which costs microseconds of interpreter overhead:
   transform of the measurement sigma points, cross-covariance, gain, P − K S Kᵀ);
 * :func:`symmetric_positive_definite` — the test of ``guard_covariance``;
 * :func:`force_significant` — the tracker's test of a load's force magnitude against
-  ``freeze_snr`` (delta method).
+  ``freeze_snr`` (delta method);
+* :func:`unscented_frame_points`, :func:`unscented_frame_update` — a UKF frame without
+  events in two calls around the measurement model (the tracker's lean frame:
+  prediction and sigma points; the update with the checks that say the frame needs
+  nothing more);
+* :func:`whitened_linear_update` — the EKF update of a whitened wavelength frame with
+  its read-out.
 
 With a diagonal R (independent rows, the usual case) the updates never factorise the
 k × k innovation covariance S: the EKF update works in information form (p × p factors
@@ -33,9 +39,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: the floating-point freedom of the updates' inner products: reassociation and fused
+#: multiply–add only (vectorised sums; rounding-level differences), never the flags that
+#: assume no NaN or inf (the updates' finiteness tests must stay)
+_REASSOCIATE = {"reassoc", "contract"}
+
 __all__ = ["force_significant", "linear_update", "merwe_sigma_points", "predict_linear",
-           "symmetric_positive_definite", "unscented_update", "whitened_frame",
-           "whitened_readout"]
+           "inverse_diagonal", "symmetric_positive_definite", "unscented_frame_points",
+           "unscented_frame_update", "unscented_update", "whitened_frame",
+           "whitened_linear_update", "whitened_readout"]
 
 
 @njit(cache=True)
@@ -164,8 +176,8 @@ def merwe_sigma_points(x, P, scale):
     return sig, ok
 
 
-@njit(cache=True)
-def _unscented_information_update(P, G, D, wc, y, R, Pxz, mean, cov, K):
+@njit(cache=True, fastmath=_REASSOCIATE)
+def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, Pxz, mean, cov, K):
     """The update of :func:`unscented_update` by Woodbury's identity, for a diagonal R
     and positive merged weights: S = R + Dᵀ Λ D (Λ = diag(wc), D the U distinct
     measurement deviations) has S⁻¹ = W − W Dᵀ C⁻¹ D W with W = R⁻¹ and the U × U
@@ -175,16 +187,16 @@ def _unscented_information_update(P, G, D, wc, y, R, Pxz, mean, cov, K):
     * NIS = yᵀ W y − tᵀ C⁻¹ t with t = D W y; log|S| = log|R| + log|Λ| + log|C|;
     * cov = P − K Pxzᵀ (symmetrised), as P − K S Kᵀ.
 
-    Writes mean (holding x), cov (holding P) and K; returns (done, nis, logdet), done
-    False when C is not positive definite (the caller uses the innovation form)."""
+    ``w_diag`` (k,) is W's diagonal 1 / R_jj and ``logdet_R`` log|R|. Writes mean
+    (holding x), cov (holding P) and K; returns (done, nis, logdet), done False when C
+    is not positive definite (the caller uses the innovation form)."""
     n = P.shape[0]
     U, k = D.shape
     DW = np.empty((U, k))
     yWy = 0.0
-    logdet = 0.0
+    logdet = logdet_R
     for j in range(k):
-        w = 1.0 / R[j, j]
-        logdet += np.log(R[j, j])
+        w = w_diag[j]
         yWy += y[j] * y[j] * w
         for u in range(U):
             DW[u, j] = D[u, j] * w
@@ -240,6 +252,42 @@ def _unscented_information_update(P, G, D, wc, y, R, Pxz, mean, cov, K):
 
 @njit(cache=True)
 def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
+    """filterpy's unscented measurement update with additive noise R (see
+    :func:`_unscented_update`, which this calls with R's diagonal tested here).
+
+    Returns
+    -------
+    mean (n,), cov (n, n) symmetrised, K (n, k), Pxz (n, k) (the cross-covariance,
+    K S), y (k,), nis, logdet, ok
+    """
+    n = x.size
+    k = rows.size
+    w_diag, logdet_R = inverse_diagonal(R)
+    K = np.empty((n, k))
+    Pxz = np.empty((n, k))
+    y = np.empty(k)
+    mean, cov, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
+                                                   w_diag, logdet_R, K, Pxz, y)
+    return mean, cov, K, Pxz, y, nis, logdet, ok
+
+
+@njit(cache=True)
+def inverse_diagonal(R):
+    """(1 / diag(R) (k,), log|R|) for an R that is diagonal with a positive diagonal;
+    (an empty array, NaN) for any other."""
+    if not _diagonal_positive(R):
+        return np.empty(0), np.nan
+    k = R.shape[0]
+    w = np.empty(k)
+    logdet = 0.0
+    for j in range(k):
+        w[j] = 1.0 / R[j, j]
+        logdet += np.log(R[j, j])
+    return w, logdet
+
+
+@njit(cache=True, fastmath=_REASSOCIATE)
+def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K, Pxz, y):
     """filterpy's unscented measurement update with additive noise R.
 
     Sigma points that share a measurement (``src``) are merged: the unscented
@@ -261,10 +309,14 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     Wm, Wc : (N,)
         Mean and covariance weights.
 
+    w_diag, logdet_R : (k,), float
+        :func:`inverse_diagonal` of R (an empty ``w_diag``: R is not diagonal).
+    K, Pxz : (n, k); y : (k,)
+        Written: the gain, the cross-covariance K S and the innovation.
+
     Returns
     -------
-    mean (n,), cov (n, n) symmetrised, K (n, k), Pxz (n, k) (the cross-covariance,
-    K S), y (k,), nis, logdet, ok
+    mean (n,), cov (n, n) symmetrised, nis, logdet, ok
     """
     N, n = sig.shape
     U = Zu.shape[0]
@@ -286,13 +338,11 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     for u in range(U):
         for j in range(k):
             D[u, j] = Zu[u, rows[j]] - zp[j]
-    y = np.empty(k)
     for j in range(k):
         y[j] = z[j] - zp[j]
-    K = np.empty((n, k))
     mean = x.copy()
     cov = P.copy()
-    Pxz = np.zeros((n, k))
+    Pxz[:, :] = 0.0
     for u in range(U):
         for c in range(n):
             g = G[u, c]
@@ -302,11 +352,11 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     positive = True
     for u in range(U):
         positive = positive and wc[u] > 0.0
-    if positive and _diagonal_positive(R):
-        done, nis, logdet = _unscented_information_update(P, G, D, wc, y, R, Pxz, mean,
-                                                          cov, K)
+    if positive and w_diag.size == k:
+        done, nis, logdet = _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R,
+                                                          Pxz, mean, cov, K)
         if done:
-            return mean, cov, K, Pxz, y, nis, logdet, np.isfinite(nis)
+            return mean, cov, nis, logdet, np.isfinite(nis)
         mean[:] = x
         cov[:, :] = P
     S = np.empty((k, k))
@@ -323,7 +373,7 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
             S[b, a] = S[a, b] - R[a, b] + R[b, a]
     L, nis, logdet, ok = _factor_statistics(S, y)
     if not ok:
-        return mean, cov, K, Pxz, y, nis, logdet, False
+        return mean, cov, nis, logdet, False
     A = Pxz.copy()  # then L⁻¹-rows
     _forward_rows(L, A)  # rows of (L⁻¹ Pxzᵀ)ᵀ
     K[:, :] = A
@@ -342,7 +392,7 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
             v = 0.5 * (P[a, b] + P[b, a]) - s
             cov[a, b] = v
             cov[b, a] = v
-    return mean, cov, K, Pxz, y, nis, logdet, True
+    return mean, cov, nis, logdet, True
 
 
 @njit(cache=True)
@@ -696,3 +746,82 @@ def whitened_frame(stacked, z, offset, q):
     for i in range(q, out.size):
         chi2 += out[i] * out[i]
     return out[:q].copy(), chi2
+
+
+@njit(cache=True)
+def _inside_bounds(x, P, index, lower, upper, cap):
+    """Every constrained component strictly inside its bounds with a variance within
+    its cap (``StateConstraints.binding`` is False)?"""
+    for a in range(index.size):
+        i = index[a]
+        if not (lower[a] < x[i] < upper[a]) or not (P[i, i] <= cap[a]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, sig, theta):
+    """A UKF frame's prediction and sigma points in one call (the tracker's lean frame):
+    x' = F x, P' = F P Fᵀ + Q (:func:`predict_linear`), its Merwe sigma points
+    (:func:`merwe_sigma_points`) written to ``sig`` (2n + 1, n) and the θ (first p
+    components, p = theta.shape[1]) of the points ``solved`` (U,) that need a
+    measurement written to ``theta`` (U, p).
+
+    Returns
+    -------
+    xp (n,), Pp (n, n), status — 0: done; 1: a bound binds on the prediction
+    (``index``, ``lower``, ``upper``, ``cap`` as the ``StateConstraints`` fields: the
+    caller's general path clips and caps); 2: P' is not positive definite.
+    """
+    xp, Pp = predict_linear(x, P, F, Q)
+    if not _inside_bounds(xp, Pp, index, lower, upper, cap):
+        return xp, Pp, 1
+    n = x.size
+    L = np.empty((n, n))
+    if not _cholesky(scale * Pp, L):
+        return xp, Pp, 2
+    for j in range(n):
+        sig[0, j] = xp[j]
+    for k in range(n):
+        for j in range(n):
+            sig[k + 1, j] = xp[j] + L[j, k]
+            sig[n + k + 1, j] = xp[j] - L[j, k]
+    for u in range(solved.size):
+        for c in range(theta.shape[1]):
+            theta[u, c] = sig[solved[u], c]
+    return xp, Pp, 0
+
+
+@njit(cache=True)
+def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K,
+                           Pxz, y, force_index, force_start, snr, index, lower, upper,
+                           cap):
+    """:func:`unscented_update` followed by the checks of a tracker's plain frame: the
+    update's covariance symmetrised and positive definite (``guard_covariance`` leaves
+    it), every load's force at least ``snr`` standard deviations (no consider update;
+    load k's force indices ``force_index[force_start[k]:force_start[k + 1]]``) and no
+    bound binding on the posterior.
+
+    The arguments up to ``y`` are :func:`_unscented_update`'s (R's ``w_diag`` and
+    ``logdet_R`` given, K, Pxz and y written).
+
+    Returns
+    -------
+    mean (n,), cov (n, n) (symmetrised), nis, logdet, ok as :func:`_unscented_update`,
+    and ``plain``: True when every check passed (the posterior is the frame's final
+    state).
+    """
+    mean, cov, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
+                                                   w_diag, logdet_R, K, Pxz, y)
+    plain = ok
+    if plain:
+        for b in range(force_start.size - 1):
+            if not force_significant(mean, cov, force_index[force_start[b]:force_start[b + 1]],
+                                     snr):
+                plain = False
+                break
+    if plain:
+        cov, plain = symmetric_positive_definite(cov)
+    if plain:
+        plain = _inside_bounds(mean, cov, index, lower, upper, cap)
+    return mean, cov, nis, logdet, ok, plain

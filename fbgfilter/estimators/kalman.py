@@ -42,9 +42,12 @@ from ..estimate import EstimateSeries
 from ..model import ModelEvaluation
 from ..rod import ConvergenceError
 from ..process import ProcessModel
-from .gaussian import Update, condition, innovation_statistics, iterated_condition, rts_smooth
+from .gaussian import (Update, condition, innovation_statistics, iterated_condition,
+                       log_likelihood, rts_smooth)
 from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linear,
-                                unscented_update, whitened_linear_update,
+                                inverse_diagonal, unscented_frame_points,
+                                unscented_frame_update, unscented_update,
+                                whitened_linear_update,
                                 whitened_readout)
 from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
@@ -253,6 +256,9 @@ class _KalmanTracker(SequentialTracker):
     #: failed update by Gauss–Newton (:meth:`_checked_condition`); False: the plain
     #: one-linearisation (EKF) or one-spread (UKF) update everywhere
     posterior_check: bool = True
+    #: the update judges a frame beyond the gate by its nonlinear NIS itself (the EKF's
+    #: rescue); False: :meth:`_checked_condition` does so for a settling frame
+    nonlinear_gate: bool = False
 
     def __init__(self, *, smooth: bool, algebra: str, **kwargs: Any) -> None:
         self.algebra = _check_algebra(algebra)
@@ -327,8 +333,12 @@ class _KalmanTracker(SequentialTracker):
         x_pred, P_pred = (np.array(a, dtype=float) for a in self._get_state())
         inn = self._condition(z, rows, R, limit)
         p = self.n_params
-        if p == 0 or not inn.nis <= limit:  # gated (or judged by its nonlinear NIS, EKF)
+        if p == 0:
             return inn
+        if not inn.nis <= limit:  # beyond the gate (the EKF's NIS is already nonlinear)
+            if self.nonlinear_gate or not math.isfinite(limit):
+                return inn
+            return self._rescued(z, rows, R, limit, x_pred, P_pred, inn)
         x, P = self._get_state()
         var_post = np.maximum(np.diag(P)[:p], np.finfo(float).tiny)
         if not np.max(np.diag(P_pred)[:p] / var_post) > BROAD_PREDICTION:
@@ -350,6 +360,29 @@ class _KalmanTracker(SequentialTracker):
         self._set_state(self.constraints.clip(upd.mean), upd.cov)
         self._n_refined += 1
         return Innovation(inn.nis, inn.logdet, upd.gain, upd.gain @ upd.S, upd.y)
+
+    def _rescued(self, z, rows, R, limit, x_pred, P_pred, inn):
+        """A settling frame beyond the gate judged by its nonlinear NIS: the MAP cost
+        r'R⁻¹r + d'P⁻¹d, Gauss–Newton from the update and from the prediction (the
+        lower). Within the gate, the MAP update (its Laplace covariance) replaces the
+        filter's and its cost is the frame's NIS; else the frame stays beyond the gate.
+        A broad prediction soon after a (re)start is where one spread of sigma points
+        misjudges a frame that fits (the EKF's ``_condition`` rescues its linearisation
+        the same way): without this, a UKF re-acquired after a lost track with unknown
+        rates gated and re-acquired again on every frame (≈ 50 frames on the faulty
+        recording of tests/test_kalman_compiled.py) instead of settling."""
+        x, _ = self._get_state()
+        best = None
+        for start in (x, x_pred):
+            found = self._map_refine(z, rows, R, x_pred, P_pred, start)
+            if found is not None and (best is None or found[0] < best[0]):
+                best = found
+        if best is None or not best[0] <= limit:
+            return inn
+        upd = best[1]
+        self._set_state(self.constraints.clip(upd.mean), upd.cov)
+        self._n_refined += 1
+        return Innovation(float(best[0]), inn.logdet, upd.gain, upd.gain @ upd.S, upd.y)
 
     def _map_refine(self, z, rows, R, x_pred, P_pred, start):
         """Gauss–Newton on the MAP cost of the prediction N(x_pred, P_pred) and frame z
@@ -463,6 +496,8 @@ class EKFTracker(_KalmanTracker):
         :func:`~fbgfilter.estimators.gaussian.condition` (the reference; the results
         agree to rounding).
     """
+
+    nonlinear_gate = True  # _condition's rescue (RESCUE_ITERATIONS)
 
     def __init__(self, *, model: Any, process: ProcessModel, prior_mean: ArrayLike,
                  prior_cov: ArrayLike, gate: float | None = DEFAULT_GATE,
@@ -654,11 +689,108 @@ class UKFTracker(_KalmanTracker):
         src[1:p + 1] = np.arange(1, p + 1)
         src[n + 1:n + p + 1] = np.arange(p + 1, 2 * p + 1)
         self._source = src
+        # the lean frame's constant arguments (``_lean_frame``; compiled algebra only)
+        self._lean = None
+        if self._compiled:
+            c = self.constraints
+            blocks = self._force_blocks
+            start = np.cumsum([0] + [b.size for b in blocks]).astype(np.int64)
+            forces = (np.concatenate(blocks).astype(np.int64) if blocks
+                      else np.zeros(0, dtype=np.int64), start,
+                      0.0 if self.freeze_snr is None else self.freeze_snr)
+            bounds = (np.asarray(c.index, dtype=np.int64), np.asarray(c.lower, dtype=float),
+                      np.asarray(c.upper, dtype=float),
+                      np.asarray(c.variance_cap, dtype=float))
+            # the update's noise: R (curvature level) or the whitened frame's identity;
+            # its inverse diagonal and log|R| once, and scratch K, K S and y (read within
+            # the frame only)
+            R = self.noise_cov if self._reducer is None else self._reducer.whitened_noise
+            w_diag, logdet_R = inverse_diagonal(R)
+            k = R.shape[0]
+            noise = (R, w_diag, float(logdet_R), np.empty((n, k)), np.empty((n, k)),
+                     np.empty(k))
+            points = (np.empty((2 * n + 1, n)), np.empty((self._solved.size, p)))
+            self._lean = (self._solved.astype(np.int64), points, bounds, forces, src,
+                          np.ascontiguousarray(kf.Wm), np.ascontiguousarray(kf.Wc), noise)
 
     def _get_state(self):
         if self._compiled:
             return self._x, self._P
         return self._kf.x, self._kf.P
+
+    def _advance(self, t: float, z: ArrayLike | None) -> dict:
+        if self._lean is not None:
+            rec = self._lean_frame(t, z)
+            if rec is not None:
+                return rec
+        return super()._advance(t, z)
+
+    def _lean_frame(self, t: float, z: ArrayLike | None) -> dict | None:
+        """The frame of :meth:`SequentialTracker._advance` for the compiled algebra in
+        two compiled calls around the measurement model
+        (:func:`~.gaussian_compiled.unscented_frame_points`,
+        :func:`~.gaussian_compiled.unscented_frame_update`) and the least Python, when it
+        is a plain one: a later time, every row present, no bound on the prediction,
+        the filter settled (no posterior check) and not lost. The update's outcome
+        decides the rest: a frame within the gate whose posterior needs nothing more
+        (every load's force significant, positive definite, inside the bounds) ends
+        here; any other goes on as the general path would
+        (:meth:`SequentialTracker._after_update`). Returns None, with nothing changed,
+        for a frame that is not plain (the general path then takes it)."""
+        last = self._t
+        if last is None or z is None or (self._unsettled > 0 and self.posterior_check) \
+                or (self.max_rejections is not None and self._n_gated >= self.max_rejections):
+            return None
+        t = float(t)
+        zz = np.asarray(z, dtype=float)
+        if not (t > last and math.isfinite(t)) or zz.shape != (self.n_meas,) \
+                or not math.isfinite(float(zz.dot(zz))):
+            return None  # (the general path raises or handles missing rows)
+        F, Q = self._transition(t - last)
+        solved, (sig, theta), bounds, forces, src, Wm, Wc, noise = self._lean
+        xp, Pp, status = unscented_frame_points(self._x, self._P, F, Q, self._scale, solved,
+                                                *bounds, sig, theta)
+        if status:
+            return None
+        if self._reducer is None:
+            ev, zu, chi2_perp, logdet_R = self._eval, zz, 0.0, 0.0
+        else:  # a full wavelength frame: reduced and whitened (``_update``)
+            white = self._reducer.whitened(zz, None, self.noise_cov)
+            if white is None:
+                return None
+            zu, _, chi2_perp, logdet_R = white
+            ev = self._eval_white
+        self._t = t
+        self._unsettled -= 1
+        dof = self.n_meas
+        rec = {"t": t, "F": F, "x_pred": xp, "P_pred": Pp, "x_pred_model": xp,
+               "P_pred_model": Pp, "nis": np.nan, "log_likelihood": np.nan,
+               "robust_log_likelihood": np.nan, "n_valid": dof, "dropped": False,
+               "gated": False, "solver_failed": False, "reacquired": False,
+               "logdet": np.nan}
+        try:
+            Zu = ev.sigma_rows(theta)
+        except ConvergenceError:
+            return self._solver_failed(rec, xp, Pp)
+        idx = _all_rows(self._row_index, zu.size)
+        mean, cov, nis, logdet, ok, plain = unscented_frame_update(
+            xp, Pp, sig, Zu, src, idx, zu, noise[0], Wm, Wc, *noise[1:], *forces, *bounds)
+        if not ok:
+            return self._solver_failed(rec, xp, Pp)
+        self._x, self._P = mean, cov
+        nis = float(nis) + chi2_perp
+        logdet = float(logdet) + logdet_R
+        thr = self._threshold(dof)
+        if not (plain and nis <= thr):
+            K, C, y = noise[3:]
+            return self._after_update(rec, t, zz, (zz, None, self.noise_cov), thr, False,
+                                      Innovation(nis, logdet, K, C, y))
+        self._n_gated = 0
+        rec["nis"], rec["logdet"] = nis, logdet
+        # within the gate the robust log-likelihood is the Gaussian one
+        rec["robust_log_likelihood"] = rec["log_likelihood"] = log_likelihood(nis, logdet, dof)
+        rec["x"], rec["P"] = mean, cov
+        return rec
 
     def _set_state(self, x, P) -> None:
         if self._compiled:

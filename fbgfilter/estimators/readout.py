@@ -255,6 +255,11 @@ class Reducer:
         self._white = (np.ascontiguousarray(np.vstack([Lci @ BtRi, N.T @ Lri])),
                        np.eye(q), logdet_R, q)
 
+    @property
+    def whitened_noise(self) -> NDArray[np.float64]:
+        """The identity (q, q): the noise covariance of :meth:`whitened`'s measurement."""
+        return self._white[1]
+
     def whitened(self, z: NDArray[np.float64], rows: NDArray[np.int64] | None,
                  R: NDArray[np.float64]):
         """A full frame (every row present, the model's R) reduced and whitened:

@@ -278,6 +278,11 @@ class StateConstraints:
         return P * d[:, None] * d[None, :]
 
 
+#: the diagnostics of an Estimate of :meth:`SequentialTracker.step` (with "rejected")
+_STEP_DIAGNOSTICS = ("nis", "log_likelihood", "robust_log_likelihood", "n_valid", "dropped",
+                     "gated", "solver_failed", "reacquired")
+
+
 # --------------------------------------------------------------------------- base tracker
 class Innovation(NamedTuple):
     """What a filter's update hands back: NIS and log|S| at the prediction, and the final
@@ -520,8 +525,32 @@ class SequentialTracker:
             x_pred, P_pred = self._reacquire(x_pred, P_pred, new)
             rec["x_pred"], rec["P_pred"], rec["reacquired"] = x_pred, P_pred, True
         try:
-            inn = stats = self._update(zv, rows, Rv, np.inf if ungated else thr)
-            if inn.nis > thr and not ungated and self.reinitialise is not None:
+            stats = self._update(zv, rows, Rv, np.inf if ungated else thr)
+        except (ConvergenceError, np.linalg.LinAlgError):
+            return self._solver_failed(rec, x_pred, P_pred)
+        return self._after_update(rec, t, z, (zv, rows, Rv), thr, ungated, stats)
+
+    def _solver_failed(self, rec: dict, x_pred: NDArray[np.float64],
+                       P_pred: NDArray[np.float64]) -> dict:
+        """The frame's record when its update failed: the prediction kept, the filter's
+        warm starts forgotten."""
+        self._set_state(x_pred, P_pred)
+        self._reset_filter()
+        rec["solver_failed"] = True
+        return self._finish(rec)
+
+    def _after_update(self, rec: dict, t: float, z: ArrayLike, meas, thr: float,
+                      ungated: bool, stats: Innovation) -> dict:
+        """The rest of a frame after its first update (``stats``, the filter state its
+        posterior): re-acquisition of a gated frame that fits on its own, the gate, the
+        likelihoods, the consider update and the bounds. ``rec`` holds the frame's
+        prediction ("x_pred", "P_pred")."""
+        zv, rows, Rv = meas
+        dof = zv.size
+        x_pred, P_pred = rec["x_pred"], rec["P_pred"]
+        inn = stats
+        try:
+            if stats.nis > thr and not ungated and self.reinitialise is not None:
                 # a frame that fits the load model on its own is a real change: re-acquire
                 new = self._call_reinitialise(t, z, x_pred)
                 if new is not None:
@@ -529,10 +558,7 @@ class SequentialTracker:
                     rec["x_pred"], rec["P_pred"], rec["reacquired"] = x_pred, P_pred, True
                     inn = self._update(zv, rows, Rv, np.inf)
         except (ConvergenceError, np.linalg.LinAlgError):
-            self._set_state(x_pred, P_pred)
-            self._reset_filter()
-            rec["solver_failed"] = True
-            return self._finish(rec)
+            return self._solver_failed(rec, x_pred, P_pred)
         # NIS and likelihood of the innovation against the track (before re-acquisition)
         rec["nis"] = stats.nis
         rec["logdet"] = stats.logdet
@@ -635,11 +661,10 @@ class SequentialTracker:
             (dropped, gated or solver failure).
         """
         rec = self._advance(t, z)
-        diag = {k: rec[k] for k in ("nis", "log_likelihood", "robust_log_likelihood",
-                                    "n_valid", "dropped", "gated", "solver_failed",
-                                    "reacquired")}
+        diag = {k: rec[k] for k in _STEP_DIAGNOSTICS}
         diag["rejected"] = rec["dropped"] or rec["gated"] or rec["solver_failed"]
-        return Estimate(rec["x"], rec["P"], self.names, self.load_model, rec["t"], diag)
+        return Estimate._of_tracker(rec["x"], rec["P"], self.names, self.load_model,
+                                    rec["t"], diag)
 
     def _check_run(self, times: ArrayLike, measurements: ArrayLike):
         t = _check_times(times)
