@@ -310,7 +310,7 @@ class MeasurementModel:
                 raise ValueError(f"initial_moment must be a finite (3,) array, got {g!r}")
             m0[0] = g
         return self._fused.sigma_points(th_loads, m0, initial_moment is not None,
-                                        moment_tol), m0
+                                        float(moment_tol)), m0
 
     def _linearise_curvature(self, theta: NDArray[np.float64],
                              initial_moment: NDArray[np.float64] | None,
@@ -354,11 +354,12 @@ class MeasurementModel:
             moment_tol = SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
         else:
             moment_tol = _RESIDUAL_PER_CURVATURE * curvature_tol * self.rod.EI
-        state = shooting if shooting is not None else fused.warm_state()
+        if shooting is None:
+            shooting = fused.warm_state()
         if not guess:
-            state.level[0] = 0
-        curv2 = fused.sigma_points(theta, m0, guess, moment_tol, state)
-        return curv2.reshape(b, -1), None, m0[0], state
+            shooting.level[0] = 0
+        curv2 = fused.sigma_points(theta, m0, guess, moment_tol, shooting)
+        return curv2.reshape(b, -1), None, m0[0], shooting
 
     def h(self, theta: ArrayLike) -> NDArray[np.float64]:
         """h(θ) for one θ (n,) -> z (m,)."""
@@ -470,12 +471,12 @@ class _FusedPointLoads:
     def sigma_points(self, th, m0, guess: bool, moment_tol: float,
                      state: "_WarmState | None" = None):
         """Curvature (B, M, 2) at sigma points (``solve_sigma_points``); m0 and
-        ``state`` (the mean's warm start) as solve's."""
+        ``state`` (the mean's warm start) as solve's; ``guess`` a bool and
+        ``moment_tol`` a float (the callers' own: not converted here)."""
         th, status, nint, state = self._call_arrays(th, state)
-        curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[int(bool(guess))],
-                                                 th, self.src, self.stations, m0,
-                                                 float(moment_tol), status, nint, state.a,
-                                                 state.sens, state.level)
+        curv2, worst = _kernel.sigma_point_loads(self.props, self.flags[guess], th, self.src,
+                                                 self.stations, m0, moment_tol, status,
+                                                 nint, state.a, state.sens, state.level)
         if worst:
             self._raise(worst, status)
         return curv2

@@ -293,22 +293,26 @@ def test_lean_frame_points_flags_a_binding_bound_and_an_indefinite_prediction():
     sig, theta = np.empty((9, 4)), np.empty((7, 3))
     idx = np.array([0], dtype=np.int64)
     # a plain prediction: the sigma points of filterpy's construction
-    xp, Pp, status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx,
-                                               np.array([0.0]), np.array([0.2]),
-                                               np.array([1.0]), sig, theta)
+    xp, Pp = np.empty(4), np.empty((4, 4))
+    status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([0.0]),
+                                       np.array([0.2]), np.array([1.0]), sig, theta, xp,
+                                       Pp)
     assert status == 0
+    np.testing.assert_allclose(xp, F @ x, rtol=1e-15)
+    np.testing.assert_allclose(Pp, F @ P @ F.T + Q, rtol=1e-14)
     ref = MerweScaledSigmaPoints(4, alpha=np.sqrt(3 / 4), beta=2.0, kappa=0.0)
     np.testing.assert_allclose(sig, ref.sigma_points(xp, Pp), rtol=1e-13, atol=1e-15)
     np.testing.assert_array_equal(theta, sig[solved, :3])
     # the location's variance above its cap, the mean outside the bounds, P' indefinite
     for lo, hi, cap in ((0.0, 0.2, 1e-5), (0.06, 0.2, 1.0)):
         assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([lo]),
-                                         np.array([hi]), np.array([cap]), sig,
-                                         theta)[2] == 1
+                                         np.array([hi]), np.array([cap]), sig, theta, xp,
+                                         Pp) == 1
     bad = P.copy()
     bad[1, 2] = bad[2, 1] = 1.0
     assert gc.unscented_frame_points(x, bad, F, Q, 3.0, solved, idx, np.array([0.0]),
-                                     np.array([0.2]), np.array([1.0]), sig, theta)[2] == 2
+                                     np.array([0.2]), np.array([1.0]), sig, theta, xp,
+                                     Pp) == 2
 
 
 def _linear_problem(kind, rng, T=30, m=6, n=3):

@@ -760,26 +760,31 @@ def _inside_bounds(x, P, index, lower, upper, cap):
 
 
 @njit(cache=True)
-def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, sig, theta):
+def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, sig, theta,
+                           xp, Pp):
     """A UKF frame's prediction and sigma points in one call (the tracker's lean frame):
     x' = F x, P' = F P Fᵀ + Q (:func:`predict_linear`), its Merwe sigma points
     (:func:`merwe_sigma_points`) written to ``sig`` (2n + 1, n) and the θ (first p
     components, p = theta.shape[1]) of the points ``solved`` (U,) that need a
-    measurement written to ``theta`` (U, p).
+    measurement written to ``theta`` (U, p); the prediction written to ``xp`` (n,) and
+    ``Pp`` (n, n) (arrays given rather than returned: a returned array costs numba more
+    than one allocated by the caller).
 
     Returns
     -------
-    xp (n,), Pp (n, n), status — 0: done; 1: a bound binds on the prediction
-    (``index``, ``lower``, ``upper``, ``cap`` as the ``StateConstraints`` fields: the
-    caller's general path clips and caps); 2: P' is not positive definite.
+    status — 0: done; 1: a bound binds on the prediction (``index``, ``lower``,
+    ``upper``, ``cap`` as the ``StateConstraints`` fields: the caller's general path
+    clips and caps); 2: P' is not positive definite.
     """
-    xp, Pp = predict_linear(x, P, F, Q)
+    xn, Pn = predict_linear(x, P, F, Q)
+    xp[:] = xn
+    Pp[:, :] = Pn
     if not _inside_bounds(xp, Pp, index, lower, upper, cap):
-        return xp, Pp, 1
+        return 1
     n = x.size
     L = np.empty((n, n))
     if not _cholesky(scale * Pp, L):
-        return xp, Pp, 2
+        return 2
     for j in range(n):
         sig[0, j] = xp[j]
     for k in range(n):
@@ -789,13 +794,13 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
     for u in range(solved.size):
         for c in range(theta.shape[1]):
             theta[u, c] = sig[solved[u], c]
-    return xp, Pp, 0
+    return 0
 
 
 @njit(cache=True)
 def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K,
                            Pxz, y, force_index, force_start, snr, index, lower, upper,
-                           cap):
+                           cap, mean, cov):
     """:func:`unscented_update` followed by the checks of a tracker's plain frame: the
     update's covariance symmetrised and positive definite (``guard_covariance`` leaves
     it), every load's force at least ``snr`` standard deviations (no consider update;
@@ -805,23 +810,26 @@ def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logde
     The arguments up to ``y`` are :func:`_unscented_update`'s (R's ``w_diag`` and
     ``logdet_R`` given, K, Pxz and y written).
 
+    The posterior is written to ``mean`` (n,) and ``cov`` (n, n) (symmetrised).
+
     Returns
     -------
-    mean (n,), cov (n, n) (symmetrised), nis, logdet, ok as :func:`_unscented_update`,
-    and ``plain``: True when every check passed (the posterior is the frame's final
-    state).
+    nis, logdet, ok as :func:`_unscented_update`, and ``plain``: True when every check
+    passed (the posterior is the frame's final state).
     """
-    mean, cov, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
-                                                   w_diag, logdet_R, K, Pxz, y)
+    mn, cv, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
+                                                w_diag, logdet_R, K, Pxz, y)
+    mean[:] = mn
     plain = ok
     if plain:
         for b in range(force_start.size - 1):
-            if not force_significant(mean, cov, force_index[force_start[b]:force_start[b + 1]],
+            if not force_significant(mn, cv, force_index[force_start[b]:force_start[b + 1]],
                                      snr):
                 plain = False
                 break
     if plain:
-        cov, plain = symmetric_positive_definite(cov)
+        cv, plain = symmetric_positive_definite(cv)
+    cov[:, :] = cv
     if plain:
         plain = _inside_bounds(mean, cov, index, lower, upper, cap)
-    return mean, cov, nis, logdet, ok, plain
+    return nis, logdet, ok, plain

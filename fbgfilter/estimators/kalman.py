@@ -711,7 +711,8 @@ class UKFTracker(_KalmanTracker):
                      np.empty(k))
             points = (np.empty((2 * n + 1, n)), np.empty((self._solved.size, p)))
             self._lean = (self._solved.astype(np.int64), points, bounds, forces, src,
-                          np.ascontiguousarray(kf.Wm), np.ascontiguousarray(kf.Wc), noise)
+                          np.ascontiguousarray(kf.Wm), np.ascontiguousarray(kf.Wc), noise,
+                          np.arange(k, dtype=np.int64))
 
     def _get_state(self):
         if self._compiled:
@@ -747,9 +748,11 @@ class UKFTracker(_KalmanTracker):
                 or not math.isfinite(float(zz.dot(zz))):
             return None  # (the general path raises or handles missing rows)
         F, Q = self._transition(t - last)
-        solved, (sig, theta), bounds, forces, src, Wm, Wc, noise = self._lean
-        xp, Pp, status = unscented_frame_points(self._x, self._P, F, Q, self._scale, solved,
-                                                *bounds, sig, theta)
+        solved, (sig, theta), bounds, forces, src, Wm, Wc, noise, idx = self._lean
+        n = sig.shape[1]
+        xp, Pp = np.empty(n), np.empty((n, n))
+        status = unscented_frame_points(self._x, self._P, F, Q, self._scale, solved, *bounds,
+                                        sig, theta, xp, Pp)
         if status:
             return None
         if self._reducer is None:
@@ -772,9 +775,10 @@ class UKFTracker(_KalmanTracker):
             Zu = ev.sigma_rows(theta)
         except ConvergenceError:
             return self._solver_failed(rec, xp, Pp)
-        idx = _all_rows(self._row_index, zu.size)
-        mean, cov, nis, logdet, ok, plain = unscented_frame_update(
-            xp, Pp, sig, Zu, src, idx, zu, noise[0], Wm, Wc, *noise[1:], *forces, *bounds)
+        mean, cov = np.empty(n), np.empty((n, n))
+        nis, logdet, ok, plain = unscented_frame_update(
+            xp, Pp, sig, Zu, src, idx, zu, noise[0], Wm, Wc, *noise[1:], *forces, *bounds,
+            mean, cov)
         if not ok:
             return self._solver_failed(rec, xp, Pp)
         self._x, self._P = mean, cov

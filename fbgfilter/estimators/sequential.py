@@ -662,7 +662,7 @@ class SequentialTracker:
         """
         rec = self._advance(t, z)
         diag = {k: rec[k] for k in _STEP_DIAGNOSTICS}
-        diag["rejected"] = rec["dropped"] or rec["gated"] or rec["solver_failed"]
+        diag["rejected"] = diag["dropped"] or diag["gated"] or diag["solver_failed"]
         return Estimate._of_tracker(rec["x"], rec["P"], self.names, self.load_model,
                                     rec["t"], diag)
 
