@@ -353,7 +353,7 @@ class MeasurementModel:
         if curvature_tol is None:
             moment_tol = SIGMA_POINT_ACCURACY * fused.moment_tol_per_accuracy
         else:
-            moment_tol = _RESIDUAL_PER_CURVATURE * curvature_tol * self.rod.EI
+            moment_tol = curvature_tol * fused.moment_tol_per_curvature
         if shooting is None:
             shooting = fused.warm_state()
         if not guess:
@@ -411,7 +411,8 @@ class _FusedPointLoads:
     threads), the θ → raw map and the stations as a writable array (numba compiles
     read-only arrays separately)."""
 
-    __slots__ = ("props", "flags", "src", "n", "stations", "moment_tol_per_accuracy")
+    __slots__ = ("props", "flags", "src", "n", "stations", "moment_tol_per_accuracy",
+                 "moment_tol_per_curvature")
 
     def __init__(self, model: MeasurementModel) -> None:
         props, ints = model.rod._kernel_props(model.options)
@@ -429,6 +430,8 @@ class _FusedPointLoads:
         if model.level == "curvature" and model.noise_cov is not None:
             sd = float(np.sqrt(np.diag(model.noise_cov).min()))
         self.moment_tol_per_accuracy = _RESIDUAL_PER_CURVATURE * sd * model.rod.EI
+        # tip-moment residual per 1/m of curvature accuracy asked for
+        self.moment_tol_per_curvature = _RESIDUAL_PER_CURVATURE * model.rod.EI
 
     def _call_arrays(self, th: NDArray[np.float64], state: "_WarmState | None"):
         """θ as a writable C array (one numba signature), the status and integration

@@ -203,6 +203,7 @@ class _WhitenedEvaluator:
     def __init__(self, inner: _WarmEvaluator, T: NDArray[np.float64]) -> None:
         self.inner = inner
         self.T = T
+        self._T_transposed = np.ascontiguousarray(T.T)  # Tᵀ for the rows' products
         readout = inner.model
         # the curvature model's lean path, whitened in one compiled call
         self._curvature = getattr(getattr(readout, "curvature", None), "_lean_linearise",
@@ -239,7 +240,7 @@ class _WhitenedEvaluator:
         return whitened_linear_update(x, P, wz, self.T, z, J, False, 0.0, rows, eye)
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self.inner.sigma_rows(theta) @ self.T.T
+        return np.dot(self.inner.sigma_rows(theta), self._T_transposed)
 
     def sigma_points(self, theta: NDArray[np.float64]):
         ev = self.inner.sigma_points(theta)
