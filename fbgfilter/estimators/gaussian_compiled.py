@@ -162,18 +162,23 @@ def merwe_sigma_points(x, P, scale):
     factor of ``scale`` · P (scale = λ + n); ok False when that is not positive
     definite. The θ part of column k of a lower factor is zero for k ≥ p, so with θ
     first the points 1..p and n+1..n+p are the only ones whose θ differs from x's."""
+    sig = np.empty((2 * x.size + 1, x.size))
+    return sig, _merwe_points_into(x, P, scale, sig)
+
+
+@njit(cache=True)
+def _merwe_points_into(x, P, scale, sig):
+    """:func:`merwe_sigma_points` written to ``sig`` (2n + 1, n); returns ok."""
     n = x.size
-    A = scale * P
     L = np.empty((n, n))
-    sig = np.empty((2 * n + 1, n))
-    ok = _cholesky(A, L)
+    ok = _cholesky(scale * P, L)
     for j in range(n):
         sig[0, j] = x[j]
     for k in range(n):
         for j in range(n):
             sig[k + 1, j] = x[j] + L[j, k]
             sig[n + k + 1, j] = x[j] - L[j, k]
-    return sig, ok
+    return ok
 
 
 @njit(cache=True, fastmath=_REASSOCIATE)
@@ -781,16 +786,8 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
     Pp[:, :] = Pn
     if not _inside_bounds(xp, Pp, index, lower, upper, cap):
         return 1
-    n = x.size
-    L = np.empty((n, n))
-    if not _cholesky(scale * Pp, L):
+    if not _merwe_points_into(xp, Pp, scale, sig):
         return 2
-    for j in range(n):
-        sig[0, j] = xp[j]
-    for k in range(n):
-        for j in range(n):
-            sig[k + 1, j] = xp[j] + L[j, k]
-            sig[n + k + 1, j] = xp[j] - L[j, k]
     for u in range(solved.size):
         for c in range(theta.shape[1]):
             theta[u, c] = sig[solved[u], c]
