@@ -13,7 +13,8 @@ Rows:
 * the kernel-only bound: the time per frame spent in the compiled calls that evaluate
   the model (EKF: one solve with its Jacobian; UKF: the distinct θ of the 2n + 1 sigma
   points — 2p + 1 of them — in one call; load map, rod solve and rows fused), timed
-  inside the same ``step`` loop; "outside/kernel" is the rest of a ``step`` against it;
+  inside the ``step`` loop; "outside/kernel" is the rest of a ``step`` loop against it,
+  both from the same run (the median over the runs of each run's ratio);
 * the plain filterpy UKF baseline: filterpy's ``UnscentedKalmanFilter`` with the same
   sigma points and process, calling ``MeasurementModel.h`` once per sigma point (the
   "ten-line" UKF of the issue), and the library's UKF as a multiple of it.
@@ -51,9 +52,10 @@ def _median(fn, runs: int) -> float:
 _KERNELS = ("evaluate_point_loads", "sigma_point_loads")
 
 
-def _kernel_time(fn) -> float:
-    """Seconds spent in the compiled model evaluations while ``fn()`` runs (each
-    call timed by a wrapper around it, ~0.2 µs per call)."""
+def _kernel_time(fn) -> tuple[float, float]:
+    """(seconds ``fn()`` took, seconds of it spent in the compiled model evaluations):
+    each evaluation timed by a wrapper around it (~0.2 µs per call, counted in the
+    total, i.e. as work outside the kernel)."""
     spent = [0.0]
     saved = {name: getattr(fbgfilter.model._kernel, name) for name in _KERNELS}
 
@@ -68,11 +70,13 @@ def _kernel_time(fn) -> float:
     try:
         for name, f in saved.items():
             setattr(fbgfilter.model._kernel, name, timed(f))
+        t0 = time.perf_counter()
         fn()
+        total = time.perf_counter() - t0
     finally:
         for name, f in saved.items():
             setattr(fbgfilter.model._kernel, name, f)
-    return spent[0]
+    return total, spent[0]
 
 
 def plain_filterpy_ukf(model, process, x0, P0, times, Z) -> None:
@@ -133,12 +137,16 @@ def main() -> None:
                     trk.step(t, z)
             t_step = _median(stepping, runs)
             # the compiled calls that evaluate the model (load map, rod solve, rows fused),
-            # timed inside the same step loop: their share of a frame
-            t_kernel = float(np.median([_kernel_time(stepping) for _ in range(runs)])) / T
+            # timed inside the step loop: their share of a frame, the ratio of each run's
+            # rest to its own kernel time (both from the same run: the machine's drift
+            # between runs does not enter it), the median over the runs
+            split = np.array([_kernel_time(stepping) for _ in range(runs)])
+            t_kernel = float(np.median(split[:, 1])) / T
+            outside = float(np.median((split[:, 0] - split[:, 1]) / split[:, 1]))
             target = 5000 if method == "ukf" else 8000
             name = f"{method}, axial {'on' if axial else 'off'} ({model.n_params} par)"
             print(f"{name:<22}{T / t_track:>10.0f}{T / t_step:>10.0f}{1 / t_kernel:>11.0f}"
-                  f"{(t_step / T - t_kernel) / t_kernel:>15.2f}{target:>8}")
+                  f"{outside:>15.2f}{target:>8}")
         if not axial:
             t_plain = _median(lambda: plain_filterpy_ukf(model, proc, base.mean[0],
                                                          base.cov[0], times, Z), runs)

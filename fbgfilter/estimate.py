@@ -84,11 +84,12 @@ class Estimate:
         rates; the dataclass's own ``__init__`` costs about twice this)."""
         est = object.__new__(cls)
         m = mean.copy()
-        m.flags.writeable = False
+        m.setflags(write=False)
         c = cov.copy()
-        c.flags.writeable = False
-        est.__dict__.update(mean=m, cov=c, names=names, load_model=load_model, time=time,
-                            diagnostics=diagnostics, sensor=None, fit=None)
+        c.setflags(write=False)
+        object.__setattr__(est, "__dict__", {
+            "mean": m, "cov": c, "names": names, "load_model": load_model, "time": time,
+            "diagnostics": diagnostics, "sensor": None, "fit": None})
         return est
 
     @property

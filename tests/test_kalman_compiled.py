@@ -285,7 +285,7 @@ def test_lean_ukf_frame_equals_the_general_path(level, scenario, monkeypatch):
     np.testing.assert_array_equal(a.rejected, b.rejected)
 
 
-def test_lean_frame_points_flags_a_binding_bound_and_an_indefinite_prediction():
+def test_lean_frame_points_flags_a_bound_an_indefinite_prediction_and_missing_rows():
     x = np.array([0.05, 1.0, 0.1, 0.0])
     P = np.diag([1e-4, 1e-2, 1e-2, 1e-3])
     F, Q = np.eye(4), np.diag([1e-6, 1e-6, 1e-6, 1e-6])
@@ -294,9 +294,10 @@ def test_lean_frame_points_flags_a_binding_bound_and_an_indefinite_prediction():
     idx = np.array([0], dtype=np.int64)
     # a plain prediction: the sigma points of filterpy's construction
     xp, Pp = np.empty(4), np.empty((4, 4))
+    z = np.ones(5)
     status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([0.0]),
                                        np.array([0.2]), np.array([1.0]), sig, theta, xp,
-                                       Pp)
+                                       Pp, z)
     assert status == 0
     np.testing.assert_allclose(xp, F @ x, rtol=1e-15)
     np.testing.assert_allclose(Pp, F @ P @ F.T + Q, rtol=1e-14)
@@ -307,12 +308,17 @@ def test_lean_frame_points_flags_a_binding_bound_and_an_indefinite_prediction():
     for lo, hi, cap in ((0.0, 0.2, 1e-5), (0.06, 0.2, 1.0)):
         assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([lo]),
                                          np.array([hi]), np.array([cap]), sig, theta, xp,
-                                         Pp) == 1
+                                         Pp, z) == 1
     bad = P.copy()
     bad[1, 2] = bad[2, 1] = 1.0
     assert gc.unscented_frame_points(x, bad, F, Q, 3.0, solved, idx, np.array([0.0]),
                                      np.array([0.2]), np.array([1.0]), sig, theta, xp,
-                                     Pp) == 2
+                                     Pp, z) == 2
+    # a missing row (NaN) or an infinity in the frame: the general path
+    for bad_z in (np.array([1.0, np.nan, 2.0]), np.array([np.inf, 1.0])):
+        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([0.0]),
+                                         np.array([0.2]), np.array([1.0]), sig, theta, xp,
+                                         Pp, bad_z) == 3
 
 
 def _linear_problem(kind, rng, T=30, m=6, n=3):

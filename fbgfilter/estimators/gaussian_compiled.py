@@ -182,15 +182,17 @@ def _merwe_points_into(x, P, scale, sig):
 
 
 @njit(cache=True, fastmath=_REASSOCIATE)
-def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, Pxz, mean, cov, K):
+def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, mean, cov, K, gain):
     """The update of :func:`unscented_update` by Woodbury's identity, for a diagonal R
     and positive merged weights: S = R + Dᵀ Λ D (Λ = diag(wc), D the U distinct
     measurement deviations) has S⁻¹ = W − W Dᵀ C⁻¹ D W with W = R⁻¹ and the U × U
-    matrix C = Λ⁻¹ + D W Dᵀ, so nothing k × k is factorised:
+    matrix C = Λ⁻¹ + M, M = D W Dᵀ, so nothing k × k is factorised and, beyond the
+    terms linear in the rows k (M, t), everything is U × U or n × U:
 
-    * K = Pxz S⁻¹ = Gᵀ Λ⁻¹ C⁻¹ D W (Pxz = Gᵀ D given);
     * NIS = yᵀ W y − tᵀ C⁻¹ t with t = D W y; log|S| = log|R| + log|Λ| + log|C|;
-    * cov = P − K Pxzᵀ (symmetrised), as P − K S Kᵀ.
+    * mean = x + Q t with Q = Gᵀ Λ⁻¹ C⁻¹ (n × U);
+    * cov = P − Q M G (symmetrised) = P − K S Kᵀ, as Pxz = Gᵀ D;
+    * with ``gain``: K = Pxz S⁻¹ = Q D W (n × k), written to K.
 
     ``w_diag`` (k,) is W's diagonal 1 / R_jj and ``logdet_R`` log|R|. Writes mean
     (holding x), cov (holding P) and K; returns (done, nis, logdet), done False when C
@@ -205,6 +207,7 @@ def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, Pxz, mean, c
         yWy += y[j] * y[j] * w
         for u in range(U):
             DW[u, j] = D[u, j] * w
+    M = np.empty((U, U))
     C = np.empty((U, U))
     t = np.zeros(U)
     for u in range(U):
@@ -212,6 +215,8 @@ def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, Pxz, mean, c
             s = 0.0
             for j in range(k):
                 s += DW[u, j] * D[v, j]
+            M[u, v] = s
+            M[v, u] = s
             C[u, v] = s
             C[v, u] = s
         C[u, u] += 1.0 / wc[u]
@@ -234,25 +239,43 @@ def _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R, Pxz, mean, c
             Q[c, u] = G[u, c] / wc[u]
     _forward_rows(Lc, Q)
     _backward_rows(Lc, Q)
+    QM = np.zeros((n, U))
     for c in range(n):
         s = 0.0
         for u in range(U):
             s += Q[c, u] * t[u]
+            for v in range(U):
+                QM[c, v] += Q[c, u] * M[u, v]
         mean[c] += s
-        for j in range(k):
-            s = 0.0
-            for u in range(U):
-                s += Q[c, u] * DW[u, j]
-            K[c, j] = s
     for a in range(n):
         for b in range(a + 1):
             s = 0.0
-            for j in range(k):
-                s += K[a, j] * Pxz[b, j] + K[b, j] * Pxz[a, j]
+            for u in range(U):
+                s += QM[a, u] * G[u, b] + QM[b, u] * G[u, a]
             v = 0.5 * (P[a, b] + P[b, a]) - 0.5 * s
             cov[a, b] = v
             cov[b, a] = v
+    if gain:
+        for c in range(n):
+            for j in range(k):
+                s = 0.0
+                for u in range(U):
+                    s += Q[c, u] * DW[u, j]
+                K[c, j] = s
     return True, nis, logdet
+
+
+@njit(cache=True, fastmath=_REASSOCIATE)
+def _cross_covariance(G, D, Pxz):
+    """Pxz = Gᵀ D (n, k), written: the merged sigma points' cross-covariance."""
+    U, n = G.shape
+    Pxz[:, :] = 0.0
+    for u in range(U):
+        for c in range(n):
+            g = G[u, c]
+            if g != 0.0:
+                for j in range(D.shape[1]):
+                    Pxz[c, j] += g * D[u, j]
 
 
 @njit(cache=True)
@@ -272,7 +295,7 @@ def unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc):
     Pxz = np.empty((n, k))
     y = np.empty(k)
     mean, cov, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
-                                                   w_diag, logdet_R, K, Pxz, y)
+                                                   w_diag, logdet_R, K, Pxz, y, True)
     return mean, cov, K, Pxz, y, nis, logdet, ok
 
 
@@ -292,7 +315,8 @@ def inverse_diagonal(R):
 
 
 @njit(cache=True, fastmath=_REASSOCIATE)
-def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K, Pxz, y):
+def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K, Pxz, y,
+                      gain):
     """filterpy's unscented measurement update with additive noise R.
 
     Sigma points that share a measurement (``src``) are merged: the unscented
@@ -317,7 +341,11 @@ def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, 
     w_diag, logdet_R : (k,), float
         :func:`inverse_diagonal` of R (an empty ``w_diag``: R is not diagonal).
     K, Pxz : (n, k); y : (k,)
-        Written: the gain, the cross-covariance K S and the innovation.
+        Written: the gain, the cross-covariance K S (both only with ``gain``, or when
+        the update falls back to factorising S) and the innovation.
+    gain : bool
+        Whether K and Pxz are wanted (the consider update needs them; a plain frame of
+        the tracker's lean path does not).
 
     Returns
     -------
@@ -347,23 +375,20 @@ def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, 
         y[j] = z[j] - zp[j]
     mean = x.copy()
     cov = P.copy()
-    Pxz[:, :] = 0.0
-    for u in range(U):
-        for c in range(n):
-            g = G[u, c]
-            if g != 0.0:
-                for j in range(k):
-                    Pxz[c, j] += g * D[u, j]
     positive = True
     for u in range(U):
         positive = positive and wc[u] > 0.0
+    if gain or not (positive and w_diag.size == k):
+        _cross_covariance(G, D, Pxz)
     if positive and w_diag.size == k:
         done, nis, logdet = _unscented_information_update(P, G, D, wc, y, w_diag, logdet_R,
-                                                          Pxz, mean, cov, K)
+                                                          mean, cov, K, gain)
         if done:
             return mean, cov, nis, logdet, np.isfinite(nis)
         mean[:] = x
         cov[:, :] = P
+        if not gain:
+            _cross_covariance(G, D, Pxz)
     S = np.empty((k, k))
     for a in range(k):
         for b in range(a + 1):
@@ -766,7 +791,7 @@ def _inside_bounds(x, P, index, lower, upper, cap):
 
 @njit(cache=True)
 def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, sig, theta,
-                           xp, Pp):
+                           xp, Pp, z):
     """A UKF frame's prediction and sigma points in one call (the tracker's lean frame):
     x' = F x, P' = F P Fᵀ + Q (:func:`predict_linear`), its Merwe sigma points
     (:func:`merwe_sigma_points`) written to ``sig`` (2n + 1, n) and the θ (first p
@@ -779,8 +804,12 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
     -------
     status — 0: done; 1: a bound binds on the prediction (``index``, ``lower``,
     ``upper``, ``cap`` as the ``StateConstraints`` fields: the caller's general path
-    clips and caps); 2: P' is not positive definite.
+    clips and caps); 2: P' is not positive definite; 3: the frame ``z`` (its rows)
+    holds a NaN or an infinity (missing rows: the general path; nothing written).
     """
+    for j in range(z.size):
+        if not np.isfinite(z[j]):
+            return 3
     xn, Pn = predict_linear(x, P, F, Q)
     xp[:] = xn
     Pp[:, :] = Pn
@@ -795,17 +824,18 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
 
 
 @njit(cache=True)
-def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, K,
-                           Pxz, y, force_index, force_start, snr, index, lower, upper,
-                           cap, mean, cov):
+def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R,
+                           force_index, force_start, snr, index, lower, upper, cap, mean,
+                           cov):
     """:func:`unscented_update` followed by the checks of a tracker's plain frame: the
     update's covariance symmetrised and positive definite (``guard_covariance`` leaves
     it), every load's force at least ``snr`` standard deviations (no consider update;
     load k's force indices ``force_index[force_start[k]:force_start[k + 1]]``) and no
     bound binding on the posterior.
 
-    The arguments up to ``y`` are :func:`_unscented_update`'s (R's ``w_diag`` and
-    ``logdet_R`` given, K, Pxz and y written).
+    The arguments up to ``logdet_R`` are :func:`_unscented_update`'s (R's ``w_diag``
+    and ``logdet_R`` given); the gain and cross-covariance are not formed (a frame that
+    needs them, one that fails a check, is updated again by :func:`unscented_update`).
 
     The posterior is written to ``mean`` (n,) and ``cov`` (n, n) (symmetrised).
 
@@ -814,8 +844,10 @@ def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logde
     nis, logdet, ok as :func:`_unscented_update`, and ``plain``: True when every check
     passed (the posterior is the frame's final state).
     """
+    n, k = x.size, rows.size
     mn, cv, nis, logdet, ok = _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc,
-                                                w_diag, logdet_R, K, Pxz, y)
+                                                w_diag, logdet_R, np.empty((n, k)),
+                                                np.empty((n, k)), np.empty(k), False)
     mean[:] = mn
     plain = ok
     if plain:

@@ -702,14 +702,12 @@ class UKFTracker(_KalmanTracker):
             bounds = (np.asarray(c.index, dtype=np.int64), np.asarray(c.lower, dtype=float),
                       np.asarray(c.upper, dtype=float),
                       np.asarray(c.variance_cap, dtype=float))
-            # the update's noise: R (curvature level) or the whitened frame's identity;
-            # its inverse diagonal and log|R| once, and scratch K, K S and y (read within
-            # the frame only)
+            # the update's noise: R (curvature level) or the whitened frame's identity,
+            # with its inverse diagonal and log|R| once; scratch for the sigma points
             R = self.noise_cov if self._reducer is None else self._reducer.whitened_noise
             w_diag, logdet_R = inverse_diagonal(R)
             k = R.shape[0]
-            noise = (R, w_diag, float(logdet_R), np.empty((n, k)), np.empty((n, k)),
-                     np.empty(k))
+            noise = (R, w_diag, float(logdet_R))
             points = (np.empty((2 * n + 1, n)), np.empty((self._solved.size, p)))
             self._lean = (self._solved.astype(np.int64), points, bounds, forces, src,
                           np.ascontiguousarray(kf.Wm), np.ascontiguousarray(kf.Wc), noise,
@@ -745,16 +743,15 @@ class UKFTracker(_KalmanTracker):
             return None
         t = float(t)
         zz = np.asarray(z, dtype=float)
-        if not (t > last and math.isfinite(t)) or zz.shape != (self.n_meas,) \
-                or not math.isfinite(float(zz.dot(zz))):
-            return None  # (the general path raises or handles missing rows)
+        if not (t > last and math.isfinite(t)) or zz.shape != (self.n_meas,):
+            return None  # (the general path raises)
         F, Q = self._transition(t - last)
         solved, (sig, theta), bounds, forces, src, Wm, Wc, noise, idx = self._lean
         n = sig.shape[1]
         xp, Pp = np.empty(n), np.empty((n, n))
         status = unscented_frame_points(self._x, self._P, F, Q, self._scale, solved, *bounds,
-                                        sig, theta, xp, Pp)
-        if status:
+                                        sig, theta, xp, Pp, zz)
+        if status:  # a bound, an indefinite prediction or missing rows: the general path
             return None
         if self._reducer is None:
             ev, zu, chi2_perp, logdet_R = self._eval, zz, 0.0, 0.0
@@ -787,7 +784,11 @@ class UKFTracker(_KalmanTracker):
         logdet = float(logdet) + logdet_R
         thr = self._threshold(dof)
         if not (plain and nis <= thr):
-            K, C, y = noise[3:]
+            # the general path's update (the same numbers, with the gain and the
+            # cross-covariance the rest of the frame may need)
+            mean, cov, K, C, y = unscented_update(xp, Pp, sig, Zu, src, idx, zu, noise[0],
+                                                  Wm, Wc)[:5]
+            self._x, self._P = mean, cov
             return self._after_update(rec, t, zz, (zz, None, self.noise_cov), thr, False,
                                       Innovation(nis, logdet, K, C, y))
         self._n_gated = 0
