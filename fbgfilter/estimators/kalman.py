@@ -42,8 +42,8 @@ from ..estimate import EstimateSeries
 from ..model import ModelEvaluation
 from ..rod import ConvergenceError
 from ..process import ProcessModel
-from .gaussian import (Update, condition, innovation_statistics, iterated_condition,
-                       log_likelihood, rts_smooth)
+from .gaussian import (_LOG2PI, Update, condition, innovation_statistics,
+                       iterated_condition, rts_smooth)
 from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linear,
                                 inverse_diagonal, unscented_frame_points,
                                 unscented_frame_update, unscented_update,
@@ -171,10 +171,21 @@ class _WarmEvaluator:
         return self.warm_lean(self._linearise_fast, theta)
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``."""
-        if self._sigma_fast is None:
+        """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``
+        (the lean path: :meth:`warm_lean` written out, a UKF frame's one rod call)."""
+        fast = self._sigma_fast
+        if fast is None:
             return self.sigma_points(theta).z
-        return self.warm_lean(self._sigma_fast, theta)[0]
+        self.n_evaluations += theta.shape[0]
+        m0 = self.base_moment
+        try:
+            z, _, self.base_moment, self._shooting = fast(theta, m0, self._shooting)
+        except ConvergenceError:
+            if m0 is None:
+                raise
+            self.base_moment = self._shooting = None
+            z, _, self.base_moment, self._shooting = fast(theta, None)
+        return z
 
     def sigma_points(self, theta: NDArray[np.float64]):
         """h at the sigma points ``theta`` (row 0 the mean) by the model's
@@ -745,7 +756,8 @@ class UKFTracker(_KalmanTracker):
         zz = np.asarray(z, dtype=float)
         if not (t > last and math.isfinite(t)) or zz.shape != (self.n_meas,):
             return None  # (the general path raises)
-        F, Q = self._transition(t - last)
+        fq = self._fq_cache.get(t - last)
+        F, Q = self._transition(t - last) if fq is None else fq
         solved, (sig, theta), bounds, forces, src, Wm, Wc, noise, idx = self._lean
         n = sig.shape[1]
         xp, Pp = np.empty(n), np.empty((n, n))
@@ -793,8 +805,9 @@ class UKFTracker(_KalmanTracker):
                                       Innovation(nis, logdet, K, C, y))
         self._n_gated = 0
         rec["nis"], rec["logdet"] = nis, logdet
-        # within the gate the robust log-likelihood is the Gaussian one
-        rec["robust_log_likelihood"] = rec["log_likelihood"] = log_likelihood(nis, logdet, dof)
+        # within the gate the robust log-likelihood is the Gaussian one (log_likelihood)
+        rec["robust_log_likelihood"] = rec["log_likelihood"] = \
+            -0.5 * (nis + logdet + dof * _LOG2PI)
         rec["x"], rec["P"] = mean, cov
         return rec
 

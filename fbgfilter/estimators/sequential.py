@@ -278,11 +278,6 @@ class StateConstraints:
         return P * d[:, None] * d[None, :]
 
 
-#: the diagnostics of an Estimate of :meth:`SequentialTracker.step` (with "rejected")
-_STEP_DIAGNOSTICS = ("nis", "log_likelihood", "robust_log_likelihood", "n_valid", "dropped",
-                     "gated", "solver_failed", "reacquired")
-
-
 # --------------------------------------------------------------------------- base tracker
 class Innovation(NamedTuple):
     """What a filter's update hands back: NIS and log|S| at the prediction, and the final
@@ -661,7 +656,10 @@ class SequentialTracker:
             (dropped, gated or solver failure).
         """
         rec = self._advance(t, z)
-        diag = {k: rec[k] for k in _STEP_DIAGNOSTICS}
+        diag = {"nis": rec["nis"], "log_likelihood": rec["log_likelihood"],
+                "robust_log_likelihood": rec["robust_log_likelihood"],
+                "n_valid": rec["n_valid"], "dropped": rec["dropped"], "gated": rec["gated"],
+                "solver_failed": rec["solver_failed"], "reacquired": rec["reacquired"]}
         diag["rejected"] = diag["dropped"] or diag["gated"] or diag["solver_failed"]
         return Estimate._of_tracker(rec["x"], rec["P"], self.names, self.load_model,
                                     rec["t"], diag)
