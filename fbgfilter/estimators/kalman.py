@@ -171,21 +171,10 @@ class _WarmEvaluator:
         return self.warm_lean(self._linearise_fast, theta)
 
     def sigma_rows(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``
-        (the lean path: :meth:`warm_lean` written out, a UKF frame's one rod call)."""
-        fast = self._sigma_fast
-        if fast is None:
+        """z (B, m) at sigma points θ (B, n) (row 0 the mean), as ``sigma_points``."""
+        if self._sigma_fast is None:
             return self.sigma_points(theta).z
-        self.n_evaluations += theta.shape[0]
-        m0 = self.base_moment
-        try:
-            z, _, self.base_moment, self._shooting = fast(theta, m0, self._shooting)
-        except ConvergenceError:
-            if m0 is None:
-                raise
-            self.base_moment = self._shooting = None
-            z, _, self.base_moment, self._shooting = fast(theta, None)
-        return z
+        return self.warm_lean(self._sigma_fast, theta)[0]
 
     def sigma_points(self, theta: NDArray[np.float64]):
         """h at the sigma points ``theta`` (row 0 the mean) by the model's
