@@ -295,8 +295,8 @@ def test_lean_frame_points_flags_a_bound_an_indefinite_prediction_and_missing_ro
     # a plain prediction: the sigma points of filterpy's construction
     xp, Pp = np.empty(4), np.empty((4, 4))
     z = np.ones(5)
-    status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([0.0]),
-                                       np.array([0.2]), np.array([1.0]), sig, theta, xp,
+    status = gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx,
+                                       np.array([[0.0], [0.2], [1.0]]), sig, theta, xp,
                                        Pp, z)
     assert status == 0
     np.testing.assert_allclose(xp, F @ x, rtol=1e-15)
@@ -306,18 +306,18 @@ def test_lean_frame_points_flags_a_bound_an_indefinite_prediction_and_missing_ro
     np.testing.assert_array_equal(theta, sig[solved, :3])
     # the location's variance above its cap, the mean outside the bounds, P' indefinite
     for lo, hi, cap in ((0.0, 0.2, 1e-5), (0.06, 0.2, 1.0)):
-        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([lo]),
-                                         np.array([hi]), np.array([cap]), sig, theta, xp,
+        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx,
+                                         np.array([[lo], [hi], [cap]]), sig, theta, xp,
                                          Pp, z) == 1
     bad = P.copy()
     bad[1, 2] = bad[2, 1] = 1.0
-    assert gc.unscented_frame_points(x, bad, F, Q, 3.0, solved, idx, np.array([0.0]),
-                                     np.array([0.2]), np.array([1.0]), sig, theta, xp,
+    assert gc.unscented_frame_points(x, bad, F, Q, 3.0, solved, idx,
+                                     np.array([[0.0], [0.2], [1.0]]), sig, theta, xp,
                                      Pp, z) == 2
     # a missing row (NaN) or an infinity in the frame: the general path
     for bad_z in (np.array([1.0, np.nan, 2.0]), np.array([np.inf, 1.0])):
-        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx, np.array([0.0]),
-                                         np.array([0.2]), np.array([1.0]), sig, theta, xp,
+        assert gc.unscented_frame_points(x, P, F, Q, 3.0, solved, idx,
+                                         np.array([[0.0], [0.2], [1.0]]), sig, theta, xp,
                                          Pp, bad_z) == 3
 
 

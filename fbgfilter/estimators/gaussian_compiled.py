@@ -334,7 +334,8 @@ def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, 
     src : (N,) int
         Row of ``Zu`` that is sigma point i's measurement.
     rows : (k,) int
-        Measurement rows used; z (k,), R (k, k) on those rows.
+        Measurement rows used, increasing (all M of them: 0..M-1); z (k,), R (k, k) on
+        those rows.
     Wm, Wc : (N,)
         Mean and covariance weights.
 
@@ -363,14 +364,21 @@ def _unscented_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R, 
         wc[u] += Wc[i]
         for c in range(n):
             G[u, c] += Wc[i] * (sig[i, c] - x[c])
+    # the rows used: every row (rows = 0..k-1, as the callers' sorted row indices are
+    # when they number Zu's columns) read directly, else gathered
+    Zr = Zu if k == Zu.shape[1] else np.empty((U, k))
+    if k != Zu.shape[1]:
+        for u in range(U):
+            for j in range(k):
+                Zr[u, j] = Zu[u, rows[j]]
     zp = np.zeros(k)
     for u in range(U):
         for j in range(k):
-            zp[j] += wm[u] * Zu[u, rows[j]]
+            zp[j] += wm[u] * Zr[u, j]
     D = np.empty((U, k))
     for u in range(U):
         for j in range(k):
-            D[u, j] = Zu[u, rows[j]] - zp[j]
+            D[u, j] = Zr[u, j] - zp[j]
     for j in range(k):
         y[j] = z[j] - zp[j]
     mean = x.copy()
@@ -779,19 +787,19 @@ def whitened_frame(stacked, z, offset, q):
 
 
 @njit(cache=True)
-def _inside_bounds(x, P, index, lower, upper, cap):
+def _inside_bounds(x, P, index, bounds):
     """Every constrained component strictly inside its bounds with a variance within
-    its cap (``StateConstraints.binding`` is False)?"""
+    its cap (``StateConstraints.binding`` is False)? ``bounds`` (3, k): the lower and
+    upper bounds and the variance caps of the components ``index`` (k,)."""
     for a in range(index.size):
         i = index[a]
-        if not (lower[a] < x[i] < upper[a]) or not (P[i, i] <= cap[a]):
+        if not (bounds[0, a] < x[i] < bounds[1, a]) or not (P[i, i] <= bounds[2, a]):
             return False
     return True
 
 
 @njit(cache=True)
-def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, sig, theta,
-                           xp, Pp, z):
+def unscented_frame_points(x, P, F, Q, scale, solved, index, bounds, sig, theta, xp, Pp, z):
     """A UKF frame's prediction and sigma points in one call (the tracker's lean frame):
     x' = F x, P' = F P Fᵀ + Q (:func:`predict_linear`), its Merwe sigma points
     (:func:`merwe_sigma_points`) written to ``sig`` (2n + 1, n) and the θ (first p
@@ -802,9 +810,9 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
 
     Returns
     -------
-    status — 0: done; 1: a bound binds on the prediction (``index``, ``lower``,
-    ``upper``, ``cap`` as the ``StateConstraints`` fields: the caller's general path
-    clips and caps); 2: P' is not positive definite; 3: the frame ``z`` (its rows)
+    status — 0: done; 1: a bound binds on the prediction (``index`` (k,) and
+    ``bounds`` (3, k): the ``StateConstraints`` fields ``index`` and ``lower``, ``upper``,
+    ``variance_cap`` stacked; the caller's general path clips and caps); 2: P' is not positive definite; 3: the frame ``z`` (its rows)
     holds a NaN or an infinity (missing rows: the general path; nothing written).
     """
     for j in range(z.size):
@@ -813,7 +821,7 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
     xn, Pn = predict_linear(x, P, F, Q)
     xp[:] = xn
     Pp[:, :] = Pn
-    if not _inside_bounds(xp, Pp, index, lower, upper, cap):
+    if not _inside_bounds(xp, Pp, index, bounds):
         return 1
     if not _merwe_points_into(xp, Pp, scale, sig):
         return 2
@@ -825,13 +833,13 @@ def unscented_frame_points(x, P, F, Q, scale, solved, index, lower, upper, cap, 
 
 @njit(cache=True)
 def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logdet_R,
-                           force_index, force_start, snr, index, lower, upper, cap, mean,
-                           cov):
+                           force_index, force_start, snr, index, bounds, mean, cov):
     """:func:`unscented_update` followed by the checks of a tracker's plain frame: the
     update's covariance symmetrised and positive definite (``guard_covariance`` leaves
     it), every load's force at least ``snr`` standard deviations (no consider update;
     load k's force indices ``force_index[force_start[k]:force_start[k + 1]]``) and no
-    bound binding on the posterior.
+    bound binding on the posterior (``index``, ``bounds`` as
+    :func:`unscented_frame_points`).
 
     The arguments up to ``logdet_R`` are :func:`_unscented_update`'s (R's ``w_diag``
     and ``logdet_R`` given); the gain and cross-covariance are not formed (a frame that
@@ -860,5 +868,5 @@ def unscented_frame_update(x, P, sig, Zu, src, rows, z, R, Wm, Wc, w_diag, logde
         cv, plain = symmetric_positive_definite(cv)
     cov[:, :] = cv
     if plain:
-        plain = _inside_bounds(mean, cov, index, lower, upper, cap)
+        plain = _inside_bounds(mean, cov, index, bounds)
     return nis, logdet, ok, plain

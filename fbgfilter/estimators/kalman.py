@@ -699,9 +699,9 @@ class UKFTracker(_KalmanTracker):
             forces = (np.concatenate(blocks).astype(np.int64) if blocks
                       else np.zeros(0, dtype=np.int64), start,
                       0.0 if self.freeze_snr is None else self.freeze_snr)
-            bounds = (np.asarray(c.index, dtype=np.int64), np.asarray(c.lower, dtype=float),
-                      np.asarray(c.upper, dtype=float),
-                      np.asarray(c.variance_cap, dtype=float))
+            bounds = (np.asarray(c.index, dtype=np.int64),
+                      np.ascontiguousarray(np.vstack([c.lower, c.upper, c.variance_cap]),
+                                           dtype=float).reshape(3, -1))
             # the update's noise: R (curvature level) or the whitened frame's identity,
             # with its inverse diagonal and log|R| once; scratch for the sigma points
             R = self.noise_cov if self._reducer is None else self._reducer.whitened_noise
