@@ -71,6 +71,10 @@ __all__ = [
 ONLINE_METHODS = ("ekf", "iekf", "ukf", "isam2", "fixed-lag")
 #: default seconds without data after which a socket stream is given up
 DEFAULT_TIMEOUT = 10.0
+#: synthetic frames :meth:`LiveEstimator.warm_up` estimates: beyond the Kalman trackers'
+#: first five (settling) updates, ``estimators.kalman.BROAD_FRAMES``, whose later plain
+#: frames call compiled functions of their own (the UKF's lean frame)
+WARM_UP_FRAMES = 8
 
 
 class FrameError(ValueError):
@@ -401,9 +405,10 @@ class LiveEstimator:
         snapshot fit (the compiled rod solver, filter algebra and fit routines load from
         numba's cache on their first call), and the frames behind it queue. A throwaway
         estimator with the same sensor, method, loads and process (no warm-up tuning)
-        estimates three synthetic frames of a load at 60 % of the rod; this estimator's
-        state is untouched. Best effort: a failure there only leaves the first frame
-        slower."""
+        estimates :data:`WARM_UP_FRAMES` synthetic frames of a load at 60 % of the rod —
+        past the Kalman filters' settling frames, so that a plain frame's own compiled
+        calls (the UKF's lean frame) load too; this estimator's state is untouched. Best
+        effort: a failure there only leaves the first frames slower."""
         from .rod import ConvergenceError
 
         loads: Any = "auto" if self.hypotheses is not None else self.model.load_model
@@ -424,7 +429,7 @@ class LiveEstimator:
                 theta[b.location], theta[b.width] = 0.5 * L, 0.25 * L
                 theta[b.force] = (f, 0.3 * f)
             z = model.h(theta)
-            for k in range(3):
+            for k in range(WARM_UP_FRAMES):
                 clone.step(1e-3 * k, z)
         except (ValueError, ConvergenceError, np.linalg.LinAlgError):
             pass
