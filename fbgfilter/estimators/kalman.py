@@ -51,7 +51,7 @@ from .gaussian_compiled import (linear_update, merwe_sigma_points, predict_linea
                                 whitened_readout)
 from .readout import Reducer, ReadoutModel, linear_readout
 from .sequential import (DEFAULT_FREEZE_SNR, DEFAULT_GATE, DEFAULT_MAX_REJECTIONS, Innovation,
-                         SequentialTracker, guard_covariance)
+                         SequentialTracker, _frame_record, guard_covariance)
 
 __all__ = ["ALGEBRAS", "EKFTracker", "UKFTracker", "rts_smooth"]
 
@@ -765,11 +765,7 @@ class UKFTracker(_KalmanTracker):
         self._t = t
         self._unsettled -= 1
         dof = self.n_meas
-        rec = {"t": t, "F": F, "x_pred": xp, "P_pred": Pp, "x_pred_model": xp,
-               "P_pred_model": Pp, "nis": np.nan, "log_likelihood": np.nan,
-               "robust_log_likelihood": np.nan, "n_valid": dof, "dropped": False,
-               "gated": False, "solver_failed": False, "reacquired": False,
-               "logdet": np.nan}
+        rec = _frame_record(t, F, xp, Pp, xp, Pp, dof)
         try:
             Zu = ev.sigma_rows(theta)
         except ConvergenceError:

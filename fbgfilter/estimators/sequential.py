@@ -278,6 +278,16 @@ class StateConstraints:
         return P * d[:, None] * d[None, :]
 
 
+def _frame_record(t: float, F, x_pred, P_pred, x_model, P_model, n_valid: int) -> dict:
+    """A frame's record before its update (see :meth:`SequentialTracker.forward`): the
+    prediction ("x_pred_model", "P_pred_model" before the bounds), the statistics NaN, no
+    event flagged; ``n_valid`` rows (0: a dropped frame)."""
+    return {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "x_pred_model": x_model,
+            "P_pred_model": P_model, "nis": np.nan, "log_likelihood": np.nan,
+            "robust_log_likelihood": np.nan, "n_valid": n_valid, "dropped": n_valid == 0,
+            "gated": False, "solver_failed": False, "reacquired": False, "logdet": np.nan}
+
+
 # --------------------------------------------------------------------------- base tracker
 class Innovation(NamedTuple):
     """What a filter's update hands back: NIS and log|S| at the prediction, and the final
@@ -503,16 +513,12 @@ class SequentialTracker:
         # identity and gave gains of ~1e3 where a location was unobservable)
         if x_model is None:
             x_model, P_model = x_pred, P_pred
-        rec = {"t": t, "F": F, "x_pred": x_pred, "P_pred": P_pred, "x_pred_model": x_model,
-               "P_pred_model": P_model, "nis": np.nan,
-               "log_likelihood": np.nan, "robust_log_likelihood": np.nan, "n_valid": 0,
-               "dropped": meas is None, "gated": False, "solver_failed": False,
-               "reacquired": False, "logdet": np.nan}
+        rec = _frame_record(t, F, x_pred, P_pred, x_model, P_model,
+                            0 if meas is None else meas[0].size)
         if meas is None:
             return self._finish(rec)
         zv, rows, Rv = meas
         dof = zv.size
-        rec["n_valid"] = dof
         thr = self._threshold(dof)
         ungated = self.max_rejections is not None and self._n_gated >= self.max_rejections
         if ungated:  # lost: re-initialise from this frame or widen the prediction
